@@ -1,0 +1,31 @@
+//! Command line of the `actor` binary, one file per subcommand.
+
+use clap::{Parser, Subcommand};
+
+pub mod houses;
+
+/// sscnav-rs actor: houses, episodes, pictures and (later) the acting process.
+#[derive(Debug, Parser)]
+#[command(name = "actor", version, about)]
+pub struct Cli {
+    /// Compute threads for this process (sets RAYON_NUM_THREADS before any numeric work).
+    #[arg(long, global = true, default_value_t = 1)]
+    pub threads: usize,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Generate, inspect and export procedural houses.
+    Houses(houses::Args),
+}
+
+/// Run one subcommand.
+pub fn dispatch(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::Houses(args) => houses::run(args),
+    }
+}

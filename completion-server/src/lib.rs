@@ -1,0 +1,19 @@
+//! The `completion-server` process.
+
+use clap::Parser;
+
+/// Command line of `completion-server`.
+#[derive(Debug, Parser)]
+#[command(name = "completion-server", version, about)]
+pub struct Cli {
+    /// Compute threads for this process.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+}
+
+/// Run the process.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    sscnav_common::threads::init_logging();
+    sscnav_common::threads::set_compute_threads(cli.threads);
+    Ok(())
+}

@@ -1,0 +1,42 @@
+//! Helpers for the workspace-level tests: locate the real binaries of the other crates.
+//!
+//! Cargo only sets `CARGO_BIN_EXE_<name>` for binaries of a test's own package, so the
+//! tests here find `actor`, `learner`, `completion-server` and `launch` next to the test
+//! executable's target directory. The README's test command builds them first.
+
+use std::path::PathBuf;
+
+/// Path of a workspace binary (`"actor"`, `"launch"` …) in the same target directory as
+/// the running test, or an error that says how to build it.
+pub fn bin_path(name: &str) -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe()?;
+    // target/<profile>/deps/<test-exe>
+    let profile_dir = exe.parent().and_then(|deps| deps.parent()).ok_or_else(|| {
+        anyhow::anyhow!("cannot locate the target directory from {}", exe.display())
+    })?;
+    let path = profile_dir.join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
+    if path.is_file() {
+        Ok(path)
+    } else {
+        anyhow::bail!(
+            "binary '{name}' not found at {}; build the workspace binaries first (`cargo build --workspace --bins`)",
+            path.display()
+        )
+    }
+}
+
+/// A fresh temporary directory under the target directory, unique per test name.
+pub fn temp_dir(test: &str) -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe()?;
+    let base = exe
+        .parent()
+        .and_then(|d| d.parent())
+        .map(|p| p.join("test-tmp"))
+        .ok_or_else(|| anyhow::anyhow!("cannot locate the target directory"))?;
+    let dir = base.join(format!("{test}-{}", std::process::id()));
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir)?;
+    }
+    std::fs::create_dir_all(&dir)?;
+    Ok(dir)
+}
