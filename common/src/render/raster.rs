@@ -1,0 +1,372 @@
+//! Scanline z-buffer rasterizer of box faces, built to equal the [`RayCaster`](super::RayCaster)
+//! pixel for pixel:
+//!
+//! - a box face is drawn only from its outer side (back faces culled), so a pixel sees a box
+//!   where its ray enters it;
+//! - faces are clipped against the near plane `z = NEAR` (Sutherland–Hodgman) in camera space;
+//! - coverage is decided at pixel centres with a half-open rule on both axes, edges evaluated
+//!   from canonically ordered endpoints so two faces sharing an edge never both miss (or both
+//!   take) a pixel;
+//! - depth is taken from the face plane (`1/z` is affine in pixel coordinates), not from
+//!   interpolated vertices; the z-buffer holds `1/z` and is turned into z-depth at the end.
+//!
+//! Boxes whose bounding sphere or whose 8 corners lie outside one frustum plane are skipped.
+
+use super::boxes::{SolidBox, house_boxes};
+use super::camera::{Camera, Frame, NEAR, View};
+use super::shade::Materials;
+use crate::geom::Pose;
+use crate::scene::House;
+use std::cell::RefCell;
+
+/// Corners of face `f` (see [`SolidBox::face_normal`]) as a cycle, in corner-index form.
+const FACE_CORNERS: [[usize; 4]; 6] = [
+    [0, 4, 6, 2], // -x
+    [1, 3, 7, 5], // +x
+    [0, 1, 5, 4], // -y
+    [2, 6, 7, 3], // +y
+    [0, 2, 3, 1], // -z
+    [4, 5, 7, 6], // +z
+];
+
+/// Largest polygon after clipping a quad against one plane.
+const MAX_VERTS: usize = 5;
+
+#[derive(Debug, Clone, Copy)]
+struct RasterBox {
+    solid: SolidBox,
+    /// Bounding sphere radius around `solid.center`.
+    radius: f32,
+}
+
+/// Frustum planes in camera space as `(nx, ny, nz)` with the inside where `n·p ≤ 0`,
+/// normalised, for the four sides.
+#[derive(Debug, Clone, Copy)]
+struct Frustum {
+    sides: [[f32; 3]; 4],
+    tx: f32,
+    ty: f32,
+}
+
+impl Frustum {
+    fn new(view: &View) -> Frustum {
+        let tx = view.cx / view.focal;
+        let ty = view.cy / view.focal;
+        let nx = 1.0 / (1.0 + tx * tx).sqrt();
+        let ny = 1.0 / (1.0 + ty * ty).sqrt();
+        Frustum {
+            sides: [
+                [nx, 0.0, -tx * nx],
+                [-nx, 0.0, -tx * nx],
+                [0.0, ny, -ty * ny],
+                [0.0, -ny, -ty * ny],
+            ],
+            tx,
+            ty,
+        }
+    }
+
+    /// Outcode of a camera-space point: one bit per plane it lies outside of.
+    #[inline]
+    fn outcode(&self, p: [f32; 3]) -> u8 {
+        let (x, y, z) = (p[0], p[1], p[2]);
+        (x > self.tx * z) as u8
+            | ((x < -self.tx * z) as u8) << 1
+            | ((y > self.ty * z) as u8) << 2
+            | ((y < -self.ty * z) as u8) << 3
+            | ((z < NEAR) as u8) << 4
+    }
+
+    /// Whether a sphere lies entirely outside the frustum.
+    #[inline]
+    fn sphere_outside(&self, c: [f32; 3], r: f32) -> bool {
+        if c[2] + r < NEAR {
+            return true;
+        }
+        self.sides
+            .iter()
+            .any(|n| n[0] * c[0] + n[1] * c[1] + n[2] * c[2] > r)
+    }
+}
+
+/// Scanline z-buffer rasterizer of a house's boxes (the fast renderer). Immutable after
+/// construction and `Sync`; per-thread scratch is kept in a thread-local buffer, so rendering
+/// allocates nothing per frame once the frame and scratch have their size.
+#[derive(Debug, Clone)]
+pub struct Rasterizer {
+    boxes: Vec<RasterBox>,
+    materials: Materials,
+}
+
+thread_local! {
+    /// Per-pixel `box_index * 8 + face` of the visible surface, for the colour pass.
+    static FACE_IDS: RefCell<Vec<u32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// A polygon edge prepared for scanline evaluation, endpoints ordered by `(y, x)`.
+#[derive(Debug, Clone, Copy, Default)]
+struct Edge {
+    y0: f32,
+    y1: f32,
+    x0: f32,
+    dxdy: f32,
+}
+
+impl Rasterizer {
+    /// Precompute the boxes of a house.
+    pub fn new(house: &House) -> Rasterizer {
+        let boxes = house_boxes(house)
+            .into_iter()
+            .map(|solid| RasterBox {
+                radius: (solid.half[0] * solid.half[0]
+                    + solid.half[1] * solid.half[1]
+                    + solid.half[2] * solid.half[2])
+                    .sqrt(),
+                solid,
+            })
+            .collect();
+        Rasterizer {
+            boxes,
+            materials: Materials::new(house),
+        }
+    }
+
+    /// Number of boxes rendered.
+    pub fn box_count(&self) -> usize {
+        self.boxes.len()
+    }
+
+    /// Render one frame. `rgb` selects whether colour is rendered too.
+    pub fn render(&self, camera: &Camera, pose: &Pose, frame: &mut Frame, rgb: bool) {
+        frame.prepare(camera, rgb);
+        let view = camera.view(pose);
+        if camera.width == 0 || camera.height == 0 {
+            return;
+        }
+        if rgb {
+            FACE_IDS.with(|ids| {
+                let mut ids = ids.borrow_mut();
+                ids.resize(camera.width * camera.height, u32::MAX);
+                self.draw::<true>(&view, frame, &mut ids);
+                self.colour(&view, frame, &ids);
+            });
+        } else {
+            self.draw::<false>(&view, frame, &mut []);
+        }
+        for d in frame.depth.iter_mut() {
+            *d = if *d > 0.0 { 1.0 / *d } else { 0.0 };
+        }
+    }
+
+    /// Z-buffer pass: `frame.depth` receives `1/z`, `frame.instance` the ids.
+    fn draw<const RGB: bool>(&self, view: &View, frame: &mut Frame, face_ids: &mut [u32]) {
+        let frustum = Frustum::new(view);
+        // Camera-space image of the world's vertical axis (the same for every box).
+        let y_c = view.dir_to_camera([0.0, 1.0, 0.0]);
+        for (bi, rb) in self.boxes.iter().enumerate() {
+            let b = &rb.solid;
+            let c = view.to_camera(b.center);
+            if frustum.sphere_outside(c, rb.radius) {
+                continue;
+            }
+            // Faces whose outer side holds the eye.
+            let e = b.to_local(view.eye);
+            let mut faces = 0u8;
+            for a in 0..3 {
+                if e[a] < -b.half[a] {
+                    faces |= 1 << (2 * a);
+                } else if e[a] > b.half[a] {
+                    faces |= 1 << (2 * a + 1);
+                }
+            }
+            if faces == 0 {
+                continue;
+            }
+            let ax = view.dir_to_camera(b.axes[0]);
+            let az = view.dir_to_camera(b.axes[2]);
+            let hx: [f32; 3] = std::array::from_fn(|k| ax[k] * b.half[0]);
+            let hy: [f32; 3] = std::array::from_fn(|k| y_c[k] * b.half[1]);
+            let hz: [f32; 3] = std::array::from_fn(|k| az[k] * b.half[2]);
+            let corners: [[f32; 3]; 8] = std::array::from_fn(|i| {
+                let sx = if i & 1 != 0 { 1.0 } else { -1.0 };
+                let sy = if i & 2 != 0 { 1.0 } else { -1.0 };
+                let sz = if i & 4 != 0 { 1.0 } else { -1.0 };
+                std::array::from_fn(|k| c[k] + sx * hx[k] + sy * hy[k] + sz * hz[k])
+            });
+            let codes: [u8; 8] = std::array::from_fn(|i| frustum.outcode(corners[i]));
+            if codes.iter().fold(0x1f, |acc, c| acc & c) != 0 {
+                continue;
+            }
+            for f in 0..6 {
+                if faces & (1 << f) == 0 {
+                    continue;
+                }
+                let idx = FACE_CORNERS[f];
+                if idx.iter().fold(0x1f, |acc, &i| acc & codes[i]) != 0 {
+                    continue;
+                }
+                let a = f / 2;
+                // Camera-space plane n·p = d with d < 0 (the eye is on the outer side).
+                let dist = if f % 2 == 1 { e[a] - b.half[a] } else { -e[a] - b.half[a] };
+                let axis_c = [ax, y_c, az][a];
+                let n = if f % 2 == 1 {
+                    axis_c
+                } else {
+                    [-axis_c[0], -axis_c[1], -axis_c[2]]
+                };
+                let quad = [corners[idx[0]], corners[idx[1]], corners[idx[2]], corners[idx[3]]];
+                let clip_any = idx.iter().any(|&i| codes[i] & 0x10 != 0);
+                let mut poly = [[0.0f32; 3]; MAX_VERTS];
+                let count = if clip_any {
+                    clip_near(&quad, &mut poly)
+                } else {
+                    poly[..4].copy_from_slice(&quad);
+                    4
+                };
+                if count < 3 {
+                    continue;
+                }
+                let tag = (bi as u32) * 8 + f as u32;
+                self.fill::<RGB>(view, frame, face_ids, &poly[..count], n, -dist, b.instance, tag);
+            }
+        }
+    }
+
+    /// Scan-convert one clipped, camera-space convex polygon on plane `n·p = d`.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn fill<const RGB: bool>(
+        &self,
+        view: &View,
+        frame: &mut Frame,
+        face_ids: &mut [u32],
+        poly: &[[f32; 3]],
+        n: [f32; 3],
+        d: f32,
+        instance: u32,
+        tag: u32,
+    ) {
+        let (w, h) = (view.width, view.height);
+        let mut scr = [[0.0f32; 2]; MAX_VERTS];
+        let mut ymin = f32::INFINITY;
+        let mut ymax = f32::NEG_INFINITY;
+        for (s, p) in scr.iter_mut().zip(poly) {
+            let iz = 1.0 / p[2];
+            *s = [view.cx + view.focal * p[0] * iz, view.cy - view.focal * p[1] * iz];
+            ymin = ymin.min(s[1]);
+            ymax = ymax.max(s[1]);
+        }
+        let row0 = ((ymin - 0.5).ceil().max(0.0)) as usize;
+        let row1 = ((ymax - 0.5).ceil().min(h as f32)).max(0.0) as usize;
+        if row0 >= row1 {
+            return;
+        }
+        let mut edges = [Edge::default(); MAX_VERTS];
+        let mut ne = 0;
+        for i in 0..poly.len() {
+            let (p, q) = (scr[i], scr[(i + 1) % poly.len()]);
+            if p[1] == q[1] {
+                continue;
+            }
+            let (a, b) = if (p[1], p[0]) < (q[1], q[0]) { (p, q) } else { (q, p) };
+            edges[ne] = Edge {
+                y0: a[1],
+                y1: b[1],
+                x0: a[0],
+                dxdy: (b[0] - a[0]) / (b[1] - a[1]),
+            };
+            ne += 1;
+        }
+        let edges = &edges[..ne];
+        // 1/z at pixel (col, row) = ka * col + kb * row + kc.
+        let inv = 1.0 / (d * view.focal);
+        let ka = n[0] * inv;
+        let kb = -n[1] * inv;
+        let kc = (n[0] * (0.5 - view.cx) - n[1] * (0.5 - view.cy) + n[2] * view.focal) * inv;
+        for row in row0..row1 {
+            let yc = row as f32 + 0.5;
+            let mut xl = f32::INFINITY;
+            let mut xr = f32::NEG_INFINITY;
+            for e in edges {
+                if yc >= e.y0 && yc < e.y1 {
+                    let x = e.x0 + (yc - e.y0) * e.dxdy;
+                    xl = xl.min(x);
+                    xr = xr.max(x);
+                }
+            }
+            if xl >= xr {
+                continue;
+            }
+            let c0 = ((xl - 0.5).ceil().max(0.0)) as usize;
+            let c1 = ((xr - 0.5).ceil().min(w as f32)).max(0.0) as usize;
+            if c0 >= c1 {
+                continue;
+            }
+            let base = row * w;
+            let rowc = kb * row as f32 + kc;
+            let zs = &mut frame.depth[base + c0..base + c1];
+            let ids = &mut frame.instance[base + c0..base + c1];
+            if RGB {
+                let fs = &mut face_ids[base + c0..base + c1];
+                for (k, ((z, id), fid)) in zs.iter_mut().zip(ids).zip(fs).enumerate() {
+                    let iz = ka * (c0 + k) as f32 + rowc;
+                    if iz > *z {
+                        *z = iz;
+                        *id = instance;
+                        *fid = tag;
+                    }
+                }
+            } else {
+                for (k, (z, id)) in zs.iter_mut().zip(ids).enumerate() {
+                    let iz = ka * (c0 + k) as f32 + rowc;
+                    if iz > *z {
+                        *z = iz;
+                        *id = instance;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Colour pass over the visible surfaces (depth still holds `1/z`).
+    fn colour(&self, view: &View, frame: &mut Frame, face_ids: &[u32]) {
+        for row in 0..view.height {
+            for col in 0..view.width {
+                let i = row * view.width + col;
+                let px = &mut frame.rgb[3 * i..3 * i + 3];
+                if frame.instance[i] == 0 {
+                    px.fill(0);
+                    continue;
+                }
+                let tag = face_ids[i] as usize;
+                let b = &self.boxes[tag / 8].solid;
+                let p = view.unproject(col, row, 1.0 / frame.depth[i]);
+                px.copy_from_slice(&self.materials.shade(b.instance, b.face_normal(tag % 8), p));
+            }
+        }
+    }
+}
+
+/// Clip a camera-space quad against `z ≥ NEAR`; returns the vertex count written to `out`.
+/// Intersections are computed from the inside endpoint towards the outside one, so an edge
+/// shared by two faces is cut at bit-identical points.
+fn clip_near(quad: &[[f32; 3]; 4], out: &mut [[f32; 3]; MAX_VERTS]) -> usize {
+    let mut n = 0;
+    for i in 0..4 {
+        let p = quad[i];
+        let q = quad[(i + 1) % 4];
+        let p_in = p[2] >= NEAR;
+        let q_in = q[2] >= NEAR;
+        if p_in {
+            out[n] = p;
+            n += 1;
+        }
+        if p_in != q_in {
+            let (a, b) = if p_in { (p, q) } else { (q, p) };
+            let t = (NEAR - a[2]) / (b[2] - a[2]);
+            out[n] = [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t, NEAR];
+            n += 1;
+        }
+    }
+    n
+}

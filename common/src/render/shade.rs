@@ -1,0 +1,321 @@
+//! Colour of a surface point: a plausible material per category, varied per instance, with
+//! Lambert-style shading by face normal and deterministic procedural texture from the
+//! world-space hit point (no random state: everything is a hash of ids and coordinates).
+//!
+//! The aim is pictures in which segmentation from RGB-D is learnable but not trivial: colour
+//! alone does not give the category (woods, fabrics and whites are shared between several
+//! categories, and instances of one category differ), texture and shape help.
+
+use crate::labels::Category;
+use crate::scene::{House, RoomKind};
+use std::f32::consts::TAU;
+
+/// Surface pattern of a material.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Pattern {
+    /// Painted plaster: faint low-frequency blotches.
+    Paint,
+    /// Wood grain stripes.
+    Wood,
+    /// Wooden floor planks with gaps and per-plank tone.
+    Planks,
+    /// Square tiles with grout lines, per-tile tone.
+    Tiles,
+    /// Woven fabric: fine high-frequency noise.
+    Fabric,
+    /// Glazed ceramics: nearly uniform.
+    Ceramic,
+    /// Speckled stone (counter tops).
+    Stone,
+    /// Foliage: strong blotches.
+    Leaves,
+    /// Brick courses with mortar.
+    Bricks,
+    /// Plastic / metal / anything else: mild noise.
+    Plain,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Material {
+    /// Base reflectance 0..1 per channel (already varied per instance).
+    base: [f32; 3],
+    pattern: Pattern,
+    /// Per-instance hash, seeds the texture.
+    seed: u32,
+    /// Pattern scale factor (tile size, grain direction …) from the instance hash.
+    param: f32,
+}
+
+/// Material of every instance of a house, indexed by instance id.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Materials {
+    by_instance: Vec<Material>,
+}
+
+const WOODS: [[f32; 3]; 5] = [
+    [0.55, 0.38, 0.22],
+    [0.68, 0.50, 0.32],
+    [0.40, 0.26, 0.16],
+    [0.76, 0.62, 0.44],
+    [0.30, 0.20, 0.13],
+];
+
+const FABRICS: [[f32; 3]; 8] = [
+    [0.72, 0.66, 0.56],
+    [0.45, 0.46, 0.48],
+    [0.25, 0.32, 0.50],
+    [0.34, 0.45, 0.32],
+    [0.58, 0.24, 0.22],
+    [0.52, 0.40, 0.30],
+    [0.82, 0.80, 0.76],
+    [0.22, 0.22, 0.24],
+];
+
+const PAINTS: [[f32; 3]; 4] = [
+    [0.87, 0.85, 0.79],
+    [0.84, 0.86, 0.84],
+    [0.88, 0.82, 0.74],
+    [0.80, 0.83, 0.87],
+];
+
+fn pick<const N: usize>(table: &[[f32; 3]; N], h: u32) -> [f32; 3] {
+    table[(h as usize) % N]
+}
+
+fn material_for(category: Category, room: Option<RoomKind>, instance: u32) -> Material {
+    use Category as C;
+    let h = hash1(instance.wrapping_mul(0x9E37_79B9) ^ 0x5bd1_e995);
+    let h2 = hash1(h);
+    let (base, pattern) = match category {
+        C::Wall => (pick(&PAINTS, h), Pattern::Paint),
+        C::Ceiling => ([0.93, 0.93, 0.92], Pattern::Paint),
+        C::Floor => match room {
+            Some(RoomKind::Bathroom | RoomKind::Kitchen | RoomKind::LaundryRoom) => {
+                let t = [[0.82, 0.82, 0.80], [0.62, 0.64, 0.66], [0.78, 0.72, 0.64]];
+                (t[(h % 3) as usize], Pattern::Tiles)
+            }
+            _ => (pick(&WOODS, h), Pattern::Planks),
+        },
+        C::Chair
+        | C::Table
+        | C::Cabinet
+        | C::ChestOfDrawers
+        | C::Shelving
+        | C::Stool
+        | C::Door
+        | C::Furniture
+        | C::Stairs
+        | C::Railing
+        | C::Beam
+        | C::BoardPanel => (pick(&WOODS, h), Pattern::Wood),
+        C::Sofa
+        | C::Bed
+        | C::Cushion
+        | C::Curtain
+        | C::Towel
+        | C::Clothes
+        | C::Seating
+        | C::Blinds => (pick(&FABRICS, h), Pattern::Fabric),
+        C::Toilet | C::Sink | C::Bathtub | C::Shower => ([0.92, 0.93, 0.94], Pattern::Ceramic),
+        C::Counter => {
+            let t = [[0.62, 0.60, 0.57], [0.25, 0.25, 0.27], [0.85, 0.84, 0.80]];
+            (t[(h % 3) as usize], Pattern::Stone)
+        }
+        C::Fireplace | C::Column => ([0.58, 0.30, 0.22], Pattern::Bricks),
+        C::Plant => ([0.20, 0.42, 0.17], Pattern::Leaves),
+        C::TvMonitor => ([0.07, 0.07, 0.08], Pattern::Plain),
+        C::Appliances => ([0.84, 0.85, 0.86], Pattern::Plain),
+        C::Mirror => ([0.70, 0.76, 0.80], Pattern::Ceramic),
+        C::Window => ([0.62, 0.76, 0.86], Pattern::Ceramic),
+        C::Lighting => ([0.96, 0.92, 0.78], Pattern::Ceramic),
+        C::Picture | C::Objects | C::Misc | C::GymEquipment => {
+            (hue(unit(h2)), Pattern::Plain)
+        }
+    };
+    // Per-instance variation: overall brightness ±12 %, a slight tint ±4 % per channel.
+    let bright = 0.88 + 0.24 * unit(h2);
+    let tint: [f32; 3] = std::array::from_fn(|k| 0.96 + 0.08 * unit(hash1(h2 ^ (k as u32 + 1))));
+    Material {
+        base: std::array::from_fn(|k| (base[k] * bright * tint[k]).min(1.0)),
+        pattern,
+        seed: h,
+        param: unit(hash1(h ^ 0xabcd)),
+    }
+}
+
+/// A saturated-ish colour from a hue in 0..1.
+fn hue(t: f32) -> [f32; 3] {
+    let f = |o: f32| 0.45 + 0.35 * (TAU * (t + o)).cos();
+    [f(0.0), f(1.0 / 3.0), f(2.0 / 3.0)]
+}
+
+/// Fixed light direction (normalised) for the diffuse term.
+const LIGHT: [f32; 3] = [0.352_180_3, 0.855_294_9, 0.380_058_2];
+
+impl Materials {
+    /// Materials of every instance of a house.
+    pub fn new(house: &House) -> Materials {
+        let max = house.objects.iter().map(|o| o.instance_id).max().unwrap_or(0) as usize;
+        let mut by_instance = vec![material_for(Category::Misc, None, 0); max + 1];
+        for o in &house.objects {
+            let room = o
+                .room
+                .and_then(|r| house.rooms.iter().find(|x| x.id == r))
+                .map(|r| r.kind);
+            by_instance[o.instance_id as usize] = material_for(o.category, room, o.instance_id);
+        }
+        Materials { by_instance }
+    }
+
+    /// sRGB colour of instance `instance` at world point `p` on a face with world normal `n`.
+    pub fn shade(&self, instance: u32, n: [f32; 3], p: [f32; 3]) -> [u8; 3] {
+        let Some(m) = self.by_instance.get(instance as usize) else {
+            return [255, 0, 255];
+        };
+        let tex = texture(m, n, p);
+        // Wrapped diffuse: faces turned away from the light keep 60 % (ambient).
+        let ndl = n[0] * LIGHT[0] + n[1] * LIGHT[1] + n[2] * LIGHT[2];
+        let light = 0.6 + 0.4 * (0.5 + 0.5 * ndl);
+        std::array::from_fn(|k| (m.base[k] * tex[k] * light * 255.0).clamp(0.0, 255.0) as u8)
+    }
+}
+
+/// Multiplicative texture factor per channel.
+fn texture(m: &Material, n: [f32; 3], p: [f32; 3]) -> [f32; 3] {
+    let s = m.seed;
+    let g = |v: f32| [v, v, v];
+    match m.pattern {
+        Pattern::Paint => g(0.97 + 0.06 * noise3([p[0] * 1.5, p[1] * 1.5, p[2] * 1.5], s)),
+        Pattern::Ceramic => g(0.98 + 0.04 * noise3([p[0] * 4.0, p[1] * 4.0, p[2] * 4.0], s)),
+        Pattern::Plain => g(0.95 + 0.1 * noise3([p[0] * 3.0, p[1] * 3.0, p[2] * 3.0], s)),
+        Pattern::Fabric => {
+            let fine = noise3([p[0] * 45.0, p[1] * 45.0, p[2] * 45.0], s);
+            let coarse = noise3([p[0] * 4.0, p[1] * 4.0, p[2] * 4.0], s ^ 7);
+            g(0.84 + 0.16 * fine + 0.08 * coarse)
+        }
+        Pattern::Wood => {
+            let a = TAU * m.param;
+            let across = p[0] * a.cos() + p[2] * a.sin() + 0.6 * p[1];
+            let warp = noise3([p[0] * 1.7, p[1] * 5.0, p[2] * 1.7], s);
+            let ring = 0.5 + 0.5 * (TAU * (across * 11.0 + 2.5 * warp)).sin();
+            let v = 0.80 + 0.22 * ring * ring;
+            [v, v * 0.97, v * 0.93]
+        }
+        Pattern::Planks => {
+            const W: f32 = 0.16;
+            let (u, v) = if m.param < 0.5 { (p[0], p[2]) } else { (p[2], p[0]) };
+            let i = (u / W).floor();
+            let off = unit(hash3(i as i32, 0, 0, s)) * 1.3;
+            let j = ((v + off) / 1.3).floor();
+            let tone = 0.82 + 0.24 * unit(hash3(i as i32, j as i32, 1, s));
+            let fu = u / W - i;
+            let fv = (v + off) / 1.3 - j;
+            let gap = n[1].abs() >= 0.5 && (fu < 0.04 || fv < 0.006);
+            let grain =
+                0.5 + 0.5 * (TAU * (u * 55.0 + 3.0 * noise3([u * 8.0, 0.0, v * 0.7], s))).sin();
+            let val = tone * (0.92 + 0.1 * grain) * if gap { 0.55 } else { 1.0 };
+            [val, val * 0.97, val * 0.93]
+        }
+        Pattern::Tiles => {
+            let size = 0.2 + 0.2 * m.param;
+            let (fx, fz) = (p[0] / size, p[2] / size);
+            let (ix, iz) = (fx.floor(), fz.floor());
+            let grout_w = 0.012 / size;
+            let grout = (fx - ix) < grout_w || (fz - iz) < grout_w;
+            if grout && n[1].abs() >= 0.5 {
+                g(0.55)
+            } else {
+                g(0.93 + 0.1 * unit(hash3(ix as i32, iz as i32, 2, s)))
+            }
+        }
+        Pattern::Stone => {
+            let sp = noise3([p[0] * 30.0, p[1] * 30.0, p[2] * 30.0], s);
+            let blot = noise3([p[0] * 3.0, p[1] * 3.0, p[2] * 3.0], s ^ 3);
+            g(0.82 + 0.3 * sp * sp * sp + 0.08 * blot)
+        }
+        Pattern::Leaves => {
+            let v = noise3([p[0] * 14.0, p[1] * 14.0, p[2] * 14.0], s);
+            [0.6 + 0.7 * v, 0.55 + 0.8 * v, 0.6 + 0.5 * v]
+        }
+        Pattern::Bricks => {
+            const H: f32 = 0.075;
+            const L: f32 = 0.22;
+            let row = (p[1] / H).floor();
+            let along = if n[0].abs() > n[2].abs() { p[2] } else { p[0] };
+            let shifted = along / L + 0.5 * (row as i32 & 1) as f32;
+            let col = shifted.floor();
+            let mortar = (p[1] / H - row) < 0.12 || (shifted - col) < 0.05;
+            if mortar {
+                [1.35, 1.45, 1.5]
+            } else {
+                g(0.85 + 0.25 * unit(hash3(row as i32, col as i32, 3, s)))
+            }
+        }
+    }
+}
+
+/// 32-bit integer hash (a fixed avalanche mix).
+#[inline]
+fn hash1(mut h: u32) -> u32 {
+    h ^= h >> 16;
+    h = h.wrapping_mul(0x7feb_352d);
+    h ^= h >> 15;
+    h = h.wrapping_mul(0x846c_a68b);
+    h ^= h >> 16;
+    h
+}
+
+#[inline]
+fn hash3(x: i32, y: i32, z: i32, seed: u32) -> u32 {
+    hash1(
+        (x as u32).wrapping_mul(0x8da6_b343)
+            ^ (y as u32).wrapping_mul(0xd816_3841)
+            ^ (z as u32).wrapping_mul(0xcb1a_b31f)
+            ^ seed.wrapping_mul(0x1656_67b1),
+    )
+}
+
+/// Hash → `[0, 1)`.
+#[inline]
+fn unit(h: u32) -> f32 {
+    (h >> 8) as f32 * (1.0 / 16_777_216.0)
+}
+
+/// Trilinear value noise in `[0, 1)` with smoothstep interpolation.
+fn noise3(p: [f32; 3], seed: u32) -> f32 {
+    let i: [f32; 3] = std::array::from_fn(|k| p[k].floor());
+    let f: [f32; 3] = std::array::from_fn(|k| {
+        let t = p[k] - i[k];
+        t * t * (3.0 - 2.0 * t)
+    });
+    let (x, y, z) = (i[0] as i32, i[1] as i32, i[2] as i32);
+    let v = |dx: i32, dy: i32, dz: i32| unit(hash3(x + dx, y + dy, z + dz, seed));
+    let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
+    let x00 = lerp(v(0, 0, 0), v(1, 0, 0), f[0]);
+    let x10 = lerp(v(0, 1, 0), v(1, 1, 0), f[0]);
+    let x01 = lerp(v(0, 0, 1), v(1, 0, 1), f[0]);
+    let x11 = lerp(v(0, 1, 1), v(1, 1, 1), f[0]);
+    lerp(lerp(x00, x10, f[1]), lerp(x01, x11, f[1]), f[2])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn noise_is_deterministic_and_bounded() {
+        for k in 0..200 {
+            let p = [k as f32 * 0.37, k as f32 * -0.11, 3.0 - k as f32 * 0.05];
+            let a = noise3(p, 11);
+            assert_eq!(a, noise3(p, 11));
+            assert!((0.0..1.0).contains(&a));
+        }
+        assert_ne!(noise3([0.5, 0.5, 0.5], 1), noise3([0.5, 0.5, 0.5], 2));
+    }
+
+    #[test]
+    fn light_direction_is_unit() {
+        let n = LIGHT.iter().map(|v| v * v).sum::<f32>().sqrt();
+        assert!((n - 1.0).abs() < 1e-5);
+    }
+}
