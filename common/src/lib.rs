@@ -7,9 +7,11 @@
 //! | [`render`] | first-person sensors: camera, z-depth / instance / colour frames, rasterizer, reference ray caster |
 //! | [`scene`] | procedural houses: generation, JSON, OBJ export, statistics |
 //! | [`threads`] | logging and compute-thread set-up for every process |
+//! | [`viz`] | pictures: PNG writing, depth/semantic images, top-down house views, a bitmap font |
 
 pub mod geom;
 pub mod labels;
 pub mod render;
 pub mod scene;
 pub mod threads;
+pub mod viz;

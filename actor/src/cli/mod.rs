@@ -2,7 +2,9 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod bench;
 pub mod houses;
+pub mod view;
 
 /// sscnav-rs actor: houses, episodes, pictures and (later) the acting process.
 #[derive(Debug, Parser)]
@@ -21,11 +23,17 @@ pub struct Cli {
 pub enum Command {
     /// Generate, inspect and export procedural houses.
     Houses(houses::Args),
+    /// Pictures of a house: top-down map and a first-person colour / depth / semantic view.
+    View(view::Args),
+    /// Performance benchmarks (markdown tables).
+    Bench(bench::Args),
 }
 
 /// Run one subcommand.
 pub fn dispatch(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Houses(args) => houses::run(args),
+        Command::View(args) => view::run(args),
+        Command::Bench(args) => bench::run(args),
     }
 }

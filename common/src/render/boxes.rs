@@ -30,18 +30,18 @@ impl SolidBox {
 
     /// World coordinates → box-local coordinates of a point.
     #[inline]
-    pub fn to_local(&self, p: [f32; 3]) -> [f32; 3] {
+    pub fn local_point(&self, p: [f32; 3]) -> [f32; 3] {
         let d = [
             p[0] - self.center[0],
             p[1] - self.center[1],
             p[2] - self.center[2],
         ];
-        self.dir_to_local(d)
+        self.local_dir(d)
     }
 
     /// World direction → box-local direction.
     #[inline]
-    pub fn dir_to_local(&self, d: [f32; 3]) -> [f32; 3] {
+    pub fn local_dir(&self, d: [f32; 3]) -> [f32; 3] {
         [
             self.axes[0][0] * d[0] + self.axes[0][2] * d[2],
             d[1],
@@ -78,9 +78,9 @@ pub(crate) fn house_boxes(house: &House) -> Vec<SolidBox> {
             };
             for i in 0..8 {
                 let p = sb.corner(i);
-                for k in 0..3 {
-                    sb.aabb[0][k] = sb.aabb[0][k].min(p[k]);
-                    sb.aabb[1][k] = sb.aabb[1][k].max(p[k]);
+                for (k, &v) in p.iter().enumerate() {
+                    sb.aabb[0][k] = sb.aabb[0][k].min(v);
+                    sb.aabb[1][k] = sb.aabb[1][k].max(v);
                 }
             }
             out.push(sb);

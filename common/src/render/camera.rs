@@ -206,7 +206,12 @@ impl Frame {
     }
 
     /// Category of one pixel through an instance → category table.
-    pub fn category_at(&self, table: &[Option<Category>], col: usize, row: usize) -> Option<Category> {
+    pub fn category_at(
+        &self,
+        table: &[Option<Category>],
+        col: usize,
+        row: usize,
+    ) -> Option<Category> {
         let id = *self.instance.get(row * self.width + col)?;
         table.get(id as usize).copied().flatten()
     }

@@ -16,6 +16,7 @@ use super::boxes::{SolidBox, house_boxes};
 use super::camera::{Camera, Frame, NEAR, View};
 use super::shade::Materials;
 use crate::geom::Pose;
+use crate::labels::Category;
 use crate::scene::House;
 use std::cell::RefCell;
 
@@ -94,13 +95,37 @@ impl Frustum {
 /// allocates nothing per frame once the frame and scratch have their size.
 #[derive(Debug, Clone)]
 pub struct Rasterizer {
+    /// Occluders first (walls, floors, ceilings, doors, large boxes), then the rest.
     boxes: Vec<RasterBox>,
+    /// Number of occluders at the front of `boxes`.
+    occluders: usize,
     materials: Materials,
 }
 
-thread_local! {
+/// Side of the square tiles of the coarse occlusion buffer, in pixels.
+const TILE: usize = 8;
+
+/// A box whose largest face has at least this area (m²) is drawn in the occluder pass.
+const OCCLUDER_AREA: f32 = 1.0;
+
+/// Per-thread scratch buffers, sized on first use.
+#[derive(Debug, Default)]
+struct Scratch {
     /// Per-pixel `box_index * 8 + face` of the visible surface, for the colour pass.
-    static FACE_IDS: RefCell<Vec<u32>> = const { RefCell::new(Vec::new()) };
+    face_ids: Vec<u32>,
+    /// Per tile, the smallest `1/z` (farthest surface) after the occluder pass.
+    tiles: Vec<f32>,
+}
+
+thread_local! {
+    static SCRATCH: RefCell<Scratch> = RefCell::new(Scratch::default());
+}
+
+/// `ceil(x)` as an integer without a libm call (saturating for huge values).
+#[inline]
+fn ceil_i(x: f32) -> i64 {
+    let i = x as i64;
+    if (i as f32) < x { i + 1 } else { i }
 }
 
 /// A polygon edge prepared for scanline evaluation, endpoints ordered by `(y, x)`.
@@ -115,7 +140,20 @@ struct Edge {
 impl Rasterizer {
     /// Precompute the boxes of a house.
     pub fn new(house: &House) -> Rasterizer {
-        let boxes = house_boxes(house)
+        let categories = house.instance_categories();
+        let is_occluder = |b: &SolidBox| {
+            let structural = matches!(
+                categories.get(b.instance as usize).copied().flatten(),
+                Some(Category::Wall | Category::Floor | Category::Ceiling | Category::Door)
+            );
+            let [x, y, z] = b.half.map(|h| 2.0 * h);
+            structural || (x * y).max(y * z).max(x * z) >= OCCLUDER_AREA
+        };
+        let (mut boxes, rest): (Vec<SolidBox>, Vec<SolidBox>) =
+            house_boxes(house).into_iter().partition(is_occluder);
+        let occluders = boxes.len();
+        boxes.extend(rest);
+        let boxes = boxes
             .into_iter()
             .map(|solid| RasterBox {
                 radius: (solid.half[0] * solid.half[0]
@@ -127,6 +165,7 @@ impl Rasterizer {
             .collect();
         Rasterizer {
             boxes,
+            occluders,
             materials: Materials::new(house),
         }
     }
@@ -143,92 +182,158 @@ impl Rasterizer {
         if camera.width == 0 || camera.height == 0 {
             return;
         }
-        if rgb {
-            FACE_IDS.with(|ids| {
-                let mut ids = ids.borrow_mut();
-                ids.resize(camera.width * camera.height, u32::MAX);
-                self.draw::<true>(&view, frame, &mut ids);
-                self.colour(&view, frame, &ids);
-            });
-        } else {
-            self.draw::<false>(&view, frame, &mut []);
-        }
+        SCRATCH.with(|scratch| {
+            let scratch = &mut *scratch.borrow_mut();
+            let tiles = camera.width.div_ceil(TILE) * camera.height.div_ceil(TILE);
+            scratch.tiles.resize(tiles, 0.0);
+            if rgb {
+                scratch
+                    .face_ids
+                    .resize(camera.width * camera.height, u32::MAX);
+                self.draw::<true>(&view, frame, &mut scratch.face_ids, &mut scratch.tiles);
+                self.colour(&view, frame, &scratch.face_ids);
+            } else {
+                self.draw::<false>(&view, frame, &mut [], &mut scratch.tiles);
+            }
+        });
         for d in frame.depth.iter_mut() {
             *d = if *d > 0.0 { 1.0 / *d } else { 0.0 };
         }
     }
 
-    /// Z-buffer pass: `frame.depth` receives `1/z`, `frame.instance` the ids.
-    fn draw<const RGB: bool>(&self, view: &View, frame: &mut Frame, face_ids: &mut [u32]) {
+    /// Z-buffer pass: `frame.depth` receives `1/z`, `frame.instance` the ids. Occluders are
+    /// drawn first; every other box is skipped when the coarse tile buffer proves it hidden.
+    fn draw<const RGB: bool>(
+        &self,
+        view: &View,
+        frame: &mut Frame,
+        face_ids: &mut [u32],
+        tiles: &mut [f32],
+    ) {
         let frustum = Frustum::new(view);
         // Camera-space image of the world's vertical axis (the same for every box).
         let y_c = view.dir_to_camera([0.0, 1.0, 0.0]);
-        for (bi, rb) in self.boxes.iter().enumerate() {
-            let b = &rb.solid;
-            let c = view.to_camera(b.center);
-            if frustum.sphere_outside(c, rb.radius) {
+        for bi in 0..self.occluders {
+            self.draw_box::<RGB>(bi, view, &frustum, y_c, frame, face_ids, None);
+        }
+        // Farthest occluder surface per tile (0 where any pixel is still empty).
+        let (w, h) = (view.width, view.height);
+        let tw = w.div_ceil(TILE);
+        for (t, v) in tiles.iter_mut().enumerate() {
+            let (tx, ty) = (t % tw, t / tw);
+            let mut m = f32::INFINITY;
+            for row in ty * TILE..((ty + 1) * TILE).min(h) {
+                let line = &frame.depth[row * w + tx * TILE..row * w + ((tx + 1) * TILE).min(w)];
+                m = line.iter().fold(m, |a, &b| a.min(b));
+            }
+            *v = m;
+        }
+        for bi in self.occluders..self.boxes.len() {
+            self.draw_box::<RGB>(bi, view, &frustum, y_c, frame, face_ids, Some(tiles));
+        }
+    }
+
+    /// Cull, clip and draw the visible faces of box `bi`.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn draw_box<const RGB: bool>(
+        &self,
+        bi: usize,
+        view: &View,
+        frustum: &Frustum,
+        y_c: [f32; 3],
+        frame: &mut Frame,
+        face_ids: &mut [u32],
+        tiles: Option<&[f32]>,
+    ) {
+        let rb = &self.boxes[bi];
+        let b = &rb.solid;
+        let c = view.to_camera(b.center);
+        if frustum.sphere_outside(c, rb.radius) {
+            return;
+        }
+        // Faces whose outer side holds the eye.
+        let e = b.local_point(view.eye);
+        let mut faces = 0u8;
+        for (a, (&ea, &ha)) in e.iter().zip(&b.half).enumerate() {
+            if ea < -ha {
+                faces |= 1 << (2 * a);
+            } else if ea > ha {
+                faces |= 1 << (2 * a + 1);
+            }
+        }
+        if faces == 0 {
+            return;
+        }
+        let ax = view.dir_to_camera(b.axes[0]);
+        let az = view.dir_to_camera(b.axes[2]);
+        let hx: [f32; 3] = std::array::from_fn(|k| ax[k] * b.half[0]);
+        let hy: [f32; 3] = std::array::from_fn(|k| y_c[k] * b.half[1]);
+        let hz: [f32; 3] = std::array::from_fn(|k| az[k] * b.half[2]);
+        let corners: [[f32; 3]; 8] = std::array::from_fn(|i| {
+            let sx = if i & 1 != 0 { 1.0 } else { -1.0 };
+            let sy = if i & 2 != 0 { 1.0 } else { -1.0 };
+            let sz = if i & 4 != 0 { 1.0 } else { -1.0 };
+            std::array::from_fn(|k| c[k] + sx * hx[k] + sy * hy[k] + sz * hz[k])
+        });
+        let codes: [u8; 8] = std::array::from_fn(|i| frustum.outcode(corners[i]));
+        if codes.iter().fold(0x1f, |acc, c| acc & c) != 0 {
+            return;
+        }
+        if let Some(tiles) = tiles
+            && codes.iter().all(|c| c & 0x10 == 0)
+            && hidden(view, &corners, tiles)
+        {
+            return;
+        }
+        for (f, &idx) in FACE_CORNERS.iter().enumerate() {
+            if faces & (1 << f) == 0 {
                 continue;
             }
-            // Faces whose outer side holds the eye.
-            let e = b.to_local(view.eye);
-            let mut faces = 0u8;
-            for a in 0..3 {
-                if e[a] < -b.half[a] {
-                    faces |= 1 << (2 * a);
-                } else if e[a] > b.half[a] {
-                    faces |= 1 << (2 * a + 1);
-                }
-            }
-            if faces == 0 {
+            if idx.iter().fold(0x1f, |acc, &i| acc & codes[i]) != 0 {
                 continue;
             }
-            let ax = view.dir_to_camera(b.axes[0]);
-            let az = view.dir_to_camera(b.axes[2]);
-            let hx: [f32; 3] = std::array::from_fn(|k| ax[k] * b.half[0]);
-            let hy: [f32; 3] = std::array::from_fn(|k| y_c[k] * b.half[1]);
-            let hz: [f32; 3] = std::array::from_fn(|k| az[k] * b.half[2]);
-            let corners: [[f32; 3]; 8] = std::array::from_fn(|i| {
-                let sx = if i & 1 != 0 { 1.0 } else { -1.0 };
-                let sy = if i & 2 != 0 { 1.0 } else { -1.0 };
-                let sz = if i & 4 != 0 { 1.0 } else { -1.0 };
-                std::array::from_fn(|k| c[k] + sx * hx[k] + sy * hy[k] + sz * hz[k])
-            });
-            let codes: [u8; 8] = std::array::from_fn(|i| frustum.outcode(corners[i]));
-            if codes.iter().fold(0x1f, |acc, c| acc & c) != 0 {
+            let a = f / 2;
+            // Camera-space plane n·p = d with d < 0 (the eye is on the outer side).
+            let dist = if f % 2 == 1 {
+                e[a] - b.half[a]
+            } else {
+                -e[a] - b.half[a]
+            };
+            let axis_c = [ax, y_c, az][a];
+            let n = if f % 2 == 1 {
+                axis_c
+            } else {
+                [-axis_c[0], -axis_c[1], -axis_c[2]]
+            };
+            let quad = [
+                corners[idx[0]],
+                corners[idx[1]],
+                corners[idx[2]],
+                corners[idx[3]],
+            ];
+            let clip_any = idx.iter().any(|&i| codes[i] & 0x10 != 0);
+            let mut poly = [[0.0f32; 3]; MAX_VERTS];
+            let count = if clip_any {
+                clip_near(&quad, &mut poly)
+            } else {
+                poly[..4].copy_from_slice(&quad);
+                4
+            };
+            if count < 3 {
                 continue;
             }
-            for f in 0..6 {
-                if faces & (1 << f) == 0 {
-                    continue;
-                }
-                let idx = FACE_CORNERS[f];
-                if idx.iter().fold(0x1f, |acc, &i| acc & codes[i]) != 0 {
-                    continue;
-                }
-                let a = f / 2;
-                // Camera-space plane n·p = d with d < 0 (the eye is on the outer side).
-                let dist = if f % 2 == 1 { e[a] - b.half[a] } else { -e[a] - b.half[a] };
-                let axis_c = [ax, y_c, az][a];
-                let n = if f % 2 == 1 {
-                    axis_c
-                } else {
-                    [-axis_c[0], -axis_c[1], -axis_c[2]]
-                };
-                let quad = [corners[idx[0]], corners[idx[1]], corners[idx[2]], corners[idx[3]]];
-                let clip_any = idx.iter().any(|&i| codes[i] & 0x10 != 0);
-                let mut poly = [[0.0f32; 3]; MAX_VERTS];
-                let count = if clip_any {
-                    clip_near(&quad, &mut poly)
-                } else {
-                    poly[..4].copy_from_slice(&quad);
-                    4
-                };
-                if count < 3 {
-                    continue;
-                }
-                let tag = (bi as u32) * 8 + f as u32;
-                self.fill::<RGB>(view, frame, face_ids, &poly[..count], n, -dist, b.instance, tag);
-            }
+            let tag = (bi as u32) * 8 + f as u32;
+            self.fill::<RGB>(
+                view,
+                frame,
+                face_ids,
+                &poly[..count],
+                n,
+                -dist,
+                b.instance,
+                tag,
+            );
         }
     }
 
@@ -252,12 +357,15 @@ impl Rasterizer {
         let mut ymax = f32::NEG_INFINITY;
         for (s, p) in scr.iter_mut().zip(poly) {
             let iz = 1.0 / p[2];
-            *s = [view.cx + view.focal * p[0] * iz, view.cy - view.focal * p[1] * iz];
+            *s = [
+                view.cx + view.focal * p[0] * iz,
+                view.cy - view.focal * p[1] * iz,
+            ];
             ymin = ymin.min(s[1]);
             ymax = ymax.max(s[1]);
         }
-        let row0 = ((ymin - 0.5).ceil().max(0.0)) as usize;
-        let row1 = ((ymax - 0.5).ceil().min(h as f32)).max(0.0) as usize;
+        let row0 = ceil_i(ymin - 0.5).max(0) as usize;
+        let row1 = ceil_i(ymax - 0.5).clamp(0, h as i64) as usize;
         if row0 >= row1 {
             return;
         }
@@ -268,7 +376,11 @@ impl Rasterizer {
             if p[1] == q[1] {
                 continue;
             }
-            let (a, b) = if (p[1], p[0]) < (q[1], q[0]) { (p, q) } else { (q, p) };
+            let (a, b) = if (p[1], p[0]) < (q[1], q[0]) {
+                (p, q)
+            } else {
+                (q, p)
+            };
             edges[ne] = Edge {
                 y0: a[1],
                 y1: b[1],
@@ -297,8 +409,8 @@ impl Rasterizer {
             if xl >= xr {
                 continue;
             }
-            let c0 = ((xl - 0.5).ceil().max(0.0)) as usize;
-            let c1 = ((xr - 0.5).ceil().min(w as f32)).max(0.0) as usize;
+            let c0 = ceil_i(xl - 0.5).max(0) as usize;
+            let c1 = ceil_i(xr - 0.5).clamp(0, w as i64) as usize;
             if c0 >= c1 {
                 continue;
             }
@@ -369,4 +481,38 @@ fn clip_near(quad: &[[f32; 3]; 4], out: &mut [[f32; 3]; MAX_VERTS]) -> usize {
         }
     }
     n
+}
+
+/// Whether a box lying wholly beyond the near plane is hidden by the occluder pass: every tile
+/// under the bounding rectangle of its projected corners holds surfaces nearer than the box's
+/// nearest corner (the nearest point of a box is a corner, and its image lies in the
+/// rectangle, so this never hides a visible box).
+fn hidden(view: &View, corners: &[[f32; 3]; 8], tiles: &[f32]) -> bool {
+    let mut umin = f32::INFINITY;
+    let mut umax = f32::NEG_INFINITY;
+    let mut vmin = f32::INFINITY;
+    let mut vmax = f32::NEG_INFINITY;
+    let mut zmin = f32::INFINITY;
+    for p in corners {
+        let iz = 1.0 / p[2];
+        let u = view.cx + view.focal * p[0] * iz;
+        let v = view.cy - view.focal * p[1] * iz;
+        umin = umin.min(u);
+        umax = umax.max(u);
+        vmin = vmin.min(v);
+        vmax = vmax.max(v);
+        zmin = zmin.min(p[2]);
+    }
+    let (w, h) = (view.width as i64, view.height as i64);
+    let c0 = (umin as i64).clamp(0, w - 1) as usize / TILE;
+    let c1 = ceil_i(umax).clamp(0, w - 1) as usize / TILE;
+    let r0 = (vmin as i64).clamp(0, h - 1) as usize / TILE;
+    let r1 = ceil_i(vmax).clamp(0, h - 1) as usize / TILE;
+    let tw = view.width.div_ceil(TILE);
+    let nearest = 1.0 / zmin;
+    (r0..=r1).all(|r| {
+        tiles[r * tw + c0..=r * tw + c1]
+            .iter()
+            .all(|&t| t > nearest)
+    })
 }

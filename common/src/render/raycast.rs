@@ -50,8 +50,8 @@ pub(crate) struct Hit {
 /// Entry of a ray into a box: `(t, face)` if the ray enters it at `t ≥ NEAR` and `t < best`.
 #[inline]
 pub(crate) fn enter_box(b: &SolidBox, o: [f32; 3], d: [f32; 3], best: f32) -> Option<(f32, usize)> {
-    let ol = b.to_local(o);
-    let dl = b.dir_to_local(d);
+    let ol = b.local_point(o);
+    let dl = b.local_dir(d);
     let mut tmin = f32::NEG_INFINITY;
     let mut tmax = f32::INFINITY;
     let mut face = 0;
@@ -128,7 +128,11 @@ impl RayCaster {
             return None;
         }
         let inv: [f32; 3] = std::array::from_fn(|k| {
-            let v = if d[k].abs() < 1e-30 { 1e-30f32.copysign(d[k]) } else { d[k] };
+            let v = if d[k].abs() < 1e-30 {
+                1e-30f32.copysign(d[k])
+            } else {
+                d[k]
+            };
             1.0 / v
         });
         let mut best = f32::INFINITY;
@@ -195,7 +199,14 @@ impl RayCaster {
         }
     }
 
-    fn brute_subtree(&self, node: usize, o: [f32; 3], d: [f32; 3], best: &mut f32, hit: &mut Option<Hit>) {
+    fn brute_subtree(
+        &self,
+        node: usize,
+        o: [f32; 3],
+        d: [f32; 3],
+        best: &mut f32,
+        hit: &mut Option<Hit>,
+    ) {
         let n = &self.nodes[node];
         if n.count > 0 {
             let s = n.start_or_right as usize;

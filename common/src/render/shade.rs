@@ -128,9 +128,7 @@ fn material_for(category: Category, room: Option<RoomKind>, instance: u32) -> Ma
         C::Mirror => ([0.70, 0.76, 0.80], Pattern::Ceramic),
         C::Window => ([0.62, 0.76, 0.86], Pattern::Ceramic),
         C::Lighting => ([0.96, 0.92, 0.78], Pattern::Ceramic),
-        C::Picture | C::Objects | C::Misc | C::GymEquipment => {
-            (hue(unit(h2)), Pattern::Plain)
-        }
+        C::Picture | C::Objects | C::Misc | C::GymEquipment => (hue(unit(h2)), Pattern::Plain),
     };
     // Per-instance variation: overall brightness ±12 %, a slight tint ±4 % per channel.
     let bright = 0.88 + 0.24 * unit(h2);
@@ -155,7 +153,12 @@ const LIGHT: [f32; 3] = [0.352_180_3, 0.855_294_9, 0.380_058_2];
 impl Materials {
     /// Materials of every instance of a house.
     pub fn new(house: &House) -> Materials {
-        let max = house.objects.iter().map(|o| o.instance_id).max().unwrap_or(0) as usize;
+        let max = house
+            .objects
+            .iter()
+            .map(|o| o.instance_id)
+            .max()
+            .unwrap_or(0) as usize;
         let mut by_instance = vec![material_for(Category::Misc, None, 0); max + 1];
         for o in &house.objects {
             let room = o
@@ -203,7 +206,11 @@ fn texture(m: &Material, n: [f32; 3], p: [f32; 3]) -> [f32; 3] {
         }
         Pattern::Planks => {
             const W: f32 = 0.16;
-            let (u, v) = if m.param < 0.5 { (p[0], p[2]) } else { (p[2], p[0]) };
+            let (u, v) = if m.param < 0.5 {
+                (p[0], p[2])
+            } else {
+                (p[2], p[0])
+            };
             let i = (u / W).floor();
             let off = unit(hash3(i as i32, 0, 0, s)) * 1.3;
             let j = ((v + off) / 1.3).floor();

@@ -4,7 +4,7 @@
 
 use crate::geom::{OrientedBox, Pose, Rect};
 use crate::labels::Category;
-use crate::scene::{House, HOUSE_FORMAT_VERSION, Object, Room, RoomKind};
+use crate::scene::{HOUSE_FORMAT_VERSION, House, Object, Room, RoomKind};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -45,13 +45,19 @@ fn shell(house: &mut House, rect: Rect, room: Option<u32>) {
         house,
         Category::Floor,
         room,
-        vec![OrientedBox::from_min_max([x0 - t, -0.1, z0 - t], [x1 + t, 0.0, z1 + t])],
+        vec![OrientedBox::from_min_max(
+            [x0 - t, -0.1, z0 - t],
+            [x1 + t, 0.0, z1 + t],
+        )],
     );
     push(
         house,
         Category::Ceiling,
         room,
-        vec![OrientedBox::from_min_max([x0 - t, hgt, z0 - t], [x1 + t, hgt + 0.1, z1 + t])],
+        vec![OrientedBox::from_min_max(
+            [x0 - t, hgt, z0 - t],
+            [x1 + t, hgt + 0.1, z1 + t],
+        )],
     );
     push(
         house,
@@ -86,7 +92,10 @@ pub fn room() -> House {
         &mut h,
         Category::Bed,
         r,
-        vec![ob(1.1, 3.9, 1.6, 2.0, 0.0, 0.52, 0.0), ob(1.1, 4.93, 1.7, 0.12, 0.0, 1.05, 0.0)],
+        vec![
+            ob(1.1, 3.9, 1.6, 2.0, 0.0, 0.52, 0.0),
+            ob(1.1, 4.93, 1.7, 0.12, 0.0, 1.05, 0.0),
+        ],
     );
     let yaw = 30f32.to_radians();
     let (c, s) = (yaw.cos(), yaw.sin());
@@ -133,13 +142,19 @@ pub fn room() -> House {
         &mut h,
         Category::Toilet,
         r,
-        vec![ob(2.9, 0.3, 0.38, 0.5, 0.0, 0.41, 0.0), ob(2.9, 0.12, 0.4, 0.17, 0.0, 0.8, 0.0)],
+        vec![
+            ob(2.9, 0.3, 0.38, 0.5, 0.0, 0.41, 0.0),
+            ob(2.9, 0.12, 0.4, 0.17, 0.0, 0.8, 0.0),
+        ],
     );
     push(
         &mut h,
         Category::Picture,
         r,
-        vec![OrientedBox::from_min_max([2.2, 1.3, 4.97], [3.4, 2.0, 4.99])],
+        vec![OrientedBox::from_min_max(
+            [2.2, 1.3, 4.97],
+            [3.4, 2.0, 4.99],
+        )],
     );
     h
 }
@@ -164,7 +179,8 @@ const STRESS_CATEGORIES: [Category; 14] = [
 
 /// A synthetic 15 m × 15 m house of 12 rooms (3 × 4 grid, interior walls with 0.9 m door
 /// gaps, a floor per room, one ceiling) filled with random boxes up to `n_boxes` boxes in
-/// total, about half of them rotated, grouped 1–4 boxes per object. Deterministic per `seed`.
+/// total, grouped 4–16 boxes per object (clusters of about 0.8 m), about half of the objects
+/// rotated. Deterministic per `seed`.
 /// This is the renderer benchmark's stand-in for a generated house.
 pub fn stress(seed: u64, n_boxes: usize) -> House {
     const SIZE: f32 = 15.0;
@@ -202,7 +218,10 @@ pub fn stress(seed: u64, n_boxes: usize) -> House {
         &mut h,
         Category::Ceiling,
         None,
-        vec![OrientedBox::from_min_max([-t, hgt, -t], [SIZE + t, hgt + 0.1, SIZE + t])],
+        vec![OrientedBox::from_min_max(
+            [-t, hgt, -t],
+            [SIZE + t, hgt + 0.1, SIZE + t],
+        )],
     );
     // Outer walls, then interior walls along grid lines with a door gap per room edge.
     let mut walls = vec![
@@ -217,8 +236,14 @@ pub fn stress(seed: u64, n_boxes: usize) -> House {
         for j in 0..rows {
             let (z0, z1) = (j as f32 * rh, (j + 1) as f32 * rh);
             let g = z0 + 0.4 + rng.random::<f32>() * (rh - door - 0.8);
-            walls.push(OrientedBox::from_min_max([x - 0.5 * t, 0.0, z0], [x + 0.5 * t, hgt, g]));
-            walls.push(OrientedBox::from_min_max([x - 0.5 * t, 0.0, g + door], [x + 0.5 * t, hgt, z1]));
+            walls.push(OrientedBox::from_min_max(
+                [x - 0.5 * t, 0.0, z0],
+                [x + 0.5 * t, hgt, g],
+            ));
+            walls.push(OrientedBox::from_min_max(
+                [x - 0.5 * t, 0.0, g + door],
+                [x + 0.5 * t, hgt, z1],
+            ));
         }
     }
     for j in 1..rows {
@@ -226,8 +251,14 @@ pub fn stress(seed: u64, n_boxes: usize) -> House {
         for i in 0..cols {
             let (x0, x1) = (i as f32 * cw + 0.5 * t, (i + 1) as f32 * cw - 0.5 * t);
             let g = x0 + 0.4 + rng.random::<f32>() * (x1 - x0 - door - 0.8);
-            walls.push(OrientedBox::from_min_max([x0, 0.0, z - 0.5 * t], [g, hgt, z + 0.5 * t]));
-            walls.push(OrientedBox::from_min_max([g + door, 0.0, z - 0.5 * t], [x1, hgt, z + 0.5 * t]));
+            walls.push(OrientedBox::from_min_max(
+                [x0, 0.0, z - 0.5 * t],
+                [g, hgt, z + 0.5 * t],
+            ));
+            walls.push(OrientedBox::from_min_max(
+                [g + door, 0.0, z - 0.5 * t],
+                [x1, hgt, z + 0.5 * t],
+            ));
         }
     }
     push(&mut h, Category::Wall, None, walls);
@@ -235,19 +266,30 @@ pub fn stress(seed: u64, n_boxes: usize) -> House {
         let room = rng.random_range(0..h.rooms.len());
         let rect = h.rooms[room].rect;
         let cat = STRESS_CATEGORIES[rng.random_range(0..STRESS_CATEGORIES.len())];
-        let parts_n = rng.random_range(1..=4usize).min(n_boxes - h.box_count());
-        let cx = rng.random_range(rect.min[0] + 0.3..rect.max[0] - 0.3);
-        let cz = rng.random_range(rect.min[1] + 0.3..rect.max[1] - 0.3);
-        let yaw = if rng.random_bool(0.5) { rng.random_range(-3.1..3.1f32) } else { 0.0 };
+        let parts_n = rng.random_range(4..=16usize).min(n_boxes - h.box_count());
+        let cx = rng.random_range(rect.min[0] + 0.4..rect.max[0] - 0.4);
+        let cz = rng.random_range(rect.min[1] + 0.4..rect.max[1] - 0.4);
+        let yaw = if rng.random_bool(0.5) {
+            rng.random_range(-3.1..3.1f32)
+        } else {
+            0.0
+        };
+        let (c, s) = (yaw.cos(), yaw.sin());
         let parts = (0..parts_n)
             .map(|_| {
-                let sx = rng.random_range(0.05..1.2f32);
-                let sz = rng.random_range(0.05..1.2f32);
-                let y0 = if rng.random_bool(0.7) { 0.0 } else { rng.random_range(0.0..1.6f32) };
-                let y1 = y0 + rng.random_range(0.03..1.4f32);
-                let ox = rng.random_range(-0.4..0.4f32);
-                let oz = rng.random_range(-0.4..0.4f32);
-                OrientedBox::on_floor(cx + ox, cz + oz, sx, sz, y0, y1.min(hgt - 0.01), yaw)
+                let sx = rng.random_range(0.03..0.7f32);
+                let sz = rng.random_range(0.03..0.7f32);
+                let y0 = if rng.random_bool(0.5) {
+                    0.0
+                } else {
+                    rng.random_range(0.0..1.6f32)
+                };
+                let y1 = y0 + rng.random_range(0.02..1.0f32);
+                // Offsets in the object's frame, so parts stay within about 0.8 m × 0.8 m.
+                let ox = rng.random_range(-0.25..0.25f32);
+                let oz = rng.random_range(-0.25..0.25f32);
+                let (wx, wz) = (cx + ox * c + oz * s, cz - ox * s + oz * c);
+                OrientedBox::on_floor(wx, wz, sx, sz, y0, y1.min(hgt - 0.01), yaw)
             })
             .collect();
         push(&mut h, cat, Some(room as u32), parts);
@@ -285,7 +327,11 @@ pub fn random_poses(house: &House, n: usize, radius: f32, seed: u64) -> Vec<Pose
             let x = rng.random_range(r.min[0] + radius..r.max[0] - radius);
             let z = rng.random_range(r.min[1] + radius..r.max[1] - radius);
             if is_clear(house, x, z, radius) {
-                out.push(Pose::new(x, z, rng.random_range(-std::f32::consts::PI..std::f32::consts::PI)));
+                out.push(Pose::new(
+                    x,
+                    z,
+                    rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
+                ));
                 continue 'poses;
             }
         }

@@ -107,7 +107,10 @@ fn floor_depth_matches_the_analytic_plane() {
             for col in [0, w / 3, w / 2, w - 1] {
                 for f in [&a, &b] {
                     let d = f.depth[row * w + col];
-                    assert!((d - expected).abs() < 1e-4, "row {row} col {col}: {d} vs {expected}");
+                    assert!(
+                        (d - expected).abs() < 1e-4,
+                        "row {row} col {col}: {d} vs {expected}"
+                    );
                     assert_eq!(f.instance[row * w + col], 1);
                 }
                 checked += 1;
@@ -135,7 +138,12 @@ fn box_behind_the_camera_is_not_drawn() {
         }
     }
     // The same box in front is drawn.
-    let (a, _) = both(&house, &level_camera(64, 48), &Pose::new(0.0, 0.0, std::f32::consts::PI), false);
+    let (a, _) = both(
+        &house,
+        &level_camera(64, 48),
+        &Pose::new(0.0, 0.0, std::f32::consts::PI),
+        false,
+    );
     assert!(a.instance.iter().filter(|&&i| i == 1).count() > 100);
 }
 
@@ -177,13 +185,21 @@ fn near_plane_clipping_close_to_walls_and_corners() {
             poses.push(Pose::new(2.0 + 0.3 * k as f32, gap, heading));
         }
     }
-    let cab = house.objects.iter().find(|o| o.category == Category::Cabinet).unwrap().parts[0];
+    let cab = house
+        .objects
+        .iter()
+        .find(|o| o.category == Category::Cabinet)
+        .unwrap()
+        .parts[0];
     for (i, c) in cab.footprint().iter().enumerate() {
         let out = nalgebra::Vector2::new(c.x - cab.center[0], c.y - cab.center[2]).normalize();
         for gap in [0.004f32, 0.012, 0.05] {
             let p = c + out * gap;
             for dh in [-0.6f32, 0.0, 0.6] {
-                let h = crate::geom::heading_towards(p, nalgebra::Vector2::new(cab.center[0], cab.center[2]));
+                let h = crate::geom::heading_towards(
+                    p,
+                    nalgebra::Vector2::new(cab.center[0], cab.center[2]),
+                );
                 poses.push(Pose::new(p.x, p.y, h + dh + 0.1 * i as f32));
             }
         }
@@ -219,15 +235,18 @@ fn rgb_is_deterministic_and_varies_per_instance() {
     Rasterizer::new(&house).render(&cam, &pose, &mut b, true);
     assert_eq!(a, b);
     assert_eq!(a.rgb.len(), 3 * cam.width * cam.height);
-    let chairs: Vec<u32> = house.instances_of(Category::Chair).map(|o| o.instance_id).collect();
+    let chairs: Vec<u32> = house
+        .instances_of(Category::Chair)
+        .map(|o| o.instance_id)
+        .collect();
     assert_eq!(chairs.len(), 2);
     let mean = |id: u32| {
         let mut s = [0.0f64; 3];
         let mut n = 0usize;
         for i in 0..a.len() {
             if a.instance[i] == id {
-                for k in 0..3 {
-                    s[k] += a.rgb[3 * i + k] as f64;
+                for (acc, &c) in s.iter_mut().zip(&a.rgb[3 * i..3 * i + 3]) {
+                    *acc += c as f64;
                 }
                 n += 1;
             }
@@ -260,7 +279,10 @@ fn frame_adapts_to_the_camera_and_maps_categories() {
     let ra = Rasterizer::new(&house);
     let pose = Pose::new(3.0, 2.5, 0.3);
     ra.render(&big, &pose, &mut f, false);
-    assert_eq!((f.width, f.height, f.depth.len(), f.instance.len()), (40, 30, 1200, 1200));
+    assert_eq!(
+        (f.width, f.height, f.depth.len(), f.instance.len()),
+        (40, 30, 1200, 1200)
+    );
     let table = house.instance_categories();
     let cats = f.categories(&table);
     assert!(cats.iter().all(|c| c.is_some()));
@@ -275,7 +297,11 @@ fn assert_agree(house: &House, ra: &Rasterizer, rc: &RayCaster, cam: &Camera, po
     rc.render(cam, pose, &mut b, false);
     let (wrong, worst) = compare(&a, &b);
     // Allowed: at most 0.1 % of pixels (pixel centres within rounding of a silhouette edge).
-    assert!(wrong * 1000 <= a.len(), "{wrong} of {} ids differ at {pose:?} {cam:?}", a.len());
+    assert!(
+        wrong * 1000 <= a.len(),
+        "{wrong} of {} ids differ at {pose:?} {cam:?}",
+        a.len()
+    );
     assert!(worst < 1e-3, "depth differs by {worst} at {pose:?} {cam:?}");
     assert!(a.instance.iter().any(|&i| i != 0));
     let _ = house;

@@ -1,0 +1,176 @@
+//! `actor view`: pictures of one house: top-down in the mpcat40 palette with room names, and a
+//! first-person colour / depth / semantic view from a pose.
+
+use anyhow::Context;
+use sscnav_common::geom::Pose;
+use sscnav_common::render::{Camera, Frame, Rasterizer, test_scene};
+use sscnav_common::scene::House;
+use sscnav_common::viz;
+use std::path::PathBuf;
+
+/// Which house to use (shared by the commands that render one house).
+#[derive(Debug, Clone, clap::Args)]
+pub struct HouseChoice {
+    /// House JSON file (as written by `actor houses`).
+    #[arg(long, conflicts_with = "test_scene")]
+    pub house: Option<PathBuf>,
+    /// Use the synthetic renderer test house (12 rooms, random boxes) with this seed instead.
+    #[arg(long, num_args = 0..=1, default_missing_value = "0", value_name = "SEED")]
+    pub test_scene: Option<u64>,
+    /// Total boxes of the synthetic test house.
+    #[arg(long, default_value_t = 3000)]
+    pub boxes: usize,
+}
+
+impl HouseChoice {
+    /// Load or build the chosen house; also returns a one-line description.
+    pub fn load(&self) -> anyhow::Result<(House, String)> {
+        if let Some(path) = &self.house {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read house file {}", path.display()))?;
+            let house: House = serde_json::from_str(&text)
+                .with_context(|| format!("house file {} is not a house JSON", path.display()))?;
+            let desc = format!("house {} from {}", house.scene_id, path.display());
+            return Ok((house, desc));
+        }
+        if let Some(seed) = self.test_scene {
+            let house = test_scene::stress(seed, self.boxes);
+            return Ok((
+                house,
+                format!("synthetic test house (seed {seed}, {} boxes)", self.boxes),
+            ));
+        }
+        anyhow::bail!("choose a house: --house FILE or --test-scene [SEED]")
+    }
+}
+
+/// Arguments of `actor view`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The house.
+    #[command(flatten)]
+    pub house: HouseChoice,
+    /// Output folder (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Camera x in metres (default: a free spot near the centre of the largest room).
+    #[arg(long, requires = "z", allow_hyphen_values = true)]
+    pub x: Option<f32>,
+    /// Camera z in metres.
+    #[arg(long, requires = "x", allow_hyphen_values = true)]
+    pub z: Option<f32>,
+    /// Heading in degrees (0 faces −z, 90 faces −x).
+    #[arg(long, allow_hyphen_values = true)]
+    pub heading: Option<f32>,
+    /// First-person image width in pixels.
+    #[arg(long, default_value_t = 160)]
+    pub width: usize,
+    /// First-person image height in pixels.
+    #[arg(long, default_value_t = 120)]
+    pub height: usize,
+    /// Top-down resolution in pixels per metre.
+    #[arg(long, default_value_t = 40.0)]
+    pub px_per_m: f32,
+}
+
+/// A free pose near the centre of the largest room, facing along the room's longer side.
+pub fn default_pose(house: &House) -> anyhow::Result<Pose> {
+    let room = house
+        .rooms
+        .iter()
+        .max_by(|a, b| a.rect.area().total_cmp(&b.rect.area()))
+        .context("the house has no rooms")?;
+    let [cx, cz] = room.rect.center();
+    let heading = if room.rect.depth() >= room.rect.width() {
+        0.0
+    } else {
+        std::f32::consts::FRAC_PI_2
+    };
+    // Spiral outwards on a 5 cm lattice for the first spot clear of furniture.
+    for ring in 0..60i32 {
+        for dx in -ring..=ring {
+            for dz in -ring..=ring {
+                if dx.abs().max(dz.abs()) != ring {
+                    continue;
+                }
+                let (x, z) = (cx + 0.05 * dx as f32, cz + 0.05 * dz as f32);
+                if room.rect.contains(x, z) && test_scene::is_clear(house, x, z, 0.25) {
+                    return Ok(Pose::new(x, z, heading));
+                }
+            }
+        }
+    }
+    anyhow::bail!("no free spot within 3 m of the centre of room {}", room.id)
+}
+
+/// Run `actor view`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let (house, desc) = args.house.load()?;
+    if args.width == 0 || args.height == 0 {
+        anyhow::bail!(
+            "--width and --height must be positive (got {}x{})",
+            args.width,
+            args.height
+        );
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create output folder {}", args.out.display()))?;
+    let mut pose = match (args.x, args.z) {
+        (Some(x), Some(z)) => Pose::new(x, z, 0.0),
+        _ => default_pose(&house)?,
+    };
+    if let Some(h) = args.heading {
+        pose.heading = h.to_radians();
+    }
+    tracing::info!(
+        "{desc}: {} rooms, {} objects, {} boxes; pose x={:.2} z={:.2} heading={:.1}°",
+        house.rooms.len(),
+        house.objects.len(),
+        house.box_count(),
+        pose.position[0],
+        pose.position[2],
+        pose.heading.to_degrees()
+    );
+
+    let mut td = viz::topdown(&house, args.px_per_m);
+    td.draw_pose(&pose, [255, 0, 0]);
+    let path = args.out.join("topdown.png");
+    viz::save_png(&td.image, &path)?;
+    tracing::info!("wrote {} (mpcat40 palette, agent in red)", path.display());
+
+    let camera = Camera::habitat(args.width, args.height);
+    let mut frame = Frame::new(&camera);
+    Rasterizer::new(&house).render(&camera, &pose, &mut frame, true);
+    let path = args.out.join("rgb.png");
+    viz::save_png(&viz::frame_rgb(&frame)?, &path)?;
+    tracing::info!("wrote {}", path.display());
+
+    let max_seen = frame.depth.iter().copied().fold(0.0f32, f32::max);
+    let max_m = ((max_seen * 2.0).ceil() / 2.0).max(0.5);
+    let path = args.out.join("depth.png");
+    viz::save_png(&viz::depth_image(&frame, max_m)?, &path)?;
+    tracing::info!(
+        "wrote {} (turbo colormap: 0 m blue … {max_m:.1} m red, black = no hit; nearest {:.2} m)",
+        path.display(),
+        frame
+            .depth
+            .iter()
+            .copied()
+            .filter(|&d| d > 0.0)
+            .fold(f32::INFINITY, f32::min)
+    );
+
+    let table = house.instance_categories();
+    let path = args.out.join("semantic.png");
+    viz::save_png(&viz::semantic_image(&frame, &table)?, &path)?;
+    let mut seen: Vec<_> = frame.categories(&table).into_iter().flatten().collect();
+    seen.sort();
+    seen.dedup();
+    let names: Vec<&str> = seen.iter().map(|c| c.name()).collect();
+    tracing::info!(
+        "wrote {} (mpcat40 palette); categories in view: {}",
+        path.display(),
+        names.join(", ")
+    );
+    Ok(())
+}
