@@ -17,6 +17,9 @@ pub struct HouseChoice {
     /// Use the synthetic renderer test house (12 rooms, random boxes) with this seed instead.
     #[arg(long, num_args = 0..=1, default_missing_value = "0", value_name = "SEED")]
     pub test_scene: Option<u64>,
+    /// Use the hand-made furnished test room instead (one room, ten objects).
+    #[arg(long, conflicts_with_all = ["house", "test_scene"])]
+    pub test_room: bool,
     /// Total boxes of the synthetic test house.
     #[arg(long, default_value_t = 3000)]
     pub boxes: usize,
@@ -33,6 +36,9 @@ impl HouseChoice {
             let desc = format!("house {} from {}", house.scene_id, path.display());
             return Ok((house, desc));
         }
+        if self.test_room {
+            return Ok((test_scene::room(), "hand-made test room".into()));
+        }
         if let Some(seed) = self.test_scene {
             let house = test_scene::stress(seed, self.boxes);
             return Ok((
@@ -40,7 +46,7 @@ impl HouseChoice {
                 format!("synthetic test house (seed {seed}, {} boxes)", self.boxes),
             ));
         }
-        anyhow::bail!("choose a house: --house FILE or --test-scene [SEED]")
+        anyhow::bail!("choose a house: --house FILE, --test-scene [SEED] or --test-room")
     }
 }
 

@@ -420,22 +420,9 @@ impl Rasterizer {
             let ids = &mut frame.instance[base + c0..base + c1];
             if RGB {
                 let fs = &mut face_ids[base + c0..base + c1];
-                for (k, ((z, id), fid)) in zs.iter_mut().zip(ids).zip(fs).enumerate() {
-                    let iz = ka * (c0 + k) as f32 + rowc;
-                    if iz > *z {
-                        *z = iz;
-                        *id = instance;
-                        *fid = tag;
-                    }
-                }
+                span::<true>(zs, ids, fs, c0, ka, rowc, instance, tag);
             } else {
-                for (k, (z, id)) in zs.iter_mut().zip(ids).enumerate() {
-                    let iz = ka * (c0 + k) as f32 + rowc;
-                    if iz > *z {
-                        *z = iz;
-                        *id = instance;
-                    }
-                }
+                span::<false>(zs, ids, &mut [], c0, ka, rowc, instance, tag);
             }
         }
     }
@@ -456,6 +443,64 @@ impl Rasterizer {
                 px.copy_from_slice(&self.materials.shade(b.instance, b.face_normal(tag % 8), p));
             }
         }
+    }
+}
+
+/// Lane offsets of one chunk of a span.
+const LANES: [f32; 8] = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0];
+
+/// Depth-test and write one span of a row starting at column `c0`, 8 pixels at a time
+/// (branch-free so the compiler vectorises it). `1/z = ka * col + rowc`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn span<const RGB: bool>(
+    zs: &mut [f32],
+    ids: &mut [u32],
+    fs: &mut [u32],
+    c0: usize,
+    ka: f32,
+    rowc: f32,
+    instance: u32,
+    tag: u32,
+) {
+    let n = zs.len();
+    let mut start = 0;
+    while start < n {
+        let len = (n - start).min(8);
+        let b = ka * (c0 + start) as f32 + rowc;
+        let z = &mut zs[start..start + len];
+        let id = &mut ids[start..start + len];
+        if len == 8 {
+            let z: &mut [f32; 8] = z.try_into().unwrap_or_else(|_| unreachable!());
+            let id: &mut [u32; 8] = id.try_into().unwrap_or_else(|_| unreachable!());
+            let mut m = [false; 8];
+            for j in 0..8 {
+                let iz = b + ka * LANES[j];
+                m[j] = iz > z[j];
+                z[j] = if m[j] { iz } else { z[j] };
+                id[j] = if m[j] { instance } else { id[j] };
+            }
+            if RGB {
+                let f: &mut [u32; 8] = (&mut fs[start..start + 8])
+                    .try_into()
+                    .unwrap_or_else(|_| unreachable!());
+                for j in 0..8 {
+                    f[j] = if m[j] { tag } else { f[j] };
+                }
+            }
+        } else {
+            for j in 0..len {
+                let iz = b + ka * LANES[j];
+                if iz > z[j] {
+                    z[j] = iz;
+                    id[j] = instance;
+                    if RGB {
+                        fs[start + j] = tag;
+                    }
+                }
+            }
+        }
+        start += len;
     }
 }
 

@@ -42,8 +42,10 @@ struct Material {
     pattern: Pattern,
     /// Per-instance hash, seeds the texture.
     seed: u32,
-    /// Pattern scale factor (tile size, grain direction …) from the instance hash.
+    /// Pattern scale factor (tile size, plank direction …) from the instance hash.
     param: f32,
+    /// Horizontal direction across the wood grain.
+    grain: [f32; 2],
 }
 
 /// Material of every instance of a house, indexed by instance id.
@@ -138,6 +140,10 @@ fn material_for(category: Category, room: Option<RoomKind>, instance: u32) -> Ma
         pattern,
         seed: h,
         param: unit(hash1(h ^ 0xabcd)),
+        grain: {
+            let (s, c) = (TAU * unit(hash1(h ^ 0x1234))).sin_cos();
+            [c, s]
+        },
     }
 }
 
@@ -187,20 +193,26 @@ impl Materials {
 fn texture(m: &Material, n: [f32; 3], p: [f32; 3]) -> [f32; 3] {
     let s = m.seed;
     let g = |v: f32| [v, v, v];
+    // In-plane coordinates of the face: (x, z) on horizontal faces, (along, y) on vertical ones.
+    let (a, b) = if n[1].abs() >= 0.5 {
+        (p[0], p[2])
+    } else {
+        (n[0] * p[2] - n[2] * p[0], p[1])
+    };
+    let nz = |k: f32, seed: u32| noise2([a * k, b * k], seed);
     match m.pattern {
-        Pattern::Paint => g(0.97 + 0.06 * noise3([p[0] * 1.5, p[1] * 1.5, p[2] * 1.5], s)),
-        Pattern::Ceramic => g(0.98 + 0.04 * noise3([p[0] * 4.0, p[1] * 4.0, p[2] * 4.0], s)),
-        Pattern::Plain => g(0.95 + 0.1 * noise3([p[0] * 3.0, p[1] * 3.0, p[2] * 3.0], s)),
+        Pattern::Paint => g(0.97 + 0.06 * nz(1.5, s)),
+        Pattern::Ceramic => g(0.98 + 0.04 * nz(4.0, s)),
+        Pattern::Plain => g(0.95 + 0.1 * nz(3.0, s)),
         Pattern::Fabric => {
-            let fine = noise3([p[0] * 45.0, p[1] * 45.0, p[2] * 45.0], s);
-            let coarse = noise3([p[0] * 4.0, p[1] * 4.0, p[2] * 4.0], s ^ 7);
+            let fine = cell_noise([p[0] * 45.0, p[1] * 45.0, p[2] * 45.0], s);
+            let coarse = nz(4.0, s ^ 7);
             g(0.84 + 0.16 * fine + 0.08 * coarse)
         }
         Pattern::Wood => {
-            let a = TAU * m.param;
-            let across = p[0] * a.cos() + p[2] * a.sin() + 0.6 * p[1];
-            let warp = noise3([p[0] * 1.7, p[1] * 5.0, p[2] * 1.7], s);
-            let ring = 0.5 + 0.5 * (TAU * (across * 11.0 + 2.5 * warp)).sin();
+            let across = p[0] * m.grain[0] + p[2] * m.grain[1] + 0.6 * p[1];
+            let warp = noise2([a * 1.7, b * 4.0], s);
+            let ring = wave(across * 11.0 + 2.5 * warp);
             let v = 0.80 + 0.22 * ring * ring;
             [v, v * 0.97, v * 0.93]
         }
@@ -211,22 +223,21 @@ fn texture(m: &Material, n: [f32; 3], p: [f32; 3]) -> [f32; 3] {
             } else {
                 (p[2], p[0])
             };
-            let i = (u / W).floor();
+            let i = ffloor(u / W);
             let off = unit(hash3(i as i32, 0, 0, s)) * 1.3;
-            let j = ((v + off) / 1.3).floor();
+            let j = ffloor((v + off) / 1.3);
             let tone = 0.82 + 0.24 * unit(hash3(i as i32, j as i32, 1, s));
             let fu = u / W - i;
             let fv = (v + off) / 1.3 - j;
             let gap = n[1].abs() >= 0.5 && (fu < 0.04 || fv < 0.006);
-            let grain =
-                0.5 + 0.5 * (TAU * (u * 55.0 + 3.0 * noise3([u * 8.0, 0.0, v * 0.7], s))).sin();
+            let grain = wave(u * 55.0 + 3.0 * noise2([u * 8.0, v * 0.7], s));
             let val = tone * (0.92 + 0.1 * grain) * if gap { 0.55 } else { 1.0 };
             [val, val * 0.97, val * 0.93]
         }
         Pattern::Tiles => {
             let size = 0.2 + 0.2 * m.param;
             let (fx, fz) = (p[0] / size, p[2] / size);
-            let (ix, iz) = (fx.floor(), fz.floor());
+            let (ix, iz) = (ffloor(fx), ffloor(fz));
             let grout_w = 0.012 / size;
             let grout = (fx - ix) < grout_w || (fz - iz) < grout_w;
             if grout && n[1].abs() >= 0.5 {
@@ -236,21 +247,21 @@ fn texture(m: &Material, n: [f32; 3], p: [f32; 3]) -> [f32; 3] {
             }
         }
         Pattern::Stone => {
-            let sp = noise3([p[0] * 30.0, p[1] * 30.0, p[2] * 30.0], s);
-            let blot = noise3([p[0] * 3.0, p[1] * 3.0, p[2] * 3.0], s ^ 3);
+            let sp = cell_noise([p[0] * 30.0, p[1] * 30.0, p[2] * 30.0], s);
+            let blot = nz(3.0, s ^ 3);
             g(0.82 + 0.3 * sp * sp * sp + 0.08 * blot)
         }
         Pattern::Leaves => {
-            let v = noise3([p[0] * 14.0, p[1] * 14.0, p[2] * 14.0], s);
+            let v = nz(14.0, s);
             [0.6 + 0.7 * v, 0.55 + 0.8 * v, 0.6 + 0.5 * v]
         }
         Pattern::Bricks => {
             const H: f32 = 0.075;
             const L: f32 = 0.22;
-            let row = (p[1] / H).floor();
+            let row = ffloor(p[1] / H);
             let along = if n[0].abs() > n[2].abs() { p[2] } else { p[0] };
             let shifted = along / L + 0.5 * (row as i32 & 1) as f32;
-            let col = shifted.floor();
+            let col = ffloor(shifted);
             let mortar = (p[1] / H - row) < 0.12 || (shifted - col) < 0.05;
             if mortar {
                 [1.35, 1.45, 1.5]
@@ -288,21 +299,40 @@ fn unit(h: u32) -> f32 {
     (h >> 8) as f32 * (1.0 / 16_777_216.0)
 }
 
-/// Trilinear value noise in `[0, 1)` with smoothstep interpolation.
-fn noise3(p: [f32; 3], seed: u32) -> f32 {
-    let i: [f32; 3] = std::array::from_fn(|k| p[k].floor());
-    let f: [f32; 3] = std::array::from_fn(|k| {
-        let t = p[k] - i[k];
-        t * t * (3.0 - 2.0 * t)
-    });
-    let (x, y, z) = (i[0] as i32, i[1] as i32, i[2] as i32);
-    let v = |dx: i32, dy: i32, dz: i32| unit(hash3(x + dx, y + dy, z + dz, seed));
+/// `floor(x)` without a libm call (exact for |x| < 2^31).
+#[inline]
+fn ffloor(x: f32) -> f32 {
+    let i = x as i32 as f32;
+    if i > x { i - 1.0 } else { i }
+}
+
+/// Smooth periodic wave in `[0, 1]` with period 1 (a cheap stand-in for `0.5 + 0.5 sin`).
+#[inline]
+fn wave(x: f32) -> f32 {
+    let t = (2.0 * (x - ffloor(x)) - 1.0).abs();
+    t * t * (3.0 - 2.0 * t)
+}
+
+/// White noise in `[0, 1)`, constant on unit cells.
+#[inline]
+fn cell_noise(p: [f32; 3], seed: u32) -> f32 {
+    unit(hash3(
+        ffloor(p[0]) as i32,
+        ffloor(p[1]) as i32,
+        ffloor(p[2]) as i32,
+        seed,
+    ))
+}
+
+/// Bilinear value noise in `[0, 1)` with smoothstep interpolation.
+fn noise2(p: [f32; 2], seed: u32) -> f32 {
+    let (ix, iy) = (ffloor(p[0]), ffloor(p[1]));
+    let (tx, ty) = (p[0] - ix, p[1] - iy);
+    let (fx, fy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
+    let (x, y) = (ix as i32, iy as i32);
+    let v = |dx: i32, dy: i32| unit(hash3(x + dx, y + dy, 0, seed));
     let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
-    let x00 = lerp(v(0, 0, 0), v(1, 0, 0), f[0]);
-    let x10 = lerp(v(0, 1, 0), v(1, 1, 0), f[0]);
-    let x01 = lerp(v(0, 0, 1), v(1, 0, 1), f[0]);
-    let x11 = lerp(v(0, 1, 1), v(1, 1, 1), f[0]);
-    lerp(lerp(x00, x10, f[1]), lerp(x01, x11, f[1]), f[2])
+    lerp(lerp(v(0, 0), v(1, 0), fx), lerp(v(0, 1), v(1, 1), fx), fy)
 }
 
 #[cfg(test)]
@@ -312,12 +342,24 @@ mod tests {
     #[test]
     fn noise_is_deterministic_and_bounded() {
         for k in 0..200 {
-            let p = [k as f32 * 0.37, k as f32 * -0.11, 3.0 - k as f32 * 0.05];
-            let a = noise3(p, 11);
-            assert_eq!(a, noise3(p, 11));
+            let p = [k as f32 * 0.37, 3.0 - k as f32 * 0.05];
+            let a = noise2(p, 11);
+            assert_eq!(a, noise2(p, 11));
             assert!((0.0..1.0).contains(&a));
         }
-        assert_ne!(noise3([0.5, 0.5, 0.5], 1), noise3([0.5, 0.5, 0.5], 2));
+        assert_ne!(noise2([0.5, 0.5], 1), noise2([0.5, 0.5], 2));
+    }
+
+    #[test]
+    fn fast_floor_and_wave() {
+        for k in -300..300 {
+            let x = k as f32 * 0.173 - 0.05;
+            assert_eq!(ffloor(x), x.floor());
+            let w = wave(x);
+            assert!((0.0..=1.0).contains(&w));
+            assert!((wave(x + 1.0) - w).abs() < 1e-3);
+        }
+        assert_eq!(ffloor(-2.0), -2.0);
     }
 
     #[test]

@@ -330,3 +330,15 @@ proptest! {
         assert_agree(&house, &Rasterizer::new(&house), &RayCaster::new(&house), &cam, &Pose::new(x, z, heading));
     }
 }
+
+#[test]
+fn rasterizer_equals_ray_caster_in_the_3000_box_house() {
+    // The benchmark house: occlusion culling and clipping at full clutter.
+    let house = test_scene::stress(0, 3000);
+    let poses = test_scene::random_poses(&house, 8, 0.25, 5);
+    assert_eq!(poses.len(), 8);
+    let (ra, rc) = (Rasterizer::new(&house), RayCaster::new(&house));
+    for pose in &poses {
+        assert_agree(&house, &ra, &rc, &Camera::habitat(96, 72), pose);
+    }
+}
