@@ -125,7 +125,11 @@ thread_local! {
 #[inline]
 fn ceil_i(x: f32) -> i64 {
     let i = x as i64;
-    if (i as f32) < x { i + 1 } else { i }
+    if (i as f32) < x {
+        i.saturating_add(1)
+    } else {
+        i
+    }
 }
 
 /// A polygon edge prepared for scanline evaluation, endpoints ordered by `(y, x)`.
@@ -553,6 +557,9 @@ fn hidden(view: &View, corners: &[[f32; 3]; 8], tiles: &[f32]) -> bool {
     let c1 = ceil_i(umax).clamp(0, w - 1) as usize / TILE;
     let r0 = (vmin as i64).clamp(0, h - 1) as usize / TILE;
     let r1 = ceil_i(vmax).clamp(0, h - 1) as usize / TILE;
+    if c0 > c1 || r0 > r1 {
+        return false;
+    }
     let tw = view.width.div_ceil(TILE);
     let nearest = 1.0 / zmin;
     (r0..=r1).all(|r| {

@@ -330,7 +330,7 @@ fn noise2(p: [f32; 2], seed: u32) -> f32 {
     let (tx, ty) = (p[0] - ix, p[1] - iy);
     let (fx, fy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
     let (x, y) = (ix as i32, iy as i32);
-    let v = |dx: i32, dy: i32| unit(hash3(x + dx, y + dy, 0, seed));
+    let v = |dx: i32, dy: i32| unit(hash3(x.wrapping_add(dx), y.wrapping_add(dy), 0, seed));
     let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
     lerp(lerp(v(0, 0), v(1, 0), fx), lerp(v(0, 1), v(1, 1), fx), fy)
 }

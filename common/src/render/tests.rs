@@ -342,3 +342,54 @@ fn rasterizer_equals_ray_caster_in_the_3000_box_house() {
         assert_agree(&house, &ra, &rc, &Camera::habitat(96, 72), pose);
     }
 }
+
+#[test]
+fn odd_inputs_do_not_panic() {
+    let house = test_scene::room();
+    let (ra, rc) = (Rasterizer::new(&house), RayCaster::new(&house));
+    let cams = [
+        Camera::habitat(0, 0),
+        Camera::habitat(1, 1),
+        Camera::habitat(7, 300),
+        Camera {
+            hfov_deg: 179.9,
+            ..Camera::habitat(16, 16)
+        },
+        Camera {
+            hfov_deg: 0.01,
+            ..Camera::habitat(16, 16)
+        },
+        Camera {
+            pitch_deg: 90.0,
+            ..Camera::habitat(16, 16)
+        },
+        Camera {
+            pitch_deg: -90.0,
+            height_m: 1e6,
+            ..Camera::habitat(16, 16)
+        },
+    ];
+    let poses = [
+        Pose::new(f32::NAN, 1.0, 0.0),
+        Pose::new(1.0, 1.0, f32::INFINITY),
+        Pose::new(1e9, -1e9, 1.0),
+        Pose::new(-20.0, 3.0, 0.5),
+        Pose::new(3.0, 2.5, 0.0),
+    ];
+    let mut f = Frame::default();
+    for cam in &cams {
+        for pose in &poses {
+            for rgb in [false, true] {
+                ra.render(cam, pose, &mut f, rgb);
+                assert_eq!(f.depth.len(), cam.width * cam.height);
+                rc.render(cam, pose, &mut f, rgb);
+                assert_eq!(f.instance.len(), cam.width * cam.height);
+            }
+        }
+    }
+    // An empty house renders nothing.
+    let empty = boxes_house(&[]);
+    let cam = Camera::habitat(8, 8);
+    let (a, b) = both(&empty, &cam, &Pose::new(0.0, 0.0, 0.0), true);
+    assert!(a.instance.iter().chain(&b.instance).all(|&i| i == 0));
+}
