@@ -72,7 +72,7 @@ fn parse_size(s: &str) -> anyhow::Result<(usize, usize)> {
 /// set).
 fn median_time(poses: &[Pose], mut f: impl FnMut(&Pose)) -> f64 {
     f(&poses[0]);
-    let mut t: Vec<f64> = poses
+    let t: Vec<f64> = poses
         .iter()
         .map(|p| {
             let start = Instant::now();
@@ -80,6 +80,11 @@ fn median_time(poses: &[Pose], mut f: impl FnMut(&Pose)) -> f64 {
             start.elapsed().as_secs_f64()
         })
         .collect();
+    median(t)
+}
+
+/// Median of a non-empty sample.
+fn median(mut t: Vec<f64>) -> f64 {
     t.sort_by(f64::total_cmp);
     let n = t.len();
     if n % 2 == 1 {
@@ -153,4 +158,26 @@ fn render(args: RenderArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_parse_as_height_by_width() {
+        assert_eq!(parse_size("120x160").unwrap(), (120, 160));
+        assert!(parse_size("120").is_err());
+        assert!(parse_size("0x5").is_err());
+        assert!(parse_size("ax5").is_err());
+    }
+
+    #[test]
+    fn median_of_odd_and_even_counts() {
+        assert_eq!(median(vec![3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(vec![4.0, 1.0, 3.0, 2.0]), 2.5);
+        let mut calls = 0;
+        median_time(&[Pose::new(0.0, 0.0, 0.0); 3], |_| calls += 1);
+        assert_eq!(calls, 4, "one warm-up frame, then one per pose");
+    }
 }

@@ -180,3 +180,53 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn view_writes_four_pictures_of_the_test_room() {
+        let out = std::env::temp_dir().join(format!("sscnav_view_test_{}", std::process::id()));
+        let args = Args {
+            house: HouseChoice {
+                house: None,
+                test_scene: None,
+                test_room: true,
+                boxes: 3000,
+            },
+            out: out.clone(),
+            x: None,
+            z: None,
+            heading: None,
+            width: 64,
+            height: 48,
+            px_per_m: 20.0,
+        };
+        run(args).unwrap();
+        for name in ["topdown.png", "rgb.png", "depth.png", "semantic.png"] {
+            let img = image::open(out.join(name)).unwrap();
+            if name != "topdown.png" {
+                assert_eq!((img.width(), img.height()), (64, 48), "{name}");
+            }
+        }
+        std::fs::remove_dir_all(&out).unwrap();
+    }
+
+    #[test]
+    fn default_pose_is_free_and_in_the_largest_room() {
+        let house = test_scene::room();
+        let pose = default_pose(&house).unwrap();
+        assert!(
+            house.rooms[0]
+                .rect
+                .contains(pose.position[0], pose.position[2])
+        );
+        assert!(test_scene::is_clear(
+            &house,
+            pose.position[0],
+            pose.position[2],
+            0.25
+        ));
+    }
+}
