@@ -18,7 +18,8 @@ pub struct Camera {
     pub width: usize,
     /// Image height in pixels.
     pub height: usize,
-    /// Horizontal field of view in degrees.
+    /// Horizontal field of view in degrees, in `(0, 180)` (other values give meaningless but
+    /// harmless pictures).
     pub hfov_deg: f32,
     /// Height of the eye above the agent's feet in metres.
     pub height_m: f32,

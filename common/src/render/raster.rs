@@ -10,7 +10,11 @@
 //! - depth is taken from the face plane (`1/z` is affine in pixel coordinates), not from
 //!   interpolated vertices; the z-buffer holds `1/z` and is turned into z-depth at the end.
 //!
-//! Boxes whose bounding sphere or whose 8 corners lie outside one frustum plane are skipped.
+//! Culling never changes the picture: boxes whose bounding sphere or whose 8 corners lie
+//! outside one frustum plane are skipped; occluders (walls, floors, ceilings, doors, boxes with
+//! a face of at least 1 m²) are drawn first, then a coarse buffer of 8×8-pixel tiles records
+//! the farthest occluder depth per tile, and any other box whose nearest corner lies behind
+//! that depth in every tile under its screen rectangle is skipped.
 
 use super::boxes::{SolidBox, house_boxes};
 use super::camera::{Camera, Frame, NEAR, View};
