@@ -16,15 +16,26 @@ pub fn init_logging() {
     });
 }
 
-/// Fix the number of compute threads of this process.
+/// Fix the number of compute threads of this process and return it.
 ///
 /// candle and rayon read `RAYON_NUM_THREADS` once, at their first use, so this must run
-/// before any numeric work; an explicit value already in the environment wins.
-pub fn set_compute_threads(threads: usize) {
-    let threads = threads.max(1);
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        // SAFETY-free: called at start-up before other threads exist.
-        set_env("RAYON_NUM_THREADS", &threads.to_string());
+/// before any numeric work. An explicit `threads` (a `--threads` flag) wins; otherwise a
+/// value already in the environment is kept; otherwise one thread.
+pub fn set_compute_threads(threads: Option<usize>) -> usize {
+    if let Some(n) = threads {
+        let n = n.max(1);
+        set_env("RAYON_NUM_THREADS", &n.to_string());
+        return n;
+    }
+    match std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        Some(n) if n >= 1 => n,
+        _ => {
+            set_env("RAYON_NUM_THREADS", "1");
+            1
+        }
     }
 }
 

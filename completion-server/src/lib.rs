@@ -6,14 +6,14 @@ use clap::Parser;
 #[derive(Debug, Parser)]
 #[command(name = "completion-server", version, about)]
 pub struct Cli {
-    /// Compute threads for this process.
-    #[arg(long, default_value_t = 1)]
-    pub threads: usize,
+    /// Compute threads for this process (default: RAYON_NUM_THREADS if set, else 1).
+    #[arg(long)]
+    pub threads: Option<usize>,
 }
 
 /// Run the process.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     sscnav_common::threads::init_logging();
-    sscnav_common::threads::set_compute_threads(cli.threads);
+    let _threads = sscnav_common::threads::set_compute_threads(cli.threads);
     Ok(())
 }

@@ -8,9 +8,10 @@ pub mod houses;
 #[derive(Debug, Parser)]
 #[command(name = "actor", version, about)]
 pub struct Cli {
-    /// Compute threads for this process (sets RAYON_NUM_THREADS before any numeric work).
-    #[arg(long, global = true, default_value_t = 1)]
-    pub threads: usize,
+    /// Compute threads for this process (sets RAYON_NUM_THREADS before any numeric work;
+    /// default: RAYON_NUM_THREADS if set, else 1).
+    #[arg(long, global = true)]
+    pub threads: Option<usize>,
     /// What to do.
     #[command(subcommand)]
     pub command: Command,
