@@ -5,6 +5,24 @@
 //! floors and ceilings are objects too, so every rendered pixel has an instance. Instance ids
 //! start at 1; 0 means "nothing".
 
+mod decor;
+mod error;
+mod furnish;
+mod generate;
+mod io;
+mod layout;
+mod models;
+mod obj;
+mod rooms_private;
+mod rooms_public;
+mod shell;
+pub mod stats;
+pub mod validate;
+
+pub use error::SceneError;
+pub use generate::generate;
+pub use validate::validate;
+
 use crate::geom::{OrientedBox, Rect};
 use crate::labels::Category;
 use serde::{Deserialize, Serialize};

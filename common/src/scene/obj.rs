@@ -1,0 +1,68 @@
+//! Wavefront OBJ / MTL export of a [`House`]: one group per object, one quad per box face.
+
+use super::House;
+use crate::labels::Category;
+use std::fmt::Write;
+
+/// Faces of a box as corner indices (bit 0 = +x, bit 1 = +y, bit 2 = +z), counter-clockwise
+/// seen from outside, so normals point outwards.
+pub(crate) const BOX_FACES: [[usize; 4]; 6] = [
+    [0, 4, 6, 2], // -x
+    [1, 3, 7, 5], // +x
+    [0, 1, 5, 4], // -y
+    [2, 6, 7, 3], // +y
+    [0, 2, 3, 1], // -z
+    [4, 5, 7, 6], // +z
+];
+
+impl House {
+    /// Wavefront OBJ text: `mtllib <scene_id>.mtl`, then per object a group `g <category>_<id>`
+    /// with `usemtl <category>`, 8 vertices and 6 outward-facing quads per box.
+    pub fn to_obj(&self) -> String {
+        let mut s = String::with_capacity(self.box_count() * 400 + 256);
+        let _ = writeln!(s, "# sscnav-rs house {} (seed {})", self.scene_id, self.seed);
+        let _ = writeln!(s, "mtllib {}.mtl", self.scene_id);
+        let mut base = 1usize;
+        for o in &self.objects {
+            let _ = writeln!(s, "g {}_{}", o.category.name(), o.instance_id);
+            let _ = writeln!(s, "usemtl {}", o.category.name());
+            for b in &o.parts {
+                for c in b.corners() {
+                    let _ = writeln!(s, "v {:.4} {:.4} {:.4}", c.x, c.y, c.z);
+                }
+                for f in BOX_FACES {
+                    let _ = writeln!(
+                        s,
+                        "f {} {} {} {}",
+                        base + f[0],
+                        base + f[1],
+                        base + f[2],
+                        base + f[3]
+                    );
+                }
+                base += 8;
+            }
+        }
+        s
+    }
+
+    /// Wavefront MTL text with one material per mpcat40 category, coloured by
+    /// [`Category::color`].
+    pub fn to_mtl(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(s, "# mpcat40 palette");
+        for c in Category::ALL {
+            let [r, g, b] = c.color();
+            let _ = writeln!(s, "newmtl {}", c.name());
+            let _ = writeln!(
+                s,
+                "Kd {:.4} {:.4} {:.4}",
+                f32::from(r) / 255.0,
+                f32::from(g) / 255.0,
+                f32::from(b) / 255.0
+            );
+            let _ = writeln!(s, "Ka 0 0 0\nd 1\nillum 1\n");
+        }
+        s
+    }
+}
