@@ -7,6 +7,7 @@ use super::layout::{Axis, EXT_T, INT_T, Plan};
 use super::models::Piece;
 use super::shell::Proto;
 use crate::geom::{OrientedBox, Rect};
+use crate::labels::Category;
 use rand_chacha::ChaCha8Rng;
 use rand::Rng;
 use std::f32::consts::{FRAC_PI_2, PI};
@@ -86,6 +87,15 @@ pub(crate) enum ZoneKind {
     Door,
     Window,
     Access,
+}
+
+/// A checked, not yet committed placement.
+#[derive(Debug)]
+struct Candidate {
+    placed: Placed,
+    boxes: Vec<OrientedBox>,
+    vols: Vec<Vol>,
+    access: Option<Vol>,
 }
 
 /// Where a piece ended up.
@@ -200,7 +210,7 @@ impl<'a> Furnisher<'a> {
             f.windows[side].push((t0, t1, o.bottom, o.top));
             let (cx, cz, yaw) = f.wall_frame(side, 0.5 * (t0 + t1), 0.0, 0.45);
             f.zones.push((
-                Vol { fp: Fp { c: [cx, cz], h: [0.5 * (t1 - t0) + 0.05, 0.225], yaw }, y0: o.bottom + 0.15, y1: o.top },
+                Vol { fp: Fp { c: [cx, cz], h: [0.5 * (t1 - t0) + 0.05, 0.225], yaw }, y0: o.bottom + 0.3, y1: o.top },
                 ZoneKind::Window,
             ));
         }
@@ -262,9 +272,9 @@ impl<'a> Furnisher<'a> {
                 .any(|(z, k)| !(*k == ZoneKind::Window && flags & IGNORE_WINDOWS != 0) && z.hits(v))
     }
 
-    /// Place `p` at `(cx, cz)` with `yaw`; with `access > 0` also reserve that much free floor
-    /// in front of it. Returns `None` (and changes nothing) if it does not fit.
-    pub fn place(&mut self, p: &Piece, cx: f32, cz: f32, yaw: f32, flags: u8, access: f32) -> Option<Placed> {
+    /// Check a placement of `p` at `(cx, cz)` with `yaw` (and `access` metres of free floor
+    /// in front of it) without committing it.
+    fn check(&self, p: &Piece, cx: f32, cz: f32, yaw: f32, flags: u8, access: f32) -> Option<Candidate> {
         let (lo, hi) = p.bounds();
         let (w, d) = (hi[0] - lo[0], hi[2] - lo[2]);
         let fp = Fp { c: [cx, cz], h: [0.5 * w, 0.5 * d], yaw };
@@ -290,12 +300,91 @@ impl<'a> Furnisher<'a> {
         } else {
             None
         };
-        self.solids.extend(vols);
-        if let Some(v) = access_vol {
+        Some(Candidate { placed, boxes, vols, access: access_vol })
+    }
+
+    fn commit(&mut self, cat: Category, c: Candidate) -> Placed {
+        self.solids.extend(c.vols);
+        if let Some(v) = c.access {
             self.zones.push((v, ZoneKind::Access));
         }
-        self.out.push((p.cat, Some(self.room), boxes));
-        Some(placed)
+        self.out.push((cat, Some(self.room), c.boxes));
+        c.placed
+    }
+
+    /// Place `p` at `(cx, cz)` with `yaw`; with `access > 0` also reserve that much free floor
+    /// in front of it. Returns `None` (and changes nothing) if it does not fit.
+    pub fn place(&mut self, p: &Piece, cx: f32, cz: f32, yaw: f32, flags: u8, access: f32) -> Option<Placed> {
+        let c = self.check(p, cx, cz, yaw, flags, access)?;
+        Some(self.commit(p.cat, c))
+    }
+
+    /// Scan every wall of `sides` in `step` increments and place `p` at a random one of the
+    /// spots where it fits (`centre_bias` in 0..1 prefers spots near the middle of a wall).
+    pub fn scan_wall(&mut self, p: &Piece, sides: &[usize], step: f32, flags: u8, access: f32, centre_bias: f32) -> Option<Placed> {
+        let (w, d) = p.size();
+        let mut cands: Vec<(f32, usize, Candidate)> = Vec::new();
+        for &s in sides {
+            let len = self.side_len(s);
+            if len < w + 2.0 * TOL {
+                continue;
+            }
+            let n = ((len - w) / step).floor() as usize;
+            for i in 0..=n {
+                let t = 0.5 * w + TOL + (len - w - 2.0 * TOL) * if n == 0 { 0.5 } else { i as f32 / n as f32 };
+                let (cx, cz, yaw) = self.wall_frame(s, t, 0.0, d);
+                if let Some(mut c) = self.check(p, cx, cz, yaw, flags, access) {
+                    c.placed.side = Some(s);
+                    let off = (t - 0.5 * len).abs() / (0.5 * len);
+                    cands.push((off, s, c));
+                }
+            }
+        }
+        if cands.is_empty() {
+            return None;
+        }
+        let pick = if self.rng.random_bool(f64::from(centre_bias.clamp(0.0, 1.0))) {
+            let best = cands.iter().map(|c| c.0).fold(f32::INFINITY, f32::min);
+            let near: Vec<usize> = (0..cands.len()).filter(|&i| cands[i].0 <= best + 0.15).collect();
+            near[self.rng.random_range(0..near.len())]
+        } else {
+            self.rng.random_range(0..cands.len())
+        };
+        let (_, _, c) = cands.swap_remove(pick);
+        Some(self.commit(p.cat, c))
+    }
+
+    /// Scan the floor on a `step` grid for spots where `p` (with `yaw`) fits and a margin box
+    /// `margin` wider on every side is free up to 1 m; place it at a random one of the spots
+    /// nearest the room centre.
+    pub fn scan_floor(&mut self, p: &Piece, yaw: f32, step: f32, margin: f32) -> Option<Placed> {
+        let (w, d) = p.size();
+        let r = self.inner;
+        let c0 = r.center();
+        let mut cands: Vec<(f32, Candidate)> = Vec::new();
+        let nx = (r.width() / step).floor() as i32;
+        let nz = (r.depth() / step).floor() as i32;
+        for j in 0..=nz {
+            for i in 0..=nx {
+                let x = r.min[0] + i as f32 * step;
+                let z = r.min[1] + j as f32 * step;
+                if margin > 0.0 && !self.probe(x, z, yaw, w + 2.0 * margin, d + 2.0 * margin, 0.0, 1.0, 0) {
+                    continue;
+                }
+                if let Some(c) = self.check(p, x, z, yaw, 0, 0.0) {
+                    let dist = ((x - c0[0]).powi(2) + (z - c0[1]).powi(2)).sqrt();
+                    cands.push((dist, c));
+                }
+            }
+        }
+        if cands.is_empty() {
+            return None;
+        }
+        let best = cands.iter().map(|c| c.0).fold(f32::INFINITY, f32::min);
+        let near: Vec<usize> = (0..cands.len()).filter(|&i| cands[i].0 <= best + 0.3).collect();
+        let pick = near[self.rng.random_range(0..near.len())];
+        let (_, c) = cands.swap_remove(pick);
+        Some(self.commit(p.cat, c))
     }
 
     /// Place `p` with its back against wall side `s` at `t` (`None` if it does not fit).

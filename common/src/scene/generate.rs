@@ -27,6 +27,11 @@ const FURNISH_TRIES: u64 = 4;
 /// Generate the house of a seed: 40–200 m², 4–12 rooms, every room and every target
 /// reachable. Deterministic: the same seed gives the same house.
 pub fn generate(seed: u64) -> House {
+    generate_with_plan(seed).0
+}
+
+/// [`generate`], also returning the floor plan the house was built from.
+pub(crate) fn generate_with_plan(seed: u64) -> (House, Plan) {
     let mut attempt = 0u64;
     loop {
         let plan_seed = derive(seed, attempt);
@@ -41,7 +46,7 @@ pub fn generate(seed: u64) -> House {
             let reach = reachability(&house);
             if reach.ok() {
                 match validate(&house) {
-                    Ok(()) => return house,
+                    Ok(()) => return (house, plan),
                     Err(e) => tracing::debug!(seed, attempt, "generated house invalid: {e}"),
                 }
             } else {
@@ -90,5 +95,57 @@ fn assemble(seed: u64, plan: &Plan, furnish_seed: u64) -> House {
             .map(|(i, (rect, kind))| Room { id: i as u32, kind: *kind, rect: *rect })
             .collect(),
         objects,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::furnish::{Fp, fp_overlap};
+    use crate::scene::layout::{Axis, MIN_DOOR};
+    use crate::scene::stats::is_structural;
+    use proptest::prelude::*;
+
+    /// Required furniture-free depth on each side of a doorway.
+    const CLEARANCE: f32 = 0.6;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn doorways_are_wide_and_their_clearance_zones_free(seed in any::<u64>()) {
+            let (house, plan) = generate_with_plan(seed);
+            let mut opens: Vec<_> = plan.doors.iter().map(|d| d.open).collect();
+            opens.extend(plan.front_door.map(|(_, o)| o));
+            for o in opens {
+                prop_assert!(o.s1 - o.s0 >= MIN_DOOR - 1e-3, "door {:?} narrower than {MIN_DOOR}", o);
+                let half = 0.05 + CLEARANCE;
+                let (c, h) = match o.axis {
+                    Axis::AlongX => ([0.5 * (o.s0 + o.s1), o.coord], [0.5 * (o.s1 - o.s0), half]),
+                    Axis::AlongZ => ([o.coord, 0.5 * (o.s0 + o.s1)], [half, 0.5 * (o.s1 - o.s0)]),
+                };
+                let zone = Fp { c, h, yaw: 0.0 };
+                for ob in house.objects.iter().filter(|ob| !is_structural(ob.category)) {
+                    for b in &ob.parts {
+                        let (y0, _) = b.y_range();
+                        if y0 >= 2.0 {
+                            continue; // ceiling lamps hang above the passage
+                        }
+                        let fp = Fp { c: [b.center[0], b.center[2]], h: [b.half[0], b.half[2]], yaw: b.yaw };
+                        prop_assert!(!fp_overlap(&zone, &fp), "{}_{} in the clearance of door {:?}", ob.category, ob.instance_id, o);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn derived_seeds_differ() {
+        let v: Vec<u64> = (0..100).map(|k| derive(7, k)).collect();
+        let mut s = v.clone();
+        s.sort_unstable();
+        s.dedup();
+        assert_eq!(s.len(), v.len());
+        assert_ne!(derive(7, 0), derive(8, 0));
     }
 }

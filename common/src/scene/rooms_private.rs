@@ -16,24 +16,6 @@ pub(crate) fn shuffled_sides(f: &mut Furnisher) -> Vec<usize> {
     v
 }
 
-/// Place a piece against a wall, centred-ish on the wall when `centred`.
-fn wall_item(f: &mut Furnisher, p: &models::Piece, sides: &[usize], centred: bool, access: f32, tries: usize) -> Option<Placed> {
-    let (w, _) = p.size();
-    if centred {
-        for &s in sides {
-            let len = f.side_len(s);
-            if len < w {
-                continue;
-            }
-            let t = 0.5 * len + uni(f, -0.15, 0.15) * (len - w);
-            if let Some(pl) = f.place_wall(p, s, t, 0, access) {
-                return Some(pl);
-            }
-        }
-    }
-    f.against_wall(p, sides, 0.3, 0, access, tries)
-}
-
 /// Bedroom: bed with nightstands and pillows, wardrobe, chest of drawers, seating, decor.
 pub(crate) fn bedroom(f: &mut Furnisher) {
     let big = f.inner.width().min(f.inner.depth()) >= 2.9;
@@ -43,7 +25,7 @@ pub(crate) fn bedroom(f: &mut Furnisher) {
         let w = if big && attempt < 2 { uni(f, 1.4, 1.8) } else { uni(f, 0.9, 1.2) };
         let l = uni(f, 1.95, 2.1);
         let p = models::bed(w, l);
-        bed = wall_item(f, &p, &sides, attempt == 0, 0.6, 12);
+        bed = f.scan_wall(&p, &sides, 0.1, 0, if attempt < 2 { 0.6 } else { 0.45 }, if attempt == 0 { 0.7 } else { 0.3 });
         if bed.is_some() {
             break;
         }
@@ -95,7 +77,7 @@ pub(crate) fn bedroom(f: &mut Furnisher) {
         let h = uni(f, 1.9, 2.2).min(f.ceiling - 0.15);
         let w = uni(f, 0.9, 2.0);
         let p = models::cabinet(Category::Cabinet, w, 0.6, h, 1);
-        f.against_wall(&p, &[0, 1, 2, 3], 0.6, 0, 0.5, 10);
+        f.scan_wall(&p, &[0, 1, 2, 3], 0.15, 0, 0.5, 0.0);
     }
     if chance(f, 0.6) {
         let p = models::cabinet(Category::ChestOfDrawers, uni(f, 0.7, 1.2), uni(f, 0.42, 0.5), uni(f, 0.75, 1.0), 3);
@@ -155,7 +137,7 @@ pub(crate) fn bathroom(f: &mut Furnisher) {
     let mut wet = false;
     if want_tub {
         let p = models::bathtub(uni(f, 1.5, 1.7).min(long - 0.05), uni(f, 0.7, 0.8));
-        wet = f.against_wall(&p, &sides, 0.9, 0, 0.55, 16).is_some();
+        wet = f.scan_wall(&p, &sides, 0.1, 0, 0.55, 0.0).is_some();
     }
     if !wet || (f.inner.area() > 7.0 && chance(f, 0.3)) {
         let w = uni(f, 0.8, 1.0);
@@ -177,7 +159,7 @@ pub(crate) fn bathroom(f: &mut Furnisher) {
     }
     if chance(f, 0.95) {
         let p = models::toilet();
-        if f.against_wall(&p, &sides, 0.2, 0, 0.6, 20).is_some() && chance(f, 0.5) {
+        if f.scan_wall(&p, &sides, 0.1, 0, 0.6, 0.0).is_some() && chance(f, 0.5) {
             let roll = models::small(0.12, 0.12, 0.12).lifted(uni(f, 0.55, 0.7));
             f.against_wall(&roll, &sides, 0.0, 0, 0.0, 6);
         }
@@ -188,9 +170,10 @@ pub(crate) fn bathroom(f: &mut Furnisher) {
     let vanity = models::cabinet(Category::Cabinet, vanity_w, vd, 0.82, 1);
     let mut sink_at = None;
     if sink_kind < 0.9 {
-        if let Some(v) = f.against_wall(&vanity, &sides, 0.3, 0, 0.6, 16) {
+        let vv = f.scan_wall(&vanity, &sides, 0.1, 0, 0.6, 0.0);
+        if let Some(v) = vv {
             let support = if vanity_w >= 0.9 && chance(f, 0.6) {
-                let top = models::counter_top(vanity_w + 0.02, vd + 0.02);
+                let top = models::counter_top(vanity_w, vd);
                 decor::stack(f, &v, &top, 0.0, 0.0, 0.0)
             } else {
                 Some(v)
@@ -206,7 +189,7 @@ pub(crate) fn bathroom(f: &mut Furnisher) {
         }
     } else if sink_kind < 0.97 {
         let p = models::pedestal_sink(uni(f, 0.45, 0.6));
-        sink_at = f.against_wall(&p, &sides, 0.2, 0, 0.6, 16);
+        sink_at = f.scan_wall(&p, &sides, 0.1, 0, 0.6, 0.0);
     }
     if let Some(s) = sink_at {
         if chance(f, 0.9) {
@@ -278,7 +261,7 @@ pub(crate) fn closet(f: &mut Furnisher) {
 pub(crate) fn office(f: &mut Furnisher) {
     let sides = shuffled_sides(f);
     let desk = models::table(uni(f, 1.0, 1.6), uni(f, 0.6, 0.75), uni(f, 0.72, 0.76));
-    if let Some(d) = f.against_wall(&desk, &sides, 0.3, 0, 0.7, 14) {
+    if let Some(d) = f.scan_wall(&desk, &sides, 0.1, 0, 0.7, 0.3) {
         if chance(f, 0.75) {
             let tv = models::tv(uni(f, 0.45, 0.7), true);
             let r0 = uni(f, -0.15, 0.15);
@@ -337,7 +320,7 @@ pub(crate) fn laundry(f: &mut Furnisher) {
     let sides = f.sides_by_length();
     let aw = uni(f, 0.58, 0.62);
     let washer = models::appliance(aw, 0.6, 0.86);
-    if let Some(wa) = f.against_wall(&washer, &sides, 0.5, 0, 0.6, 14) {
+    if let Some(wa) = f.scan_wall(&washer, &sides, 0.1, 0, 0.6, 0.0) {
         if chance(f, 0.75) {
             let (x, z) = wa.at(aw + 0.02, 0.0);
             if f.place(&washer, x, z, wa.yaw, 0, 0.6).is_none() {
@@ -353,7 +336,7 @@ pub(crate) fn laundry(f: &mut Furnisher) {
     }
     if chance(f, 0.6) {
         let r0 = uni(f, 0.9, 1.6);
-        if let Some(c) = f.against_wall(&models::counter(r0, 0.6, 0.9), &sides, 0.4, 0, 0.6, 12) {
+        if let Some(c) = f.scan_wall(&models::counter(r0, 0.6, 0.9), &sides, 0.1, 0, 0.6, 0.0) {
             if chance(f, 0.85) {
                 let s = models::kitchen_sink(uni(f, 0.45, 0.6).min(c.w - 0.1), 0.55);
                 let r0 = uni(f, -0.1, 0.1);
@@ -363,7 +346,7 @@ pub(crate) fn laundry(f: &mut Furnisher) {
         }
     } else if chance(f, 0.8) {
         let cab = models::cabinet(Category::Cabinet, uni(f, 0.55, 0.8), 0.5, 0.82, 1);
-        if let Some(c) = f.against_wall(&cab, &sides, 0.4, 0, 0.6, 12) {
+        if let Some(c) = f.scan_wall(&cab, &sides, 0.1, 0, 0.6, 0.0) {
             let s = models::basin(0.45f32.min(c.w - 0.06), c.d - 0.04);
             decor::stack(f, &c, &s, 0.0, 0.0, 0.0);
         }

@@ -21,22 +21,9 @@ pub(crate) fn table_with_chairs(f: &mut Furnisher, len: f32, wid: f32, ends: boo
     let along_x = f.inner.width() >= f.inner.depth();
     let base_yaw = if along_x { 0.0 } else { FRAC_PI_2 };
     let tilt = if chance(f, 0.15) { uni(f, -0.35, 0.35) } else { 0.0 };
-    let c = f.inner.center();
-    let mut t = None;
-    for k in 0..12 {
-        let spread = 0.15 * k as f32;
-        let x = c[0] + uni(f, -spread, spread + 1e-3);
-        let z = c[1] + uni(f, -spread, spread + 1e-3);
-        // Leave room for the chairs: the table with a margin must be free.
-        let yaw = base_yaw + tilt;
-        if !f.probe(x, z, yaw, len + 0.9, wid + 0.9, 0.0, 1.0, 0) {
-            continue;
-        }
-        t = f.place(&table, x, z, yaw, 0, 0.0);
-        if t.is_some() {
-            break;
-        }
-    }
+    let yaw = base_yaw + tilt;
+    // Leave room for the chairs: the table with a margin must be free.
+    let t = f.scan_floor(&table, yaw, 0.1, 0.45).or_else(|| f.scan_floor(&table, yaw, 0.1, 0.0));
     let t = t?;
     let s = uni(f, 0.42, 0.5);
     let chair = models::chair(Category::Chair, s, uni(f, 0.44, 0.48), uni(f, 0.85, 1.0));
@@ -90,7 +77,7 @@ pub(crate) fn living(f: &mut Furnisher, family: bool) {
                 }
             }
             if sofa.is_none() {
-                sofa = f.against_wall(&p, &sides, 0.2, 0, 0.0, 10);
+                sofa = f.scan_wall(&p, &sides, 0.1, 0, 0.0, 0.5);
             }
             if sofa.is_some() {
                 break;
