@@ -19,9 +19,10 @@ fn penetration(a: &OrientedBox, b: &OrientedBox) -> f32 {
             nalgebra::Vector2::new(yaw.sin(), yaw.cos()),
         ] {
             let proj = |f: &[nalgebra::Vector2<f32>; 4]| {
-                f.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
-                    (lo.min(p.dot(&axis)), hi.max(p.dot(&axis)))
-                })
+                f.iter()
+                    .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
+                        (lo.min(p.dot(&axis)), hi.max(p.dot(&axis)))
+                    })
             };
             let (a0, a1) = proj(&fa);
             let (b0, b1) = proj(&fb);
@@ -52,8 +53,16 @@ fn check_house(h: &House) -> Result<(), TestCaseError> {
     let area = h.footprint.area();
     prop_assert!((40.0..=200.5).contains(&area), "area {area}");
     prop_assert!((4..=12).contains(&h.rooms.len()), "{} rooms", h.rooms.len());
-    prop_assert!((2.4..=3.0).contains(&h.wall_height), "wall height {}", h.wall_height);
-    let furniture: Vec<_> = h.objects.iter().filter(|o| !is_structural(o.category)).collect();
+    prop_assert!(
+        (2.4..=3.0).contains(&h.wall_height),
+        "wall height {}",
+        h.wall_height
+    );
+    let furniture: Vec<_> = h
+        .objects
+        .iter()
+        .filter(|o| !is_structural(o.category))
+        .collect();
     for o in &furniture {
         let room = o.room.expect("furniture belongs to a room");
         let r = h.rooms[room as usize].rect;
@@ -63,7 +72,12 @@ fn check_house(h: &House) -> Result<(), TestCaseError> {
                     && p.x <= r.max[0] + 1e-3
                     && p.y >= r.min[1] - 1e-3
                     && p.y <= r.max[1] + 1e-3;
-                prop_assert!(inside, "{}_{} leaves room {room}", o.category, o.instance_id);
+                prop_assert!(
+                    inside,
+                    "{}_{} leaves room {room}",
+                    o.category,
+                    o.instance_id
+                );
             }
             let (y0, y1) = b.y_range();
             prop_assert!(
@@ -88,7 +102,12 @@ fn check_house(h: &House) -> Result<(), TestCaseError> {
     let solids: Vec<_> = h
         .objects
         .iter()
-        .filter(|o| matches!(o.category, Category::Wall | Category::Window | Category::Door))
+        .filter(|o| {
+            matches!(
+                o.category,
+                Category::Wall | Category::Window | Category::Door
+            )
+        })
         .collect();
     for (i, a) in furniture.iter().enumerate() {
         for b in furniture[i + 1..].iter().chain(solids.iter()) {
@@ -122,7 +141,10 @@ proptest! {
 #[test]
 fn same_seed_same_house() {
     for seed in [0u64, 1, 99, u64::MAX] {
-        assert_eq!(generate(seed).to_json_string(), generate(seed).to_json_string());
+        assert_eq!(
+            generate(seed).to_json_string(),
+            generate(seed).to_json_string()
+        );
     }
     assert_ne!(generate(1).to_json_string(), generate(2).to_json_string());
 }
@@ -166,7 +188,14 @@ fn wrong_version_is_refused() {
         .to_json_string()
         .replacen("\"version\": 1", "\"version\": 7", 1);
     let e = House::from_json_str(&text).unwrap_err();
-    assert!(matches!(e, SceneError::Version { found: 7, expected: 1, .. }));
+    assert!(matches!(
+        e,
+        SceneError::Version {
+            found: 7,
+            expected: 1,
+            ..
+        }
+    ));
     assert!(e.to_string().contains("expected version 1, found 7"), "{e}");
 }
 
@@ -174,8 +203,13 @@ fn wrong_version_is_refused() {
 fn validation_names_the_object_or_room() {
     let mut h = generate(4);
     h.objects[5].parts[0].half[1] = -0.1;
-    let e = House::from_json_str(&h.to_json_string()).unwrap_err().to_string();
-    assert!(e.contains("objects[5]") && e.contains("half extents"), "{e}");
+    let e = House::from_json_str(&h.to_json_string())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("objects[5]") && e.contains("half extents"),
+        "{e}"
+    );
     let mut h = generate(4);
     h.objects[3].instance_id = 99;
     let e = validate(&h).unwrap_err().to_string();
@@ -194,10 +228,22 @@ fn validation_names_the_object_or_room() {
     for r in h.rooms.clone() {
         let c = r.rect;
         for (min, max) in [
-            ([c.min[0], 0.0, c.min[1] - 0.05], [c.max[0], 2.3, c.min[1] + 0.05]),
-            ([c.min[0], 0.0, c.max[1] - 0.05], [c.max[0], 2.3, c.max[1] + 0.05]),
-            ([c.min[0] - 0.05, 0.0, c.min[1]], [c.min[0] + 0.05, 2.3, c.max[1]]),
-            ([c.max[0] - 0.05, 0.0, c.min[1]], [c.max[0] + 0.05, 2.3, c.max[1]]),
+            (
+                [c.min[0], 0.0, c.min[1] - 0.05],
+                [c.max[0], 2.3, c.min[1] + 0.05],
+            ),
+            (
+                [c.min[0], 0.0, c.max[1] - 0.05],
+                [c.max[0], 2.3, c.max[1] + 0.05],
+            ),
+            (
+                [c.min[0] - 0.05, 0.0, c.min[1]],
+                [c.min[0] + 0.05, 2.3, c.max[1]],
+            ),
+            (
+                [c.max[0] - 0.05, 0.0, c.min[1]],
+                [c.max[0] + 0.05, 2.3, c.max[1]],
+            ),
         ] {
             let clamp = |v: [f32; 3]| {
                 [
@@ -224,8 +270,14 @@ fn obj_has_a_group_per_object_and_8_vertices_per_box() {
     for (g, o) in groups.iter().zip(&h.objects) {
         assert_eq!(*g, format!("g {}_{}", o.category.name(), o.instance_id));
     }
-    assert_eq!(obj.lines().filter(|l| l.starts_with("v ")).count(), 8 * h.box_count());
-    assert_eq!(obj.lines().filter(|l| l.starts_with("f ")).count(), 6 * h.box_count());
+    assert_eq!(
+        obj.lines().filter(|l| l.starts_with("v ")).count(),
+        8 * h.box_count()
+    );
+    assert_eq!(
+        obj.lines().filter(|l| l.starts_with("f ")).count(),
+        6 * h.box_count()
+    );
     assert!(obj.contains(&format!("mtllib {}.mtl", h.scene_id)));
     let mtl = h.to_mtl();
     assert_eq!(mtl.matches("newmtl ").count(), Category::ALL.len());
@@ -245,12 +297,23 @@ fn targets_are_common_but_not_universal() {
         rotated += h
             .objects
             .iter()
-            .filter(|o| o.parts.iter().any(|b| (b.yaw / quarter - (b.yaw / quarter).round()).abs() > 0.05))
+            .filter(|o| {
+                o.parts
+                    .iter()
+                    .any(|b| (b.yaw / quarter - (b.yaw / quarter).round()).abs() > 0.05)
+            })
             .count();
     }
     for (t, c) in TARGETS.iter().enumerate() {
         let share = with[t] as f64 / n as f64;
-        assert!(share > 0.5 && share < 1.0, "{c}: in {:.0}% of houses", 100.0 * share);
+        assert!(
+            share > 0.5 && share < 1.0,
+            "{c}: in {:.0}% of houses",
+            100.0 * share
+        );
     }
-    assert!(rotated > n as usize, "only {rotated} non-axis-aligned objects");
+    assert!(
+        rotated > n as usize,
+        "only {rotated} non-axis-aligned objects"
+    );
 }

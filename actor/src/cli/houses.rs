@@ -47,10 +47,18 @@ pub fn parse_range(s: &str) -> Result<Range<u64>, String> {
     let (a, b) = s
         .split_once("..")
         .ok_or_else(|| format!("'{s}' is not a seed range: expected A..B, e.g. 0..200"))?;
-    let a: u64 = a.trim().parse().map_err(|e| format!("start of range '{s}': {e}"))?;
-    let b: u64 = b.trim().parse().map_err(|e| format!("end of range '{s}': {e}"))?;
+    let a: u64 = a
+        .trim()
+        .parse()
+        .map_err(|e| format!("start of range '{s}': {e}"))?;
+    let b: u64 = b
+        .trim()
+        .parse()
+        .map_err(|e| format!("end of range '{s}': {e}"))?;
     if a >= b {
-        return Err(format!("seed range '{s}' is empty: the start must be below the end"));
+        return Err(format!(
+            "seed range '{s}' is empty: the start must be below the end"
+        ));
     }
     Ok(a..b)
 }
@@ -62,8 +70,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let n = seeds.end - seeds.start;
             let bar = indicatif::ProgressBar::new(n);
             bar.set_style(
-                indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} houses {elapsed} eta {eta}")
-                    .context("progress bar template")?,
+                indicatif::ProgressStyle::with_template(
+                    "{bar:40} {pos}/{len} houses {elapsed} eta {eta}",
+                )
+                .context("progress bar template")?,
             );
             let t0 = Instant::now();
             let st = stats::collect(seeds.clone(), |_| bar.inc(1));
@@ -71,19 +81,31 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             bar.finish_and_clear();
             println!("# House statistics, seeds {}..{}\n", seeds.start, seeds.end);
             print!("{}", st.to_markdown());
-            println!("\ngeneration: {n} houses in {dt:.2} s ({:.2} ms/house)", 1e3 * dt / n as f64);
+            println!(
+                "\ngeneration: {n} houses in {dt:.2} s ({:.2} ms/house)",
+                1e3 * dt / n as f64
+            );
         }
         HousesCommand::Export { seed, out } => {
             let house = scene::generate(seed);
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
             let base = out.join(&house.scene_id);
             let json = base.with_extension("json");
-            house.save(&json).with_context(|| format!("saving house {seed}"))?;
+            house
+                .save(&json)
+                .with_context(|| format!("saving house {seed}"))?;
             let obj = base.with_extension("obj");
-            std::fs::write(&obj, house.to_obj()).with_context(|| format!("writing {}", obj.display()))?;
+            std::fs::write(&obj, house.to_obj())
+                .with_context(|| format!("writing {}", obj.display()))?;
             let mtl = base.with_extension("mtl");
-            std::fs::write(&mtl, house.to_mtl()).with_context(|| format!("writing {}", mtl.display()))?;
-            println!("wrote {}, {}, {}", json.display(), obj.display(), mtl.display());
+            std::fs::write(&mtl, house.to_mtl())
+                .with_context(|| format!("writing {}", mtl.display()))?;
+            println!(
+                "wrote {}, {}, {}",
+                json.display(),
+                obj.display(),
+                mtl.display()
+            );
         }
         HousesCommand::Show { seed } => {
             let house = scene::generate(seed);
@@ -111,14 +133,36 @@ pub fn summary(house: &House) -> String {
         house.objects.len(),
         house.box_count()
     );
-    let _ = writeln!(s, "\n| room | kind | area m² | furniture objects | targets |\n|---:|---|---:|---:|---|");
+    let _ = writeln!(
+        s,
+        "\n| room | kind | area m² | furniture objects | targets |\n|---:|---|---:|---:|---|"
+    );
     for r in &house.rooms {
-        let objs: Vec<_> = house.objects.iter().filter(|o| o.room == Some(r.id)).collect();
-        let furniture = objs.iter().filter(|o| !stats::is_structural(o.category)).count();
-        let mut targets: Vec<&str> = objs.iter().filter(|o| o.category.is_target()).map(|o| o.category.name()).collect();
+        let objs: Vec<_> = house
+            .objects
+            .iter()
+            .filter(|o| o.room == Some(r.id))
+            .collect();
+        let furniture = objs
+            .iter()
+            .filter(|o| !stats::is_structural(o.category))
+            .count();
+        let mut targets: Vec<&str> = objs
+            .iter()
+            .filter(|o| o.category.is_target())
+            .map(|o| o.category.name())
+            .collect();
         targets.sort_unstable();
         targets.dedup();
-        let _ = writeln!(s, "| {} | {} | {:.1} | {} | {} |", r.id, r.kind.name(), r.rect.area(), furniture, targets.join(", "));
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.1} | {} | {} |",
+            r.id,
+            r.kind.name(),
+            r.rect.area(),
+            furniture,
+            targets.join(", ")
+        );
     }
     let mut by_cat: BTreeMap<&str, usize> = BTreeMap::new();
     for o in &house.objects {

@@ -7,7 +7,14 @@ use crate::labels::Category;
 use rand::Rng;
 
 /// Put `p` on top of `support` at local `(lx, lz)` with a yaw relative to it.
-pub(crate) fn stack(f: &mut Furnisher, support: &Placed, p: &Piece, lx: f32, lz: f32, rel_yaw: f32) -> Option<Placed> {
+pub(crate) fn stack(
+    f: &mut Furnisher,
+    support: &Placed,
+    p: &Piece,
+    lx: f32,
+    lz: f32,
+    rel_yaw: f32,
+) -> Option<Placed> {
     let (x, z) = support.at(lx, lz);
     let lifted = p.clone().lifted(support.top);
     f.place(&lifted, x, z, support.yaw + rel_yaw, IGNORE_WINDOWS, 0.0)
@@ -17,10 +24,26 @@ pub(crate) fn stack(f: &mut Furnisher, support: &Placed, p: &Piece, lx: f32, lz:
 pub(crate) fn random_small(f: &mut Furnisher) -> Piece {
     let r = &mut *f.rng;
     match r.random_range(0..4) {
-        0 => models::small(r.random_range(0.15..0.25), r.random_range(0.1..0.2), r.random_range(0.03..0.08)),
-        1 => models::small(r.random_range(0.12..0.2), r.random_range(0.12..0.2), r.random_range(0.06..0.12)),
-        2 => models::small(r.random_range(0.08..0.12), r.random_range(0.08..0.12), r.random_range(0.15..0.3)),
-        _ => models::small(r.random_range(0.2..0.35), r.random_range(0.15..0.25), r.random_range(0.1..0.2)),
+        0 => models::small(
+            r.random_range(0.15..0.25),
+            r.random_range(0.1..0.2),
+            r.random_range(0.03..0.08),
+        ),
+        1 => models::small(
+            r.random_range(0.12..0.2),
+            r.random_range(0.12..0.2),
+            r.random_range(0.06..0.12),
+        ),
+        2 => models::small(
+            r.random_range(0.08..0.12),
+            r.random_range(0.08..0.12),
+            r.random_range(0.15..0.3),
+        ),
+        _ => models::small(
+            r.random_range(0.2..0.35),
+            r.random_range(0.15..0.25),
+            r.random_range(0.1..0.2),
+        ),
     }
 }
 
@@ -41,9 +64,17 @@ pub(crate) fn objects_on(f: &mut Furnisher, support: &Placed, n: usize, max_h: f
         for _ in 0..6 {
             let lx = f.rng.random_range(-mx..mx);
             let lz = f.rng.random_range(-mz..mz);
-            let rel = if f.rng.random_bool(0.3) { f.rng.random_range(-0.8..0.8) } else { 0.0 };
+            let rel = if f.rng.random_bool(0.3) {
+                f.rng.random_range(-0.8..0.8)
+            } else {
+                0.0
+            };
             // A rotated object must still fit: only rotate when there is room.
-            let rel = if mx > 0.5 * w && mz > 0.5 * d { rel } else { 0.0 };
+            let rel = if mx > 0.5 * w && mz > 0.5 * d {
+                rel
+            } else {
+                0.0
+            };
             if stack(f, support, &p, lx, lz, rel).is_some() {
                 placed += 1;
                 break;
@@ -61,9 +92,15 @@ pub(crate) fn ceiling_lamps(f: &mut Furnisher) {
     let c = r.center();
     let spots: Vec<(f32, f32)> = if r.area() > 16.0 {
         if r.width() > r.depth() {
-            vec![(r.min[0] + 0.3 * r.width(), c[1]), (r.min[0] + 0.7 * r.width(), c[1])]
+            vec![
+                (r.min[0] + 0.3 * r.width(), c[1]),
+                (r.min[0] + 0.7 * r.width(), c[1]),
+            ]
         } else {
-            vec![(c[0], r.min[1] + 0.3 * r.depth()), (c[0], r.min[1] + 0.7 * r.depth())]
+            vec![
+                (c[0], r.min[1] + 0.3 * r.depth()),
+                (c[0], r.min[1] + 0.7 * r.depth()),
+            ]
         }
     } else {
         vec![(c[0], c[1])]
@@ -71,7 +108,9 @@ pub(crate) fn ceiling_lamps(f: &mut Furnisher) {
     for (x, z) in spots {
         for k in 0..4 {
             let dx = 0.3 * k as f32 * if k % 2 == 0 { 1.0 } else { -1.0 };
-            if f.place(&lamp, x + dx, z, 0.0, IGNORE_WINDOWS, 0.0).is_some() {
+            if f.place(&lamp, x + dx, z, 0.0, IGNORE_WINDOWS, 0.0)
+                .is_some()
+            {
                 break;
             }
         }
@@ -83,7 +122,10 @@ pub(crate) fn pictures(f: &mut Furnisher, n: usize) {
     for _ in 0..n {
         let w = f.rng.random_range(0.35..1.1);
         let h = f.rng.random_range(0.3..0.8);
-        let y = f.rng.random_range(1.35f32..1.7).min(f.ceiling - 0.2 - 0.5 * h);
+        let y = f
+            .rng
+            .random_range(1.35f32..1.7)
+            .min(f.ceiling - 0.2 - 0.5 * h);
         let p = models::wall_panel(Category::Picture, w, h, y, 0.025);
         f.against_wall(&p, &[0, 1, 2, 3], 0.0, 0, 0.0, 8);
     }
@@ -121,7 +163,15 @@ pub(crate) fn window_dressing(f: &mut Furnisher, p_curtain: f64, p_blinds: f64) 
                 let h = f.rng.random_range(0.25..(0.9 * (lintel - sill)).max(0.3));
                 let b = models::Piece::new(
                     Category::Blinds,
-                    vec![crate::geom::OrientedBox::on_floor(0.0, 0.0, t1 - t0 + 0.06, 0.03, lintel - h, lintel, 0.0)],
+                    vec![crate::geom::OrientedBox::on_floor(
+                        0.0,
+                        0.0,
+                        t1 - t0 + 0.06,
+                        0.03,
+                        lintel - h,
+                        lintel,
+                        0.0,
+                    )],
                 );
                 let (cx, cz, yaw) = f.wall_frame(s, 0.5 * (t0 + t1), 0.02, 0.03);
                 f.place(&b, cx, cz, yaw, IGNORE_WINDOWS, 0.0);
@@ -138,18 +188,26 @@ pub(crate) fn shelving_unit(f: &mut Furnisher, max_h: f32) -> Option<Placed> {
     let n = ((h / 0.38).floor() as usize).clamp(2, 6);
     let (p, tops) = models::shelving(w, d, h, n);
     let pl = f.against_wall(&p, &[0, 1, 2, 3], 0.3, 0, 0.45, 10)?;
-    let gap = if tops.len() > 1 { tops[1] - tops[0] - 0.02 } else { 0.4 };
-    let k = f.rng.random_range(1..=tops.len().min(4));
+    let gap = if tops.len() > 1 {
+        tops[1] - tops[0] - 0.02
+    } else {
+        0.4
+    };
+    let k = f.rng.random_range(1..=tops.len().min(5));
     for &top in tops.iter().take(k) {
-        let o = random_small(f);
-        let (ow, od) = o.size();
-        let (lo, hi) = o.bounds();
-        if hi[1] - lo[1] > gap - 0.02 || ow > w - 0.1 || od > d - 0.05 {
-            continue;
+        for _ in 0..f.rng.random_range(1..4) {
+            let o = random_small(f);
+            let (ow, od) = o.size();
+            let (lo, hi) = o.bounds();
+            if hi[1] - lo[1] > gap - 0.02 || ow > w - 0.1 || od > d - 0.05 {
+                continue;
+            }
+            let lx = f
+                .rng
+                .random_range(-(0.5 * (w - ow) - 0.04)..(0.5 * (w - ow) - 0.04));
+            let (x, z) = pl.at(lx, -0.005);
+            f.place(&o.lifted(top), x, z, pl.yaw, IGNORE_WINDOWS, 0.0);
         }
-        let lx = f.rng.random_range(-(0.5 * (w - ow) - 0.04)..(0.5 * (w - ow) - 0.04));
-        let (x, z) = pl.at(lx, -0.005);
-        f.place(&o.lifted(top), x, z, pl.yaw, IGNORE_WINDOWS, 0.0);
     }
     Some(pl)
 }

@@ -8,8 +8,8 @@ use super::models::Piece;
 use super::shell::Proto;
 use crate::geom::{OrientedBox, Rect};
 use crate::labels::Category;
-use rand_chacha::ChaCha8Rng;
 use rand::Rng;
+use rand_chacha::ChaCha8Rng;
 use std::f32::consts::{FRAC_PI_2, PI};
 
 const TOL: f32 = 1e-3;
@@ -34,7 +34,10 @@ impl Fp {
     pub fn corners(&self) -> [[f32; 2]; 4] {
         let [ax, az] = self.axes();
         let mut out = [[0.0; 2]; 4];
-        for (i, (sx, sz)) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)].iter().enumerate() {
+        for (i, (sx, sz)) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+            .iter()
+            .enumerate()
+        {
             out[i] = [
                 self.c[0] + sx * self.h[0] * ax[0] + sz * self.h[1] * az[0],
                 self.c[1] + sx * self.h[0] * ax[1] + sz * self.h[1] * az[1],
@@ -43,7 +46,11 @@ impl Fp {
         out
     }
     fn of_box(b: &OrientedBox) -> Fp {
-        Fp { c: [b.center[0], b.center[2]], h: [b.half[0], b.half[2]], yaw: b.yaw }
+        Fp {
+            c: [b.center[0], b.center[2]],
+            h: [b.half[0], b.half[2]],
+            yaw: b.yaw,
+        }
     }
 }
 
@@ -53,10 +60,11 @@ pub(crate) fn fp_overlap(a: &Fp, b: &Fp) -> bool {
     let cb = b.corners();
     for axis in a.axes().into_iter().chain(b.axes()) {
         let proj = |cs: &[[f32; 2]; 4]| {
-            cs.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
-                let d = p[0] * axis[0] + p[1] * axis[1];
-                (lo.min(d), hi.max(d))
-            })
+            cs.iter()
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
+                    let d = p[0] * axis[0] + p[1] * axis[1];
+                    (lo.min(d), hi.max(d))
+                })
         };
         let (a0, a1) = proj(&ca);
         let (b0, b1) = proj(&cb);
@@ -145,10 +153,22 @@ impl<'a> Furnisher<'a> {
         let (r, _) = plan.rooms[room];
         let fp = plan.footprint;
         let e = 1e-3;
-        let sh = |on_boundary: bool| if on_boundary { EXT_T + WALL_GAP } else { 0.5 * INT_T + WALL_GAP };
+        let sh = |on_boundary: bool| {
+            if on_boundary {
+                EXT_T + WALL_GAP
+            } else {
+                0.5 * INT_T + WALL_GAP
+            }
+        };
         let inner = Rect::new(
-            [r.min[0] + sh((r.min[0] - fp.min[0]).abs() < e), r.min[1] + sh((r.min[1] - fp.min[1]).abs() < e)],
-            [r.max[0] - sh((r.max[0] - fp.max[0]).abs() < e), r.max[1] - sh((r.max[1] - fp.max[1]).abs() < e)],
+            [
+                r.min[0] + sh((r.min[0] - fp.min[0]).abs() < e),
+                r.min[1] + sh((r.min[1] - fp.min[1]).abs() < e),
+            ],
+            [
+                r.max[0] - sh((r.max[0] - fp.max[0]).abs() < e),
+                r.max[1] - sh((r.max[1] - fp.max[1]).abs() < e),
+            ],
         );
         let exterior = [
             (r.min[1] - fp.min[1]).abs() < e,
@@ -173,15 +193,26 @@ impl<'a> Furnisher<'a> {
             Axis::AlongX => (coord - r.min[1]).abs() < e || (coord - r.max[1]).abs() < e,
             Axis::AlongZ => (coord - r.min[0]).abs() < e || (coord - r.max[0]).abs() < e,
         };
-        let mut openings: Vec<_> = plan.doors.iter().filter(|d| d.a == room || d.b == room).map(|d| d.open).collect();
+        let mut openings: Vec<_> = plan
+            .doors
+            .iter()
+            .filter(|d| d.a == room || d.b == room)
+            .map(|d| d.open)
+            .collect();
         openings.extend(plan.front_door.filter(|(i, _)| *i == room).map(|(_, o)| o));
         for o in openings {
             if !touches(o.axis, o.coord) {
                 continue;
             }
             let zone = match o.axis {
-                Axis::AlongX => Rect::new([o.s0, o.coord - DOOR_CLEAR - 0.1], [o.s1, o.coord + DOOR_CLEAR + 0.1]),
-                Axis::AlongZ => Rect::new([o.coord - DOOR_CLEAR - 0.1, o.s0], [o.coord + DOOR_CLEAR + 0.1, o.s1]),
+                Axis::AlongX => Rect::new(
+                    [o.s0, o.coord - DOOR_CLEAR - 0.1],
+                    [o.s1, o.coord + DOOR_CLEAR + 0.1],
+                ),
+                Axis::AlongZ => Rect::new(
+                    [o.coord - DOOR_CLEAR - 0.1, o.s0],
+                    [o.coord + DOOR_CLEAR + 0.1, o.s1],
+                ),
             };
             f.zones.push((rect_vol(zone, 0.0, 2.3), ZoneKind::Door));
         }
@@ -190,8 +221,12 @@ impl<'a> Furnisher<'a> {
                 if lr == room {
                     let o = d.open;
                     let zone = match o.axis {
-                        Axis::AlongX => Rect::new([a - 0.05, o.coord - 0.15], [b + 0.05, o.coord + 0.15]),
-                        Axis::AlongZ => Rect::new([o.coord - 0.15, a - 0.05], [o.coord + 0.15, b + 0.05]),
+                        Axis::AlongX => {
+                            Rect::new([a - 0.05, o.coord - 0.15], [b + 0.05, o.coord + 0.15])
+                        }
+                        Axis::AlongZ => {
+                            Rect::new([o.coord - 0.15, a - 0.05], [o.coord + 0.15, b + 0.05])
+                        }
                     };
                     f.solids.push(rect_vol(zone, 0.0, 2.1));
                 }
@@ -210,7 +245,15 @@ impl<'a> Furnisher<'a> {
             f.windows[side].push((t0, t1, o.bottom, o.top));
             let (cx, cz, yaw) = f.wall_frame(side, 0.5 * (t0 + t1), 0.0, 0.45);
             f.zones.push((
-                Vol { fp: Fp { c: [cx, cz], h: [0.5 * (t1 - t0) + 0.05, 0.225], yaw }, y0: o.bottom + 0.3, y1: o.top },
+                Vol {
+                    fp: Fp {
+                        c: [cx, cz],
+                        h: [0.5 * (t1 - t0) + 0.05, 0.225],
+                        yaw,
+                    },
+                    y0: o.bottom + 0.3,
+                    y1: o.top,
+                },
                 ZoneKind::Window,
             ));
         }
@@ -219,12 +262,20 @@ impl<'a> Furnisher<'a> {
 
     /// Length of wall side `s` (0: −z, 1: +x, 2: +z, 3: −x).
     pub fn side_len(&self, s: usize) -> f32 {
-        if s % 2 == 0 { self.inner.width() } else { self.inner.depth() }
+        if s % 2 == 0 {
+            self.inner.width()
+        } else {
+            self.inner.depth()
+        }
     }
 
     /// Along-wall parameter of a world coordinate on side `s`.
     fn t_of(&self, s: usize, v: f32) -> f32 {
-        if s % 2 == 0 { v - self.inner.min[0] } else { v - self.inner.min[1] }
+        if s % 2 == 0 {
+            v - self.inner.min[0]
+        } else {
+            v - self.inner.min[1]
+        }
     }
 
     /// Centre and yaw of a piece of depth `d` with its back `gap` off wall side `s` at `t`.
@@ -244,7 +295,11 @@ impl<'a> Furnisher<'a> {
         p.parts
             .iter()
             .map(|b| OrientedBox {
-                center: [cx + b.center[0] * c + b.center[2] * s, b.center[1], cz - b.center[0] * s + b.center[2] * c],
+                center: [
+                    cx + b.center[0] * c + b.center[2] * s,
+                    b.center[1],
+                    cz - b.center[0] * s + b.center[2] * c,
+                ],
                 half: b.half,
                 yaw: yaw + b.yaw,
             })
@@ -252,11 +307,13 @@ impl<'a> Furnisher<'a> {
     }
 
     fn inside(&self, fp: &Fp) -> bool {
-        fp.corners().iter().all(|p| self.inner.contains(p[0] + 0.0, p[1]) || {
-            p[0] >= self.inner.min[0] - TOL
-                && p[0] <= self.inner.max[0] + TOL
-                && p[1] >= self.inner.min[1] - TOL
-                && p[1] <= self.inner.max[1] + TOL
+        fp.corners().iter().all(|p| {
+            self.inner.contains(p[0] + 0.0, p[1]) || {
+                p[0] >= self.inner.min[0] - TOL
+                    && p[0] <= self.inner.max[0] + TOL
+                    && p[1] >= self.inner.min[1] - TOL
+                    && p[1] <= self.inner.max[1] + TOL
+            }
         })
     }
 
@@ -274,25 +331,57 @@ impl<'a> Furnisher<'a> {
 
     /// Check a placement of `p` at `(cx, cz)` with `yaw` (and `access` metres of free floor
     /// in front of it) without committing it.
-    fn check(&self, p: &Piece, cx: f32, cz: f32, yaw: f32, flags: u8, access: f32) -> Option<Candidate> {
+    fn check(
+        &self,
+        p: &Piece,
+        cx: f32,
+        cz: f32,
+        yaw: f32,
+        flags: u8,
+        access: f32,
+    ) -> Option<Candidate> {
         let (lo, hi) = p.bounds();
         let (w, d) = (hi[0] - lo[0], hi[2] - lo[2]);
-        let fp = Fp { c: [cx, cz], h: [0.5 * w, 0.5 * d], yaw };
+        let fp = Fp {
+            c: [cx, cz],
+            h: [0.5 * w, 0.5 * d],
+            yaw,
+        };
         if !self.inside(&fp) {
             return None;
         }
         let boxes = Self::volumes(p, cx, cz, yaw);
         let vols: Vec<Vol> = boxes
             .iter()
-            .map(|b| Vol { fp: Fp::of_box(b), y0: b.center[1] - b.half[1], y1: b.center[1] + b.half[1] })
+            .map(|b| Vol {
+                fp: Fp::of_box(b),
+                y0: b.center[1] - b.half[1],
+                y1: b.center[1] + b.half[1],
+            })
             .collect();
         if !vols.iter().all(|v| self.free(v, flags, false)) {
             return None;
         }
-        let placed = Placed { cx, cz, yaw, w, d, top: hi[1], side: None };
+        let placed = Placed {
+            cx,
+            cz,
+            yaw,
+            w,
+            d,
+            top: hi[1],
+            side: None,
+        };
         let access_vol = if access > 0.0 {
             let (ax, az) = placed.at(0.0, -0.5 * d - 0.5 * access);
-            let v = Vol { fp: Fp { c: [ax, az], h: [0.5 * w.clamp(0.5, 1.2), 0.5 * access], yaw }, y0: 0.0, y1: 1.9 };
+            let v = Vol {
+                fp: Fp {
+                    c: [ax, az],
+                    h: [0.5 * w.clamp(0.5, 1.2), 0.5 * access],
+                    yaw,
+                },
+                y0: 0.0,
+                y1: 1.9,
+            };
             if !self.inside(&v.fp) || !self.free(&v, flags, true) {
                 return None;
             }
@@ -300,7 +389,12 @@ impl<'a> Furnisher<'a> {
         } else {
             None
         };
-        Some(Candidate { placed, boxes, vols, access: access_vol })
+        Some(Candidate {
+            placed,
+            boxes,
+            vols,
+            access: access_vol,
+        })
     }
 
     fn commit(&mut self, cat: Category, c: Candidate) -> Placed {
@@ -314,14 +408,30 @@ impl<'a> Furnisher<'a> {
 
     /// Place `p` at `(cx, cz)` with `yaw`; with `access > 0` also reserve that much free floor
     /// in front of it. Returns `None` (and changes nothing) if it does not fit.
-    pub fn place(&mut self, p: &Piece, cx: f32, cz: f32, yaw: f32, flags: u8, access: f32) -> Option<Placed> {
+    pub fn place(
+        &mut self,
+        p: &Piece,
+        cx: f32,
+        cz: f32,
+        yaw: f32,
+        flags: u8,
+        access: f32,
+    ) -> Option<Placed> {
         let c = self.check(p, cx, cz, yaw, flags, access)?;
         Some(self.commit(p.cat, c))
     }
 
     /// Scan every wall of `sides` in `step` increments and place `p` at a random one of the
     /// spots where it fits (`centre_bias` in 0..1 prefers spots near the middle of a wall).
-    pub fn scan_wall(&mut self, p: &Piece, sides: &[usize], step: f32, flags: u8, access: f32, centre_bias: f32) -> Option<Placed> {
+    pub fn scan_wall(
+        &mut self,
+        p: &Piece,
+        sides: &[usize],
+        step: f32,
+        flags: u8,
+        access: f32,
+        centre_bias: f32,
+    ) -> Option<Placed> {
         let (w, d) = p.size();
         let mut cands: Vec<(f32, usize, Candidate)> = Vec::new();
         for &s in sides {
@@ -331,7 +441,9 @@ impl<'a> Furnisher<'a> {
             }
             let n = ((len - w) / step).floor() as usize;
             for i in 0..=n {
-                let t = 0.5 * w + TOL + (len - w - 2.0 * TOL) * if n == 0 { 0.5 } else { i as f32 / n as f32 };
+                let t = 0.5 * w
+                    + TOL
+                    + (len - w - 2.0 * TOL) * if n == 0 { 0.5 } else { i as f32 / n as f32 };
                 let (cx, cz, yaw) = self.wall_frame(s, t, 0.0, d);
                 if let Some(mut c) = self.check(p, cx, cz, yaw, flags, access) {
                     c.placed.side = Some(s);
@@ -345,7 +457,9 @@ impl<'a> Furnisher<'a> {
         }
         let pick = if self.rng.random_bool(f64::from(centre_bias.clamp(0.0, 1.0))) {
             let best = cands.iter().map(|c| c.0).fold(f32::INFINITY, f32::min);
-            let near: Vec<usize> = (0..cands.len()).filter(|&i| cands[i].0 <= best + 0.15).collect();
+            let near: Vec<usize> = (0..cands.len())
+                .filter(|&i| cands[i].0 <= best + 0.15)
+                .collect();
             near[self.rng.random_range(0..near.len())]
         } else {
             self.rng.random_range(0..cands.len())
@@ -368,7 +482,9 @@ impl<'a> Furnisher<'a> {
             for i in 0..=nx {
                 let x = r.min[0] + i as f32 * step;
                 let z = r.min[1] + j as f32 * step;
-                if margin > 0.0 && !self.probe(x, z, yaw, w + 2.0 * margin, d + 2.0 * margin, 0.0, 1.0, 0) {
+                if margin > 0.0
+                    && !self.probe(x, z, yaw, w + 2.0 * margin, d + 2.0 * margin, 0.0, 1.0, 0)
+                {
                     continue;
                 }
                 if let Some(c) = self.check(p, x, z, yaw, 0, 0.0) {
@@ -381,14 +497,23 @@ impl<'a> Furnisher<'a> {
             return None;
         }
         let best = cands.iter().map(|c| c.0).fold(f32::INFINITY, f32::min);
-        let near: Vec<usize> = (0..cands.len()).filter(|&i| cands[i].0 <= best + 0.3).collect();
+        let near: Vec<usize> = (0..cands.len())
+            .filter(|&i| cands[i].0 <= best + 0.3)
+            .collect();
         let pick = near[self.rng.random_range(0..near.len())];
         let (_, c) = cands.swap_remove(pick);
         Some(self.commit(p.cat, c))
     }
 
     /// Place `p` with its back against wall side `s` at `t` (`None` if it does not fit).
-    pub fn place_wall(&mut self, p: &Piece, s: usize, t: f32, flags: u8, access: f32) -> Option<Placed> {
+    pub fn place_wall(
+        &mut self,
+        p: &Piece,
+        s: usize,
+        t: f32,
+        flags: u8,
+        access: f32,
+    ) -> Option<Placed> {
         let (_, d) = p.size();
         let (cx, cz, yaw) = self.wall_frame(s, t, 0.0, d);
         self.place(p, cx, cz, yaw, flags, access).map(|mut pl| {
@@ -398,7 +523,15 @@ impl<'a> Furnisher<'a> {
     }
 
     /// Try random spots along the given walls (`corner` prefers the ends).
-    pub fn against_wall(&mut self, p: &Piece, sides: &[usize], corner: f32, flags: u8, access: f32, tries: usize) -> Option<Placed> {
+    pub fn against_wall(
+        &mut self,
+        p: &Piece,
+        sides: &[usize],
+        corner: f32,
+        flags: u8,
+        access: f32,
+        tries: usize,
+    ) -> Option<Placed> {
         if sides.is_empty() {
             return None;
         }
@@ -423,7 +556,13 @@ impl<'a> Furnisher<'a> {
     }
 
     /// Try random free spots with a yaw from `yaw_of` (given the spot).
-    pub fn anywhere(&mut self, p: &Piece, tries: usize, flags: u8, yaw_of: &mut dyn FnMut(&mut ChaCha8Rng, f32, f32) -> f32) -> Option<Placed> {
+    pub fn anywhere(
+        &mut self,
+        p: &Piece,
+        tries: usize,
+        flags: u8,
+        yaw_of: &mut dyn FnMut(&mut ChaCha8Rng, f32, f32) -> f32,
+    ) -> Option<Placed> {
         let (w, d) = p.size();
         let r = 0.5 * (w * w + d * d).sqrt();
         let inner = self.inner;
@@ -442,21 +581,48 @@ impl<'a> Furnisher<'a> {
     }
 
     /// Whether a box `w × d` at `(cx, cz, yaw)` from `y0` to `y1` is free and inside the room.
-    pub fn probe(&self, cx: f32, cz: f32, yaw: f32, w: f32, d: f32, y0: f32, y1: f32, flags: u8) -> bool {
-        let v = Vol { fp: Fp { c: [cx, cz], h: [0.5 * w, 0.5 * d], yaw }, y0, y1 };
+    pub fn probe(
+        &self,
+        cx: f32,
+        cz: f32,
+        yaw: f32,
+        w: f32,
+        d: f32,
+        y0: f32,
+        y1: f32,
+        flags: u8,
+    ) -> bool {
+        let v = Vol {
+            fp: Fp {
+                c: [cx, cz],
+                h: [0.5 * w, 0.5 * d],
+                yaw,
+            },
+            y0,
+            y1,
+        };
         self.inside(&v.fp) && self.free(&v, flags, false)
     }
 
     /// The wall side nearest to a placed piece's centre.
     pub fn nearest_side(&self, p: &Placed) -> Option<usize> {
         let r = self.inner;
-        let d = [p.cz - r.min[1], r.max[0] - p.cx, r.max[1] - p.cz, p.cx - r.min[0]];
+        let d = [
+            p.cz - r.min[1],
+            r.max[0] - p.cx,
+            r.max[1] - p.cz,
+            p.cx - r.min[0],
+        ];
         (0..4).min_by(|&a, &b| d[a].total_cmp(&d[b]))
     }
 
     /// Along-wall parameter of a placed piece's centre on side `s`.
     pub fn t_on(&self, p: &Placed, s: usize) -> f32 {
-        if s % 2 == 0 { p.cx - self.inner.min[0] } else { p.cz - self.inner.min[1] }
+        if s % 2 == 0 {
+            p.cx - self.inner.min[0]
+        } else {
+            p.cz - self.inner.min[1]
+        }
     }
 
     /// Sides ordered longest first.
@@ -475,7 +641,11 @@ impl<'a> Furnisher<'a> {
 /// Volume of an axis-aligned floor rectangle.
 fn rect_vol(r: Rect, y0: f32, y1: f32) -> Vol {
     Vol {
-        fp: Fp { c: r.center(), h: [0.5 * r.width(), 0.5 * r.depth()], yaw: 0.0 },
+        fp: Fp {
+            c: r.center(),
+            h: [0.5 * r.width(), 0.5 * r.depth()],
+            yaw: 0.0,
+        },
         y0,
         y1,
     }

@@ -4,7 +4,10 @@
 use super::furnish::Furnisher;
 use super::layout::{self, Plan};
 use super::validate::{reachability, validate};
-use super::{House, HOUSE_FORMAT_VERSION, Object, Room, RoomKind, rooms_private as pv, rooms_public as pb, scene_id, shell};
+use super::{
+    HOUSE_FORMAT_VERSION, House, Object, Room, RoomKind, rooms_private as pv, rooms_public as pb,
+    scene_id, shell,
+};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -80,7 +83,12 @@ fn assemble(seed: u64, plan: &Plan, furnish_seed: u64) -> House {
     let objects = protos
         .into_iter()
         .enumerate()
-        .map(|(i, (category, room, parts))| Object { instance_id: i as u32 + 1, category, room, parts })
+        .map(|(i, (category, room, parts))| Object {
+            instance_id: i as u32 + 1,
+            category,
+            room,
+            parts,
+        })
         .collect();
     House {
         version: HOUSE_FORMAT_VERSION,
@@ -92,7 +100,11 @@ fn assemble(seed: u64, plan: &Plan, furnish_seed: u64) -> House {
             .rooms
             .iter()
             .enumerate()
-            .map(|(i, (rect, kind))| Room { id: i as u32, kind: *kind, rect: *rect })
+            .map(|(i, (rect, kind))| Room {
+                id: i as u32,
+                kind: *kind,
+                rect: *rect,
+            })
             .collect(),
         objects,
     }

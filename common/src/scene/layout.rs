@@ -183,7 +183,11 @@ fn bsp(rng: &mut ChaCha8Rng, mut rooms: Vec<Rect>, n: usize, min: f32) -> Vec<Re
         }
         let at = if small {
             let strip = ur(rng, min_a, (min_a + 0.35).min(len - min));
-            if rng.random_bool(0.5) { lo + strip } else { lo + len - strip }
+            if rng.random_bool(0.5) {
+                lo + strip
+            } else {
+                lo + len - strip
+            }
         } else {
             let u = rng.random_range(0.35..0.65) * len;
             lo + u.clamp(min, len - min)
@@ -302,7 +306,14 @@ pub(crate) fn shared_edges(rooms: &[Rect]) -> Vec<Shared> {
                 let s0 = ra.min[1].max(rb.min[1]);
                 let s1 = ra.max[1].min(rb.max[1]);
                 if x_touch && s1 - s0 > EPS {
-                    out.push(Shared { a, b, axis: Axis::AlongZ, coord, s0, s1 });
+                    out.push(Shared {
+                        a,
+                        b,
+                        axis: Axis::AlongZ,
+                        coord,
+                        s0,
+                        s1,
+                    });
                 }
             }
             for (z_touch, coord) in [
@@ -312,7 +323,14 @@ pub(crate) fn shared_edges(rooms: &[Rect]) -> Vec<Shared> {
                 let s0 = ra.min[0].max(rb.min[0]);
                 let s1 = ra.max[0].min(rb.max[0]);
                 if z_touch && s1 - s0 > EPS {
-                    out.push(Shared { a, b, axis: Axis::AlongX, coord, s0, s1 });
+                    out.push(Shared {
+                        a,
+                        b,
+                        axis: Axis::AlongX,
+                        coord,
+                        s0,
+                        s1,
+                    });
                 }
             }
         }
@@ -356,7 +374,8 @@ fn assign_kinds(
             kinds[i] = Some(Closet);
         }
     }
-    let free = |kinds: &[Option<RoomKind>]| (0..n).filter(|&i| kinds[i].is_none()).collect::<Vec<_>>();
+    let free =
+        |kinds: &[Option<RoomKind>]| (0..n).filter(|&i| kinds[i].is_none()).collect::<Vec<_>>();
     // Living room: the largest free room.
     let Some(living) = free(&kinds)
         .into_iter()
@@ -423,7 +442,11 @@ fn assign_kinds(
                 Closet
             }
         } else if bedrooms == 0 {
-            if rng.random_bool(0.93) { Bedroom } else { Office }
+            if rng.random_bool(0.93) {
+                Bedroom
+            } else {
+                Office
+            }
         } else {
             let u: f32 = rng.random_range(0.0..1.0);
             if u < 0.65 {
@@ -458,7 +481,8 @@ fn doors(rng: &mut ChaCha8Rng, rooms: &[(Rect, RoomKind)], shared: &[Shared]) ->
         .iter()
         .filter(|s| s.s1 - s.s0 >= MIN_DOOR + 2.0 * DOOR_MARGIN)
         .collect();
-    let public = |k: RoomKind| matches!(k, LivingRoom | Kitchen | DiningRoom | FamilyRoom | Hallway);
+    let public =
+        |k: RoomKind| matches!(k, LivingRoom | Kitchen | DiningRoom | FamilyRoom | Hallway);
     let weight = |a: RoomKind, b: RoomKind| -> f32 {
         let pair = |x, y| (a == x && b == y) || (a == y && b == x);
         if a == Hallway || b == Hallway {
@@ -479,7 +503,12 @@ fn doors(rng: &mut ChaCha8Rng, rooms: &[(Rect, RoomKind)], shared: &[Shared]) ->
     };
     let mut edges: Vec<(f32, &Shared)> = usable
         .iter()
-        .map(|s| (weight(rooms[s.a].1, rooms[s.b].1) + rng.random_range(0.0..0.6), *s))
+        .map(|s| {
+            (
+                weight(rooms[s.a].1, rooms[s.b].1) + rng.random_range(0.0..0.6),
+                *s,
+            )
+        })
         .collect();
     edges.sort_by(|x, y| x.0.total_cmp(&y.0));
     let mut parent: Vec<usize> = (0..n).collect();
@@ -497,7 +526,10 @@ fn doors(rng: &mut ChaCha8Rng, rooms: &[(Rect, RoomKind)], shared: &[Shared]) ->
         if ra != rb {
             parent[ra] = rb;
             chosen.push(s);
-        } else if public(rooms[s.a].1) && public(rooms[s.b].1) && !chosen.iter().any(|c| c.a == s.a && c.b == s.b) {
+        } else if public(rooms[s.a].1)
+            && public(rooms[s.b].1)
+            && !chosen.iter().any(|c| c.a == s.a && c.b == s.b)
+        {
             extra.push(s);
         }
     }
@@ -519,7 +551,11 @@ fn doors(rng: &mut ChaCha8Rng, rooms: &[(Rect, RoomKind)], shared: &[Shared]) ->
         let width = if wide {
             round5(rng.random_range(1.2..avail.min(2.6)).min(avail))
         } else {
-            round5(rng.random_range(MIN_DOOR..0.95f32.min(avail).max(MIN_DOOR + 0.01)).min(avail).max(MIN_DOOR))
+            round5(
+                rng.random_range(MIN_DOOR..0.95f32.min(avail).max(MIN_DOOR + 0.01))
+                    .min(avail)
+                    .max(MIN_DOOR),
+            )
         };
         let lo = s.s0 + DOOR_MARGIN;
         let hi = s.s1 - DOOR_MARGIN - width;
@@ -538,8 +574,17 @@ fn doors(rng: &mut ChaCha8Rng, rooms: &[(Rect, RoomKind)], shared: &[Shared]) ->
             bottom: 0.0,
             top: DOOR_HEIGHT,
         };
-        let leaf = if wide { None } else { door_leaf(rng, rooms, s, &open) };
-        out.push(Door { a: s.a, b: s.b, open, leaf });
+        let leaf = if wide {
+            None
+        } else {
+            door_leaf(rng, rooms, s, &open)
+        };
+        out.push(Door {
+            a: s.a,
+            b: s.b,
+            open,
+            leaf,
+        });
     }
     Some(out)
 }
@@ -561,7 +606,9 @@ fn door_leaf(
 ) -> Option<(usize, f32, f32)> {
     let w = open.s1 - open.s0;
     let mut order = [s.a, s.b];
-    if rooms[s.a].1 == RoomKind::Hallway || (rooms[s.b].1 != RoomKind::Hallway && rng.random_bool(0.5)) {
+    if rooms[s.a].1 == RoomKind::Hallway
+        || (rooms[s.b].1 != RoomKind::Hallway && rng.random_bool(0.5))
+    {
         order.swap(0, 1);
     }
     let first_high = rng.random_bool(0.5);
@@ -613,7 +660,12 @@ fn front_door(
         return None;
     }
     let cands: Vec<usize> = (0..rooms.len())
-        .filter(|&i| matches!(rooms[i].1, RoomKind::Hallway | RoomKind::LivingRoom | RoomKind::Kitchen))
+        .filter(|&i| {
+            matches!(
+                rooms[i].1,
+                RoomKind::Hallway | RoomKind::LivingRoom | RoomKind::Kitchen
+            )
+        })
         .filter(|&i| !exterior_sides(&rooms[i].0, &fp).is_empty())
         .collect();
     let &room = cands.first()?;
@@ -627,7 +679,14 @@ fn front_door(
     let s0 = round5(ur(rng, lo + 0.3, hi - 0.3 - w));
     Some((
         room,
-        Opening { axis, coord, s0, s1: s0 + w, bottom: 0.0, top: DOOR_HEIGHT },
+        Opening {
+            axis,
+            coord,
+            s0,
+            s1: s0 + w,
+            bottom: 0.0,
+            top: DOOR_HEIGHT,
+        },
     ))
 }
 
@@ -657,25 +716,48 @@ fn windows(
                 continue;
             }
             let small = *kind == RoomKind::Bathroom;
-            let count = if len >= 3.6 && !small && rng.random_bool(0.5) { 2 } else { 1 };
+            let count = if len >= 3.6 && !small && rng.random_bool(0.5) {
+                2
+            } else {
+                1
+            };
             let slot = len / count as f32;
             for k in 0..count {
                 let wmax = if small { 0.8 } else { 1.8 };
                 let w = round5(rng.random_range(0.6..(slot * 0.7).clamp(0.65, wmax)));
-                let c = lo + slot * (k as f32 + 0.5) + rng.random_range(-0.15..0.15) * (slot - w).max(0.0);
+                let c = lo
+                    + slot * (k as f32 + 0.5)
+                    + rng.random_range(-0.15..0.15) * (slot - w).max(0.0);
                 let s0 = (c - 0.5 * w).max(lo);
                 let s1 = (s0 + w).min(hi);
                 let (bottom, top) = if small {
                     (rng.random_range(1.2..1.4), (wall_height - 0.3).min(2.1))
                 } else {
-                    (rng.random_range(0.8..1.0), (wall_height - 0.25).min(2.2) - rng.random_range(0.0..0.1))
+                    (
+                        rng.random_range(0.8..1.0),
+                        (wall_height - 0.25).min(2.2) - rng.random_range(0.0..0.1),
+                    )
                 };
-                let clash = front.is_some_and(|(_, o)| o.axis == axis && (o.coord - coord).abs() < EPS && overlaps(o.s0, o.s1, s0, s1, 0.3))
-                    || doors.iter().any(|d| d.open.axis == axis && (d.open.coord - coord).abs() < EPS && overlaps(d.open.s0, d.open.s1, s0, s1, 0.3));
+                let clash = front.is_some_and(|(_, o)| {
+                    o.axis == axis
+                        && (o.coord - coord).abs() < EPS
+                        && overlaps(o.s0, o.s1, s0, s1, 0.3)
+                }) || doors.iter().any(|d| {
+                    d.open.axis == axis
+                        && (d.open.coord - coord).abs() < EPS
+                        && overlaps(d.open.s0, d.open.s1, s0, s1, 0.3)
+                });
                 if !clash && s1 - s0 >= 0.5 {
                     out.push(Window {
                         room: i,
-                        open: Opening { axis, coord, s0, s1, bottom, top },
+                        open: Opening {
+                            axis,
+                            coord,
+                            s0,
+                            s1,
+                            bottom,
+                            top,
+                        },
                     });
                 }
             }

@@ -127,7 +127,14 @@ pub(crate) fn cabinet(cat: Category, w: f32, d: f32, h: f32, drawers: usize) -> 
     let step = (h - 0.12) / n as f32;
     for i in 0..n {
         let y0 = 0.1 + step * i as f32;
-        p.push(bc(0.0, -0.5 * d + 0.01, w - 0.06, 0.02, y0 + 0.01, y0 + step - 0.01));
+        p.push(bc(
+            0.0,
+            -0.5 * d + 0.01,
+            w - 0.06,
+            0.02,
+            y0 + 0.01,
+            y0 + step - 0.01,
+        ));
     }
     Piece::new(cat, p)
 }
@@ -138,12 +145,18 @@ pub(crate) fn shelving(w: f32, d: f32, h: f32, n: usize) -> (Piece, Vec<f32>) {
     let mut p = vec![
         b([-0.5 * w, 0.0, -0.5 * d], [-0.5 * w + t, h, 0.5 * d]),
         b([0.5 * w - t, 0.0, -0.5 * d], [0.5 * w, h, 0.5 * d]),
-        b([-0.5 * w + t, 0.0, 0.5 * d - 0.01], [0.5 * w - t, h, 0.5 * d]),
+        b(
+            [-0.5 * w + t, 0.0, 0.5 * d - 0.01],
+            [0.5 * w - t, h, 0.5 * d],
+        ),
     ];
     let mut tops = Vec::new();
     for i in 0..n {
         let y = 0.05 + (h - 0.07) * i as f32 / (n - 1).max(1) as f32;
-        p.push(b([-0.5 * w + t, y, -0.5 * d], [0.5 * w - t, y + t, 0.5 * d - 0.01]));
+        p.push(b(
+            [-0.5 * w + t, y, -0.5 * d],
+            [0.5 * w - t, y + t, 0.5 * d - 0.01],
+        ));
         tops.push(y + t);
     }
     (Piece::new(Category::Shelving, p), tops)
@@ -152,7 +165,14 @@ pub(crate) fn shelving(w: f32, d: f32, h: f32, n: usize) -> (Piece, Vec<f32>) {
 /// Flat-screen tv on a small foot (stands on furniture) or wall-mounted (`foot = false`).
 pub(crate) fn tv(w: f32, foot: bool) -> Piece {
     let h = 0.58 * w;
-    let mut p = vec![bc(0.0, 0.0, w, 0.05, if foot { 0.06 } else { 0.0 }, h + if foot { 0.06 } else { 0.0 })];
+    let mut p = vec![bc(
+        0.0,
+        0.0,
+        w,
+        0.05,
+        if foot { 0.06 } else { 0.0 },
+        h + if foot { 0.06 } else { 0.0 },
+    )];
     if foot {
         p.push(bc(0.0, 0.0, 0.3 * w, 0.2, 0.0, 0.02));
         p.push(bc(0.0, 0.0, 0.05, 0.04, 0.02, 0.06));
@@ -209,7 +229,11 @@ pub(crate) fn kitchen_sink(w: f32, d: f32) -> Piece {
 /// Shower: tray, glass side pane (left or right), a glass front pane leaving an entrance, head.
 pub(crate) fn shower(w: f32, d: f32, h: f32, glass_left: bool) -> Piece {
     let g = 0.01;
-    let sx = if glass_left { -0.5 * w + 0.5 * g } else { 0.5 * w - 0.5 * g };
+    let sx = if glass_left {
+        -0.5 * w + 0.5 * g
+    } else {
+        0.5 * w - 0.5 * g
+    };
     let fx = if glass_left { -0.25 * w } else { 0.25 * w };
     Piece::new(
         Category::Shower,

@@ -20,7 +20,11 @@ impl House {
     /// with `usemtl <category>`, 8 vertices and 6 outward-facing quads per box.
     pub fn to_obj(&self) -> String {
         let mut s = String::with_capacity(self.box_count() * 400 + 256);
-        let _ = writeln!(s, "# sscnav-rs house {} (seed {})", self.scene_id, self.seed);
+        let _ = writeln!(
+            s,
+            "# sscnav-rs house {} (seed {})",
+            self.scene_id, self.seed
+        );
         let _ = writeln!(s, "mtllib {}.mtl", self.scene_id);
         let mut base = 1usize;
         for o in &self.objects {
@@ -74,14 +78,22 @@ mod tests {
 
     #[test]
     fn box_faces_point_outwards() {
-        let b = OrientedBox { center: [1.0, 0.5, -2.0], half: [0.3, 0.5, 0.8], yaw: 0.7 };
+        let b = OrientedBox {
+            center: [1.0, 0.5, -2.0],
+            half: [0.3, 0.5, 0.8],
+            yaw: 0.7,
+        };
         let c = b.corners();
         let centre = nalgebra::Vector3::from(b.center);
         for f in BOX_FACES {
             let (p0, p1, p2) = (c[f[0]].coords, c[f[1]].coords, c[f[2]].coords);
             let n = (p1 - p0).cross(&(p2 - p1));
-            let face_centre = (c[f[0]].coords + c[f[1]].coords + c[f[2]].coords + c[f[3]].coords) / 4.0;
-            assert!(n.dot(&(face_centre - centre)) > 0.0, "face {f:?} points inwards");
+            let face_centre =
+                (c[f[0]].coords + c[f[1]].coords + c[f[2]].coords + c[f[3]].coords) / 4.0;
+            assert!(
+                n.dot(&(face_centre - centre)) > 0.0,
+                "face {f:?} points inwards"
+            );
         }
     }
 }

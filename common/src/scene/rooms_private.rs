@@ -22,16 +22,31 @@ pub(crate) fn bedroom(f: &mut Furnisher) {
     let sides = f.sides_by_length();
     let mut bed = None;
     for attempt in 0..3 {
-        let w = if big && attempt < 2 { uni(f, 1.4, 1.8) } else { uni(f, 0.9, 1.2) };
+        let w = if big && attempt < 2 {
+            uni(f, 1.4, 1.8)
+        } else {
+            uni(f, 0.9, 1.2)
+        };
         let l = uni(f, 1.95, 2.1);
         let p = models::bed(w, l);
-        bed = f.scan_wall(&p, &sides, 0.1, 0, if attempt < 2 { 0.6 } else { 0.45 }, if attempt == 0 { 0.7 } else { 0.3 });
+        bed = f.scan_wall(
+            &p,
+            &sides,
+            0.1,
+            0,
+            if attempt < 2 { 0.6 } else { 0.45 },
+            if attempt == 0 { 0.7 } else { 0.3 },
+        );
         if bed.is_some() {
             break;
         }
     }
     if let Some(b) = bed {
-        let cat = if chance(f, 0.6) { Category::ChestOfDrawers } else { Category::Cabinet };
+        let cat = if chance(f, 0.6) {
+            Category::ChestOfDrawers
+        } else {
+            Category::Cabinet
+        };
         let nw = uni(f, 0.4, 0.55);
         let nd = uni(f, 0.35, 0.45);
         let nh = uni(f, 0.45, 0.62);
@@ -80,12 +95,24 @@ pub(crate) fn bedroom(f: &mut Furnisher) {
         f.scan_wall(&p, &[0, 1, 2, 3], 0.15, 0, 0.5, 0.0);
     }
     if chance(f, 0.6) {
-        let p = models::cabinet(Category::ChestOfDrawers, uni(f, 0.7, 1.2), uni(f, 0.42, 0.5), uni(f, 0.75, 1.0), 3);
+        let p = models::cabinet(
+            Category::ChestOfDrawers,
+            uni(f, 0.7, 1.2),
+            uni(f, 0.42, 0.5),
+            uni(f, 0.75, 1.0),
+            3,
+        );
         if let Some(c) = f.against_wall(&p, &[0, 1, 2, 3], 0.2, 0, 0.4, 10) {
             let n = f.rng.random_range(1..4);
             decor::objects_on(f, &c, n, 0.3);
             if chance(f, 0.4) {
-                let m = models::wall_panel(Category::Mirror, (c.w * 0.8).min(0.9), uni(f, 0.5, 0.8), c.top + 0.55, 0.02);
+                let m = models::wall_panel(
+                    Category::Mirror,
+                    (c.w * 0.8).min(0.9),
+                    uni(f, 0.5, 0.8),
+                    c.top + 0.55,
+                    0.02,
+                );
                 if let Some(s) = c.side {
                     let t = c_side_t(f, &c, s);
                     f.place_wall(&m, s, t, 0, 0.0);
@@ -113,19 +140,27 @@ pub(crate) fn bedroom(f: &mut Furnisher) {
     if chance(f, 0.3) {
         decor::floor_lamp(f);
     }
-    let n = f.rng.random_range(1..4);
+    let n = f.rng.random_range(1..5);
     decor::pictures(f, n);
-    let n = f.rng.random_range(0..2);
+    let n = f.rng.random_range(0..3);
     decor::plants(f, n);
     decor::window_dressing(f, 0.65, 0.25);
     if chance(f, 0.3) {
-        decor::shelving_unit(f, 1.6);
+        let c = models::clothes(uni(f, 0.4, 0.55), uni(f, 0.3, 0.4), 0.0, uni(f, 0.35, 0.5));
+        f.against_wall(&c, &[0, 1, 2, 3], 0.8, 0, 0.0, 6);
+    }
+    if chance(f, 0.45) {
+        decor::shelving_unit(f, 1.8);
     }
 }
 
 /// Along-wall parameter of a placed piece on side `s`.
 fn c_side_t(f: &Furnisher, p: &Placed, s: usize) -> f32 {
-    if s % 2 == 0 { p.cx - f.inner.min[0] } else { p.cz - f.inner.min[1] }
+    if s % 2 == 0 {
+        p.cx - f.inner.min[0]
+    } else {
+        p.cz - f.inner.min[1]
+    }
 }
 
 /// Bathroom: shower or bathtub, toilet, vanity with sink (and a counter top on large ones),
@@ -133,7 +168,7 @@ fn c_side_t(f: &Furnisher, p: &Placed, s: usize) -> f32 {
 pub(crate) fn bathroom(f: &mut Furnisher) {
     let sides = shuffled_sides(f);
     let long = f.inner.width().max(f.inner.depth());
-    let want_tub = long >= 1.75 && (f.inner.area() >= 6.0 || chance(f, 0.3)) && chance(f, 0.45);
+    let want_tub = long >= 1.75 && (f.inner.area() >= 6.0 || chance(f, 0.3)) && chance(f, 0.32);
     let mut wet = false;
     if want_tub {
         let p = models::bathtub(uni(f, 1.5, 1.7).min(long - 0.05), uni(f, 0.7, 0.8));
@@ -149,7 +184,11 @@ pub(crate) fn bathroom(f: &mut Furnisher) {
             // side pane goes on the side away from the corner wall.
             let plus_t = s >= 2;
             for high in [true, false] {
-                let t = if high { len - 0.5 * w - 0.002 } else { 0.5 * w + 0.002 };
+                let t = if high {
+                    len - 0.5 * w - 0.002
+                } else {
+                    0.5 * w + 0.002
+                };
                 let p = models::shower(w, d, h, if high { plus_t } else { !plus_t });
                 if f.place_wall(&p, s, t, 0, 0.6).is_some() {
                     break 'outer;
@@ -159,7 +198,13 @@ pub(crate) fn bathroom(f: &mut Furnisher) {
     }
     if chance(f, 0.95) {
         let p = models::toilet();
-        if f.scan_wall(&p, &sides, 0.1, 0, 0.6, 0.0).is_some() && chance(f, 0.5) {
+        let toilet = f.scan_wall(&p, &sides, 0.1, 0, 0.6, 0.0);
+        if let Some(t) = toilet.filter(|_| f.rng.random_bool(0.4)) {
+            let (x, z) = t.at(0.0, 0.26);
+            let o = models::small(0.12, 0.1, 0.15).lifted(0.8);
+            f.place(&o, x, z, t.yaw + 0.3, IGNORE_WINDOWS, 0.0);
+        }
+        if toilet.is_some() && chance(f, 0.5) {
             let roll = models::small(0.12, 0.12, 0.12).lifted(uni(f, 0.55, 0.7));
             f.against_wall(&roll, &sides, 0.0, 0, 0.0, 6);
         }
@@ -180,34 +225,55 @@ pub(crate) fn bathroom(f: &mut Furnisher) {
             };
             if let Some(s) = support {
                 let b = models::basin(uni(f, 0.4, 0.55).min(s.w - 0.1), s.d - 0.06);
-                let bx = if s.w > 0.9 { uni(f, -0.15, 0.15) * s.w } else { 0.0 };
+                let bx = if s.w > 0.9 {
+                    uni(f, -0.15, 0.15) * s.w
+                } else {
+                    0.0
+                };
                 if decor::stack(f, &s, &b, bx, 0.0, 0.0).is_some() {
                     sink_at = Some(s);
                 }
-                decor::objects_on(f, &s, 2, 0.25);
+                let n = f.rng.random_range(2..5);
+                decor::objects_on(f, &s, n, 0.25);
             }
         }
-    } else if sink_kind < 0.97 {
+    }
+    if sink_at.is_none() && sink_kind < 0.97 {
+        // A pedestal sink where there is no vanity (or no room for one).
         let p = models::pedestal_sink(uni(f, 0.45, 0.6));
-        sink_at = f.scan_wall(&p, &sides, 0.1, 0, 0.6, 0.0);
+        sink_at = f
+            .scan_wall(&p, &sides, 0.1, 0, 0.6, 0.0)
+            .or_else(|| f.scan_wall(&p, &sides, 0.05, 0, 0.45, 0.0));
     }
     if let Some(s) = sink_at {
         if chance(f, 0.9) {
             if let Some(side) = s.side.or(f.nearest_side(&s)) {
                 let t = c_side_t(f, &s, side);
-                let m = models::wall_panel(Category::Mirror, (s.w * 0.9).clamp(0.4, 1.0), uni(f, 0.6, 0.9), 1.5, 0.02);
+                let m = models::wall_panel(
+                    Category::Mirror,
+                    (s.w * 0.9).clamp(0.4, 1.0),
+                    uni(f, 0.6, 0.9),
+                    1.5,
+                    0.02,
+                );
                 f.place_wall(&m, side, t, 0, 0.0);
             }
         }
     }
-    let n = f.rng.random_range(1..4);
+    let n = f.rng.random_range(1..5);
     for _ in 0..n {
         let y1 = uni(f, 1.3, 1.6);
         let t = models::towel(uni(f, 0.3, 0.6), 0.04, y1 - uni(f, 0.45, 0.7), y1);
         f.against_wall(&t, &sides, 0.2, 0, 0.0, 8);
     }
     if chance(f, 0.3) {
-        let p = models::cabinet(Category::Cabinet, uni(f, 0.35, 0.6), uni(f, 0.3, 0.4), uni(f, 0.8, 1.8), 2);
+        let p = models::cabinet(
+            Category::Cabinet,
+            uni(f, 0.35, 0.6),
+            uni(f, 0.3, 0.4),
+            uni(f, 0.8, 1.8),
+            2,
+        );
         f.against_wall(&p, &sides, 0.6, 0, 0.0, 8);
     }
     if chance(f, 0.4) {
@@ -218,8 +284,8 @@ pub(crate) fn bathroom(f: &mut Furnisher) {
         let bin = models::small(0.22, 0.22, 0.3);
         f.against_wall(&bin, &sides, 0.5, 0, 0.0, 8);
     }
-    if chance(f, 0.2) {
-        let p = models::towel(0.3, 0.25, 0.0, 0.12);
+    if chance(f, 0.5) {
+        let p = models::towel(uni(f, 0.4, 0.6), uni(f, 0.3, 0.45), 0.0, 0.015);
         f.against_wall(&p, &sides, 0.5, 0, 0.0, 4);
     }
     decor::ceiling_lamps(f);
@@ -237,7 +303,12 @@ pub(crate) fn closet(f: &mut Furnisher) {
     let sides = f.sides_by_length();
     let n = f.rng.random_range(1..3);
     for _ in 0..n {
-        let c = models::clothes(uni(f, 0.6, 1.4), uni(f, 0.4, 0.5), uni(f, 0.75, 0.95), uni(f, 1.6, 1.8));
+        let c = models::clothes(
+            uni(f, 0.6, 1.4),
+            uni(f, 0.4, 0.5),
+            uni(f, 0.75, 0.95),
+            uni(f, 1.6, 1.8),
+        );
         f.against_wall(&c, &sides, 0.5, 0, 0.0, 10);
     }
     let n = f.rng.random_range(1..3);
@@ -245,7 +316,13 @@ pub(crate) fn closet(f: &mut Furnisher) {
         decor::shelving_unit(f, 2.0);
     }
     if chance(f, 0.4) {
-        let p = models::cabinet(Category::ChestOfDrawers, uni(f, 0.6, 0.9), 0.45, uni(f, 0.7, 0.9), 3);
+        let p = models::cabinet(
+            Category::ChestOfDrawers,
+            uni(f, 0.6, 0.9),
+            0.45,
+            uni(f, 0.7, 0.9),
+            3,
+        );
         if let Some(c) = f.against_wall(&p, &sides, 0.4, 0, 0.0, 8) {
             decor::objects_on(f, &c, 2, 0.3);
         }
@@ -273,7 +350,12 @@ pub(crate) fn office(f: &mut Furnisher) {
             let lamp = models::table_lamp(uni(f, 0.35, 0.5));
             decor::stack(f, &d, &lamp, 0.5 * d.w - 0.18, 0.5 * d.d - 0.18, 0.0);
         }
-        let chair = models::chair(Category::Chair, uni(f, 0.45, 0.52), 0.47, uni(f, 0.85, 1.05));
+        let chair = models::chair(
+            Category::Chair,
+            uni(f, 0.45, 0.52),
+            0.47,
+            uni(f, 0.85, 1.05),
+        );
         for k in 0..4 {
             let (x, z) = d.at(uni(f, -0.2, 0.2) * d.w, -0.5 * d.d - 0.15 - 0.1 * k as f32);
             let yaw = d.yaw + std::f32::consts::PI + uni(f, -0.6, 0.6);
@@ -287,7 +369,13 @@ pub(crate) fn office(f: &mut Furnisher) {
         decor::shelving_unit(f, 2.0);
     }
     if chance(f, 0.5) {
-        let p = models::cabinet(Category::Cabinet, uni(f, 0.5, 1.0), uni(f, 0.4, 0.5), uni(f, 0.7, 1.3), 3);
+        let p = models::cabinet(
+            Category::Cabinet,
+            uni(f, 0.5, 1.0),
+            uni(f, 0.4, 0.5),
+            uni(f, 0.7, 1.3),
+            3,
+        );
         if let Some(c) = f.against_wall(&p, &sides, 0.4, 0, 0.0, 8) {
             decor::objects_on(f, &c, 2, 0.3);
         }
@@ -301,7 +389,13 @@ pub(crate) fn office(f: &mut Furnisher) {
         f.anywhere(&p, 10, 0, &mut |r, _, _| r.random_range(-3.1..3.1));
     }
     if chance(f, 0.2) {
-        let p = models::wall_panel(Category::BoardPanel, uni(f, 0.8, 1.5), uni(f, 0.6, 1.0), 1.5, 0.03);
+        let p = models::wall_panel(
+            Category::BoardPanel,
+            uni(f, 0.8, 1.5),
+            uni(f, 0.6, 1.0),
+            1.5,
+            0.03,
+        );
         f.against_wall(&p, &sides, 0.0, 0, 0.0, 6);
     }
     decor::ceiling_lamps(f);
@@ -378,7 +472,13 @@ pub(crate) fn hallway(f: &mut Furnisher) {
     let max_d = (narrow - 0.75).min(0.4);
     if max_d >= 0.25 {
         if chance(f, 0.4) {
-            let p = models::cabinet(Category::Furniture, uni(f, 0.6, 1.1), uni(f, 0.25, max_d), uni(f, 0.75, 0.9), 2);
+            let p = models::cabinet(
+                Category::Furniture,
+                uni(f, 0.6, 1.1),
+                uni(f, 0.25, max_d),
+                uni(f, 0.75, 0.9),
+                2,
+            );
             if let Some(c) = f.against_wall(&p, &sides, 0.2, 0, 0.0, 8) {
                 decor::objects_on(f, &c, 2, 0.3);
             }

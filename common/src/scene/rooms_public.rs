@@ -15,15 +15,26 @@ fn facing(x: f32, z: f32, tx: f32, tz: f32) -> f32 {
 }
 
 /// A table near the room centre with chairs around it; `None` if the table does not fit.
-pub(crate) fn table_with_chairs(f: &mut Furnisher, len: f32, wid: f32, ends: bool) -> Option<Placed> {
+pub(crate) fn table_with_chairs(
+    f: &mut Furnisher,
+    len: f32,
+    wid: f32,
+    ends: bool,
+) -> Option<Placed> {
     let h = uni(f, 0.72, 0.77);
     let table = models::table(len, wid, h);
     let along_x = f.inner.width() >= f.inner.depth();
     let base_yaw = if along_x { 0.0 } else { FRAC_PI_2 };
-    let tilt = if chance(f, 0.15) { uni(f, -0.35, 0.35) } else { 0.0 };
+    let tilt = if chance(f, 0.15) {
+        uni(f, -0.35, 0.35)
+    } else {
+        0.0
+    };
     let yaw = base_yaw + tilt;
     // Leave room for the chairs: the table with a margin must be free.
-    let t = f.scan_floor(&table, yaw, 0.1, 0.45).or_else(|| f.scan_floor(&table, yaw, 0.1, 0.0));
+    let t = f
+        .scan_floor(&table, yaw, 0.1, 0.45)
+        .or_else(|| f.scan_floor(&table, yaw, 0.1, 0.0));
     let t = t?;
     let s = uni(f, 0.42, 0.5);
     let chair = models::chair(Category::Chair, s, uni(f, 0.44, 0.48), uni(f, 0.85, 1.0));
@@ -45,9 +56,17 @@ pub(crate) fn table_with_chairs(f: &mut Furnisher, len: f32, wid: f32, ends: boo
             continue;
         }
         let push = uni(f, 0.0, 0.15);
-        let (lx2, lz2) = if lz.abs() > 1e-3 { (lx, lz + lz.signum() * push) } else { (lx + lx.signum() * push, lz) };
+        let (lx2, lz2) = if lz.abs() > 1e-3 {
+            (lx, lz + lz.signum() * push)
+        } else {
+            (lx + lx.signum() * push, lz)
+        };
         let (x, z) = t.at(lx2, lz2);
-        let (tx, tz) = if lz.abs() > 1e-3 { t.at(lx, 0.0) } else { t.at(0.0, 0.0) };
+        let (tx, tz) = if lz.abs() > 1e-3 {
+            t.at(lx, 0.0)
+        } else {
+            t.at(0.0, 0.0)
+        };
         let yaw = facing(x, z, tx, tz) + uni(f, -0.15, 0.15);
         f.place(&chair, x, z, yaw, 0, 0.0);
     }
@@ -115,14 +134,24 @@ pub(crate) fn living(f: &mut Furnisher, family: bool) {
         let opp = Furnisher::opposite(side);
         let sw = uni(f, 1.1, 1.8);
         let stand = models::cabinet(
-            if chance(f, 0.5) { Category::Cabinet } else { Category::Furniture },
+            if chance(f, 0.5) {
+                Category::Cabinet
+            } else {
+                Category::Furniture
+            },
             sw,
             uni(f, 0.38, 0.48),
             uni(f, 0.42, 0.6),
             2,
         );
         let t_opp = f.t_on(&s, opp);
-        let mut st = f.place_wall(&stand, opp, t_opp.clamp(0.5 * sw, f.side_len(opp) - 0.5 * sw), 0, 0.0);
+        let mut st = f.place_wall(
+            &stand,
+            opp,
+            t_opp.clamp(0.5 * sw, f.side_len(opp) - 0.5 * sw),
+            0,
+            0.0,
+        );
         if st.is_none() {
             st = f.against_wall(&stand, &[opp], 0.0, 0, 0.0, 8);
         }
@@ -152,7 +181,14 @@ pub(crate) fn living(f: &mut Furnisher, family: bool) {
     } else {
         let stand = models::cabinet(Category::Furniture, uni(f, 1.0, 1.6), 0.42, 0.5, 2);
         if let Some(st) = f.against_wall(&stand, &sides, 0.2, 0, 0.0, 8) {
-            decor::stack(f, &st, &models::tv(0.9f32.min(st.w - 0.1), true), 0.0, 0.05, 0.0);
+            decor::stack(
+                f,
+                &st,
+                &models::tv(0.9f32.min(st.w - 0.1), true),
+                0.0,
+                0.05,
+                0.0,
+            );
         }
     }
     // Armchairs turned towards the coffee table (the room centre without a sofa).
@@ -160,7 +196,9 @@ pub(crate) fn living(f: &mut Furnisher, family: bool) {
     let arm = models::upholstered(Category::Chair, uni(f, 0.7, 0.9), uni(f, 0.75, 0.9), 0.12);
     for _ in 0..n {
         let (fx, fz) = (focus[0], focus[1]);
-        f.anywhere(&arm, 12, 0, &mut |r, x, z| facing(x, z, fx, fz) + r.random_range(-0.3..0.3));
+        f.anywhere(&arm, 12, 0, &mut |r, x, z| {
+            facing(x, z, fx, fz) + r.random_range(-0.3..0.3)
+        });
     }
     if chance(f, 0.25) {
         let p = models::bench(uni(f, 0.5, 0.8), uni(f, 0.5, 0.8), 0.42);
@@ -171,7 +209,11 @@ pub(crate) fn living(f: &mut Furnisher, family: bool) {
         let p = models::fireplace(uni(f, 1.0, 1.5));
         f.against_wall(&p, &ext, 0.0, 0, 0.6, 8);
     }
-    let n = if chance(f, 0.6) { f.rng.random_range(1..3) } else { 0 };
+    let n = if chance(f, 0.6) {
+        f.rng.random_range(1..3)
+    } else {
+        0
+    };
     for _ in 0..n {
         decor::shelving_unit(f, 2.1);
     }
@@ -198,7 +240,10 @@ pub(crate) fn living(f: &mut Furnisher, family: bool) {
 
 /// Dining room: table with chairs, a sideboard, a pendant lamp, decor.
 pub(crate) fn dining(f: &mut Furnisher) {
-    let (long, short) = (f.inner.width().max(f.inner.depth()), f.inner.width().min(f.inner.depth()));
+    let (long, short) = (
+        f.inner.width().max(f.inner.depth()),
+        f.inner.width().min(f.inner.depth()),
+    );
     let len = uni(f, 1.2, 2.0).min(long - 1.6).max(0.9);
     let wid = uni(f, 0.8, 1.0).min(short - 1.5).max(0.7);
     if let Some(t) = table_with_chairs(f, len, wid, true) {
@@ -209,7 +254,11 @@ pub(crate) fn dining(f: &mut Furnisher) {
     }
     if chance(f, 0.7) {
         let p = models::cabinet(
-            if chance(f, 0.6) { Category::Cabinet } else { Category::Furniture },
+            if chance(f, 0.6) {
+                Category::Cabinet
+            } else {
+                Category::Furniture
+            },
             uni(f, 1.0, 1.8),
             uni(f, 0.4, 0.5),
             uni(f, 0.75, 0.95),
@@ -231,7 +280,14 @@ pub(crate) fn dining(f: &mut Furnisher) {
 }
 
 /// A counter run (fridge, counters, stove, sink, wall cabinets) along side `s`.
-fn counter_run(f: &mut Furnisher, s: usize, fridge: bool, stove: bool, sink: bool, real_counter: bool) -> bool {
+fn counter_run(
+    f: &mut Furnisher,
+    s: usize,
+    fridge: bool,
+    stove: bool,
+    sink: bool,
+    real_counter: bool,
+) -> bool {
     let len = f.side_len(s);
     let depth = 0.6;
     // Free stretches along the wall for a 0.66 m deep, 0.92 m high strip.
@@ -268,7 +324,11 @@ fn counter_run(f: &mut Furnisher, s: usize, fridge: bool, stove: bool, sink: boo
         let fh = uni(f, 1.7, 1.95).min(ceiling - 0.2);
         let p = models::appliance(fw, 0.65, fh);
         let at_start = chance(f, 0.5);
-        let t = if at_start { cursor + 0.5 * fw } else { end - 0.5 * fw };
+        let t = if at_start {
+            cursor + 0.5 * fw
+        } else {
+            end - 0.5 * fw
+        };
         if f.place_wall(&p, s, t, 0, 0.7).is_some() {
             if at_start {
                 cursor += fw + 0.01;
@@ -332,8 +392,12 @@ fn counter_run(f: &mut Furnisher, s: usize, fridge: bool, stove: bool, sink: boo
                 decor::stack(f, c, &m, lx, 0.05, 0.0);
             }
         }
-        let r0 = f.rng.random_range(1..4);
+        let r0 = f.rng.random_range(2..6);
         decor::objects_on(f, c, r0, 0.35);
+        if chance(f, 0.15) {
+            let pl = models::plant(0.25, 0.4);
+            decor::stack(f, c, &pl, 0.0, 0.0, 0.0);
+        }
     }
     !tops.is_empty()
 }
@@ -344,17 +408,22 @@ pub(crate) fn kitchen(f: &mut Furnisher, has_dining: bool) {
     let sides = f.sides_by_length();
     let real_counter = chance(f, 0.9);
     let main = sides[0];
-    let mut ok = counter_run(f, main, true, true, true, real_counter);
+    let sink = chance(f, 0.93);
+    let mut ok = counter_run(f, main, true, true, sink, real_counter);
     if !ok {
         for &s in &sides[1..] {
-            if counter_run(f, s, true, true, true, real_counter) {
+            if counter_run(f, s, true, true, sink, real_counter) {
                 ok = true;
                 break;
             }
         }
     }
     if chance(f, 0.5) {
-        let adj = if chance(f, 0.5) { (main + 1) % 4 } else { (main + 3) % 4 };
+        let adj = if chance(f, 0.5) {
+            (main + 1) % 4
+        } else {
+            (main + 3) % 4
+        };
         counter_run(f, adj, !ok, !ok, !ok, real_counter);
     }
     let short = f.inner.width().min(f.inner.depth());
@@ -380,7 +449,13 @@ pub(crate) fn kitchen(f: &mut Furnisher, has_dining: bool) {
         table_with_chairs(f, l, w, false);
     }
     if chance(f, 0.3) {
-        let p = models::cabinet(Category::Cabinet, uni(f, 0.5, 0.9), 0.6, uni(f, 1.9, 2.1).min(f.ceiling - 0.15), 1);
+        let p = models::cabinet(
+            Category::Cabinet,
+            uni(f, 0.5, 0.9),
+            0.6,
+            uni(f, 1.9, 2.1).min(f.ceiling - 0.15),
+            1,
+        );
         f.against_wall(&p, &sides, 0.5, 0, 0.5, 8);
     }
     if chance(f, 0.6) {

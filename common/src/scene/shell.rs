@@ -70,7 +70,10 @@ pub(crate) fn build(plan: &Plan) -> Vec<Proto> {
         out.push((
             Category::Floor,
             Some(i as u32),
-            vec![OrientedBox::from_min_max([r.min[0], -0.05, r.min[1]], [r.max[0], 0.0, r.max[1]])],
+            vec![OrientedBox::from_min_max(
+                [r.min[0], -0.05, r.min[1]],
+                [r.max[0], 0.0, r.max[1]],
+            )],
         ));
     }
     let mut openings: Vec<Opening> = plan.doors.iter().map(|d| d.open).collect();
@@ -113,7 +116,15 @@ pub(crate) fn build(plan: &Plan) -> Vec<Proto> {
         out.push((
             Category::Window,
             Some(w.room as u32),
-            vec![wall_box(o.axis, o.s0, o.s1, mid - 0.015, mid + 0.015, o.bottom, o.top)],
+            vec![wall_box(
+                o.axis,
+                o.s0,
+                o.s1,
+                mid - 0.015,
+                mid + 0.015,
+                o.bottom,
+                o.top,
+            )],
         ));
     }
     if let Some((room, o)) = plan.front_door {
@@ -122,7 +133,15 @@ pub(crate) fn build(plan: &Plan) -> Vec<Proto> {
         out.push((
             Category::Door,
             Some(room as u32),
-            vec![wall_box(o.axis, o.s0, o.s1, mid - 0.025, mid + 0.025, 0.0, o.top)],
+            vec![wall_box(
+                o.axis,
+                o.s0,
+                o.s1,
+                mid - 0.025,
+                mid + 0.025,
+                0.0,
+                o.top,
+            )],
         ));
     }
     for d in &plan.doors {
@@ -150,7 +169,10 @@ pub(crate) fn build(plan: &Plan) -> Vec<Proto> {
         out.push((
             Category::Ceiling,
             Some(i as u32),
-            vec![OrientedBox::from_min_max([r.min[0], h, r.min[1]], [r.max[0], h + 0.05, r.max[1]])],
+            vec![OrientedBox::from_min_max(
+                [r.min[0], h, r.min[1]],
+                [r.max[0], h + 0.05, r.max[1]],
+            )],
         ));
     }
     out

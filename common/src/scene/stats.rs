@@ -21,7 +21,12 @@ pub struct Summary {
 
 impl Default for Summary {
     fn default() -> Self {
-        Summary { n: 0, sum: 0.0, min: f64::INFINITY, max: f64::NEG_INFINITY }
+        Summary {
+            n: 0,
+            sum: 0.0,
+            min: f64::INFINITY,
+            max: f64::NEG_INFINITY,
+        }
     }
 }
 
@@ -35,13 +40,20 @@ impl Summary {
     }
     /// Mean (0 when empty).
     pub fn mean(&self) -> f64 {
-        if self.n == 0 { 0.0 } else { self.sum / self.n as f64 }
+        if self.n == 0 {
+            0.0
+        } else {
+            self.sum / self.n as f64
+        }
     }
 }
 
 /// Whether an object is part of the building rather than furniture.
 pub fn is_structural(c: Category) -> bool {
-    matches!(c, Category::Wall | Category::Floor | Category::Ceiling | Category::Window | Category::Door)
+    matches!(
+        c,
+        Category::Wall | Category::Floor | Category::Ceiling | Category::Window | Category::Door
+    )
 }
 
 /// Statistics over a set of houses.
@@ -80,7 +92,9 @@ impl SceneStats {
             }
             if let Some(t) = o.category.target_index() {
                 present[t] = true;
-                self.target_rooms.entry(house.rooms[r as usize].kind).or_default()[t] += 1;
+                self.target_rooms
+                    .entry(house.rooms[r as usize].kind)
+                    .or_default()[t] += 1;
             }
         }
         for (room, n) in house.rooms.iter().zip(counts) {
@@ -98,17 +112,45 @@ impl SceneStats {
         let mut s = String::new();
         let _ = writeln!(s, "houses: {}\n", self.houses);
         let _ = writeln!(s, "| per house | mean | min | max |\n|---|---:|---:|---:|");
-        for (name, v) in [("rooms", &self.rooms), ("area (m²)", &self.area), ("objects (all)", &self.objects)] {
-            let _ = writeln!(s, "| {name} | {:.2} | {:.1} | {:.1} |", v.mean(), v.min, v.max);
+        for (name, v) in [
+            ("rooms", &self.rooms),
+            ("area (m²)", &self.area),
+            ("objects (all)", &self.objects),
+        ] {
+            let _ = writeln!(
+                s,
+                "| {name} | {:.2} | {:.1} | {:.1} |",
+                v.mean(),
+                v.min,
+                v.max
+            );
         }
-        let _ = writeln!(s, "\n| room type | rooms | objects/room (mean) | min | max | area m² (mean) |\n|---|---:|---:|---:|---:|---:|");
+        let _ = writeln!(
+            s,
+            "\n| room type | rooms | objects/room (mean) | min | max | area m² (mean) |\n|---|---:|---:|---:|---:|---:|"
+        );
         for (k, (o, a)) in &self.per_kind {
-            let _ = writeln!(s, "| {} | {} | {:.1} | {:.0} | {:.0} | {:.1} |", k.name(), o.n, o.mean(), o.min, o.max, a.mean());
+            let _ = writeln!(
+                s,
+                "| {} | {} | {:.1} | {:.0} | {:.0} | {:.1} |",
+                k.name(),
+                o.n,
+                o.mean(),
+                o.min,
+                o.max,
+                a.mean()
+            );
         }
         let _ = writeln!(s, "\n| target | houses with it | share |\n|---|---:|---:|");
         for (t, c) in TARGETS.iter().enumerate() {
             let share = 100.0 * self.target_houses[t] as f64 / self.houses.max(1) as f64;
-            let _ = writeln!(s, "| {} | {} | {:.1}% |", c.name(), self.target_houses[t], share);
+            let _ = writeln!(
+                s,
+                "| {} | {} | {:.1}% |",
+                c.name(),
+                self.target_houses[t],
+                share
+            );
         }
         let _ = write!(s, "\n| target instances by room type |");
         for c in TARGETS {

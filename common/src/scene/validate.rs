@@ -13,7 +13,10 @@ pub const TARGET_REACH: f32 = 1.0;
 const TOL: f32 = 2e-3;
 
 fn invalid(house: &House, problem: String) -> SceneError {
-    SceneError::Invalid { context: format!("house {}", house.scene_id), problem }
+    SceneError::Invalid {
+        context: format!("house {}", house.scene_id),
+        problem,
+    }
 }
 
 fn obj_name(i: usize, o: &Object) -> String {
@@ -26,31 +29,68 @@ fn obj_name(i: usize, o: &Object) -> String {
 /// openings in the walls an agent passes with 0.3 m clearance).
 pub fn validate(house: &House) -> Result<(), SceneError> {
     if house.version != HOUSE_FORMAT_VERSION {
-        return Err(invalid(house, format!("version: expected {HOUSE_FORMAT_VERSION}, found {}", house.version)));
+        return Err(invalid(
+            house,
+            format!(
+                "version: expected {HOUSE_FORMAT_VERSION}, found {}",
+                house.version
+            ),
+        ));
     }
     let fp = house.footprint;
     let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
-    if !finite(&[fp.min[0], fp.min[1], fp.max[0], fp.max[1]]) || fp.width() <= 0.0 || fp.depth() <= 0.0 {
-        return Err(invalid(house, format!("footprint {:?}..{:?} is empty or not finite", fp.min, fp.max)));
+    if !finite(&[fp.min[0], fp.min[1], fp.max[0], fp.max[1]])
+        || fp.width() <= 0.0
+        || fp.depth() <= 0.0
+    {
+        return Err(invalid(
+            house,
+            format!(
+                "footprint {:?}..{:?} is empty or not finite",
+                fp.min, fp.max
+            ),
+        ));
     }
     if !house.wall_height.is_finite() || house.wall_height <= 0.0 {
-        return Err(invalid(house, format!("wall_height = {} must be positive", house.wall_height)));
+        return Err(invalid(
+            house,
+            format!("wall_height = {} must be positive", house.wall_height),
+        ));
     }
     if house.rooms.is_empty() {
-        return Err(invalid(house, "rooms: a house needs at least one room".into()));
+        return Err(invalid(
+            house,
+            "rooms: a house needs at least one room".into(),
+        ));
     }
     for (i, r) in house.rooms.iter().enumerate() {
         if r.id as usize != i {
-            return Err(invalid(house, format!("rooms[{i}].id = {} (expected {i})", r.id)));
+            return Err(invalid(
+                house,
+                format!("rooms[{i}].id = {} (expected {i})", r.id),
+            ));
         }
         let ok = finite(&[r.rect.min[0], r.rect.min[1], r.rect.max[0], r.rect.max[1]])
             && r.rect.width() > 0.0
             && r.rect.depth() > 0.0;
         if !ok {
-            return Err(invalid(house, format!("rooms[{i}].rect {:?}..{:?} is empty or not finite", r.rect.min, r.rect.max)));
+            return Err(invalid(
+                house,
+                format!(
+                    "rooms[{i}].rect {:?}..{:?} is empty or not finite",
+                    r.rect.min, r.rect.max
+                ),
+            ));
         }
-        if r.rect.min[0] < fp.min[0] - TOL || r.rect.min[1] < fp.min[1] - TOL || r.rect.max[0] > fp.max[0] + TOL || r.rect.max[1] > fp.max[1] + TOL {
-            return Err(invalid(house, format!("rooms[{i}] ({}) lies outside the footprint", r.kind.name())));
+        if r.rect.min[0] < fp.min[0] - TOL
+            || r.rect.min[1] < fp.min[1] - TOL
+            || r.rect.max[0] > fp.max[0] + TOL
+            || r.rect.max[1] > fp.max[1] + TOL
+        {
+            return Err(invalid(
+                house,
+                format!("rooms[{i}] ({}) lies outside the footprint", r.kind.name()),
+            ));
         }
         for (j, q) in house.rooms.iter().enumerate().skip(i + 1) {
             let ox = r.rect.max[0].min(q.rect.max[0]) - r.rect.min[0].max(q.rect.min[0]);
@@ -62,23 +102,63 @@ pub fn validate(house: &House) -> Result<(), SceneError> {
     }
     for (i, o) in house.objects.iter().enumerate() {
         if o.instance_id as usize != i + 1 {
-            return Err(invalid(house, format!("objects[{i}].instance_id = {} (ids must be dense from 1: expected {})", o.instance_id, i + 1)));
+            return Err(invalid(
+                house,
+                format!(
+                    "objects[{i}].instance_id = {} (ids must be dense from 1: expected {})",
+                    o.instance_id,
+                    i + 1
+                ),
+            ));
         }
         if let Some(r) = o.room {
             if r as usize >= house.rooms.len() {
-                return Err(invalid(house, format!("{}: room {r} does not exist ({} rooms)", obj_name(i, o), house.rooms.len())));
+                return Err(invalid(
+                    house,
+                    format!(
+                        "{}: room {r} does not exist ({} rooms)",
+                        obj_name(i, o),
+                        house.rooms.len()
+                    ),
+                ));
             }
         }
         if o.parts.is_empty() {
-            return Err(invalid(house, format!("{}: parts is empty", obj_name(i, o))));
+            return Err(invalid(
+                house,
+                format!("{}: parts is empty", obj_name(i, o)),
+            ));
         }
         for (k, b) in o.parts.iter().enumerate() {
-            if !finite(&b.center) || !b.yaw.is_finite() || !b.half.iter().all(|h| h.is_finite() && *h > 0.0) {
-                return Err(invalid(house, format!("{}: parts[{k}] has half extents {:?} / centre {:?} (must be positive and finite)", obj_name(i, o), b.half, b.center)));
+            if !finite(&b.center)
+                || !b.yaw.is_finite()
+                || !b.half.iter().all(|h| h.is_finite() && *h > 0.0)
+            {
+                return Err(invalid(
+                    house,
+                    format!(
+                        "{}: parts[{k}] has half extents {:?} / centre {:?} (must be positive and finite)",
+                        obj_name(i, o),
+                        b.half,
+                        b.center
+                    ),
+                ));
             }
             for p in b.footprint() {
-                if p.x < fp.min[0] - TOL || p.x > fp.max[0] + TOL || p.y < fp.min[1] - TOL || p.y > fp.max[1] + TOL {
-                    return Err(invalid(house, format!("{}: parts[{k}] reaches outside the footprint at ({:.3}, {:.3})", obj_name(i, o), p.x, p.y)));
+                if p.x < fp.min[0] - TOL
+                    || p.x > fp.max[0] + TOL
+                    || p.y < fp.min[1] - TOL
+                    || p.y > fp.max[1] + TOL
+                {
+                    return Err(invalid(
+                        house,
+                        format!(
+                            "{}: parts[{k}] reaches outside the footprint at ({:.3}, {:.3})",
+                            obj_name(i, o),
+                            p.x,
+                            p.y
+                        ),
+                    ));
                 }
             }
         }
@@ -106,13 +186,26 @@ pub struct OccupancyGrid {
 impl OccupancyGrid {
     /// Rasterise the boxes of objects accepted by `keep` that reach below [`OBSTACLE_TOP`],
     /// inflated by `inflate`.
-    pub fn build(house: &House, cell: f32, inflate: f32, keep: impl Fn(&Object) -> bool) -> OccupancyGrid {
+    pub fn build(
+        house: &House,
+        cell: f32,
+        inflate: f32,
+        keep: impl Fn(&Object) -> bool,
+    ) -> OccupancyGrid {
         let fp = house.footprint;
         let nx = (fp.width() / cell).ceil().max(1.0) as usize;
         let nz = (fp.depth() / cell).ceil().max(1.0) as usize;
-        let mut g = OccupancyGrid { origin: fp.min, cell, nx, nz, blocked: vec![true; nx * nz], room: vec![u32::MAX; nx * nz] };
+        let mut g = OccupancyGrid {
+            origin: fp.min,
+            cell,
+            nx,
+            nz,
+            blocked: vec![true; nx * nz],
+            room: vec![u32::MAX; nx * nz],
+        };
         for (ri, r) in house.rooms.iter().enumerate() {
-            let (i0, i1, j0, j1) = g.range(r.rect.min[0], r.rect.max[0], r.rect.min[1], r.rect.max[1]);
+            let (i0, i1, j0, j1) =
+                g.range(r.rect.min[0], r.rect.max[0], r.rect.min[1], r.rect.max[1]);
             for j in j0..j1 {
                 for i in i0..i1 {
                     let (x, z) = g.center(i, j);
@@ -130,7 +223,12 @@ impl OccupancyGrid {
                     continue;
                 }
                 let r = b.footprint_rect();
-                let (i0, i1, j0, j1) = g.range(r.min[0] - inflate, r.max[0] + inflate, r.min[1] - inflate, r.max[1] + inflate);
+                let (i0, i1, j0, j1) = g.range(
+                    r.min[0] - inflate,
+                    r.max[0] + inflate,
+                    r.min[1] - inflate,
+                    r.max[1] + inflate,
+                );
                 for j in j0..j1 {
                     for i in i0..i1 {
                         let (x, z) = g.center(i, j);
@@ -147,12 +245,20 @@ impl OccupancyGrid {
     fn range(&self, x0: f32, x1: f32, z0: f32, z1: f32) -> (usize, usize, usize, usize) {
         let c = |v: f32, o: f32, n: usize| (((v - o) / self.cell).floor().max(0.0) as usize).min(n);
         let e = |v: f32, o: f32, n: usize| (((v - o) / self.cell).ceil().max(0.0) as usize).min(n);
-        (c(x0, self.origin[0], self.nx), e(x1, self.origin[0], self.nx), c(z0, self.origin[1], self.nz), e(z1, self.origin[1], self.nz))
+        (
+            c(x0, self.origin[0], self.nx),
+            e(x1, self.origin[0], self.nx),
+            c(z0, self.origin[1], self.nz),
+            e(z1, self.origin[1], self.nz),
+        )
     }
 
     /// World `(x, z)` of a cell centre.
     pub fn center(&self, i: usize, j: usize) -> (f32, f32) {
-        (self.origin[0] + (i as f32 + 0.5) * self.cell, self.origin[1] + (j as f32 + 0.5) * self.cell)
+        (
+            self.origin[0] + (i as f32 + 0.5) * self.cell,
+            self.origin[1] + (j as f32 + 0.5) * self.cell,
+        )
     }
 
     /// Connected components of free cells (4-neighbourhood): label per cell (`u32::MAX` for
@@ -202,7 +308,12 @@ fn door_graph(house: &House) -> Result<(), SceneError> {
     if n == 1 {
         return Ok(());
     }
-    let g = OccupancyGrid::build(house, 0.05, 0.3, |o| matches!(o.category, Category::Wall | Category::Window | Category::Door));
+    let g = OccupancyGrid::build(house, 0.05, 0.3, |o| {
+        matches!(
+            o.category,
+            Category::Wall | Category::Window | Category::Door
+        )
+    });
     let mut adj = vec![Vec::<usize>::new(); n];
     let mut link = |a: u32, b: u32| {
         if a != b && a != u32::MAX && b != u32::MAX && !adj[a as usize].contains(&(b as usize)) {
@@ -225,7 +336,13 @@ fn door_graph(house: &House) -> Result<(), SceneError> {
         }
     }
     if let Some(r) = (0..n).find(|&r| adj[r].is_empty()) {
-        return Err(invalid(house, format!("rooms[{r}] ({}) has no door an agent can pass", house.rooms[r].kind.name())));
+        return Err(invalid(
+            house,
+            format!(
+                "rooms[{r}] ({}) has no door an agent can pass",
+                house.rooms[r].kind.name()
+            ),
+        ));
     }
     let mut seen = vec![false; n];
     let mut stack = vec![0];
@@ -239,7 +356,13 @@ fn door_graph(house: &House) -> Result<(), SceneError> {
         }
     }
     if let Some(r) = (0..n).find(|&r| !seen[r]) {
-        return Err(invalid(house, format!("door graph is not connected: rooms[{r}] ({}) cannot be reached from rooms[0]", house.rooms[r].kind.name())));
+        return Err(invalid(
+            house,
+            format!(
+                "door graph is not connected: rooms[{r}] ({}) cannot be reached from rooms[0]",
+                house.rooms[r].kind.name()
+            ),
+        ));
     }
     Ok(())
 }
@@ -268,12 +391,19 @@ impl Reachability {
 /// objects but floors and ceilings, its largest free component, and whether every room and
 /// every target instance touches it.
 pub fn reachability(house: &House) -> Reachability {
-    let g = OccupancyGrid::build(house, 0.1, CHECK_RADIUS, |o| !matches!(o.category, Category::Floor | Category::Ceiling));
+    let g = OccupancyGrid::build(house, 0.1, CHECK_RADIUS, |o| {
+        !matches!(o.category, Category::Floor | Category::Ceiling)
+    });
     let (label, sizes) = g.components();
     let Some((main, &main_cells)) = sizes.iter().enumerate().max_by_key(|(_, s)| **s) else {
         return Reachability {
             unreachable_rooms: (0..house.rooms.len() as u32).collect(),
-            unreachable_targets: house.objects.iter().filter(|o| o.category.is_target()).map(|o| o.instance_id).collect(),
+            unreachable_targets: house
+                .objects
+                .iter()
+                .filter(|o| o.category.is_target())
+                .map(|o| o.instance_id)
+                .collect(),
             ..Default::default()
         };
     };
@@ -289,7 +419,12 @@ pub fn reachability(house: &House) -> Reachability {
         let reach = TARGET_REACH - 0.5 * g.cell;
         let found = o.parts.iter().any(|b| {
             let r = b.footprint_rect();
-            let (i0, i1, j0, j1) = g.range(r.min[0] - reach, r.max[0] + reach, r.min[1] - reach, r.max[1] + reach);
+            let (i0, i1, j0, j1) = g.range(
+                r.min[0] - reach,
+                r.max[0] + reach,
+                r.min[1] - reach,
+                r.max[1] + reach,
+            );
             (j0..j1).any(|j| {
                 (i0..i1).any(|i| {
                     let c = j * g.nx + i;
@@ -305,7 +440,10 @@ pub fn reachability(house: &House) -> Reachability {
     Reachability {
         free_cells: sizes.iter().sum(),
         main_cells,
-        unreachable_rooms: (0..house.rooms.len()).filter(|&r| !room_ok[r]).map(|r| r as u32).collect(),
+        unreachable_rooms: (0..house.rooms.len())
+            .filter(|&r| !room_ok[r])
+            .map(|r| r as u32)
+            .collect(),
         unreachable_targets,
     }
 }
