@@ -217,19 +217,19 @@ impl<'a> Furnisher<'a> {
             f.zones.push((rect_vol(zone, 0.0, 2.3), ZoneKind::Door));
         }
         for d in &plan.doors {
-            if let Some((lr, a, b)) = d.leaf {
-                if lr == room {
-                    let o = d.open;
-                    let zone = match o.axis {
-                        Axis::AlongX => {
-                            Rect::new([a - 0.05, o.coord - 0.15], [b + 0.05, o.coord + 0.15])
-                        }
-                        Axis::AlongZ => {
-                            Rect::new([o.coord - 0.15, a - 0.05], [o.coord + 0.15, b + 0.05])
-                        }
-                    };
-                    f.solids.push(rect_vol(zone, 0.0, 2.1));
-                }
+            if let Some((lr, a, b)) = d.leaf
+                && lr == room
+            {
+                let o = d.open;
+                let zone = match o.axis {
+                    Axis::AlongX => {
+                        Rect::new([a - 0.05, o.coord - 0.15], [b + 0.05, o.coord + 0.15])
+                    }
+                    Axis::AlongZ => {
+                        Rect::new([o.coord - 0.15, a - 0.05], [o.coord + 0.15, b + 0.05])
+                    }
+                };
+                f.solids.push(rect_vol(zone, 0.0, 2.1));
             }
         }
         for w in plan.windows.iter().filter(|w| w.room == room) {
@@ -262,7 +262,7 @@ impl<'a> Furnisher<'a> {
 
     /// Length of wall side `s` (0: −z, 1: +x, 2: +z, 3: −x).
     pub fn side_len(&self, s: usize) -> f32 {
-        if s % 2 == 0 {
+        if s.is_multiple_of(2) {
             self.inner.width()
         } else {
             self.inner.depth()
@@ -271,7 +271,7 @@ impl<'a> Furnisher<'a> {
 
     /// Along-wall parameter of a world coordinate on side `s`.
     fn t_of(&self, s: usize, v: f32) -> f32 {
-        if s % 2 == 0 {
+        if s.is_multiple_of(2) {
             v - self.inner.min[0]
         } else {
             v - self.inner.min[1]
@@ -307,13 +307,12 @@ impl<'a> Furnisher<'a> {
     }
 
     fn inside(&self, fp: &Fp) -> bool {
+        let r = self.inner;
         fp.corners().iter().all(|p| {
-            self.inner.contains(p[0] + 0.0, p[1]) || {
-                p[0] >= self.inner.min[0] - TOL
-                    && p[0] <= self.inner.max[0] + TOL
-                    && p[1] >= self.inner.min[1] - TOL
-                    && p[1] <= self.inner.max[1] + TOL
-            }
+            p[0] >= r.min[0] - TOL
+                && p[0] <= r.max[0] + TOL
+                && p[1] >= r.min[1] - TOL
+                && p[1] <= r.max[1] + TOL
         })
     }
 
@@ -581,6 +580,7 @@ impl<'a> Furnisher<'a> {
     }
 
     /// Whether a box `w × d` at `(cx, cz, yaw)` from `y0` to `y1` is free and inside the room.
+    #[allow(clippy::too_many_arguments)]
     pub fn probe(
         &self,
         cx: f32,
@@ -618,7 +618,7 @@ impl<'a> Furnisher<'a> {
 
     /// Along-wall parameter of a placed piece's centre on side `s`.
     pub fn t_on(&self, p: &Placed, s: usize) -> f32 {
-        if s % 2 == 0 {
+        if s.is_multiple_of(2) {
             p.cx - self.inner.min[0]
         } else {
             p.cz - self.inner.min[1]

@@ -156,7 +156,7 @@ pub(crate) fn bedroom(f: &mut Furnisher) {
 
 /// Along-wall parameter of a placed piece on side `s`.
 fn c_side_t(f: &Furnisher, p: &Placed, s: usize) -> f32 {
-    if s % 2 == 0 {
+    if s.is_multiple_of(2) {
         p.cx - f.inner.min[0]
     } else {
         p.cz - f.inner.min[1]
@@ -245,20 +245,19 @@ pub(crate) fn bathroom(f: &mut Furnisher) {
             .scan_wall(&p, &sides, 0.1, 0, 0.6, 0.0)
             .or_else(|| f.scan_wall(&p, &sides, 0.05, 0, 0.45, 0.0));
     }
-    if let Some(s) = sink_at {
-        if chance(f, 0.9) {
-            if let Some(side) = s.side.or(f.nearest_side(&s)) {
-                let t = c_side_t(f, &s, side);
-                let m = models::wall_panel(
-                    Category::Mirror,
-                    (s.w * 0.9).clamp(0.4, 1.0),
-                    uni(f, 0.6, 0.9),
-                    1.5,
-                    0.02,
-                );
-                f.place_wall(&m, side, t, 0, 0.0);
-            }
-        }
+    if let Some(s) = sink_at
+        && chance(f, 0.9)
+        && let Some(side) = s.side.or(f.nearest_side(&s))
+    {
+        let t = c_side_t(f, &s, side);
+        let m = models::wall_panel(
+            Category::Mirror,
+            (s.w * 0.9).clamp(0.4, 1.0),
+            uni(f, 0.6, 0.9),
+            1.5,
+            0.02,
+        );
+        f.place_wall(&m, side, t, 0, 0.0);
     }
     let n = f.rng.random_range(1..5);
     for _ in 0..n {

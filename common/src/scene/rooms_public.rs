@@ -373,13 +373,11 @@ fn counter_run(
         }
     }
     tops.sort_by(|x, y| y.w.total_cmp(&x.w));
-    if sink {
-        if let Some(c) = tops.first().copied() {
-            let sw = uni(f, 0.5, 0.8).min(c.w - 0.1);
-            if sw >= 0.4 {
-                let off = uni(f, -0.3, 0.3) * (c.w - sw);
-                decor::stack(f, &c, &models::kitchen_sink(sw, c.d - 0.04), off, 0.0, 0.0);
-            }
+    if sink && let Some(c) = tops.first().copied() {
+        let sw = uni(f, 0.5, 0.8).min(c.w - 0.1);
+        if sw >= 0.4 {
+            let off = uni(f, -0.3, 0.3) * (c.w - sw);
+            decor::stack(f, &c, &models::kitchen_sink(sw, c.d - 0.04), off, 0.0, 0.0);
         }
     }
     for c in &tops {

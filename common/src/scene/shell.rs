@@ -35,7 +35,10 @@ fn wall_box(axis: Axis, s0: f32, s1: f32, c0: f32, c1: f32, y0: f32, y1: f32) ->
 }
 
 /// All wall lines: `(axis, coord, [(s0, s1)])` with merged intervals.
-fn wall_lines(plan: &Plan) -> Vec<(Axis, f32, Vec<(f32, f32)>)> {
+/// A wall line: direction, constant coordinate, merged `(s0, s1)` intervals.
+type WallLine = (Axis, f32, Vec<(f32, f32)>);
+
+fn wall_lines(plan: &Plan) -> Vec<WallLine> {
     let mut edges: Vec<(Axis, f32, f32, f32)> = Vec::new();
     for (r, _) in &plan.rooms {
         edges.push((Axis::AlongX, r.min[1], r.min[0], r.max[0]));
@@ -49,7 +52,7 @@ fn wall_lines(plan: &Plan) -> Vec<(Axis, f32, Vec<(f32, f32)>)> {
             .then(a.1.total_cmp(&b.1))
             .then(a.2.total_cmp(&b.2))
     });
-    let mut lines: Vec<(Axis, f32, Vec<(f32, f32)>)> = Vec::new();
+    let mut lines: Vec<WallLine> = Vec::new();
     for (axis, coord, s0, s1) in edges {
         match lines.last_mut() {
             Some((a, c, iv)) if *a == axis && (*c - coord).abs() < EPS => match iv.last_mut() {

@@ -111,17 +111,17 @@ pub fn validate(house: &House) -> Result<(), SceneError> {
                 ),
             ));
         }
-        if let Some(r) = o.room {
-            if r as usize >= house.rooms.len() {
-                return Err(invalid(
-                    house,
-                    format!(
-                        "{}: room {r} does not exist ({} rooms)",
-                        obj_name(i, o),
-                        house.rooms.len()
-                    ),
-                ));
-            }
+        if let Some(r) = o.room
+            && r as usize >= house.rooms.len()
+        {
+            return Err(invalid(
+                house,
+                format!(
+                    "{}: room {r} does not exist ({} rooms)",
+                    obj_name(i, o),
+                    house.rooms.len()
+                ),
+            ));
         }
         if o.parts.is_empty() {
             return Err(invalid(
