@@ -574,17 +574,38 @@ fn doors(rng: &mut ChaCha8Rng, rooms: &[(Rect, RoomKind)], shared: &[Shared]) ->
             bottom: 0.0,
             top: DOOR_HEIGHT,
         };
-        let leaf = if wide {
-            None
-        } else {
-            door_leaf(rng, rooms, s, &open)
-        };
+        let leaf = None;
+        let _ = wide;
         out.push(Door {
             a: s.a,
             b: s.b,
             open,
             leaf,
         });
+    }
+    // Leaves lie open along the wall next to their opening; none may cover another opening
+    // or another leaf on the same wall line.
+    let mut taken: Vec<(Axis, f32, f32, f32)> = out
+        .iter()
+        .map(|d| (d.open.axis, d.open.coord, d.open.s0, d.open.s1))
+        .collect();
+    for k in 0..out.len() {
+        let d = out[k];
+        if d.open.s1 - d.open.s0 > 1.0 + EPS {
+            continue; // wide openings have no leaf
+        }
+        let s = shared.iter().find(|s| {
+            s.a == d.a
+                && s.b == d.b
+                && s.axis == d.open.axis
+                && (s.coord - d.open.coord).abs() < EPS
+        });
+        if let Some(s) = s {
+            out[k].leaf = door_leaf(rng, rooms, s, &d.open, &taken);
+            if let Some((_, a, b)) = out[k].leaf {
+                taken.push((d.open.axis, d.open.coord, a, b));
+            }
+        }
     }
     Some(out)
 }
@@ -603,6 +624,7 @@ fn door_leaf(
     rooms: &[(Rect, RoomKind)],
     s: &Shared,
     open: &Opening,
+    taken: &[(Axis, f32, f32, f32)],
 ) -> Option<(usize, f32, f32)> {
     let w = open.s1 - open.s0;
     let mut order = [s.a, s.b];
@@ -620,7 +642,13 @@ fn door_leaf(
             } else {
                 (open.s0 - 0.03 - w, open.s0 - 0.03)
             };
-            if a >= lo + 0.12 && b <= hi - 0.12 {
+            let clash = taken.iter().any(|&(ax, c, t0, t1)| {
+                ax == s.axis
+                    && (c - s.coord).abs() < EPS
+                    && !(t0 == open.s0 && t1 == open.s1)
+                    && overlaps(a, b, t0, t1, 0.1)
+            });
+            if a >= lo + 0.12 && b <= hi - 0.12 && !clash {
                 return Some((room, a, b));
             }
         }

@@ -33,7 +33,8 @@ pub(crate) fn table_with_chairs(
     let yaw = base_yaw + tilt;
     // Leave room for the chairs: the table with a margin must be free.
     let t = f
-        .scan_floor(&table, yaw, 0.1, 0.45)
+        .scan_floor(&table, yaw, 0.1, 0.85)
+        .or_else(|| f.scan_floor(&table, yaw, 0.1, 0.5))
         .or_else(|| f.scan_floor(&table, yaw, 0.1, 0.0));
     let t = t?;
     let s = uni(f, 0.42, 0.5);
