@@ -1,0 +1,163 @@
+//! House generation: plan, shell, furniture, then a reachability check; a failed draw is
+//! retried with a seed derived deterministically from the house seed.
+
+use super::furnish::Furnisher;
+use super::layout::{self, Plan};
+use super::validate::{reachability, validate};
+use super::{
+    HOUSE_FORMAT_VERSION, House, Object, Room, RoomKind, rooms_private as pv, rooms_public as pb,
+    scene_id, shell,
+};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// SplitMix64 finaliser: decorrelates derived seeds.
+fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Seed of sub-stream `k` of `seed`.
+pub(crate) fn derive(seed: u64, k: u64) -> u64 {
+    mix(seed ^ mix(k.wrapping_add(0x5151_5151)))
+}
+
+/// Number of furnishing draws tried per floor plan before drawing another plan.
+const FURNISH_TRIES: u64 = 4;
+
+/// Generate the house of a seed: 40–200 m², 4–12 rooms, every room and every target
+/// reachable. Deterministic: the same seed gives the same house.
+pub fn generate(seed: u64) -> House {
+    generate_with_plan(seed).0
+}
+
+/// [`generate`], also returning the floor plan the house was built from.
+pub(crate) fn generate_with_plan(seed: u64) -> (House, Plan) {
+    let mut attempt = 0u64;
+    loop {
+        let plan_seed = derive(seed, attempt);
+        attempt += 1;
+        let mut rng = ChaCha8Rng::seed_from_u64(plan_seed);
+        let Some(plan) = layout::plan(&mut rng) else {
+            tracing::debug!(seed, attempt, "floor plan draw failed; retrying");
+            continue;
+        };
+        for k in 0..FURNISH_TRIES {
+            let house = assemble(seed, &plan, derive(plan_seed, 1000 + k));
+            let reach = reachability(&house);
+            if reach.ok() {
+                match validate(&house) {
+                    Ok(()) => return (house, plan),
+                    Err(e) => tracing::debug!(seed, attempt, "generated house invalid: {e}"),
+                }
+            } else {
+                tracing::debug!(seed, attempt, k, ?reach.unreachable_rooms, ?reach.unreachable_targets, "unreachable; refurnishing");
+            }
+        }
+    }
+}
+
+/// Build the shell and furnish every room of a plan.
+fn assemble(seed: u64, plan: &Plan, furnish_seed: u64) -> House {
+    let mut protos = shell::build(plan);
+    let has_dining = plan.rooms.iter().any(|r| r.1 == RoomKind::DiningRoom);
+    for room in 0..plan.rooms.len() {
+        let mut rng = ChaCha8Rng::seed_from_u64(derive(furnish_seed, room as u64));
+        let mut f = Furnisher::new(&mut rng, plan, room);
+        match plan.rooms[room].1 {
+            RoomKind::Bedroom => pv::bedroom(&mut f),
+            RoomKind::Bathroom => pv::bathroom(&mut f),
+            RoomKind::Closet => pv::closet(&mut f),
+            RoomKind::Office => pv::office(&mut f),
+            RoomKind::LaundryRoom => pv::laundry(&mut f),
+            RoomKind::Hallway => pv::hallway(&mut f),
+            RoomKind::LivingRoom => pb::living(&mut f, false),
+            RoomKind::FamilyRoom => pb::living(&mut f, true),
+            RoomKind::DiningRoom => pb::dining(&mut f),
+            RoomKind::Kitchen => pb::kitchen(&mut f, has_dining),
+        }
+        protos.append(&mut f.out);
+    }
+    let objects = protos
+        .into_iter()
+        .enumerate()
+        .map(|(i, (category, room, parts))| Object {
+            instance_id: i as u32 + 1,
+            category,
+            room,
+            parts,
+        })
+        .collect();
+    House {
+        version: HOUSE_FORMAT_VERSION,
+        scene_id: scene_id(seed),
+        seed,
+        footprint: plan.footprint,
+        wall_height: plan.wall_height,
+        rooms: plan
+            .rooms
+            .iter()
+            .enumerate()
+            .map(|(i, (rect, kind))| Room {
+                id: i as u32,
+                kind: *kind,
+                rect: *rect,
+            })
+            .collect(),
+        objects,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::furnish::{Fp, fp_overlap};
+    use crate::scene::layout::{Axis, MIN_DOOR};
+    use crate::scene::stats::is_structural;
+    use proptest::prelude::*;
+
+    /// Required furniture-free depth on each side of a doorway.
+    const CLEARANCE: f32 = 0.6;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn doorways_are_wide_and_their_clearance_zones_free(seed in any::<u64>()) {
+            let (house, plan) = generate_with_plan(seed);
+            let mut opens: Vec<_> = plan.doors.iter().map(|d| d.open).collect();
+            opens.extend(plan.front_door.map(|(_, o)| o));
+            for o in opens {
+                prop_assert!(o.s1 - o.s0 >= MIN_DOOR - 1e-3, "door {:?} narrower than {MIN_DOOR}", o);
+                let half = 0.05 + CLEARANCE;
+                let (c, h) = match o.axis {
+                    Axis::AlongX => ([0.5 * (o.s0 + o.s1), o.coord], [0.5 * (o.s1 - o.s0), half]),
+                    Axis::AlongZ => ([o.coord, 0.5 * (o.s0 + o.s1)], [half, 0.5 * (o.s1 - o.s0)]),
+                };
+                let zone = Fp { c, h, yaw: 0.0 };
+                for ob in house.objects.iter().filter(|ob| !is_structural(ob.category)) {
+                    for b in &ob.parts {
+                        let (y0, _) = b.y_range();
+                        if y0 >= 2.0 {
+                            continue; // ceiling lamps hang above the passage
+                        }
+                        let fp = Fp { c: [b.center[0], b.center[2]], h: [b.half[0], b.half[2]], yaw: b.yaw };
+                        prop_assert!(!fp_overlap(&zone, &fp), "{}_{} in the clearance of door {:?}", ob.category, ob.instance_id, o);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn derived_seeds_differ() {
+        let v: Vec<u64> = (0..100).map(|k| derive(7, k)).collect();
+        let mut s = v.clone();
+        s.sort_unstable();
+        s.dedup();
+        assert_eq!(s.len(), v.len());
+        assert_ne!(derive(7, 0), derive(8, 0));
+    }
+}
