@@ -197,4 +197,26 @@ mod tests {
             assert!(s.contains(&format!("| {} | {} |", r.id, r.kind.name())));
         }
     }
+
+    #[test]
+    fn export_writes_json_obj_and_mtl() {
+        let out = std::env::temp_dir().join(format!("sscnav-houses-export-{}", std::process::id()));
+        run(Args {
+            command: HousesCommand::Export {
+                seed: 12,
+                out: out.clone(),
+            },
+        })
+        .unwrap();
+        let h = House::load(&out.join("proc_12.json")).unwrap();
+        assert_eq!(h, scene::generate(12));
+        let obj = std::fs::read_to_string(out.join("proc_12.obj")).unwrap();
+        assert_eq!(obj.matches("\ng ").count(), h.objects.len());
+        assert!(
+            std::fs::read_to_string(out.join("proc_12.mtl"))
+                .unwrap()
+                .contains("newmtl bed")
+        );
+        std::fs::remove_dir_all(&out).unwrap();
+    }
 }

@@ -228,3 +228,17 @@ pub(crate) fn uni(f: &mut Furnisher, a: f32, b: f32) -> f32 {
 pub(crate) fn chance(f: &mut Furnisher, p: f64) -> bool {
     f.rng.random_bool(p.clamp(0.0, 1.0))
 }
+
+/// Up to `n` small things on the floor by the walls: baskets of clothes, boxes, bins.
+pub(crate) fn floor_clutter(f: &mut Furnisher, n: usize) {
+    for _ in 0..n {
+        let p = if chance(f, 0.35) {
+            let (w, d, h) = (uni(f, 0.35, 0.5), uni(f, 0.3, 0.4), uni(f, 0.3, 0.5));
+            models::clothes(w, d, 0.0, h)
+        } else {
+            let (w, d, h) = (uni(f, 0.2, 0.45), uni(f, 0.2, 0.4), uni(f, 0.15, 0.45));
+            models::small(w, d, h)
+        };
+        f.against_wall(&p, &[0, 1, 2, 3], 0.6, 0, 0.0, 6);
+    }
+}

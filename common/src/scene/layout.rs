@@ -589,8 +589,7 @@ fn doors(rng: &mut ChaCha8Rng, rooms: &[(Rect, RoomKind)], shared: &[Shared]) ->
         .iter()
         .map(|d| (d.open.axis, d.open.coord, d.open.s0, d.open.s1))
         .collect();
-    for k in 0..out.len() {
-        let d = out[k];
+    for d in out.iter_mut() {
         if d.open.s1 - d.open.s0 > 1.0 + EPS {
             continue; // wide openings have no leaf
         }
@@ -601,8 +600,8 @@ fn doors(rng: &mut ChaCha8Rng, rooms: &[(Rect, RoomKind)], shared: &[Shared]) ->
                 && (s.coord - d.open.coord).abs() < EPS
         });
         if let Some(s) = s {
-            out[k].leaf = door_leaf(rng, rooms, s, &d.open, &taken);
-            if let Some((_, a, b)) = out[k].leaf {
+            d.leaf = door_leaf(rng, rooms, s, &d.open, &taken);
+            if let Some((_, a, b)) = d.leaf {
                 taken.push((d.open.axis, d.open.coord, a, b));
             }
         }

@@ -136,6 +136,8 @@ pub(crate) fn bedroom(f: &mut Furnisher) {
         let c = models::clothes(uni(f, 0.35, 0.5), uni(f, 0.3, 0.4), 0.0, uni(f, 0.2, 0.4));
         f.against_wall(&c, &[0, 1, 2, 3], 0.7, 0, 0.0, 6);
     }
+    let n = f.rng.random_range(0..3);
+    decor::floor_clutter(f, n);
     decor::ceiling_lamps(f);
     if chance(f, 0.3) {
         decor::floor_lamp(f);
@@ -287,6 +289,15 @@ pub(crate) fn bathroom(f: &mut Furnisher) {
         let p = models::towel(uni(f, 0.4, 0.6), uni(f, 0.3, 0.45), 0.0, 0.015);
         f.against_wall(&p, &sides, 0.5, 0, 0.0, 4);
     }
+    if chance(f, 0.35) {
+        decor::shelving_unit(f, 1.6);
+    }
+    if chance(f, 0.15) {
+        let st = models::chair(Category::Stool, 0.32, 0.45, 0.0);
+        f.against_wall(&st, &sides, 0.3, 0, 0.0, 6);
+    }
+    let n = f.rng.random_range(0..3);
+    decor::floor_clutter(f, n);
     decor::ceiling_lamps(f);
     if chance(f, 0.3) {
         decor::pictures(f, 1);

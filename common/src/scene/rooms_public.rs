@@ -468,6 +468,23 @@ pub(crate) fn kitchen(f: &mut Furnisher, has_dining: bool) {
         let st = models::chair(Category::Stool, 0.34, 0.62, 0.0);
         f.anywhere(&st, 6, 0, &mut |r, _, _| r.random_range(-3.1..3.1));
     }
+    let n = f.rng.random_range(0..3);
+    decor::floor_clutter(f, n);
+    if chance(f, 0.5) {
+        let y1 = uni(f, 1.0, 1.4);
+        let t = models::towel(uni(f, 0.25, 0.4), 0.03, y1 - 0.45, y1);
+        f.against_wall(&t, &[0, 1, 2, 3], 0.0, 0, 0.0, 6);
+    }
+    if chance(f, 0.2) {
+        let p = models::wall_panel(
+            Category::BoardPanel,
+            uni(f, 0.4, 0.8),
+            uni(f, 0.3, 0.6),
+            1.5,
+            0.02,
+        );
+        f.against_wall(&p, &[0, 1, 2, 3], 0.0, 0, 0.0, 6);
+    }
     decor::ceiling_lamps(f);
     if chance(f, 0.3) {
         decor::plants(f, 1);
