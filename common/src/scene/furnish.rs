@@ -346,7 +346,7 @@ impl<'a> Furnisher<'a> {
             h: [0.5 * w, 0.5 * d],
             yaw,
         };
-        if !self.inside(&fp) {
+        if !self.inside(&fp) || hi[1] > self.ceiling + 1e-4 || lo[1] < -1e-4 {
             return None;
         }
         let boxes = Self::volumes(p, cx, cz, yaw);

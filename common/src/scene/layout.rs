@@ -428,7 +428,7 @@ fn assign_kinds(
     let mut laundry = false;
     for i in rest {
         let a = rooms[i].area();
-        let k = if a < 7.0 {
+        let k = if a < 7.0 || (!laundry && a < 9.0 && rng.random_bool(0.25)) {
             let u: f32 = rng.random_range(0.0..1.0);
             if baths < 1 + n / 5 && u < 0.45 {
                 baths += 1;
