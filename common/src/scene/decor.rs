@@ -242,3 +242,27 @@ pub(crate) fn floor_clutter(f: &mut Furnisher, n: usize) {
         f.against_wall(&p, &[0, 1, 2, 3], 0.6, 0, 0.0, 6);
     }
 }
+
+/// A shelf hung on a wall at about 1.5 m with a few objects on it.
+pub(crate) fn wall_shelf(f: &mut Furnisher) {
+    let w = uni(f, 0.5, 1.1);
+    let y0 = uni(f, 1.35, 1.6);
+    let (p, tops) = models::shelving(w, 0.24, 0.42, 2);
+    let p = p.lifted(y0);
+    let Some(pl) = f.against_wall(&p, &[0, 1, 2, 3], 0.0, 0, 0.0, 10) else {
+        return;
+    };
+    let n = f.rng.random_range(1..4);
+    for _ in 0..n {
+        let o = random_small(f);
+        let (ow, od) = o.size();
+        let (lo, hi) = o.bounds();
+        if hi[1] - lo[1] > 0.35 || ow > w - 0.1 || od > 0.19 {
+            continue;
+        }
+        let lim = 0.5 * (w - ow) - 0.04;
+        let lx = uni(f, -lim, lim);
+        let (x, z) = pl.at(lx, -0.005);
+        f.place(&o.lifted(y0 + tops[0]), x, z, pl.yaw, IGNORE_WINDOWS, 0.0);
+    }
+}

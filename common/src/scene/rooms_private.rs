@@ -292,6 +292,9 @@ pub(crate) fn bathroom(f: &mut Furnisher) {
     if chance(f, 0.35) {
         decor::shelving_unit(f, 1.6);
     }
+    if chance(f, 0.4) {
+        decor::wall_shelf(f);
+    }
     if chance(f, 0.15) {
         let st = models::chair(Category::Stool, 0.32, 0.45, 0.0);
         f.against_wall(&st, &sides, 0.3, 0, 0.0, 6);

@@ -468,6 +468,9 @@ pub(crate) fn kitchen(f: &mut Furnisher, has_dining: bool) {
         let st = models::chair(Category::Stool, 0.34, 0.62, 0.0);
         f.anywhere(&st, 6, 0, &mut |r, _, _| r.random_range(-3.1..3.1));
     }
+    if chance(f, 0.5) {
+        decor::wall_shelf(f);
+    }
     let n = f.rng.random_range(0..3);
     decor::floor_clutter(f, n);
     if chance(f, 0.5) {
