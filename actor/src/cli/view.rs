@@ -11,7 +11,10 @@ use std::path::PathBuf;
 /// Which house to use (shared by the commands that render one house).
 #[derive(Debug, Clone, clap::Args)]
 pub struct HouseChoice {
-    /// House JSON file (as written by `actor houses`).
+    /// Seed of a generated house (`sscnav_common::scene::generate`).
+    #[arg(long, conflicts_with_all = ["house", "test_scene", "test_room"])]
+    pub house_seed: Option<u64>,
+    /// House JSON file (as written by `actor houses export`).
     #[arg(long, conflicts_with = "test_scene")]
     pub house: Option<PathBuf>,
     /// Use the synthetic renderer test house (12 rooms, random boxes) with this seed instead.
@@ -28,11 +31,15 @@ pub struct HouseChoice {
 impl HouseChoice {
     /// Load or build the chosen house; also returns a one-line description.
     pub fn load(&self) -> anyhow::Result<(House, String)> {
+        if let Some(seed) = self.house_seed {
+            let house = sscnav_common::scene::generate(seed);
+            return Ok((
+                house,
+                format!("generated house {}", sscnav_common::scene::scene_id(seed)),
+            ));
+        }
         if let Some(path) = &self.house {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read house file {}", path.display()))?;
-            let house: House = serde_json::from_str(&text)
-                .with_context(|| format!("house file {} is not a house JSON", path.display()))?;
+            let house = House::load(path)?;
             let desc = format!("house {} from {}", house.scene_id, path.display());
             return Ok((house, desc));
         }
@@ -46,7 +53,9 @@ impl HouseChoice {
                 format!("synthetic test house (seed {seed}, {} boxes)", self.boxes),
             ));
         }
-        anyhow::bail!("choose a house: --house FILE, --test-scene [SEED] or --test-room")
+        anyhow::bail!(
+            "choose a house: --house-seed S, --house FILE, --test-scene [SEED] or --test-room"
+        )
     }
 }
 
@@ -190,6 +199,7 @@ mod tests {
         let out = std::env::temp_dir().join(format!("sscnav_view_test_{}", std::process::id()));
         let args = Args {
             house: HouseChoice {
+                house_seed: None,
                 house: None,
                 test_scene: None,
                 test_room: true,
@@ -210,6 +220,41 @@ mod tests {
                 assert_eq!((img.width(), img.height()), (64, 48), "{name}");
             }
         }
+        std::fs::remove_dir_all(&out).unwrap();
+    }
+
+    #[test]
+    fn view_of_a_generated_house_sees_its_largest_room() {
+        let out = std::env::temp_dir().join(format!("sscnav_view_gen_{}", std::process::id()));
+        let choice = HouseChoice {
+            house_seed: Some(3),
+            house: None,
+            test_scene: None,
+            test_room: false,
+            boxes: 3000,
+        };
+        let (house, desc) = choice.load().unwrap();
+        assert!(desc.contains("proc_3"));
+        let pose = default_pose(&house).unwrap();
+        let largest = house
+            .rooms
+            .iter()
+            .map(|r| r.rect.area())
+            .fold(0.0f32, f32::max);
+        let room = house.room_at(pose.position[0], pose.position[2]).unwrap();
+        assert_eq!(room.rect.area(), largest);
+        let args = Args {
+            house: choice,
+            out: out.clone(),
+            x: None,
+            z: None,
+            heading: Some(45.0),
+            width: 32,
+            height: 24,
+            px_per_m: 10.0,
+        };
+        run(args).unwrap();
+        assert!(out.join("semantic.png").is_file() && out.join("topdown.png").is_file());
         std::fs::remove_dir_all(&out).unwrap();
     }
 

@@ -393,3 +393,16 @@ fn odd_inputs_do_not_panic() {
     let (a, b) = both(&empty, &cam, &Pose::new(0.0, 0.0, 0.0), true);
     assert!(a.instance.iter().chain(&b.instance).all(|&i| i == 0));
 }
+
+#[test]
+fn rasterizer_equals_ray_caster_in_generated_houses() {
+    for seed in 0..6u64 {
+        let house = crate::scene::generate(seed);
+        let poses = test_scene::random_poses(&house, 4, 0.25, seed);
+        assert_eq!(poses.len(), 4, "house {seed} has free floor");
+        let (ra, rc) = (Rasterizer::new(&house), RayCaster::new(&house));
+        for pose in &poses {
+            assert_agree(&house, &ra, &rc, &Camera::habitat(96, 72), pose);
+        }
+    }
+}
