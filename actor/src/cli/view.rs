@@ -74,7 +74,8 @@ pub struct Args {
     /// Camera z in metres.
     #[arg(long, requires = "x", allow_hyphen_values = true)]
     pub z: Option<f32>,
-    /// Heading in degrees (0 faces −z, 90 faces −x).
+    /// Heading in degrees (0 faces −z, 90 faces −x; default: the heading that shows the most
+    /// categories).
     #[arg(long, allow_hyphen_values = true)]
     pub heading: Option<f32>,
     /// First-person image width in pixels.
@@ -88,7 +89,31 @@ pub struct Args {
     pub px_per_m: f32,
 }
 
-/// A free pose near the centre of the largest room, facing along the room's longer side.
+/// The most informative of 16 headings at a spot: the one whose low-resolution view shows the
+/// most distinct categories (ties: the larger mean depth).
+pub fn best_heading(house: &House, raster: &Rasterizer, x: f32, z: f32) -> f32 {
+    let camera = Camera::habitat(40, 30);
+    let mut frame = Frame::new(&camera);
+    let table = house.instance_categories();
+    let mut best = (0usize, 0.0f32, 0.0f32);
+    for k in 0..16 {
+        let heading = k as f32 * std::f32::consts::TAU / 16.0;
+        raster.render(&camera, &Pose::new(x, z, heading), &mut frame, false);
+        let mut seen = [false; sscnav_common::labels::NUM_CATEGORIES];
+        for c in frame.categories(&table).into_iter().flatten() {
+            seen[c.channel()] = true;
+        }
+        let n = seen.iter().filter(|&&s| s).count();
+        let mean = frame.depth.iter().sum::<f32>() / frame.len() as f32;
+        if (n, mean) > (best.0, best.1) {
+            best = (n, mean, heading);
+        }
+    }
+    best.2
+}
+
+/// A free pose near the centre of the largest room, facing along the room's longer side
+/// (`actor view` then turns it to [`best_heading`] unless `--heading` is given).
 pub fn default_pose(house: &House) -> anyhow::Result<Pose> {
     let room = house
         .rooms
@@ -130,13 +155,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create output folder {}", args.out.display()))?;
+    let raster = Rasterizer::new(&house);
     let mut pose = match (args.x, args.z) {
         (Some(x), Some(z)) => Pose::new(x, z, 0.0),
         _ => default_pose(&house)?,
     };
-    if let Some(h) = args.heading {
-        pose.heading = h.to_radians();
-    }
+    pose.heading = match args.heading {
+        Some(h) => h.to_radians(),
+        None => best_heading(&house, &raster, pose.position[0], pose.position[2]),
+    };
     tracing::info!(
         "{desc}: {} rooms, {} objects, {} boxes; pose x={:.2} z={:.2} heading={:.1}°",
         house.rooms.len(),
@@ -155,7 +182,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     let camera = Camera::habitat(args.width, args.height);
     let mut frame = Frame::new(&camera);
-    Rasterizer::new(&house).render(&camera, &pose, &mut frame, true);
+    raster.render(&camera, &pose, &mut frame, true);
     let path = args.out.join("rgb.png");
     viz::save_png(&viz::frame_rgb(&frame)?, &path)?;
     tracing::info!("wrote {}", path.display());
