@@ -5,9 +5,13 @@
 //! | [`labels`] | the 40 mpcat40 categories as map channels, the 7 targets, the palette |
 //! | [`geom`] | Habitat's axis and heading conventions, poses, oriented boxes |
 //! | [`scene`] | procedural houses: generation, JSON, OBJ export, statistics |
+//! | [`nav`] | navigability grid, geodesic distance fields, shortest paths, agent motion |
+//! | [`task`] | ObjectNav episodes and splits, sampling, reward, success and SPL, the environment |
 //! | [`threads`] | logging and compute-thread set-up for every process |
 
 pub mod geom;
 pub mod labels;
+pub mod nav;
 pub mod scene;
+pub mod task;
 pub mod threads;

@@ -1,0 +1,314 @@
+//! Geodesic distances on a [`NavGrid`]: [`DistanceField`]s to goal cells, shortest paths, and
+//! the goal regions of object instances ([`InstanceGoal`]).
+//!
+//! Fields are exact 8-neighbour Dijkstra distances (edge cost one cell, diagonal √2 cells; a
+//! diagonal edge needs both cells beside it navigable), so they slightly over-estimate the
+//! true shortest path (by at most ~8 %, at 22.5° to the axes). Unreachable cells hold
+//! `+∞`.
+
+use super::{SUCCESS_DISTANCE, grid::NavGrid};
+use crate::geom::OrientedBox;
+use crate::labels::Category;
+use crate::scene::Object;
+use nalgebra::Vector2;
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+/// Geodesic distance (metres) from every grid cell to a set of sources.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DistanceField {
+    origin: [f32; 2],
+    cell: f32,
+    nx: usize,
+    nz: usize,
+    dist: Vec<f32>,
+}
+
+/// The offsets `(dx, dz)` of the 8 neighbours; the first 4 are the edge neighbours.
+const NEIGHBOURS: [(i64, i64); 8] = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)];
+
+/// Total order on non-negative finite floats via their bit patterns.
+fn key(d: f32) -> u32 {
+    d.to_bits()
+}
+
+impl DistanceField {
+    /// Field of geodesic distances to the nearest of `goals` (row-major cell indices; cells
+    /// that are not navigable are ignored).
+    pub fn from_goals(grid: &NavGrid, goals: &[usize]) -> DistanceField {
+        let sources: Vec<(usize, f32)> = goals.iter().map(|&g| (g, 0.0)).collect();
+        Self::from_sources(grid, &sources)
+    }
+
+    /// Field of `min over sources s of (initial cost of s + geodesic distance to s)`.
+    ///
+    /// Sources that are not navigable, or whose cost is negative or not finite, are ignored.
+    pub fn from_sources(grid: &NavGrid, sources: &[(usize, f32)]) -> DistanceField {
+        let (nx, nz) = (grid.nx(), grid.nz());
+        let cell = grid.cell_size();
+        let diag = cell * std::f32::consts::SQRT_2;
+        let mut dist = vec![f32::INFINITY; nx * nz];
+        let mut heap = BinaryHeap::new();
+        for &(s, c) in sources {
+            if grid.is_navigable_index(s) && c >= 0.0 && c.is_finite() && c < dist[s] {
+                dist[s] = c;
+                heap.push(Reverse((key(c), s)));
+            }
+        }
+        while let Some(Reverse((k, i))) = heap.pop() {
+            let d = f32::from_bits(k);
+            if d > dist[i] {
+                continue;
+            }
+            let (ix, iz) = ((i % nx) as i64, (i / nx) as i64);
+            for (n, &(dx, dz)) in NEIGHBOURS.iter().enumerate() {
+                let (jx, jz) = (ix + dx, iz + dz);
+                if jx < 0 || jz < 0 || jx >= nx as i64 || jz >= nz as i64 {
+                    continue;
+                }
+                let j = jz as usize * nx + jx as usize;
+                if !grid.is_navigable_index(j) {
+                    continue;
+                }
+                let step = if n < 4 {
+                    cell
+                } else {
+                    // Diagonal: both cells beside the edge must be free.
+                    let a = iz as usize * nx + jx as usize;
+                    let b = jz as usize * nx + ix as usize;
+                    if !grid.is_navigable_index(a) || !grid.is_navigable_index(b) {
+                        continue;
+                    }
+                    diag
+                };
+                let nd = d + step;
+                if nd < dist[j] {
+                    dist[j] = nd;
+                    heap.push(Reverse((key(nd), j)));
+                }
+            }
+        }
+        DistanceField { origin: grid.origin(), cell, nx, nz, dist }
+    }
+
+    /// Field to the success region of some instances: the navigable cells whose centre is
+    /// within [`SUCCESS_DISTANCE`] (floor plane) of one of their footprints.
+    pub fn to_success_region(grid: &NavGrid, instances: &[InstanceGoal]) -> DistanceField {
+        let mut goals: Vec<usize> = instances
+            .iter()
+            .flat_map(|inst| inst.cells_within(grid, SUCCESS_DISTANCE))
+            .collect();
+        goals.sort_unstable();
+        goals.dedup();
+        Self::from_goals(grid, &goals)
+    }
+
+    /// Geodesic distance to the centre of an instance, as the episode sampler's legality rule
+    /// uses it: `min over boundary cells b of (geodesic distance to b + |b − centre|)`, the
+    /// boundary cells being the navigable cells nearest to the instance's footprint (within two
+    /// cells of the closest navigable footprint distance found within
+    /// `radius + SUCCESS_DISTANCE + 1 m` of the centre). By the triangle inequality this is
+    /// never below the Euclidean distance to the centre. `+∞` everywhere if no navigable cell
+    /// is near the instance.
+    pub fn to_instance_center(grid: &NavGrid, inst: &InstanceGoal) -> DistanceField {
+        let search = inst.radius + SUCCESS_DISTANCE + 1.0;
+        let near: Vec<(usize, f32)> = inst
+            .cells_within(grid, search)
+            .into_iter()
+            .map(|i| {
+                let c = grid.center_of(i);
+                (i, inst.footprint_distance(c.x, c.y))
+            })
+            .collect();
+        let dmin = near.iter().map(|&(_, d)| d).fold(f32::INFINITY, f32::min);
+        let band = dmin + 2.0 * grid.cell_size();
+        let sources: Vec<(usize, f32)> = near
+            .into_iter()
+            .filter(|&(_, d)| d <= band)
+            .map(|(i, _)| (i, (grid.center_of(i) - inst.center).norm()))
+            .collect();
+        Self::from_sources(grid, &sources)
+    }
+
+    /// Distance at a cell (row-major index), `+∞` out of range or unreachable.
+    pub fn at_index(&self, i: usize) -> f32 {
+        self.dist.get(i).copied().unwrap_or(f32::INFINITY)
+    }
+
+    /// Raw distances, row-major (`z` rows of `x` cells).
+    pub fn values(&self) -> &[f32] {
+        &self.dist
+    }
+
+    fn index_of(&self, x: f32, z: f32) -> Option<(i64, i64)> {
+        let fx = (x - self.origin[0]) / self.cell;
+        let fz = (z - self.origin[1]) / self.cell;
+        if !(fx >= 0.0 && fz >= 0.0) {
+            return None;
+        }
+        let (ix, iz) = (fx as i64, fz as i64);
+        (ix < self.nx as i64 && iz < self.nz as i64).then_some((ix, iz))
+    }
+
+    fn get(&self, ix: i64, iz: i64) -> f32 {
+        if ix < 0 || iz < 0 || ix >= self.nx as i64 || iz >= self.nz as i64 {
+            f32::INFINITY
+        } else {
+            self.dist[iz as usize * self.nx + ix as usize]
+        }
+    }
+
+    fn center(&self, ix: i64, iz: i64) -> Vector2<f32> {
+        Vector2::new(
+            self.origin[0] + (ix as f32 + 0.5) * self.cell,
+            self.origin[1] + (iz as f32 + 0.5) * self.cell,
+        )
+    }
+
+    /// Geodesic distance at a world floor point: bilinear between the 4 surrounding cell
+    /// centres when all are reachable, otherwise the best of `field + straight distance` over
+    /// the reachable cells of the 3×3 block around the point; `+∞` if none is reachable.
+    pub fn distance_at(&self, x: f32, z: f32) -> f32 {
+        let Some((cx, cz)) = self.index_of(x, z) else {
+            return f32::INFINITY;
+        };
+        let fx = (x - self.origin[0]) / self.cell - 0.5;
+        let fz = (z - self.origin[1]) / self.cell - 0.5;
+        let (x0, z0) = (fx.floor() as i64, fz.floor() as i64);
+        let (tx, tz) = (fx - x0 as f32, fz - z0 as f32);
+        let v = [self.get(x0, z0), self.get(x0 + 1, z0), self.get(x0, z0 + 1), self.get(x0 + 1, z0 + 1)];
+        if v.iter().all(|d| d.is_finite()) {
+            return (1.0 - tz) * ((1.0 - tx) * v[0] + tx * v[1]) + tz * ((1.0 - tx) * v[2] + tx * v[3]);
+        }
+        let p = Vector2::new(x, z);
+        let mut best = f32::INFINITY;
+        for dz in -1..=1 {
+            for dx in -1..=1 {
+                let d = self.get(cx + dx, cz + dz);
+                if d.is_finite() {
+                    best = best.min(d + (self.center(cx + dx, cz + dz) - p).norm());
+                }
+            }
+        }
+        best
+    }
+
+    /// Shortest path from a world point to the field's sources by steepest descent over the
+    /// 8 neighbours: `from`, then the centres of the cells visited, ending at a source cell.
+    /// `None` if `from` is outside the grid or unreachable.
+    pub fn shortest_path(&self, grid: &NavGrid, from: Vector2<f32>) -> Option<Vec<Vector2<f32>>> {
+        let mut i = grid.index_of(from.x, from.y)?;
+        if !self.at_index(i).is_finite() {
+            return None;
+        }
+        let mut path = vec![from, grid.center_of(i)];
+        loop {
+            let (ix, iz) = grid.coords(i);
+            let mut best = (self.at_index(i), i);
+            for (n, &(dx, dz)) in NEIGHBOURS.iter().enumerate() {
+                let (jx, jz) = (ix as i64 + dx, iz as i64 + dz);
+                if jx < 0 || jz < 0 || jx >= grid.nx() as i64 || jz >= grid.nz() as i64 {
+                    continue;
+                }
+                let j = grid.index(jx as usize, jz as usize);
+                if n >= 4 {
+                    let a = grid.index(jx as usize, iz);
+                    let b = grid.index(ix, jz as usize);
+                    if !grid.is_navigable_index(a) || !grid.is_navigable_index(b) {
+                        continue;
+                    }
+                }
+                let d = self.at_index(j);
+                if d < best.0 {
+                    best = (d, j);
+                }
+            }
+            if best.1 == i {
+                break;
+            }
+            i = best.1;
+            path.push(grid.center_of(i));
+        }
+        Some(path)
+    }
+}
+
+/// One object instance as a navigation goal: its footprint, centre and radius.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InstanceGoal {
+    /// Instance id in the house.
+    pub instance_id: u32,
+    /// Category of the instance.
+    pub category: Category,
+    /// Parts of the instance (their footprints make the instance's footprint).
+    pub parts: Vec<OrientedBox>,
+    /// Centre `(x, z)`: the centre of the bounding rectangle of all part footprints.
+    pub center: Vector2<f32>,
+    /// Radius: the largest distance from the centre to a footprint corner of a part.
+    pub radius: f32,
+}
+
+impl InstanceGoal {
+    /// Goal of an object (`None` if the object has no parts).
+    pub fn from_object(obj: &Object) -> Option<InstanceGoal> {
+        let corners: Vec<Vector2<f32>> = obj.parts.iter().flat_map(|p| p.footprint()).collect();
+        if corners.is_empty() {
+            return None;
+        }
+        let (mut lo, mut hi) = (corners[0], corners[0]);
+        for c in &corners {
+            lo = lo.inf(c);
+            hi = hi.sup(c);
+        }
+        let center = (lo + hi) * 0.5;
+        let radius = corners.iter().map(|c| (c - center).norm()).fold(0.0, f32::max);
+        Some(InstanceGoal {
+            instance_id: obj.instance_id,
+            category: obj.category,
+            parts: obj.parts.clone(),
+            center,
+            radius,
+        })
+    }
+
+    /// Goals of all instances of a category in a house, in instance order.
+    pub fn of_category(house: &crate::scene::House, category: Category) -> Vec<InstanceGoal> {
+        house.instances_of(category).filter_map(InstanceGoal::from_object).collect()
+    }
+
+    /// Floor-plane distance from `(x, z)` to the instance's footprint (closest part, 0 inside).
+    pub fn footprint_distance(&self, x: f32, z: f32) -> f32 {
+        self.parts
+            .iter()
+            .map(|p| p.footprint_distance(x, z))
+            .fold(f32::INFINITY, f32::min)
+    }
+
+    /// Navigable cells whose centre is within `d` metres of the footprint, ascending.
+    pub fn cells_within(&self, grid: &NavGrid, d: f32) -> Vec<usize> {
+        let mut out = Vec::new();
+        for part in &self.parts {
+            let r = part.footprint_rect();
+            let o = grid.origin();
+            let c = grid.cell_size();
+            let x0 = ((r.min[0] - d - o[0]) / c).floor().max(0.0) as usize;
+            let z0 = ((r.min[1] - d - o[1]) / c).floor().max(0.0) as usize;
+            let x1 = (((r.max[0] + d - o[0]) / c).ceil().max(0.0) as usize).min(grid.nx());
+            let z1 = (((r.max[1] + d - o[1]) / c).ceil().max(0.0) as usize).min(grid.nz());
+            for iz in z0..z1 {
+                for ix in x0..x1 {
+                    let i = grid.index(ix, iz);
+                    if grid.is_navigable_index(i) {
+                        let p = grid.cell_center(ix, iz);
+                        if part.footprint_distance(p.x, p.y) <= d {
+                            out.push(i);
+                        }
+                    }
+                }
+            }
+        }
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+}
