@@ -36,3 +36,6 @@ pub const BODY_Y_MAX: f32 = 1.5;
 pub const SUB_STEP: f32 = 0.01;
 /// Free margin around the house footprint covered by the grid, in metres.
 pub const GRID_MARGIN: f32 = 0.25;
+
+#[cfg(test)]
+mod tests;

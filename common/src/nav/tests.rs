@@ -1,0 +1,274 @@
+//! Tests of the navigation grid, distance fields and motion on the hand-made sample house.
+
+use super::grid::is_obstacle;
+use super::testing::{SampleIds, sample_house};
+use super::*;
+use crate::geom::{Pose, forward, right};
+use crate::labels::Category;
+use crate::scene::House;
+use nalgebra::Vector2;
+use proptest::prelude::*;
+
+fn setup() -> (House, SampleIds, NavGrid) {
+    let (house, ids) = sample_house(7);
+    let grid = NavGrid::build(&house, AGENT_RADIUS);
+    (house, ids, grid)
+}
+
+fn center_of(house: &House, id: u32) -> Vector2<f32> {
+    InstanceGoal::from_object(house.object(id).unwrap()).unwrap().center
+}
+
+#[test]
+fn grid_matches_brute_force_definition() {
+    let (house, _, grid) = setup();
+    let mut navigable = 0;
+    for i in 0..grid.len() {
+        let c = grid.center_of(i);
+        let on_floor = house.rooms.iter().any(|r| r.rect.contains(c.x, c.y));
+        let clear = house
+            .objects
+            .iter()
+            .flat_map(|o| &o.parts)
+            .filter(|p| is_obstacle(p))
+            .all(|p| p.footprint_distance(c.x, c.y) > AGENT_RADIUS);
+        assert_eq!(grid.is_navigable_index(i), on_floor && clear, "cell {i} at {c:?}");
+        navigable += usize::from(on_floor && clear);
+    }
+    assert_eq!(grid.navigable_count(), navigable);
+    assert!(navigable > 1000);
+}
+
+#[test]
+fn obstacles_block_but_rugs_and_lamps_do_not() {
+    let (house, ids, grid) = setup();
+    // On top of the sofa, the bed and inside walls: not navigable.
+    for id in [ids.sofa, ids.bed, ids.table_living] {
+        let c = center_of(&house, id);
+        assert!(!grid.is_navigable_xz(c.x, c.y), "instance {id}");
+    }
+    assert!(!grid.is_navigable_xz(5.0, 0.8));
+    assert!(!grid.is_navigable_xz(3.0, 0.05 + AGENT_RADIUS - 0.03));
+    assert!(grid.is_navigable_xz(3.0, 0.05 + AGENT_RADIUS + 0.06));
+    // Rug (2 cm high) and hanging lamp (1.8–2.0 m) do not block.
+    for id in [ids.rug, ids.lamp] {
+        let c = center_of(&house, id);
+        assert!(grid.is_navigable_xz(c.x, c.y), "instance {id}");
+    }
+    // The door is passable, outside the house is not.
+    assert!(grid.is_navigable_xz(5.0, 2.0));
+    assert!(!grid.is_navigable_xz(-0.1, 2.0));
+    assert!(!grid.is_navigable_xz(100.0, 2.0));
+    // A rotated box: a point past the axis-aligned half-size but inside the rotated box.
+    let sofa = house.object(ids.sofa).unwrap().parts[0];
+    let f = sofa.footprint();
+    let corner = f[2];
+    let inside = Vector2::new(sofa.center[0], sofa.center[2]) + (corner - Vector2::new(sofa.center[0], sofa.center[2])) * 0.95;
+    assert!(!grid.is_navigable_xz(inside.x, inside.y));
+}
+
+#[test]
+fn components_separate_the_walled_off_bathroom() {
+    let (_, _, grid) = setup();
+    let living = grid.component_at(1.0, 5.0).unwrap();
+    let bedroom = grid.component_at(7.0, 3.5).unwrap();
+    let bath = grid.component_at(7.0, 5.0).unwrap();
+    assert_eq!(living, bedroom);
+    assert_ne!(living, bath);
+    assert_eq!(grid.largest_component(), Some(living));
+    assert!(grid.component_size(living) > grid.component_size(bath));
+    assert_eq!(grid.component_at(5.0, 0.8), None);
+}
+
+#[test]
+fn snap_finds_the_nearest_navigable_cell() {
+    let (house, ids, grid) = setup();
+    let c = center_of(&house, ids.bed);
+    let s = grid.snap_to_navigable(c.x, c.y, None).unwrap();
+    assert!(grid.is_navigable_xz(s.x, s.y));
+    let best = grid
+        .navigable_cells()
+        .into_iter()
+        .map(|i| (grid.center_of(i) - c).norm())
+        .fold(f32::INFINITY, f32::min);
+    assert!(((s - c).norm() - best).abs() < 1e-5);
+    // Restricted to the living room's component from inside the bathroom.
+    let living = grid.component_at(1.0, 5.0).unwrap();
+    let s = grid.snap_to_navigable(7.0, 5.0, Some(living)).unwrap();
+    assert_eq!(grid.component_at(s.x, s.y), Some(living));
+}
+
+#[test]
+fn geodesic_is_never_below_euclidean_and_unreachable_is_infinite() {
+    let (house, ids, grid) = setup();
+    let goal = grid.index_of(8.0, 3.5).unwrap();
+    let field = DistanceField::from_goals(&grid, &[goal]);
+    let g = grid.center_of(goal);
+    let living = grid.component_at(1.0, 5.0).unwrap();
+    for i in grid.navigable_cells().into_iter().step_by(7) {
+        let d = field.at_index(i);
+        if grid.component_of(i) == Some(living) {
+            assert!(d >= (grid.center_of(i) - g).norm() - 1e-4, "cell {i}");
+        } else {
+            assert!(d.is_infinite());
+        }
+    }
+    // Through the door: from the living room the path is much longer than the crow flies.
+    let d = field.distance_at(4.0, 3.7);
+    assert!(d > (Vector2::new(4.0, 3.7) - g).norm() + 0.5, "{d}");
+    // The toilet is only reachable from the bathroom.
+    let toilet = InstanceGoal::of_category(&house, Category::Toilet);
+    let tf = DistanceField::to_success_region(&grid, &toilet);
+    assert!(tf.distance_at(1.0, 5.0).is_infinite());
+    assert!(tf.distance_at(6.0, 5.0).is_finite());
+    // Geodesic distance to an instance centre.
+    let bed = InstanceGoal::from_object(house.object(ids.bed).unwrap()).unwrap();
+    let cf = DistanceField::to_instance_center(&grid, &bed);
+    for i in grid.navigable_cells().into_iter().step_by(11) {
+        let d = cf.at_index(i);
+        if d.is_finite() {
+            assert!(d >= (grid.center_of(i) - bed.center).norm() - 1e-4);
+        }
+    }
+}
+
+#[test]
+fn success_region_and_shortest_path() {
+    let (house, _, grid) = setup();
+    let beds = InstanceGoal::of_category(&house, Category::Bed);
+    let field = DistanceField::to_success_region(&grid, &beds);
+    for i in beds[0].cells_within(&grid, SUCCESS_DISTANCE) {
+        assert_eq!(field.at_index(i), 0.0);
+    }
+    let from = Vector2::new(1.0, 5.0);
+    let path = field.shortest_path(&grid, from).unwrap();
+    let end = *path.last().unwrap();
+    assert!(beds[0].footprint_distance(end.x, end.y) <= SUCCESS_DISTANCE);
+    let mut len = 0.0;
+    for w in path.windows(2).skip(1) {
+        let (a, b) = (grid.index_of(w[0].x, w[0].y).unwrap(), grid.index_of(w[1].x, w[1].y).unwrap());
+        assert!(grid.can_step(a, b));
+        len += (w[1] - w[0]).norm();
+    }
+    let start_cell = grid.index_of(from.x, from.y).unwrap();
+    assert!((len - field.at_index(start_cell)).abs() < 1e-3, "{len}");
+    // Bilinear query at a cell centre equals the cell value.
+    let c = grid.center_of(start_cell);
+    assert!((field.distance_at(c.x, c.y) - field.at_index(start_cell)).abs() < 1e-3);
+    // Unreachable start.
+    assert!(field.shortest_path(&grid, Vector2::new(7.0, 5.0)).is_none());
+}
+
+#[test]
+fn spatial_action_moves_at_most_one_step() {
+    let (_, _, grid) = setup();
+    let pose = Pose::new(1.0, 5.0, 0.0);
+    let out = move_toward(&grid, &pose, Vector2::new(3.0, 5.0));
+    assert!((out.moved - STEP_SIZE).abs() < 1e-4 && !out.collided);
+    assert!((out.pose.position[0] - 1.25).abs() < 1e-4 && (out.pose.position[2] - 5.0).abs() < 1e-4);
+    // The agent now faces +x.
+    let f = forward(out.pose.heading);
+    assert!((f.x - 1.0).abs() < 1e-5);
+    let out = move_toward(&grid, &pose, Vector2::new(1.1, 5.0));
+    assert!((out.moved - 0.1).abs() < 1e-4);
+    assert!((out.pose.position[0] - 1.1).abs() < 1e-4);
+}
+
+#[test]
+fn walking_into_a_wall_stops_and_diagonal_slides() {
+    let (_, _, grid) = setup();
+    // Straight at the south wall of the bedroom from 0.3 m: blocked quickly.
+    let pose = Pose::new(7.0, 0.3, 0.0); // heading 0 faces -z, toward the wall at z = 0
+    assert!(grid.is_navigable_xz(7.0, 0.3));
+    let out = move_forward(&grid, &pose, STEP_SIZE);
+    assert!(out.collided && out.moved < 0.125, "{out:?}");
+    assert!(grid.is_navigable_xz(out.pose.position[0], out.pose.position[2]));
+    // Diagonally at it: slides along +x.
+    let out = move_toward(&grid, &pose, Vector2::new(7.5, -0.2));
+    assert!(out.collided);
+    assert!(out.pose.position[0] > 7.1, "{out:?}");
+    assert!(out.pose.position[2] < 0.3);
+    assert!(grid.is_navigable_xz(out.pose.position[0], out.pose.position[2]));
+}
+
+#[test]
+fn sparse_actions_turn_right_and_look_around_turns_in_place() {
+    let (_, _, grid) = setup();
+    let pose = Pose::new(2.0, 5.0, 0.4);
+    let out = move_sparse(&grid, &pose, 2);
+    let f = forward(out.pose.heading);
+    let r = right(pose.heading);
+    assert!((f - r).norm() < 1e-5);
+    assert!((out.moved - STEP_SIZE).abs() < 1e-4);
+    let straight = move_sparse(&grid, &pose, 0);
+    assert!((straight.pose.heading - pose.heading).abs() < 1e-6);
+    let views = look_around(&pose);
+    for (i, v) in views.iter().enumerate() {
+        assert_eq!(v.position, pose.position);
+        let d = crate::geom::wrap_angle(v.heading - pose.heading - i as f32 * std::f32::consts::FRAC_PI_2);
+        assert!(d.abs() < 1e-5);
+    }
+}
+
+#[derive(Debug, Clone)]
+enum TestAction {
+    Toward(f32, f32),
+    Sparse(u8),
+}
+
+fn action() -> impl Strategy<Value = TestAction> {
+    prop_oneof![
+        (-1.0f32..1.0, -1.0f32..1.0).prop_map(|(x, z)| TestAction::Toward(x, z)),
+        (0u8..8).prop_map(TestAction::Sparse),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+    #[test]
+    fn motion_never_leaves_navigable_space(start in 0usize..100_000, actions in prop::collection::vec(action(), 1..60)) {
+        let (_, _, grid) = setup();
+        let cells = grid.navigable_cells();
+        let c = grid.center_of(cells[start % cells.len()]);
+        let comp = grid.component_at(c.x, c.y);
+        let mut pose = Pose::new(c.x, c.y, 0.0);
+        for a in actions {
+            let out = match a {
+                TestAction::Toward(dx, dz) => move_toward(&grid, &pose, pose.xz() + Vector2::new(dx, dz)),
+                TestAction::Sparse(k) => move_sparse(&grid, &pose, k),
+            };
+            prop_assert!(out.moved <= STEP_SIZE + 1e-4);
+            prop_assert!(grid.is_navigable_xz(out.pose.position[0], out.pose.position[2]));
+            prop_assert_eq!(grid.component_at(out.pose.position[0], out.pose.position[2]), comp);
+            pose = out.pose;
+        }
+    }
+}
+
+/// Timing of grid and field construction (release: `cargo test --release -p sscnav-common
+/// nav::tests::bench -- --ignored --nocapture`). Prints, asserts nothing about time.
+#[test]
+#[ignore]
+fn bench_grid_and_fields() {
+    let (house, _, _) = setup();
+    let n = 50;
+    let t = std::time::Instant::now();
+    let mut grid = NavGrid::build(&house, AGENT_RADIUS);
+    for _ in 1..n {
+        grid = NavGrid::build(&house, AGENT_RADIUS);
+    }
+    let build = t.elapsed().as_secs_f64() / n as f64;
+    let beds = InstanceGoal::of_category(&house, Category::Bed);
+    let t = std::time::Instant::now();
+    for _ in 0..n {
+        std::hint::black_box(DistanceField::to_success_region(&grid, &beds));
+    }
+    let field = t.elapsed().as_secs_f64() / n as f64;
+    println!(
+        "grid {}x{} cells: build {:.3} ms, success-region field {:.3} ms",
+        grid.nx(),
+        grid.nz(),
+        build * 1e3,
+        field * 1e3
+    );
+}
