@@ -25,7 +25,16 @@ pub struct DistanceField {
 }
 
 /// The offsets `(dx, dz)` of the 8 neighbours; the first 4 are the edge neighbours.
-const NEIGHBOURS: [(i64, i64); 8] = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)];
+const NEIGHBOURS: [(i64, i64); 8] = [
+    (1, 0),
+    (-1, 0),
+    (0, 1),
+    (0, -1),
+    (1, 1),
+    (1, -1),
+    (-1, 1),
+    (-1, -1),
+];
 
 /// Total order on non-negative finite floats via their bit patterns.
 fn key(d: f32) -> u32 {
@@ -88,7 +97,13 @@ impl DistanceField {
                 }
             }
         }
-        DistanceField { origin: grid.origin(), cell, nx, nz, dist }
+        DistanceField {
+            origin: grid.origin(),
+            cell,
+            nx,
+            nz,
+            dist,
+        }
     }
 
     /// Field to the success region of some instances: the navigable cells whose centre is
@@ -176,9 +191,15 @@ impl DistanceField {
         let fz = (z - self.origin[1]) / self.cell - 0.5;
         let (x0, z0) = (fx.floor() as i64, fz.floor() as i64);
         let (tx, tz) = (fx - x0 as f32, fz - z0 as f32);
-        let v = [self.get(x0, z0), self.get(x0 + 1, z0), self.get(x0, z0 + 1), self.get(x0 + 1, z0 + 1)];
+        let v = [
+            self.get(x0, z0),
+            self.get(x0 + 1, z0),
+            self.get(x0, z0 + 1),
+            self.get(x0 + 1, z0 + 1),
+        ];
         if v.iter().all(|d| d.is_finite()) {
-            return (1.0 - tz) * ((1.0 - tx) * v[0] + tx * v[1]) + tz * ((1.0 - tx) * v[2] + tx * v[3]);
+            return (1.0 - tz) * ((1.0 - tx) * v[0] + tx * v[1])
+                + tz * ((1.0 - tx) * v[2] + tx * v[3]);
         }
         let p = Vector2::new(x, z);
         let mut best = f32::INFINITY;
@@ -261,7 +282,10 @@ impl InstanceGoal {
             hi = hi.sup(c);
         }
         let center = (lo + hi) * 0.5;
-        let radius = corners.iter().map(|c| (c - center).norm()).fold(0.0, f32::max);
+        let radius = corners
+            .iter()
+            .map(|c| (c - center).norm())
+            .fold(0.0, f32::max);
         Some(InstanceGoal {
             instance_id: obj.instance_id,
             category: obj.category,
@@ -273,7 +297,10 @@ impl InstanceGoal {
 
     /// Goals of all instances of a category in a house, in instance order.
     pub fn of_category(house: &crate::scene::House, category: Category) -> Vec<InstanceGoal> {
-        house.instances_of(category).filter_map(InstanceGoal::from_object).collect()
+        house
+            .instances_of(category)
+            .filter_map(InstanceGoal::from_object)
+            .collect()
     }
 
     /// Floor-plane distance from `(x, z)` to the instance's footprint (closest part, 0 inside).

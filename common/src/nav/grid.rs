@@ -71,7 +71,11 @@ impl NavGrid {
                 }
             }
         }
-        for obj in house.objects.iter().filter(|o| o.category == Category::Floor) {
+        for obj in house
+            .objects
+            .iter()
+            .filter(|o| o.category == Category::Floor)
+        {
             for part in &obj.parts {
                 let r = part.footprint_rect();
                 let (x0, x1, z0, z1) = g.cell_span(r.min[0], r.max[0], r.min[1], r.max[1]);
@@ -92,7 +96,8 @@ impl NavGrid {
             }
             let r = part.footprint_rect();
             let a = agent_radius;
-            let (x0, x1, z0, z1) = g.cell_span(r.min[0] - a, r.max[0] + a, r.min[1] - a, r.max[1] + a);
+            let (x0, x1, z0, z1) =
+                g.cell_span(r.min[0] - a, r.max[0] + a, r.min[1] - a, r.max[1] + a);
             for iz in z0..z1 {
                 for ix in x0..x1 {
                     let i = iz * nx + ix;
@@ -138,7 +143,13 @@ impl NavGrid {
     }
 
     /// Half-open cell index ranges `(x0, x1, z0, z1)` covering a world rectangle, clipped.
-    fn cell_span(&self, xmin: f32, xmax: f32, zmin: f32, zmax: f32) -> (usize, usize, usize, usize) {
+    fn cell_span(
+        &self,
+        xmin: f32,
+        xmax: f32,
+        zmin: f32,
+        zmax: f32,
+    ) -> (usize, usize, usize, usize) {
         let fx0 = ((xmin - self.origin[0]) / self.cell).floor().max(0.0) as usize;
         let fx1 = (((xmax - self.origin[0]) / self.cell).ceil().max(0.0) as usize).min(self.nx);
         let fz0 = ((zmin - self.origin[1]) / self.cell).floor().max(0.0) as usize;
@@ -286,16 +297,17 @@ impl NavGrid {
         let (dx, dz) = (ax.abs_diff(bx), az.abs_diff(bz));
         match (dx, dz) {
             (0, 0) | (1, 0) | (0, 1) => true,
-            (1, 1) => {
-                self.navigable[self.index(bx, az)] || self.navigable[self.index(ax, bz)]
-            }
+            (1, 1) => self.navigable[self.index(bx, az)] || self.navigable[self.index(ax, bz)],
             _ => false,
         }
     }
 
     /// Connected component (4-neighbour) of a cell, `None` if it is not navigable.
     pub fn component_of(&self, i: usize) -> Option<u32> {
-        self.component.get(i).copied().filter(|&c| c != NO_COMPONENT)
+        self.component
+            .get(i)
+            .copied()
+            .filter(|&c| c != NO_COMPONENT)
     }
     /// Connected component of the cell containing `(x, z)`.
     pub fn component_at(&self, x: f32, z: f32) -> Option<u32> {
@@ -323,7 +335,12 @@ impl NavGrid {
 
     /// Centre of the navigable cell nearest to `(x, z)` (restricted to a component if given),
     /// `None` if there is none. Ties go to the lowest index.
-    pub fn snap_to_navigable(&self, x: f32, z: f32, component: Option<u32>) -> Option<Vector2<f32>> {
+    pub fn snap_to_navigable(
+        &self,
+        x: f32,
+        z: f32,
+        component: Option<u32>,
+    ) -> Option<Vector2<f32>> {
         let p = Vector2::new(x, z);
         let ok = |i: usize| match component {
             Some(c) => self.component[i] == c,
@@ -348,7 +365,11 @@ impl NavGrid {
                     continue;
                 }
                 let edge = iz == cz - r || iz == cz + r;
-                let xs: Vec<i64> = if edge { ((cx - r)..=(cx + r)).collect() } else { vec![cx - r, cx + r] };
+                let xs: Vec<i64> = if edge {
+                    ((cx - r)..=(cx + r)).collect()
+                } else {
+                    vec![cx - r, cx + r]
+                };
                 for ix in xs {
                     if ix < 0 || ix >= self.nx as i64 {
                         continue;

@@ -51,7 +51,11 @@ pub fn move_forward(grid: &NavGrid, pose: &Pose, distance: f32) -> MoveOutcome {
         collided = true;
         let sx = pos + Vector2::new(delta.x, 0.0);
         let sz = pos + Vector2::new(0.0, delta.y);
-        let order = if delta.x.abs() >= delta.y.abs() { [sx, sz] } else { [sz, sx] };
+        let order = if delta.x.abs() >= delta.y.abs() {
+            [sx, sz]
+        } else {
+            [sz, sx]
+        };
         match order.into_iter().find(|&c| c != pos && free(grid, pos, c)) {
             Some(c) => pos = c,
             None => break,
@@ -60,7 +64,11 @@ pub fn move_forward(grid: &NavGrid, pose: &Pose, distance: f32) -> MoveOutcome {
     let mut out = *pose;
     out.position[0] = pos.x;
     out.position[2] = pos.y;
-    MoveOutcome { pose: out, moved: (pos - start).norm(), collided }
+    MoveOutcome {
+        pose: out,
+        moved: (pos - start).norm(),
+        collided,
+    }
 }
 
 /// The spatial action: turn toward the world floor point `target`, then move forward
@@ -68,7 +76,11 @@ pub fn move_forward(grid: &NavGrid, pose: &Pose, distance: f32) -> MoveOutcome {
 pub fn move_toward(grid: &NavGrid, pose: &Pose, target: Vector2<f32>) -> MoveOutcome {
     let d = (target - pose.xz()).norm();
     if !(d > 1e-6) {
-        return MoveOutcome { pose: *pose, moved: 0.0, collided: false };
+        return MoveOutcome {
+            pose: *pose,
+            moved: 0.0,
+            collided: false,
+        };
     }
     let mut turned = *pose;
     turned.heading = heading_towards(pose.xz(), target);

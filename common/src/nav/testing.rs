@@ -25,12 +25,22 @@ pub struct HouseBuilder {
 impl HouseBuilder {
     /// Empty house with an outer footprint; `seed` names the house (`scene_id(seed)`).
     pub fn new(seed: u64, footprint: Rect) -> Self {
-        HouseBuilder { seed, footprint, rooms: Vec::new(), objects: Vec::new() }
+        HouseBuilder {
+            seed,
+            footprint,
+            rooms: Vec::new(),
+            objects: Vec::new(),
+        }
     }
 
     fn push(&mut self, category: Category, room: Option<u32>, parts: Vec<OrientedBox>) -> u32 {
         let id = self.objects.len() as u32 + 1;
-        self.objects.push(Object { instance_id: id, category, room, parts });
+        self.objects.push(Object {
+            instance_id: id,
+            category,
+            room,
+            parts,
+        });
         id
     }
 
@@ -38,7 +48,10 @@ impl HouseBuilder {
     pub fn room(&mut self, kind: RoomKind, rect: Rect) -> u32 {
         let id = self.rooms.len() as u32;
         self.rooms.push(Room { id, kind, rect });
-        let floor = OrientedBox::from_min_max([rect.min[0], -0.05, rect.min[1]], [rect.max[0], 0.0, rect.max[1]]);
+        let floor = OrientedBox::from_min_max(
+            [rect.min[0], -0.05, rect.min[1]],
+            [rect.max[0], 0.0, rect.max[1]],
+        );
         self.push(Category::Floor, Some(id), vec![floor]);
         id
     }
@@ -85,15 +98,22 @@ impl HouseBuilder {
     }
 
     /// Add an object made of several boxes.
-    pub fn object_parts(&mut self, category: Category, room: Option<u32>, parts: Vec<OrientedBox>) -> u32 {
+    pub fn object_parts(
+        &mut self,
+        category: Category,
+        room: Option<u32>,
+        parts: Vec<OrientedBox>,
+    ) -> u32 {
         self.push(category, room, parts)
     }
 
     /// Finish: adds the ceiling over the footprint.
     pub fn build(mut self) -> House {
         let f = self.footprint;
-        let ceiling =
-            OrientedBox::from_min_max([f.min[0], WALL_HEIGHT, f.min[1]], [f.max[0], WALL_HEIGHT + 0.05, f.max[1]]);
+        let ceiling = OrientedBox::from_min_max(
+            [f.min[0], WALL_HEIGHT, f.min[1]],
+            [f.max[0], WALL_HEIGHT + 0.05, f.max[1]],
+        );
         self.push(Category::Ceiling, None, vec![ceiling]);
         House {
             version: HOUSE_FORMAT_VERSION,
@@ -140,13 +160,70 @@ pub fn sample_house(seed: u64) -> (House, SampleIds) {
     b.wall([0.0, 0.0], [0.0, 6.0], None);
     b.wall([5.0, 0.0], [5.0, 6.0], Some((1.5, 2.5)));
     b.wall([5.0, 4.0], [10.0, 4.0], None);
-    let sofa = b.object(Category::Sofa, Some(living), [2.0, 1.0], [2.0, 0.9], [0.0, 0.8], 0.3);
-    let table_living = b.object(Category::Table, Some(living), [2.5, 4.2], [1.2, 0.8], [0.0, 0.75], 0.0);
-    let rug = b.object(Category::Misc, Some(living), [1.0, 3.0], [1.0, 1.0], [0.0, 0.02], 0.0);
-    let lamp = b.object(Category::Lighting, Some(living), [3.5, 2.5], [0.4, 0.4], [1.8, 2.0], 0.0);
-    let bed = b.object(Category::Bed, Some(bedroom), [8.5, 2.0], [2.0, 1.6], [0.0, 0.6], 0.0);
-    let table_bedroom = b.object(Category::Table, Some(bedroom), [9.5, 0.5], [0.6, 0.6], [0.0, 0.7], 0.0);
-    let toilet = b.object(Category::Toilet, Some(bath), [9.4, 5.0], [0.7, 0.4], [0.0, 0.45], 0.0);
-    let ids = SampleIds { sofa, table_living, table_bedroom, bed, toilet, rug, lamp };
+    let sofa = b.object(
+        Category::Sofa,
+        Some(living),
+        [2.0, 1.0],
+        [2.0, 0.9],
+        [0.0, 0.8],
+        0.3,
+    );
+    let table_living = b.object(
+        Category::Table,
+        Some(living),
+        [2.5, 4.2],
+        [1.2, 0.8],
+        [0.0, 0.75],
+        0.0,
+    );
+    let rug = b.object(
+        Category::Misc,
+        Some(living),
+        [1.0, 3.0],
+        [1.0, 1.0],
+        [0.0, 0.02],
+        0.0,
+    );
+    let lamp = b.object(
+        Category::Lighting,
+        Some(living),
+        [3.5, 2.5],
+        [0.4, 0.4],
+        [1.8, 2.0],
+        0.0,
+    );
+    let bed = b.object(
+        Category::Bed,
+        Some(bedroom),
+        [8.5, 2.0],
+        [2.0, 1.6],
+        [0.0, 0.6],
+        0.0,
+    );
+    let table_bedroom = b.object(
+        Category::Table,
+        Some(bedroom),
+        [9.5, 0.5],
+        [0.6, 0.6],
+        [0.0, 0.7],
+        0.0,
+    );
+    let toilet = b.object(
+        Category::Toilet,
+        Some(bath),
+        [9.4, 5.0],
+        [0.7, 0.4],
+        [0.0, 0.45],
+        0.0,
+    );
+    let ids = SampleIds {
+        sofa,
+        table_living,
+        table_bedroom,
+        bed,
+        toilet,
+        rug,
+        lamp,
+    };
     (b.build(), ids)
 }

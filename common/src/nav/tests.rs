@@ -16,7 +16,9 @@ fn setup() -> (House, SampleIds, NavGrid) {
 }
 
 fn center_of(house: &House, id: u32) -> Vector2<f32> {
-    InstanceGoal::from_object(house.object(id).unwrap()).unwrap().center
+    InstanceGoal::from_object(house.object(id).unwrap())
+        .unwrap()
+        .center
 }
 
 #[test]
@@ -32,7 +34,11 @@ fn grid_matches_brute_force_definition() {
             .flat_map(|o| &o.parts)
             .filter(|p| is_obstacle(p))
             .all(|p| p.footprint_distance(c.x, c.y) > AGENT_RADIUS);
-        assert_eq!(grid.is_navigable_index(i), on_floor && clear, "cell {i} at {c:?}");
+        assert_eq!(
+            grid.is_navigable_index(i),
+            on_floor && clear,
+            "cell {i} at {c:?}"
+        );
         navigable += usize::from(on_floor && clear);
     }
     assert_eq!(grid.navigable_count(), navigable);
@@ -63,7 +69,8 @@ fn obstacles_block_but_rugs_and_lamps_do_not() {
     let sofa = house.object(ids.sofa).unwrap().parts[0];
     let f = sofa.footprint();
     let corner = f[2];
-    let inside = Vector2::new(sofa.center[0], sofa.center[2]) + (corner - Vector2::new(sofa.center[0], sofa.center[2])) * 0.95;
+    let inside = Vector2::new(sofa.center[0], sofa.center[2])
+        + (corner - Vector2::new(sofa.center[0], sofa.center[2])) * 0.95;
     assert!(!grid.is_navigable_xz(inside.x, inside.y));
 }
 
@@ -146,7 +153,10 @@ fn success_region_and_shortest_path() {
     assert!(beds[0].footprint_distance(end.x, end.y) <= SUCCESS_DISTANCE);
     let mut len = 0.0;
     for w in path.windows(2).skip(1) {
-        let (a, b) = (grid.index_of(w[0].x, w[0].y).unwrap(), grid.index_of(w[1].x, w[1].y).unwrap());
+        let (a, b) = (
+            grid.index_of(w[0].x, w[0].y).unwrap(),
+            grid.index_of(w[1].x, w[1].y).unwrap(),
+        );
         assert!(grid.can_step(a, b));
         len += (w[1] - w[0]).norm();
     }
@@ -165,7 +175,9 @@ fn spatial_action_moves_at_most_one_step() {
     let pose = Pose::new(1.0, 5.0, 0.0);
     let out = move_toward(&grid, &pose, Vector2::new(3.0, 5.0));
     assert!((out.moved - STEP_SIZE).abs() < 1e-4 && !out.collided);
-    assert!((out.pose.position[0] - 1.25).abs() < 1e-4 && (out.pose.position[2] - 5.0).abs() < 1e-4);
+    assert!(
+        (out.pose.position[0] - 1.25).abs() < 1e-4 && (out.pose.position[2] - 5.0).abs() < 1e-4
+    );
     // The agent now faces +x.
     let f = forward(out.pose.heading);
     assert!((f.x - 1.0).abs() < 1e-5);
@@ -205,7 +217,9 @@ fn sparse_actions_turn_right_and_look_around_turns_in_place() {
     let views = look_around(&pose);
     for (i, v) in views.iter().enumerate() {
         assert_eq!(v.position, pose.position);
-        let d = crate::geom::wrap_angle(v.heading - pose.heading - i as f32 * std::f32::consts::FRAC_PI_2);
+        let d = crate::geom::wrap_angle(
+            v.heading - pose.heading - i as f32 * std::f32::consts::FRAC_PI_2,
+        );
         assert!(d.abs() < 1e-5);
     }
 }

@@ -52,7 +52,10 @@ pub struct Episode {
 impl Episode {
     /// Start pose (position and heading of the rotation).
     pub fn start_pose(&self) -> Pose {
-        Pose { position: self.start_position, heading: quaternion_to_heading(self.start_rotation) }
+        Pose {
+            position: self.start_position,
+            heading: quaternion_to_heading(self.start_rotation),
+        }
     }
 
     /// House seed of the scene id, `None` if it is not a generated house id.
@@ -82,7 +85,9 @@ pub struct EpisodeFile {
 fn check<T: DeserializeOwned>(v: &serde_json::Value, key: &str, path: &str) -> Result<(), String> {
     match v.get(key) {
         None => Err(format!("{path}.{key}: missing field")),
-        Some(x) => T::deserialize(x).map(|_| ()).map_err(|e| format!("{path}.{key}: {e}")),
+        Some(x) => T::deserialize(x)
+            .map(|_| ())
+            .map_err(|e| format!("{path}.{key}: {e}")),
     }
 }
 
@@ -123,7 +128,10 @@ fn locate_error(v: &serde_json::Value) -> Option<String> {
 impl EpisodeFile {
     /// Parse episode JSON; `source_name` names the input in errors (a path, `"<stdin>"`).
     pub fn from_json_str(s: &str, source_name: &str) -> Result<EpisodeFile, TaskError> {
-        let parse_err = |message: String| TaskError::Parse { source_name: source_name.to_string(), message };
+        let parse_err = |message: String| TaskError::Parse {
+            source_name: source_name.to_string(),
+            message,
+        };
         match serde_json::from_str::<EpisodeFile>(s) {
             Ok(f) => Ok(f),
             Err(e) => {
@@ -159,7 +167,13 @@ impl EpisodeFile {
 
     /// Write the file atomically (temporary file in the same folder, then rename).
     pub fn save(&self, path: &Path) -> Result<(), TaskError> {
-        let io = |action: &'static str| move |source| TaskError::Io { path: path.to_path_buf(), action, source };
+        let io = |action: &'static str| {
+            move |source| TaskError::Io {
+                path: path.to_path_buf(),
+                action,
+                source,
+            }
+        };
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(io("create folder"))?;
         }
@@ -176,11 +190,18 @@ impl EpisodeFile {
 /// another house, a category the house lacks, non-finite numbers, a rotation that is not a
 /// unit quaternion about `+y`, and a non-navigable start. Whether a target instance can be
 /// reached from the start needs a distance field: the environment's `reset` checks that.
-pub fn validate_episode(ep: &Episode, house: &House, grid: &NavGrid) -> Result<(Category, Pose), TaskError> {
+pub fn validate_episode(
+    ep: &Episode,
+    house: &House,
+    grid: &NavGrid,
+) -> Result<(Category, Pose), TaskError> {
     let id = || ep.episode_id.clone();
     let category = ep.category()?;
     if seed_from_scene_id(&ep.scene_id).is_none() {
-        return Err(TaskError::UnknownScene { episode_id: id(), found: ep.scene_id.clone() });
+        return Err(TaskError::UnknownScene {
+            episode_id: id(),
+            found: ep.scene_id.clone(),
+        });
     }
     if ep.scene_id != house.scene_id {
         return Err(TaskError::SceneMismatch {
@@ -205,7 +226,11 @@ pub fn validate_episode(ep: &Episode, house: &House, grid: &NavGrid) -> Result<(
     }
     let q = ep.start_rotation;
     let norm = q.iter().map(|v| v * v).sum::<f32>().sqrt();
-    if !q.iter().all(|v| v.is_finite()) || (norm - 1.0).abs() > 1e-3 || q[0].abs() > 1e-3 || q[2].abs() > 1e-3 {
+    if !q.iter().all(|v| v.is_finite())
+        || (norm - 1.0).abs() > 1e-3
+        || q[0].abs() > 1e-3
+        || q[2].abs() > 1e-3
+    {
         return Err(TaskError::BadField {
             episode_id: id(),
             field: "start_rotation",
@@ -226,7 +251,12 @@ pub fn validate_episode(ep: &Episode, house: &House, grid: &NavGrid) -> Result<(
     }
     let [x, _, z] = ep.start_position;
     if !grid.is_navigable_xz(x, z) {
-        return Err(TaskError::StartNotNavigable { episode_id: id(), scene_id: house.scene_id.clone(), x, z });
+        return Err(TaskError::StartNotNavigable {
+            episode_id: id(),
+            scene_id: house.scene_id.clone(),
+            x,
+            z,
+        });
     }
     Ok((category, ep.start_pose()))
 }

@@ -34,7 +34,9 @@ pub enum TaskError {
         found: String,
     },
     /// `scene_id` is not of the generated-house form `proc_<seed>`.
-    #[error("episode '{episode_id}': field scene_id: '{found}' is not a generated house id (expected 'proc_<seed>')")]
+    #[error(
+        "episode '{episode_id}': field scene_id: '{found}' is not a generated house id (expected 'proc_<seed>')"
+    )]
     UnknownScene {
         /// Episode.
         episode_id: String,
@@ -42,7 +44,9 @@ pub enum TaskError {
         found: String,
     },
     /// `scene_id` names another house than the one given.
-    #[error("episode '{episode_id}': field scene_id: '{found}' does not match the house '{expected}'")]
+    #[error(
+        "episode '{episode_id}': field scene_id: '{found}' does not match the house '{expected}'"
+    )]
     SceneMismatch {
         /// Episode.
         episode_id: String,
@@ -72,7 +76,9 @@ pub enum TaskError {
         message: String,
     },
     /// The start position is not navigable.
-    #[error("episode '{episode_id}': field start_position: ({x:.3}, {z:.3}) is not navigable in house {scene_id}")]
+    #[error(
+        "episode '{episode_id}': field start_position: ({x:.3}, {z:.3}) is not navigable in house {scene_id}"
+    )]
     StartNotNavigable {
         /// Episode.
         episode_id: String,
@@ -84,7 +90,9 @@ pub enum TaskError {
         z: f32,
     },
     /// No instance of the target category can be reached from the start.
-    #[error("episode '{episode_id}': no '{category}' can be reached from the start in house {scene_id}")]
+    #[error(
+        "episode '{episode_id}': no '{category}' can be reached from the start in house {scene_id}"
+    )]
     Unreachable {
         /// Episode.
         episode_id: String,

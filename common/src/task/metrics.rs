@@ -23,7 +23,11 @@ pub fn spl(success: bool, shortest: f32, walked: f32) -> f32 {
 
 /// Number of pixels of an instance-id frame whose instance has category `category`
 /// (`categories` indexed by instance id, as [`crate::scene::House::instance_categories`]).
-pub fn count_category_pixels(instance: &[u32], categories: &[Option<Category>], category: Category) -> usize {
+pub fn count_category_pixels(
+    instance: &[u32],
+    categories: &[Option<Category>],
+    category: Category,
+) -> usize {
     instance
         .iter()
         .filter(|&&id| categories.get(id as usize).copied().flatten() == Some(category))
@@ -42,14 +46,21 @@ pub fn count_category_pixels_within(
     instance
         .iter()
         .zip(depth)
-        .filter(|&(&id, &d)| d > 0.0 && d <= max_depth && categories.get(id as usize).copied().flatten() == Some(category))
+        .filter(|&(&id, &d)| {
+            d > 0.0
+                && d <= max_depth
+                && categories.get(id as usize).copied().flatten() == Some(category)
+        })
         .count()
 }
 
 /// Smallest floor-plane distance from `p` to the footprint of any of the instances (`+∞` for
 /// none).
 pub fn distance_to_instances(instances: &[InstanceGoal], p: Vector2<f32>) -> f32 {
-    instances.iter().map(|i| i.footprint_distance(p.x, p.y)).fold(f32::INFINITY, f32::min)
+    instances
+        .iter()
+        .map(|i| i.footprint_distance(p.x, p.y))
+        .fold(f32::INFINITY, f32::min)
 }
 
 /// Proximity rule: within [`SUCCESS_DISTANCE`] of the footprint of one of the instances.
@@ -95,11 +106,19 @@ mod tests {
 
     #[test]
     fn pixel_counts_use_the_category_table() {
-        let table = vec![None, Some(Category::Wall), Some(Category::Bed), Some(Category::Bed)];
+        let table = vec![
+            None,
+            Some(Category::Wall),
+            Some(Category::Bed),
+            Some(Category::Bed),
+        ];
         let ids = [0, 1, 2, 3, 3, 9];
         assert_eq!(count_category_pixels(&ids, &table, Category::Bed), 3);
         assert_eq!(count_category_pixels(&ids, &table, Category::Sofa), 0);
         let depth = [0.0, 1.0, 0.5, 2.0, 0.0, 1.0];
-        assert_eq!(count_category_pixels_within(&ids, &depth, &table, Category::Bed, 1.0), 1);
+        assert_eq!(
+            count_category_pixels_within(&ids, &depth, &table, Category::Bed, 1.0),
+            1
+        );
     }
 }

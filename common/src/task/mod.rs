@@ -23,3 +23,6 @@ pub use metrics::{EpisodeMetrics, count_category_pixels, spl};
 pub use reward::{MAX_STEPS, RewardConfig, RewardTerms};
 pub use sampling::{SamplerConfig, sample_episodes};
 pub use splits::Split;
+
+#[cfg(test)]
+mod tests;

@@ -106,6 +106,10 @@ mod tests {
         assert_eq!((t.short_step, t.success), (0.0, 10.0));
         assert_eq!(r.terms(None, 3.0, 3.0, false).success, 0.0);
         // Unreachable distances give no delta.
-        assert_eq!(r.terms(Some(0.25), f32::INFINITY, 3.0, false).delta_distance, 0.0);
+        assert_eq!(
+            r.terms(Some(0.25), f32::INFINITY, 3.0, false)
+                .delta_distance,
+            0.0
+        );
     }
 }

@@ -43,7 +43,11 @@ pub struct SamplerConfig {
 
 impl Default for SamplerConfig {
     fn default() -> Self {
-        SamplerConfig { max_trials: 100, max_draws_per_episode: 50, cache_entries: 64 }
+        SamplerConfig {
+            max_trials: 100,
+            max_draws_per_episode: 50,
+            cache_entries: 64,
+        }
     }
 }
 
@@ -63,7 +67,11 @@ impl HouseNav {
     pub fn new(house: House) -> HouseNav {
         let grid = NavGrid::build(&house, AGENT_RADIUS);
         let navigable = grid.navigable_cells();
-        HouseNav { house, grid, navigable }
+        HouseNav {
+            house,
+            grid,
+            navigable,
+        }
     }
 }
 
@@ -83,8 +91,15 @@ impl CategoryGoals {
     pub fn new(nav: &HouseNav, category: Category) -> CategoryGoals {
         let instances = InstanceGoal::of_category(&nav.house, category);
         let success_field = DistanceField::to_success_region(&nav.grid, &instances);
-        let center_fields = instances.iter().map(|i| DistanceField::to_instance_center(&nav.grid, i)).collect();
-        CategoryGoals { instances, success_field, center_fields }
+        let center_fields = instances
+            .iter()
+            .map(|i| DistanceField::to_instance_center(&nav.grid, i))
+            .collect();
+        CategoryGoals {
+            instances,
+            success_field,
+            center_fields,
+        }
     }
 
     /// Whether the cell is a legal start (navigability and room type are checked by the
@@ -93,9 +108,13 @@ impl CategoryGoals {
         let p = grid.center_of(cell);
         let limit = |inst: &InstanceGoal| inst.radius + SUCCESS_DISTANCE;
         self.success_field.at_index(cell).is_finite()
-            && self.instances.iter().zip(&self.center_fields).all(|(inst, field)| {
-                (p - inst.center).norm() > limit(inst) && field.at_index(cell) > limit(inst)
-            })
+            && self
+                .instances
+                .iter()
+                .zip(&self.center_fields)
+                .all(|(inst, field)| {
+                    (p - inst.center).norm() > limit(inst) && field.at_index(cell) > limit(inst)
+                })
     }
 
     /// The instance whose success region the shortest path from `p` ends in (the closest
@@ -104,7 +123,8 @@ impl CategoryGoals {
         let path = self.success_field.shortest_path(grid, p)?;
         let end = *path.last()?;
         self.instances.iter().min_by(|a, b| {
-            a.footprint_distance(end.x, end.y).total_cmp(&b.footprint_distance(end.x, end.y))
+            a.footprint_distance(end.x, end.y)
+                .total_cmp(&b.footprint_distance(end.x, end.y))
         })
     }
 }
@@ -112,7 +132,9 @@ impl CategoryGoals {
 /// Whether a navigable cell lies in a room of a valid start type.
 pub fn in_valid_room(house: &House, grid: &NavGrid, cell: usize) -> bool {
     let p = grid.center_of(cell);
-    house.room_at(p.x, p.y).is_some_and(|r| r.kind.is_valid_start())
+    house
+        .room_at(p.x, p.y)
+        .is_some_and(|r| r.kind.is_valid_start())
 }
 
 /// Bounded FIFO cache of houses and their category goals.
@@ -175,7 +197,9 @@ where
     P: FnMut(usize),
 {
     if seeds.is_empty() {
-        return Err(TaskError::Sampling(format!("empty house seed range {seeds:?}")));
+        return Err(TaskError::Sampling(format!(
+            "empty house seed range {seeds:?}"
+        )));
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut cache = Cache {
@@ -208,7 +232,9 @@ where
         let mut found = None;
         for _ in 0..config.max_trials {
             let cell = nav.navigable[rng.random_range(0..nav.navigable.len())];
-            if in_valid_room(&nav.house, &nav.grid, cell) && goals.is_far_and_reachable(&nav.grid, cell) {
+            if in_valid_room(&nav.house, &nav.grid, cell)
+                && goals.is_far_and_reachable(&nav.grid, cell)
+            {
                 found = Some(cell);
                 break;
             }
@@ -216,7 +242,9 @@ where
         let Some(cell) = found else { continue };
         let heading = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
         let p = nav.grid.center_of(cell);
-        let Some(closest) = goals.closest_instance(&nav.grid, p) else { continue };
+        let Some(closest) = goals.closest_instance(&nav.grid, p) else {
+            continue;
+        };
         episodes.push(Episode {
             episode_id: episodes.len().to_string(),
             scene_id: scene_id(house_seed),
