@@ -75,7 +75,7 @@ pub fn move_forward(grid: &NavGrid, pose: &Pose, distance: f32) -> MoveOutcome {
 /// `min(STEP_SIZE, distance to target)`. A target at the agent's own position is a no-op.
 pub fn move_toward(grid: &NavGrid, pose: &Pose, target: Vector2<f32>) -> MoveOutcome {
     let d = (target - pose.xz()).norm();
-    if !(d > 1e-6) {
+    if d.is_nan() || d <= 1e-6 {
         return MoveOutcome {
             pose: *pose,
             moved: 0.0,
