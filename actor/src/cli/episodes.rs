@@ -1,0 +1,106 @@
+//! `actor episodes …`: sample ObjectNav episode files (the paper's sampler, Sec. III-B).
+//!
+//! ```text
+//! actor episodes --split test --count 700 --out data/episodes/test.json
+//! actor episodes --house-seeds 100..120 --count 50 --out eps.json --seed 3
+//! ```
+
+use anyhow::{Context, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use sscnav_common::labels::TARGETS;
+use sscnav_common::scene::generate;
+use sscnav_common::task::{EpisodeFile, SamplerConfig, Split, sample_episodes};
+use std::collections::BTreeMap;
+use std::ops::Range;
+use std::path::PathBuf;
+
+/// Arguments of `actor episodes`.
+#[derive(Debug, clap::Args)]
+#[command(group(clap::ArgGroup::new("houses").required(true).args(["split", "house_seeds"])))]
+pub struct Args {
+    /// Split whose houses to use: train, val or test.
+    #[arg(long)]
+    pub split: Option<Split>,
+    /// Explicit house seed range `START..END` (end excluded).
+    #[arg(long, value_parser = parse_range)]
+    pub house_seeds: Option<Range<u64>>,
+    /// Number of episodes.
+    #[arg(long)]
+    pub count: usize,
+    /// Output episode file (JSON).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Sampler seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// Parse `START..END`.
+fn parse_range(s: &str) -> Result<Range<u64>, String> {
+    let (a, b) = s.split_once("..").ok_or_else(|| format!("'{s}' is not START..END"))?;
+    let a: u64 = a.trim().parse().map_err(|e| format!("start of '{s}': {e}"))?;
+    let b: u64 = b.trim().parse().map_err(|e| format!("end of '{s}': {e}"))?;
+    if a >= b {
+        return Err(format!("empty range '{s}'"));
+    }
+    Ok(a..b)
+}
+
+/// Run `actor episodes`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let seeds = match (&args.split, &args.house_seeds) {
+        (Some(split), None) => split.seeds(),
+        (None, Some(r)) => r.clone(),
+        _ => bail!("give exactly one of --split and --house-seeds"),
+    };
+    if args.count == 0 {
+        bail!("--count must be at least 1");
+    }
+    let start = std::time::Instant::now();
+    let bar = ProgressBar::new(args.count as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} episodes {pos}/{len} [{elapsed_precise}] {wide_bar} eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let episodes = sample_episodes(
+        seeds.clone(),
+        args.count,
+        args.seed,
+        &SamplerConfig::default(),
+        generate,
+        |n| bar.set_position(n as u64),
+    )
+    .with_context(|| format!("sampling {} episodes over house seeds {seeds:?}", args.count))?;
+    bar.finish_and_clear();
+    let file = EpisodeFile { episodes };
+    file.save(&args.out)?;
+    let mut per_category: BTreeMap<&str, usize> = TARGETS.iter().map(|c| (c.name(), 0)).collect();
+    for e in &file.episodes {
+        *per_category.entry(e.object_category.as_str()).or_default() += 1;
+    }
+    let n = file.episodes.len();
+    let mean = file.episodes.iter().map(|e| f64::from(e.info.geodesic_distance)).sum::<f64>() / n as f64;
+    let houses: std::collections::BTreeSet<&str> = file.episodes.iter().map(|e| e.scene_id.as_str()).collect();
+    tracing::info!(
+        "wrote {n} episodes over {} houses (seeds {seeds:?}, sampler seed {}) to {} in {:.1} s; per category {:?}; mean geodesic distance {mean:.2} m",
+        houses.len(),
+        args.seed,
+        args.out.display(),
+        start.elapsed().as_secs_f64(),
+        per_category
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ranges_parse() {
+        assert_eq!(parse_range("100..120"), Ok(100..120));
+        assert!(parse_range("120..100").is_err());
+        assert!(parse_range("12").is_err());
+        assert!(parse_range("a..3").is_err());
+    }
+}
