@@ -106,12 +106,12 @@ impl DistanceField {
         }
     }
 
-    /// Field to the success region of some instances: the navigable cells whose centre is
-    /// within [`SUCCESS_DISTANCE`] (floor plane) of one of their footprints.
+    /// Field to the success region of some instances: the union of their
+    /// [`InstanceGoal::success_cells`].
     pub fn to_success_region(grid: &NavGrid, instances: &[InstanceGoal]) -> DistanceField {
         let mut goals: Vec<usize> = instances
             .iter()
-            .flat_map(|inst| inst.cells_within(grid, SUCCESS_DISTANCE))
+            .flat_map(|inst| inst.success_cells(grid))
             .collect();
         goals.sort_unstable();
         goals.dedup();
@@ -311,6 +311,25 @@ impl InstanceGoal {
             .fold(f32::INFINITY, f32::min)
     }
 
+    /// The instance's success region: navigable cells whose centre is within
+    /// [`SUCCESS_DISTANCE`] of a part's footprint *and* has a floor-plane line of sight
+    /// ([`NavGrid::line_of_sight`]) to the closest point of that footprint. Without the
+    /// sight rule cells behind a wall (1 m from a shower on its other side) would be goals the
+    /// visibility rule of success can never accept.
+    pub fn success_cells(&self, grid: &NavGrid) -> Vec<usize> {
+        let skip = grid.cell_size() * 1.5;
+        self.cells_within(grid, SUCCESS_DISTANCE)
+            .into_iter()
+            .filter(|&i| {
+                let c = grid.center_of(i);
+                self.parts.iter().any(|p| {
+                    p.footprint_distance(c.x, c.y) <= SUCCESS_DISTANCE
+                        && grid.line_of_sight(c, closest_footprint_point(p, c), skip)
+                })
+            })
+            .collect()
+    }
+
     /// Navigable cells whose centre is within `d` metres of the footprint, ascending.
     pub fn cells_within(&self, grid: &NavGrid, d: f32) -> Vec<usize> {
         let mut out = Vec::new();
@@ -338,4 +357,14 @@ impl InstanceGoal {
         out.dedup();
         out
     }
+}
+
+/// Closest point of a box's footprint to the floor point `p` (`p` itself inside).
+pub fn closest_footprint_point(b: &OrientedBox, p: Vector2<f32>) -> Vector2<f32> {
+    let (c, s) = (b.yaw.cos(), b.yaw.sin());
+    let (dx, dz) = (p.x - b.center[0], p.y - b.center[2]);
+    // World -> local (inverse of local x -> (c, -s), local z -> (s, c)).
+    let lx = (c * dx - s * dz).clamp(-b.half[0], b.half[0]);
+    let lz = (s * dx + c * dz).clamp(-b.half[2], b.half[2]);
+    Vector2::new(b.center[0] + c * lx + s * lz, b.center[2] - s * lx + c * lz)
 }

@@ -31,6 +31,7 @@ pub struct NavGrid {
     nz: usize,
     agent_radius: f32,
     navigable: Vec<bool>,
+    sight_blocked: Vec<bool>,
     component: Vec<u32>,
     component_sizes: Vec<usize>,
 }
@@ -39,6 +40,19 @@ pub struct NavGrid {
 pub fn is_obstacle(part: &OrientedBox) -> bool {
     let (y0, y1) = part.y_range();
     y0 < BODY_Y_MAX && y1 > BODY_Y_MIN
+}
+
+/// Lowest bottom of a part that blocks the view ([`is_sight_blocker`]), metres.
+pub const SIGHT_BLOCKER_BELOW: f32 = 1.0;
+/// Height a part that blocks the view must rise above (the camera height), metres.
+pub const SIGHT_BLOCKER_ABOVE: f32 = 1.25;
+
+/// Whether a box part blocks the view across the floor plane: it rises from below
+/// [`SIGHT_BLOCKER_BELOW`] to above the camera height [`SIGHT_BLOCKER_ABOVE`] (walls, door
+/// leaves, windows, tall cabinets), so nothing behind it is seen from close by.
+pub fn is_sight_blocker(part: &OrientedBox) -> bool {
+    let (y0, y1) = part.y_range();
+    y0 < SIGHT_BLOCKER_BELOW && y1 > SIGHT_BLOCKER_ABOVE
 }
 
 impl NavGrid {
@@ -55,6 +69,7 @@ impl NavGrid {
             nz,
             agent_radius,
             navigable: vec![false; nx * nz],
+            sight_blocked: vec![false; nx * nz],
             component: Vec::new(),
             component_sizes: Vec::new(),
         };
@@ -85,6 +100,25 @@ impl NavGrid {
                         if part.footprint_distance(c.x, c.y) == 0.0 {
                             g.navigable[iz * nx + ix] = true;
                         }
+                    }
+                }
+            }
+        }
+        // View blockers, inflated by half a cell diagonal so thin walls stay closed.
+        let half_diag = 0.5 * CELL_SIZE * std::f32::consts::SQRT_2;
+        for part in house.objects.iter().flat_map(|o| &o.parts) {
+            if !is_sight_blocker(part) {
+                continue;
+            }
+            let r = part.footprint_rect();
+            let a = half_diag;
+            let (x0, x1, z0, z1) =
+                g.cell_span(r.min[0] - a, r.max[0] + a, r.min[1] - a, r.max[1] + a);
+            for iz in z0..z1 {
+                for ix in x0..x1 {
+                    let c = g.cell_center(ix, iz);
+                    if part.footprint_distance(c.x, c.y) <= a {
+                        g.sight_blocked[iz * nx + ix] = true;
                     }
                 }
             }
@@ -134,6 +168,7 @@ impl NavGrid {
             nx,
             nz,
             agent_radius,
+            sight_blocked: vec![false; mask.len()],
             navigable: mask,
             component: Vec::new(),
             component_sizes: Vec::new(),
@@ -277,6 +312,30 @@ impl NavGrid {
     pub fn is_navigable_xz(&self, x: f32, z: f32) -> bool {
         self.index_of(x, z).is_some_and(|i| self.navigable[i])
     }
+    /// Whether a view-blocking part ([`is_sight_blocker`]) covers the cell with row-major
+    /// index `i` (its centre within half a cell diagonal of the part's footprint).
+    pub fn is_sight_blocked_index(&self, i: usize) -> bool {
+        self.sight_blocked.get(i).copied().unwrap_or(false)
+    }
+
+    /// Floor-plane line of sight from `a` to `b`: no view-blocking cell on the segment,
+    /// sampled every half cell, ignoring the last `skip_end` metres before `b` (so the target's
+    /// own parts do not hide it). Points outside the grid block.
+    pub fn line_of_sight(&self, a: Vector2<f32>, b: Vector2<f32>, skip_end: f32) -> bool {
+        let d = b - a;
+        let len = d.norm();
+        let usable = len - skip_end.max(0.0);
+        if usable <= 0.0 {
+            return true;
+        }
+        let n = (usable / (0.5 * self.cell)).ceil() as usize;
+        (0..=n).all(|k| {
+            let p = a + d * ((k as f32 / n.max(1) as f32) * usable / len);
+            self.index_of(p.x, p.y)
+                .is_some_and(|i| !self.sight_blocked[i])
+        })
+    }
+
     /// Number of navigable cells.
     pub fn navigable_count(&self) -> usize {
         self.component_sizes.iter().sum()

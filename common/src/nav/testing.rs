@@ -148,7 +148,8 @@ pub struct SampleIds {
 
 /// A 10 m × 6 m house: living room `[0,5]×[0,6]`, bedroom `[5,10]×[0,4]` reached through a
 /// 1 m door in the wall `x = 5` (`z` in 1.5..2.5), and a bathroom `[5,10]×[4,6]` walled off
-/// from everything (no door), holding the only toilet.
+/// from everything (no door), holding the only toilet, 0.25 m behind the bedroom's wall (so
+/// bedroom cells within 1 m of it see only the wall).
 pub fn sample_house(seed: u64) -> (House, SampleIds) {
     let mut b = HouseBuilder::new(seed, Rect::new([0.0, 0.0], [10.0, 6.0]));
     let living = b.room(RoomKind::LivingRoom, Rect::new([0.0, 0.0], [5.0, 6.0]));
@@ -211,7 +212,7 @@ pub fn sample_house(seed: u64) -> (House, SampleIds) {
     let toilet = b.object(
         Category::Toilet,
         Some(bath),
-        [9.4, 5.0],
+        [9.4, 4.5],
         [0.7, 0.4],
         [0.0, 0.45],
         0.0,

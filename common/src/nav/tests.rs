@@ -144,7 +144,7 @@ fn success_region_and_shortest_path() {
     let (house, _, grid) = setup();
     let beds = InstanceGoal::of_category(&house, Category::Bed);
     let field = DistanceField::to_success_region(&grid, &beds);
-    for i in beds[0].cells_within(&grid, SUCCESS_DISTANCE) {
+    for i in beds[0].success_cells(&grid) {
         assert_eq!(field.at_index(i), 0.0);
     }
     let from = Vector2::new(1.0, 5.0);
@@ -285,4 +285,41 @@ fn bench_grid_and_fields() {
         build * 1e3,
         field * 1e3
     );
+}
+
+#[test]
+fn success_regions_do_not_reach_through_walls() {
+    let (house, ids, grid) = setup();
+    let toilet = InstanceGoal::from_object(house.object(ids.toilet).unwrap()).unwrap();
+    let near = toilet.cells_within(&grid, SUCCESS_DISTANCE);
+    let success = toilet.success_cells(&grid);
+    let bath = grid.component_at(7.0, 5.0).unwrap();
+    // Some bedroom cells are within 1 m (through the wall) but none of them is a goal.
+    let comps: std::collections::BTreeSet<_> = near.iter().map(|&i| grid.component_of(i)).collect();
+    assert!(
+        near.iter().any(|&i| grid.component_of(i) != Some(bath)),
+        "{comps:?} {bath} {:?} {:?}",
+        toilet.parts,
+        grid.component_at(9.4, 3.7)
+    );
+    assert!(!success.is_empty());
+    assert!(success.iter().all(|&i| grid.component_of(i) == Some(bath)));
+    assert!(grid.line_of_sight(Vector2::new(6.0, 5.0), Vector2::new(6.0, 4.6), 0.0));
+    assert!(!grid.line_of_sight(Vector2::new(6.0, 3.5), Vector2::new(6.0, 4.6), 0.0));
+    // The rug and the sofa do not block the view, walls do; through the door they do not.
+    assert!(grid.line_of_sight(Vector2::new(0.5, 0.5), Vector2::new(4.0, 2.0), 0.0));
+    assert!(grid.line_of_sight(Vector2::new(4.0, 2.0), Vector2::new(6.0, 2.0), 0.0));
+    assert!(!grid.line_of_sight(Vector2::new(4.0, 0.8), Vector2::new(6.0, 0.8), 0.0));
+}
+
+#[test]
+fn closest_footprint_point_of_rotated_boxes() {
+    let (house, ids, _) = setup();
+    let sofa = house.object(ids.sofa).unwrap().parts[0];
+    for (x, z) in [(0.0, 0.0), (3.5, 2.5), (2.0, 1.0), (1.0, 3.0), (4.0, -1.0)] {
+        let p = Vector2::new(x, z);
+        let q = geodesic::closest_footprint_point(&sofa, p);
+        assert!(sofa.footprint_distance(q.x, q.y) < 1e-4);
+        assert!(((q - p).norm() - sofa.footprint_distance(x, z)).abs() < 1e-4);
+    }
 }

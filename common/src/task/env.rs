@@ -12,7 +12,10 @@ use super::metrics::{EpisodeMetrics, count_category_pixels, spl, within_success_
 use super::reward::{MAX_STEPS, RewardConfig, RewardTerms};
 use crate::geom::Pose;
 use crate::labels::Category;
-use crate::nav::{AGENT_RADIUS, DistanceField, InstanceGoal, MoveOutcome, NavGrid, look_around, move_sparse, move_toward};
+use crate::nav::{
+    AGENT_RADIUS, DistanceField, InstanceGoal, MoveOutcome, NavGrid, look_around, move_sparse,
+    move_toward,
+};
 use crate::render::{Camera, Frame, Rasterizer};
 use crate::scene::House;
 use nalgebra::Vector2;
@@ -168,11 +171,6 @@ impl Env {
         }
     }
 
-    /// Environment over the generated house of a seed.
-    pub fn for_seed(seed: u64, config: EnvConfig) -> Env {
-        Env::new(&crate::scene::generate(seed), config)
-    }
-
     /// The house.
     pub fn house(&self) -> &House {
         &self.house
@@ -214,7 +212,12 @@ impl Env {
 
     fn observe(&self, pose: &Pose, category: Category, step: u32) -> Observation {
         let mut frame = Frame::new(&self.config.camera);
-        self.raster.render(&self.config.camera, pose, &mut frame, self.config.render_rgb);
+        self.raster.render(
+            &self.config.camera,
+            pose,
+            &mut frame,
+            self.config.render_rgb,
+        );
         Observation {
             width: frame.width,
             height: frame.height,
@@ -231,7 +234,8 @@ impl Env {
     pub fn look_around_pixels(&self, pose: &Pose, category: Category) -> [usize; 4] {
         let mut frame = Frame::new(&self.config.camera);
         look_around(pose).map(|view| {
-            self.raster.render(&self.config.camera, &view, &mut frame, false);
+            self.raster
+                .render(&self.config.camera, &view, &mut frame, false);
             count_category_pixels(&frame.instance, &self.table, category)
         })
     }
@@ -239,14 +243,19 @@ impl Env {
     /// Visibility rule: some look-around view shows at least `visibility_min_pixels` pixels of
     /// an instance of `category`.
     pub fn target_visible(&self, pose: &Pose, category: Category) -> bool {
-        self.look_around_pixels(pose, category).iter().any(|&n| n >= self.config.visibility_min_pixels.max(1))
+        self.look_around_pixels(pose, category)
+            .iter()
+            .any(|&n| n >= self.config.visibility_min_pixels.max(1))
     }
 
     /// Start an episode: validates it against the house, checks a target is reachable,
     /// places the agent and returns the first observation.
     pub fn reset(&mut self, episode: &Episode) -> Result<Observation, TaskError> {
         let (category, pose) = validate_episode(episode, &self.house, &self.grid)?;
-        let distance = self.goals(category).field.distance_at(pose.position[0], pose.position[2]);
+        let distance = self
+            .goals(category)
+            .field
+            .distance_at(pose.position[0], pose.position[2]);
         if !distance.is_finite() {
             return Err(TaskError::Unreachable {
                 episode_id: episode.episode_id.clone(),
@@ -274,7 +283,10 @@ impl Env {
             return Err(TaskError::Env("step() before reset()".into()));
         };
         if ep.done {
-            return Err(TaskError::Env(format!("step() after episode '{}' ended", ep.episode_id)));
+            return Err(TaskError::Env(format!(
+                "step() after episode '{}' ended",
+                ep.episode_id
+            )));
         }
         let (category, pose) = (ep.category, ep.pose);
         let outcome = match action {
@@ -282,16 +294,28 @@ impl Env {
             Action::Sparse(k) => Some(move_sparse(&self.grid, &pose, k)),
             Action::Stop => None,
         };
-        let MoveOutcome { pose: new_pose, moved, collided } =
-            outcome.unwrap_or(MoveOutcome { pose, moved: 0.0, collided: false });
+        let MoveOutcome {
+            pose: new_pose,
+            moved,
+            collided,
+        } = outcome.unwrap_or(MoveOutcome {
+            pose,
+            moved: 0.0,
+            collided: false,
+        });
         let goals = self.goals(category);
-        let distance = goals.field.distance_at(new_pose.position[0], new_pose.position[2]);
+        let distance = goals
+            .field
+            .distance_at(new_pose.position[0], new_pose.position[2]);
         let near = within_success_distance(&goals.instances, new_pose.xz());
         let stop = outcome.is_none();
         let success = stop && near && self.target_visible(&new_pose, category);
         let reward_cfg = self.config.reward;
         let max_steps = self.config.max_steps;
-        let ep = self.episode.as_mut().ok_or_else(|| TaskError::Env("episode vanished".into()))?;
+        let ep = self
+            .episode
+            .as_mut()
+            .ok_or_else(|| TaskError::Env("episode vanished".into()))?;
         let terms = reward_cfg.terms(outcome.map(|o| o.moved), ep.distance, distance, success);
         ep.pose = new_pose;
         ep.distance = distance;
@@ -326,6 +350,11 @@ impl Env {
         };
         let steps = ep.steps;
         let observation = self.observe(&new_pose, category, steps);
-        Ok(StepResult { observation, reward: terms.total(), done, info })
+        Ok(StepResult {
+            observation,
+            reward: terms.total(),
+            done,
+            info,
+        })
     }
 }

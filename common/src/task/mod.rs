@@ -8,8 +8,10 @@
 //! | [`error`] | [`TaskError`] |
 //! | [`sampling`] | the paper's episode sampler (legal starts, best path lengths) |
 //! | [`reward`] | the paper's four reward terms in one documented struct |
+//! | [`env`] | [`Env`](env::Env): reset / step over one house, rendering, reward, success, SPL |
 //! | [`metrics`] | success (proximity, visibility), SPL, the visibility pixel test |
 
+pub mod env;
 pub mod episode;
 pub mod error;
 pub mod metrics;
@@ -17,6 +19,7 @@ pub mod reward;
 pub mod sampling;
 pub mod splits;
 
+pub use env::{Action, Env, EnvConfig, Observation, StepInfo, StepResult};
 pub use episode::{Episode, EpisodeFile, EpisodeInfo, validate_episode};
 pub use error::TaskError;
 pub use metrics::{EpisodeMetrics, count_category_pixels, spl};
@@ -26,3 +29,6 @@ pub use splits::Split;
 
 #[cfg(test)]
 mod tests;
+
+#[cfg(test)]
+mod env_tests;
