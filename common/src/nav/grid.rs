@@ -42,6 +42,39 @@ pub fn is_obstacle(part: &OrientedBox) -> bool {
     y0 < BODY_Y_MAX && y1 > BODY_Y_MIN
 }
 
+/// A box footprint with its rotation precomputed: [`Footprint::distance`] computes exactly
+/// [`OrientedBox::footprint_distance`] without a `sin`/`cos` per call.
+struct Footprint {
+    cx: f32,
+    cz: f32,
+    c: f32,
+    s: f32,
+    hx: f32,
+    hz: f32,
+}
+
+impl Footprint {
+    fn new(b: &OrientedBox) -> Self {
+        Footprint {
+            cx: b.center[0],
+            cz: b.center[2],
+            c: b.yaw.cos(),
+            s: b.yaw.sin(),
+            hx: b.half[0],
+            hz: b.half[2],
+        }
+    }
+
+    fn distance(&self, x: f32, z: f32) -> f32 {
+        let (dx, dz) = (x - self.cx, z - self.cz);
+        let lx = self.c * dx - self.s * dz;
+        let lz = self.s * dx + self.c * dz;
+        let ex = (lx.abs() - self.hx).max(0.0);
+        let ez = (lz.abs() - self.hz).max(0.0);
+        (ex * ex + ez * ez).sqrt()
+    }
+}
+
 /// Lowest bottom of a part that blocks the view ([`is_sight_blocker`]), metres.
 pub const SIGHT_BLOCKER_BELOW: f32 = 1.0;
 /// Height a part that blocks the view must rise above (the camera height), metres.
@@ -92,12 +125,13 @@ impl NavGrid {
             .filter(|o| o.category == Category::Floor)
         {
             for part in &obj.parts {
+                let fp = Footprint::new(part);
                 let r = part.footprint_rect();
                 let (x0, x1, z0, z1) = g.cell_span(r.min[0], r.max[0], r.min[1], r.max[1]);
                 for iz in z0..z1 {
                     for ix in x0..x1 {
                         let c = g.cell_center(ix, iz);
-                        if part.footprint_distance(c.x, c.y) == 0.0 {
+                        if fp.distance(c.x, c.y) == 0.0 {
                             g.navigable[iz * nx + ix] = true;
                         }
                     }
@@ -110,6 +144,7 @@ impl NavGrid {
             if !is_sight_blocker(part) {
                 continue;
             }
+            let fp = Footprint::new(part);
             let r = part.footprint_rect();
             let a = half_diag;
             let (x0, x1, z0, z1) =
@@ -117,7 +152,7 @@ impl NavGrid {
             for iz in z0..z1 {
                 for ix in x0..x1 {
                     let c = g.cell_center(ix, iz);
-                    if part.footprint_distance(c.x, c.y) <= a {
+                    if fp.distance(c.x, c.y) <= a {
                         g.sight_blocked[iz * nx + ix] = true;
                     }
                 }
@@ -128,6 +163,7 @@ impl NavGrid {
             if !is_obstacle(part) {
                 continue;
             }
+            let fp = Footprint::new(part);
             let r = part.footprint_rect();
             let a = agent_radius;
             let (x0, x1, z0, z1) =
@@ -137,7 +173,7 @@ impl NavGrid {
                     let i = iz * nx + ix;
                     if g.navigable[i] {
                         let c = g.cell_center(ix, iz);
-                        if part.footprint_distance(c.x, c.y) <= a {
+                        if fp.distance(c.x, c.y) <= a {
                             g.navigable[i] = false;
                         }
                     }

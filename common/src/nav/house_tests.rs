@@ -61,12 +61,19 @@ fn bench_grid_on_generated_houses() {
             std::hint::black_box(DistanceField::to_success_region(&grid, &goals));
         }
         let field = t.elapsed().as_secs_f64() / f64::from(n);
+        let cells: Vec<usize> = goals.iter().flat_map(|g| g.success_cells(&grid)).collect();
+        let t = std::time::Instant::now();
+        for _ in 0..n {
+            std::hint::black_box(DistanceField::from_goals(&grid, &cells));
+        }
+        let dijkstra = t.elapsed().as_secs_f64() / f64::from(n);
         println!(
-            "house {seed}: {} boxes, grid {}x{}: build {:.2} ms, bed success field {:.2} ms ({} beds)",
+            "house {seed}: {} boxes, grid {}x{}: build {:.2} ms, Dijkstra {:.2} ms, bed success field {:.2} ms ({} beds)",
             house.box_count(),
             grid.nx(),
             grid.nz(),
             build * 1e3,
+            dijkstra * 1e3,
             field * 1e3,
             goals.len()
         );
