@@ -56,53 +56,73 @@ impl DistanceField {
         let (nx, nz) = (grid.nx(), grid.nz());
         let cell = grid.cell_size();
         let diag = cell * std::f32::consts::SQRT_2;
-        let mut dist = vec![f32::INFINITY; nx * nz];
-        let mut heap = BinaryHeap::new();
-        for &(s, c) in sources {
-            if grid.is_navigable_index(s) && c >= 0.0 && c.is_finite() && c < dist[s] {
-                dist[s] = c;
-                heap.push(Reverse((key(c), s)));
+        // Work on a copy padded by one blocked cell on every side: no bounds checks inside.
+        let w = nx + 2;
+        let mut free = vec![false; w * (nz + 2)];
+        for iz in 0..nz {
+            for ix in 0..nx {
+                free[(iz + 1) * w + ix + 1] = grid.is_navigable_index(iz * nx + ix);
             }
         }
-        while let Some(Reverse((k, i))) = heap.pop() {
-            let d = f32::from_bits(k);
+        let pad = |i: usize| (i / nx + 1) * w + i % nx + 1;
+        let mut dist = vec![f32::INFINITY; free.len()];
+        // Heap entries pack (distance bits, padded index) into one u64: distances are
+        // non-negative floats, whose bit patterns order like the values.
+        let mut heap = BinaryHeap::new();
+        for &(s, c) in sources {
+            if s < nx * nz && grid.is_navigable_index(s) && c >= 0.0 && c.is_finite() {
+                let p = pad(s);
+                if c < dist[p] {
+                    dist[p] = c;
+                    heap.push(Reverse((u64::from(key(c)) << 32) | p as u64));
+                }
+            }
+        }
+        let edges = [1isize, -1, w as isize, -(w as isize)];
+        while let Some(Reverse(entry)) = heap.pop() {
+            let i = (entry & 0xffff_ffff) as usize;
+            let d = f32::from_bits((entry >> 32) as u32);
             if d > dist[i] {
                 continue;
             }
-            let (ix, iz) = ((i % nx) as i64, (i / nx) as i64);
-            for (n, &(dx, dz)) in NEIGHBOURS.iter().enumerate() {
-                let (jx, jz) = (ix + dx, iz + dz);
-                if jx < 0 || jz < 0 || jx >= nx as i64 || jz >= nz as i64 {
-                    continue;
-                }
-                let j = jz as usize * nx + jx as usize;
-                if !grid.is_navigable_index(j) {
-                    continue;
-                }
-                let step = if n < 4 {
-                    cell
-                } else {
-                    // Diagonal: both cells beside the edge must be free.
-                    let a = iz as usize * nx + jx as usize;
-                    let b = jz as usize * nx + ix as usize;
-                    if !grid.is_navigable_index(a) || !grid.is_navigable_index(b) {
-                        continue;
-                    }
-                    diag
-                };
+            let mut relax = |j: usize, step: f32, dist: &mut Vec<f32>| {
                 let nd = d + step;
                 if nd < dist[j] {
                     dist[j] = nd;
-                    heap.push(Reverse((key(nd), j)));
+                    heap.push(Reverse((u64::from(key(nd)) << 32) | j as u64));
+                }
+            };
+            for e in edges {
+                let j = i.wrapping_add_signed(e);
+                if free[j] {
+                    relax(j, cell, &mut dist);
                 }
             }
+            // Diagonals: both cells beside the edge must be free.
+            for (ex, ez) in [
+                (1isize, w as isize),
+                (1, -(w as isize)),
+                (-1, w as isize),
+                (-1, -(w as isize)),
+            ] {
+                let (a, b) = (i.wrapping_add_signed(ex), i.wrapping_add_signed(ez));
+                let j = i.wrapping_add_signed(ex + ez);
+                if free[j] && free[a] && free[b] {
+                    relax(j, diag, &mut dist);
+                }
+            }
+        }
+        let mut out = vec![f32::INFINITY; nx * nz];
+        for iz in 0..nz {
+            out[iz * nx..(iz + 1) * nx]
+                .copy_from_slice(&dist[(iz + 1) * w + 1..(iz + 1) * w + 1 + nx]);
         }
         DistanceField {
             origin: grid.origin(),
             cell,
             nx,
             nz,
-            dist,
+            dist: out,
         }
     }
 
