@@ -95,6 +95,48 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sscnav_common::nav::{AGENT_RADIUS, NavGrid};
+    use sscnav_common::task::validate_episode;
+
+    /// Every episode of a file is valid in its (regenerated) house and from the seed range.
+    fn check_file(file: &EpisodeFile, seeds: Range<u64>) {
+        let mut houses = std::collections::HashMap::new();
+        for ep in &file.episodes {
+            let seed = ep.house_seed().expect("generated scene id");
+            assert!(seeds.contains(&seed), "episode {} in house {seed}", ep.episode_id);
+            let (house, grid) = houses.entry(seed).or_insert_with(|| {
+                let h = generate(seed);
+                let g = NavGrid::build(&h, AGENT_RADIUS);
+                (h, g)
+            });
+            validate_episode(ep, house, grid).unwrap();
+            assert!(ep.info.geodesic_distance > 0.0 && ep.info.geodesic_distance.is_finite());
+        }
+    }
+
+    #[test]
+    fn writes_a_valid_episode_file() {
+        let dir = std::env::temp_dir().join(format!("sscnav-cli-episodes-{}", std::process::id()));
+        let out = dir.join("eps.json");
+        let args = Args { split: None, house_seeds: Some(100..103), count: 6, out: out.clone(), seed: 2 };
+        run(args).unwrap();
+        let file = EpisodeFile::load(&out).unwrap();
+        assert_eq!(file.episodes.len(), 6);
+        check_file(&file, 100..103);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The committed test split: at least 700 episodes over the 7 targets, all valid in
+    /// test-split houses of the current generator.
+    #[test]
+    fn committed_test_split_is_valid() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/episodes/test.json");
+        let file = EpisodeFile::load(&path).unwrap();
+        assert!(file.episodes.len() >= 700);
+        let cats: std::collections::BTreeSet<&str> = file.episodes.iter().map(|e| e.object_category.as_str()).collect();
+        assert_eq!(cats.len(), TARGETS.len());
+        check_file(&file, Split::Test.seeds());
+    }
 
     #[test]
     fn ranges_parse() {
