@@ -37,8 +37,13 @@ pub struct Args {
 
 /// Parse `START..END`.
 fn parse_range(s: &str) -> Result<Range<u64>, String> {
-    let (a, b) = s.split_once("..").ok_or_else(|| format!("'{s}' is not START..END"))?;
-    let a: u64 = a.trim().parse().map_err(|e| format!("start of '{s}': {e}"))?;
+    let (a, b) = s
+        .split_once("..")
+        .ok_or_else(|| format!("'{s}' is not START..END"))?;
+    let a: u64 = a
+        .trim()
+        .parse()
+        .map_err(|e| format!("start of '{s}': {e}"))?;
     let b: u64 = b.trim().parse().map_err(|e| format!("end of '{s}': {e}"))?;
     if a >= b {
         return Err(format!("empty range '{s}'"));
@@ -59,8 +64,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let start = std::time::Instant::now();
     let bar = ProgressBar::new(args.count as u64);
     bar.set_style(
-        ProgressStyle::with_template("{spinner} episodes {pos}/{len} [{elapsed_precise}] {wide_bar} eta {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        ProgressStyle::with_template(
+            "{spinner} episodes {pos}/{len} [{elapsed_precise}] {wide_bar} eta {eta}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let episodes = sample_episodes(
         seeds.clone(),
@@ -70,7 +77,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         generate,
         |n| bar.set_position(n as u64),
     )
-    .with_context(|| format!("sampling {} episodes over house seeds {seeds:?}", args.count))?;
+    .with_context(|| {
+        format!(
+            "sampling {} episodes over house seeds {seeds:?}",
+            args.count
+        )
+    })?;
     bar.finish_and_clear();
     let file = EpisodeFile { episodes };
     file.save(&args.out)?;
@@ -79,8 +91,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         *per_category.entry(e.object_category.as_str()).or_default() += 1;
     }
     let n = file.episodes.len();
-    let mean = file.episodes.iter().map(|e| f64::from(e.info.geodesic_distance)).sum::<f64>() / n as f64;
-    let houses: std::collections::BTreeSet<&str> = file.episodes.iter().map(|e| e.scene_id.as_str()).collect();
+    let mean = file
+        .episodes
+        .iter()
+        .map(|e| f64::from(e.info.geodesic_distance))
+        .sum::<f64>()
+        / n as f64;
+    let houses: std::collections::BTreeSet<&str> =
+        file.episodes.iter().map(|e| e.scene_id.as_str()).collect();
     tracing::info!(
         "wrote {n} episodes over {} houses (seeds {seeds:?}, sampler seed {}) to {} in {:.1} s; per category {:?}; mean geodesic distance {mean:.2} m",
         houses.len(),
@@ -103,7 +121,11 @@ mod tests {
         let mut houses = std::collections::HashMap::new();
         for ep in &file.episodes {
             let seed = ep.house_seed().expect("generated scene id");
-            assert!(seeds.contains(&seed), "episode {} in house {seed}", ep.episode_id);
+            assert!(
+                seeds.contains(&seed),
+                "episode {} in house {seed}",
+                ep.episode_id
+            );
             let (house, grid) = houses.entry(seed).or_insert_with(|| {
                 let h = generate(seed);
                 let g = NavGrid::build(&h, AGENT_RADIUS);
@@ -118,7 +140,13 @@ mod tests {
     fn writes_a_valid_episode_file() {
         let dir = std::env::temp_dir().join(format!("sscnav-cli-episodes-{}", std::process::id()));
         let out = dir.join("eps.json");
-        let args = Args { split: None, house_seeds: Some(100..103), count: 6, out: out.clone(), seed: 2 };
+        let args = Args {
+            split: None,
+            house_seeds: Some(100..103),
+            count: 6,
+            out: out.clone(),
+            seed: 2,
+        };
         run(args).unwrap();
         let file = EpisodeFile::load(&out).unwrap();
         assert_eq!(file.episodes.len(), 6);
@@ -130,10 +158,15 @@ mod tests {
     /// test-split houses of the current generator.
     #[test]
     fn committed_test_split_is_valid() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/episodes/test.json");
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/episodes/test.json");
         let file = EpisodeFile::load(&path).unwrap();
         assert!(file.episodes.len() >= 700);
-        let cats: std::collections::BTreeSet<&str> = file.episodes.iter().map(|e| e.object_category.as_str()).collect();
+        let cats: std::collections::BTreeSet<&str> = file
+            .episodes
+            .iter()
+            .map(|e| e.object_category.as_str())
+            .collect();
         assert_eq!(cats.len(), TARGETS.len());
         check_file(&file, Split::Test.seeds());
     }

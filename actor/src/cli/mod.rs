@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod bench;
+pub mod episodes;
 pub mod houses;
 pub mod view;
 
@@ -24,6 +25,8 @@ pub struct Cli {
 pub enum Command {
     /// Generate, inspect and export procedural houses.
     Houses(houses::Args),
+    /// Sample ObjectNav episode files (the paper's sampler).
+    Episodes(episodes::Args),
     /// Pictures of a house: top-down map and a first-person colour / depth / semantic view.
     View(view::Args),
     /// Performance benchmarks (markdown tables).
@@ -34,6 +37,7 @@ pub enum Command {
 pub fn dispatch(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Houses(args) => houses::run(args),
+        Command::Episodes(args) => episodes::run(args),
         Command::View(args) => view::run(args),
         Command::Bench(args) => bench::run(args),
     }

@@ -38,4 +38,6 @@ pub const SUB_STEP: f32 = 0.01;
 pub const GRID_MARGIN: f32 = 0.25;
 
 #[cfg(test)]
+mod house_tests;
+#[cfg(test)]
 mod tests;

@@ -171,6 +171,11 @@ impl Env {
         }
     }
 
+    /// Environment over the generated house of a seed.
+    pub fn for_seed(seed: u64, config: EnvConfig) -> Env {
+        Env::new(&crate::scene::generate(seed), config)
+    }
+
     /// The house.
     pub fn house(&self) -> &House {
         &self.house

@@ -1,8 +1,8 @@
 //! Environment tests on generated houses (a shortest-path follower) and the Env benchmark.
 
 use super::env::{Action, Env, EnvConfig};
-use super::*;
 use super::env_tests::{config, follow};
+use super::*;
 
 /// Env steps per second on generated houses at 120×160 (`cargo test --release -p
 /// sscnav-common env_generated_tests::bench -- --ignored --nocapture`). Prints, asserts nothing.
@@ -11,7 +11,15 @@ use super::env_tests::{config, follow};
 fn bench_env_steps() {
     for rgb in [false, true] {
         let seeds = 20_000..20_005;
-        let eps = sample_episodes(seeds, 10, 1, &SamplerConfig::default(), crate::scene::generate, |_| {}).unwrap();
+        let eps = sample_episodes(
+            seeds,
+            10,
+            1,
+            &SamplerConfig::default(),
+            crate::scene::generate,
+            |_| {},
+        )
+        .unwrap();
         let mut cfg = EnvConfig::new(160, 120);
         cfg.render_rgb = rgb;
         let mut steps = 0u32;
@@ -30,17 +38,32 @@ fn bench_env_steps() {
             }
             time += t.elapsed().as_secs_f64();
         }
-        println!("Env (rgb {rgb}): {steps} steps in {time:.2} s = {:.0} steps/s at 120x160", f64::from(steps) / time);
+        println!(
+            "Env (rgb {rgb}): {steps} steps in {time:.2} s = {:.0} steps/s at 120x160",
+            f64::from(steps) / time
+        );
     }
 }
 
 #[test]
 fn shortest_path_follower_succeeds_in_generated_houses() {
-    let eps = sample_episodes(20_000..20_010, 12, 9, &SamplerConfig::default(), crate::scene::generate, |_| {}).unwrap();
+    let eps = sample_episodes(
+        20_000..20_010,
+        12,
+        9,
+        &SamplerConfig::default(),
+        crate::scene::generate,
+        |_| {},
+    )
+    .unwrap();
     for ep in &eps {
         let mut env = Env::for_seed(ep.house_seed().unwrap(), config());
         let (last, _) = follow(&mut env, ep);
         assert!(last.info.success, "episode {ep:?}: {:?}", last.info);
-        assert!(last.info.spl.unwrap() >= 0.95, "episode {ep:?}: {:?}", last.info);
+        assert!(
+            last.info.spl.unwrap() >= 0.95,
+            "episode {ep:?}: {:?}",
+            last.info
+        );
     }
 }

@@ -31,4 +31,6 @@ pub use splits::Split;
 mod tests;
 
 #[cfg(test)]
+mod env_generated_tests;
+#[cfg(test)]
 mod env_tests;
