@@ -161,3 +161,55 @@ fn reset_refuses_bad_episodes() {
     ep.object_category = Category::Toilet.name().into();
     assert!(matches!(env.reset(&ep), Err(TaskError::Unreachable { .. })));
 }
+
+/// Two rooms joined by a door; a toilet 0.3 m behind the dividing wall.
+fn wall_between_house() -> House {
+    use crate::geom::Rect;
+    use crate::scene::RoomKind;
+    let mut b = crate::nav::testing::HouseBuilder::new(3, Rect::new([0.0, 0.0], [8.0, 4.0]));
+    b.room(RoomKind::Bedroom, Rect::new([0.0, 0.0], [4.0, 4.0]));
+    let bath = b.room(RoomKind::Bathroom, Rect::new([4.0, 0.0], [8.0, 4.0]));
+    b.wall([0.0, 0.0], [8.0, 0.0], None);
+    b.wall([8.0, 0.0], [8.0, 4.0], None);
+    b.wall([0.0, 4.0], [8.0, 4.0], None);
+    b.wall([0.0, 0.0], [0.0, 4.0], None);
+    b.wall([4.0, 0.0], [4.0, 4.0], Some((3.0, 3.9)));
+    b.object(
+        Category::Toilet,
+        Some(bath),
+        [4.5, 1.0],
+        [0.4, 0.7],
+        [0.0, 0.45],
+        0.0,
+    );
+    b.build()
+}
+
+#[test]
+fn stopping_near_a_target_behind_a_wall_is_no_success() {
+    let house = wall_between_house();
+    let mut env = Env::new(&house, config());
+    let mut ep = wall_episode();
+    ep.scene_id = house.scene_id.clone();
+    ep.object_category = "toilet".into();
+    // 0.7 m from the toilet's footprint, but on the other side of the wall.
+    ep.start_position = [3.6, 0.0, 1.0];
+    env.reset(&ep).unwrap();
+    let goals = crate::nav::InstanceGoal::of_category(&house, Category::Toilet);
+    assert!(super::metrics::within_success_distance(
+        &goals,
+        Vector2::new(3.6, 1.0)
+    ));
+    let pose = env.pose().unwrap();
+    assert!(!env.target_visible(&pose, Category::Toilet));
+    let r = env.step(Action::Stop).unwrap();
+    assert!(r.done && !r.info.success && r.info.distance_to_goal > 1.0);
+    assert_eq!(r.info.reward_terms.success, 0.0);
+    // On the toilet's side the same distance is a success.
+    ep.start_position = [5.4, 0.0, 1.0];
+    env.reset(&ep).unwrap();
+    assert!(env.target_visible(&env.pose().unwrap(), Category::Toilet));
+    let r = env.step(Action::Stop).unwrap();
+    assert!(r.info.success);
+    assert_eq!(r.info.reward_terms.success, 10.0);
+}
