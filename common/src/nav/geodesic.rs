@@ -272,6 +272,25 @@ impl DistanceField {
         }
         Some(path)
     }
+
+    /// [`shortest_path`](Self::shortest_path) shortened by line of sight ("string pulling"):
+    /// from each kept point, the path jumps to the last of the following points reachable in
+    /// a straight walkable line ([`straight_line_walkable`]). Its length approximates the
+    /// any-angle geodesic distance, which the 8-neighbour field over-estimates by up to ~8 %.
+    pub fn smoothed_path(&self, grid: &NavGrid, from: Vector2<f32>) -> Option<Vec<Vector2<f32>>> {
+        let raw = self.shortest_path(grid, from)?;
+        let mut out = vec![raw[0]];
+        let mut i = 0;
+        while i + 1 < raw.len() {
+            let mut j = i + 1;
+            while j + 1 < raw.len() && straight_line_walkable(grid, raw[i], raw[j + 1]) {
+                j += 1;
+            }
+            out.push(raw[j]);
+            i = j;
+        }
+        Some(out)
+    }
 }
 
 /// One object instance as a navigation goal: its footprint, centre and radius.
@@ -387,4 +406,28 @@ pub fn closest_footprint_point(b: &OrientedBox, p: Vector2<f32>) -> Vector2<f32>
     let lx = (c * dx - s * dz).clamp(-b.half[0], b.half[0]);
     let lz = (s * dx + c * dz).clamp(-b.half[2], b.half[2]);
     Vector2::new(b.center[0] + c * lx + s * lz, b.center[2] - s * lx + c * lz)
+}
+
+/// Whether the agent can walk the straight segment `a → b`: sampled every
+/// [`SUB_STEP`](super::SUB_STEP), each move between consecutive samples passes
+/// [`NavGrid::can_step`] (the motion model's own test).
+pub fn straight_line_walkable(grid: &NavGrid, a: Vector2<f32>, b: Vector2<f32>) -> bool {
+    let len = (b - a).norm();
+    let n = (len / super::SUB_STEP).ceil().max(1.0) as usize;
+    let Some(mut prev) = grid.index_of(a.x, a.y) else {
+        return false;
+    };
+    for k in 1..=n {
+        let p = a + (b - a) * (k as f32 / n as f32);
+        match grid.index_of(p.x, p.y) {
+            Some(c) if grid.can_step(prev, c) => prev = c,
+            _ => return false,
+        }
+    }
+    true
+}
+
+/// Length of a polyline.
+pub fn path_length(path: &[Vector2<f32>]) -> f32 {
+    path.windows(2).map(|w| (w[1] - w[0]).norm()).sum()
 }

@@ -323,3 +323,38 @@ fn closest_footprint_point_of_rotated_boxes() {
         assert!(((q - p).norm() - sofa.footprint_distance(x, z)).abs() < 1e-4);
     }
 }
+
+#[test]
+fn smoothed_paths_are_shorter_walkable_and_end_in_the_goal() {
+    let (house, _, grid) = setup();
+    let beds = InstanceGoal::of_category(&house, Category::Bed);
+    let field = DistanceField::to_success_region(&grid, &beds);
+    for from in [
+        Vector2::new(1.0, 5.0),
+        Vector2::new(0.5, 0.5),
+        Vector2::new(4.4, 2.0),
+    ] {
+        let raw = field.shortest_path(&grid, from).unwrap();
+        let smooth = field.smoothed_path(&grid, from).unwrap();
+        assert_eq!(smooth[0], raw[0]);
+        assert_eq!(smooth.last(), raw.last());
+        let (ls, lr) = (geodesic::path_length(&smooth), geodesic::path_length(&raw));
+        assert!(ls <= lr + 1e-4 && ls >= (*raw.last().unwrap() - from).norm() - 1e-4);
+        for w in smooth.windows(2) {
+            assert!(geodesic::straight_line_walkable(&grid, w[0], w[1]));
+        }
+        // Fewer corners than cells.
+        assert!(smooth.len() < raw.len() || raw.len() <= 2);
+    }
+    // Through the wall is not walkable, through the door is.
+    assert!(!geodesic::straight_line_walkable(
+        &grid,
+        Vector2::new(4.0, 0.8),
+        Vector2::new(6.0, 0.8)
+    ));
+    assert!(geodesic::straight_line_walkable(
+        &grid,
+        Vector2::new(4.0, 2.0),
+        Vector2::new(6.0, 2.0)
+    ));
+}

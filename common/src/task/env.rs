@@ -207,12 +207,14 @@ impl Env {
         &self.goals(category).field
     }
 
-    /// Shortest path (world points) from the current position to the current target's
-    /// success region, `None` before a reset or when unreachable.
+    /// Shortest path (world points, line-of-sight smoothed:
+    /// [`DistanceField::smoothed_path`]) from the current position to the current target's
+    /// success region, `None` before a reset or when unreachable. Its first point is the
+    /// current position; the oracle walks toward the second.
     pub fn shortest_path(&mut self) -> Option<Vec<Vector2<f32>>> {
         let (cat, p) = self.episode.as_ref().map(|e| (e.category, e.pose.xz()))?;
         self.goals(cat);
-        self.goals[&cat].field.shortest_path(&self.grid, p)
+        self.goals[&cat].field.smoothed_path(&self.grid, p)
     }
 
     fn observe(&self, pose: &Pose, category: Category, step: u32) -> Observation {

@@ -18,20 +18,6 @@ pub(super) fn config() -> EnvConfig {
     c
 }
 
-/// The waypoint at most one step ahead along the shortest path from the current position.
-fn next_waypoint(path: &[Vector2<f32>]) -> Vector2<f32> {
-    let mut len = 0.0;
-    let mut target = path[path.len().min(2) - 1];
-    for w in path.windows(2) {
-        len += (w[1] - w[0]).norm();
-        if len > STEP_SIZE {
-            break;
-        }
-        target = w[1];
-    }
-    target
-}
-
 /// Follow the shortest path with spatial actions until standing on a goal cell's centre (the
 /// end of the path), then stop.
 pub(super) fn follow(env: &mut Env, ep: &Episode) -> (StepResult, Vec<StepResult>) {
@@ -43,7 +29,8 @@ pub(super) fn follow(env: &mut Env, ep: &Episode) -> (StepResult, Vec<StepResult
         let action = if path.len() <= 2 && (path[path.len() - 1] - pose.xz()).norm() < 1e-3 {
             Action::Stop
         } else {
-            let t = next_waypoint(&path);
+            // The first corner of the smoothed path: the move goes min(0.25 m, distance).
+            let t = path[1];
             Action::MoveToward { x: t.x, z: t.y }
         };
         let r = env.step(action).unwrap();

@@ -13,14 +13,17 @@
 //! 3. the heading is uniform in `[−π, π)`.
 //!
 //! "Target instance" is read as an instance of the episode's target category (the goals of
-//! the episode). The best path length is the geodesic distance to the closest instance's
-//! success region. Everything is deterministic from the sampler seed; houses, grids and
+//! the episode). The best path length is the length of the line-of-sight-smoothed shortest
+//! path ([`DistanceField::smoothed_path`]) to the closest instance's success region, close
+//! to the any-angle geodesic distance (the raw 8-neighbour field over-estimates it by up to
+//! ~8 %, which would make SPL too generous). Everything is deterministic from the sampler seed; houses, grids and
 //! fields are cached inside one sampling call.
 
 use super::episode::{Episode, EpisodeInfo};
 use super::error::TaskError;
 use crate::geom::heading_to_quaternion;
 use crate::labels::{Category, TARGETS};
+use crate::nav::geodesic::path_length;
 use crate::nav::{AGENT_RADIUS, DistanceField, InstanceGoal, NavGrid, SUCCESS_DISTANCE};
 use crate::scene::{House, scene_id};
 use nalgebra::Vector2;
@@ -245,6 +248,9 @@ where
         let Some(closest) = goals.closest_instance(&nav.grid, p) else {
             continue;
         };
+        let Some(best_path) = goals.success_field.smoothed_path(&nav.grid, p) else {
+            continue;
+        };
         episodes.push(Episode {
             episode_id: episodes.len().to_string(),
             scene_id: scene_id(house_seed),
@@ -252,7 +258,7 @@ where
             start_rotation: heading_to_quaternion(heading),
             object_category: category.name().to_string(),
             info: EpisodeInfo {
-                geodesic_distance: goals.success_field.at_index(cell),
+                geodesic_distance: path_length(&best_path),
                 euclidean_distance: (p - closest.center).norm(),
                 closest_goal_object_id: closest.instance_id,
             },

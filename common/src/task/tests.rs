@@ -127,12 +127,16 @@ fn sampled_episodes_satisfy_the_distance_rules() {
                 );
                 assert!(footprint_distance(&h, id, p) > SUCCESS_DISTANCE);
             }
+            // The smoothed best path is at most the 8-neighbour distance and at least that
+            // over the 8-neighbour metric's worst over-estimate (cos 22.5° ≈ 0.924), minus a
+            // cell for discretisation.
             let l = ep.info.geodesic_distance;
+            let d8 = success[cell];
+            assert!(l <= d8 + 1e-3, "episode {}: {l} vs {d8}", ep.episode_id);
             assert!(
-                (l - success[cell]).abs() < 1e-3,
-                "episode {}: {l} vs {}",
-                ep.episode_id,
-                success[cell]
+                l >= d8 * 0.92 - 0.05,
+                "episode {}: {l} vs {d8}",
+                ep.episode_id
             );
             assert!(l.is_finite() && l > 0.0);
             assert!(ids.contains(&ep.info.closest_goal_object_id));
