@@ -6,12 +6,16 @@
 //! | [`geom`] | Habitat's axis and heading conventions, poses, oriented boxes |
 //! | [`render`] | first-person sensors: camera, z-depth / instance / colour frames, rasterizer, reference ray caster |
 //! | [`scene`] | procedural houses: generation, JSON, OBJ export, statistics |
+//! | [`nav`] | navigability grid, geodesic distance fields, shortest paths, agent motion |
+//! | [`task`] | ObjectNav episodes and splits, sampling, reward, success and SPL, the environment |
 //! | [`threads`] | logging and compute-thread set-up for every process |
 //! | [`viz`] | pictures: PNG writing, depth/semantic images, top-down house views, a bitmap font |
 
 pub mod geom;
 pub mod labels;
+pub mod nav;
 pub mod render;
 pub mod scene;
+pub mod task;
 pub mod threads;
 pub mod viz;
