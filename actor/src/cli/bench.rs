@@ -22,6 +22,11 @@ pub enum BenchCommand {
     /// First-person rendering: rasterizer (depth+semantic, and with colour) vs the reference
     /// ray caster, frames per second (median per-frame time over the poses).
     Render(RenderArgs),
+    /// Environment steps per second (render + motion + reward) with random spatial actions,
+    /// next to the rasterizer alone on the same poses.
+    Env(super::bench_world::EnvArgs),
+    /// Per-house set-up: house generation, navigability grid, geodesic distance fields.
+    Nav(super::bench_world::NavArgs),
 }
 
 /// Arguments of `actor bench render`.
@@ -48,6 +53,8 @@ pub struct RenderArgs {
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         BenchCommand::Render(a) => render(a),
+        BenchCommand::Env(a) => super::bench_world::env(a),
+        BenchCommand::Nav(a) => super::bench_world::nav(a),
     }
 }
 

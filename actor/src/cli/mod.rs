@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod bench;
+pub mod bench_world;
 pub mod episodes;
 pub mod houses;
 pub mod view;

@@ -259,34 +259,6 @@ proptest! {
     }
 }
 
-/// Timing of grid and field construction (release: `cargo test --release -p sscnav-common
-/// nav::tests::bench -- --ignored --nocapture`). Prints, asserts nothing about time.
-#[test]
-#[ignore]
-fn bench_grid_and_fields() {
-    let (house, _, _) = setup();
-    let n = 50;
-    let t = std::time::Instant::now();
-    let mut grid = NavGrid::build(&house, AGENT_RADIUS);
-    for _ in 1..n {
-        grid = NavGrid::build(&house, AGENT_RADIUS);
-    }
-    let build = t.elapsed().as_secs_f64() / n as f64;
-    let beds = InstanceGoal::of_category(&house, Category::Bed);
-    let t = std::time::Instant::now();
-    for _ in 0..n {
-        std::hint::black_box(DistanceField::to_success_region(&grid, &beds));
-    }
-    let field = t.elapsed().as_secs_f64() / n as f64;
-    println!(
-        "grid {}x{} cells: build {:.3} ms, success-region field {:.3} ms",
-        grid.nx(),
-        grid.nz(),
-        build * 1e3,
-        field * 1e3
-    );
-}
-
 #[test]
 fn success_regions_do_not_reach_through_walls() {
     let (house, ids, grid) = setup();

@@ -1,49 +1,8 @@
-//! Environment tests on generated houses (a shortest-path follower) and the Env benchmark.
+//! Environment tests on generated houses (a shortest-path follower). Speed: `actor bench env`.
 
-use super::env::{Action, Env, EnvConfig};
+use super::env::Env;
 use super::env_tests::{config, follow};
 use super::*;
-
-/// Env steps per second on generated houses at 120×160 (`cargo test --release -p
-/// sscnav-common env_generated_tests::bench -- --ignored --nocapture`). Prints, asserts nothing.
-#[test]
-#[ignore]
-fn bench_env_steps() {
-    for rgb in [false, true] {
-        let seeds = 20_000..20_005;
-        let eps = sample_episodes(
-            seeds,
-            10,
-            1,
-            &SamplerConfig::default(),
-            crate::scene::generate,
-            |_| {},
-        )
-        .unwrap();
-        let mut cfg = EnvConfig::new(160, 120);
-        cfg.render_rgb = rgb;
-        let mut steps = 0u32;
-        let mut time = 0.0;
-        let mut rng_k = 0u8;
-        for ep in &eps {
-            let mut env = Env::for_seed(ep.house_seed().unwrap(), cfg.clone());
-            env.reset(ep).unwrap();
-            let t = std::time::Instant::now();
-            for _ in 0..200 {
-                rng_k = rng_k.wrapping_mul(5).wrapping_add(3);
-                if env.step(Action::Sparse(rng_k % 8)).unwrap().done {
-                    break;
-                }
-                steps += 1;
-            }
-            time += t.elapsed().as_secs_f64();
-        }
-        println!(
-            "Env (rgb {rgb}): {steps} steps in {time:.2} s = {:.0} steps/s at 120x160",
-            f64::from(steps) / time
-        );
-    }
-}
 
 #[test]
 fn shortest_path_follower_succeeds_in_generated_houses() {
