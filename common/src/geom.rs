@@ -147,6 +147,18 @@ pub struct OrientedBox {
 }
 
 impl OrientedBox {
+    /// The 6 faces as indices into [`OrientedBox::corners`] (bit 0 = `+x`, bit 1 = `+y`,
+    /// bit 2 = `+z`), in the order −x, +x, −y, +y, −z, +z, each counter-clockwise seen from
+    /// outside so that normals point outwards.
+    pub const FACES: [[usize; 4]; 6] = [
+        [0, 4, 6, 2],
+        [1, 3, 7, 5],
+        [0, 1, 5, 4],
+        [2, 6, 7, 3],
+        [0, 2, 3, 1],
+        [4, 5, 7, 6],
+    ];
+
     /// Axis-aligned box from its minimum and maximum corners.
     pub fn from_min_max(min: [f32; 3], max: [f32; 3]) -> Self {
         OrientedBox {

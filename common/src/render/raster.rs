@@ -19,20 +19,13 @@
 use super::boxes::{SolidBox, house_boxes};
 use super::camera::{Camera, Frame, NEAR, View};
 use super::shade::Materials;
-use crate::geom::Pose;
+use crate::geom::{OrientedBox, Pose};
 use crate::labels::Category;
 use crate::scene::House;
 use std::cell::RefCell;
 
-/// Corners of face `f` (see [`SolidBox::face_normal`]) as a cycle, in corner-index form.
-const FACE_CORNERS: [[usize; 4]; 6] = [
-    [0, 4, 6, 2], // -x
-    [1, 3, 7, 5], // +x
-    [0, 1, 5, 4], // -y
-    [2, 6, 7, 3], // +y
-    [0, 2, 3, 1], // -z
-    [4, 5, 7, 6], // +z
-];
+/// Corners of face `f` (see [`SolidBox::face_normal`]): [`OrientedBox::FACES`].
+const FACE_CORNERS: [[usize; 4]; 6] = OrientedBox::FACES;
 
 /// Largest polygon after clipping a quad against one plane.
 const MAX_VERTS: usize = 5;

@@ -4,17 +4,6 @@ use super::House;
 use crate::labels::Category;
 use std::fmt::Write;
 
-/// Faces of a box as corner indices (bit 0 = +x, bit 1 = +y, bit 2 = +z), counter-clockwise
-/// seen from outside, so normals point outwards.
-pub(crate) const BOX_FACES: [[usize; 4]; 6] = [
-    [0, 4, 6, 2], // -x
-    [1, 3, 7, 5], // +x
-    [0, 1, 5, 4], // -y
-    [2, 6, 7, 3], // +y
-    [0, 2, 3, 1], // -z
-    [4, 5, 7, 6], // +z
-];
-
 impl House {
     /// Wavefront OBJ text: `mtllib <scene_id>.mtl`, then per object a group `g <category>_<id>`
     /// with `usemtl <category>`, 8 vertices and 6 outward-facing quads per box.
@@ -34,7 +23,7 @@ impl House {
                 for c in b.corners() {
                     let _ = writeln!(s, "v {:.4} {:.4} {:.4}", c.x, c.y, c.z);
                 }
-                for f in BOX_FACES {
+                for f in crate::geom::OrientedBox::FACES {
                     let _ = writeln!(
                         s,
                         "f {} {} {} {}",
@@ -85,7 +74,7 @@ mod tests {
         };
         let c = b.corners();
         let centre = nalgebra::Vector3::from(b.center);
-        for f in BOX_FACES {
+        for f in crate::geom::OrientedBox::FACES {
             let (p0, p1, p2) = (c[f[0]].coords, c[f[1]].coords, c[f[2]].coords);
             let n = (p1 - p0).cross(&(p2 - p1));
             let face_centre =
