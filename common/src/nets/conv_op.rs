@@ -1,0 +1,427 @@
+//! 2-D convolution as candle custom ops: im2col + gemm forward, and a backward of its own
+//! (weight gradient = dy · im2col(x)ᵀ, input gradient = col2im(Wᵀ · dy)).
+//!
+//! Images are processed in chunks: a chunk of `g` images shares one column matrix
+//! `K × g·N`, so small feature maps still give the gemm a wide right-hand side. With more
+//! chunks than threads the chunks run in parallel (one single-threaded gemm each); otherwise
+//! the chunks run in turn and each gemm gets all the threads.
+
+use candle_core::backend::BackendStorage;
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Layout, Result, Shape, Tensor, WithDType};
+use rayon::prelude::*;
+
+use super::gemm::{Mat, matmul};
+use super::im2col::{ConvGeom, col2im, im2col};
+
+/// Aim for at least this many columns (images × output pixels) in one gemm.
+const TARGET_COLS: usize = 2048;
+
+/// The contiguous slice a layout covers, or an error naming the op.
+pub(crate) fn contiguous_slice<'a, T: WithDType>(
+    op: &str,
+    s: &'a CpuStorage,
+    l: &Layout,
+) -> Result<&'a [T]> {
+    let data = s.as_slice::<T>()?;
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&data[a..b]),
+        None => candle_core::bail!("{op}: input must be contiguous, got strides {:?}", l.stride()),
+    }
+}
+
+/// The compute threads of this process, as candle counts them.
+pub(crate) fn compute_threads() -> usize {
+    candle_core::utils::get_num_threads().max(1)
+}
+
+/// How the batch is cut into gemm chunks.
+#[derive(Debug, Clone, Copy)]
+struct Plan {
+    /// Images per chunk (the last chunk may have fewer).
+    per: usize,
+    /// Number of chunks.
+    chunks: usize,
+    /// Run chunks in parallel (single-threaded gemms) rather than in turn.
+    parallel: bool,
+    /// Threads each gemm may use.
+    gemm_threads: usize,
+}
+
+fn plan(g: &ConvGeom, threads: usize) -> Plan {
+    let per = TARGET_COLS.div_ceil(g.n().max(1)).clamp(1, g.batch.max(1));
+    let chunks = g.batch.div_ceil(per);
+    let parallel = threads > 1 && chunks >= threads;
+    Plan { per, chunks, parallel, gemm_threads: if parallel { 1 } else { threads } }
+}
+
+/// Run `f(chunk_index, chunk, gemm_threads)` over `data` cut into `chunk_len` pieces.
+fn for_chunks<T: WithDType, F>(data: &mut [T], chunk_len: usize, p: Plan, f: F) -> Result<()>
+where
+    F: Fn(usize, &mut [T], usize) -> Result<()> + Sync + Send,
+{
+    if p.parallel {
+        data.par_chunks_mut(chunk_len)
+            .enumerate()
+            .try_for_each(|(i, c)| f(i, c, p.gemm_threads))
+    } else {
+        data.chunks_mut(chunk_len)
+            .enumerate()
+            .try_for_each(|(i, c)| f(i, c, p.gemm_threads))
+    }
+}
+
+/// Column matrix (`K × cnt·N`) of images `b0 .. b0+cnt`, borrowed when it is the input itself.
+fn columns<'a, T: WithDType>(
+    g: &ConvGeom,
+    x: &'a [T],
+    b0: usize,
+    cnt: usize,
+    buf: &'a mut Vec<T>,
+) -> &'a [T] {
+    let (il, n) = (g.in_len(), g.n());
+    if cnt == 1 && g.is_pointwise() {
+        return &x[b0 * il..(b0 + 1) * il];
+    }
+    let ld = cnt * n;
+    buf.clear();
+    buf.resize(g.k() * ld, T::from_f64(0.0));
+    for t in 0..cnt {
+        im2col(g, &x[(b0 + t) * il..(b0 + t + 1) * il], buf, ld, t * n);
+    }
+    buf
+}
+
+/// `dy` of images `b0 .. b0+cnt` as one `c_out × cnt·N` matrix (borrowed for one image).
+fn grad_rows<'a, T: WithDType>(
+    g: &ConvGeom,
+    dy: &'a [T],
+    b0: usize,
+    cnt: usize,
+    buf: &'a mut Vec<T>,
+) -> &'a [T] {
+    let (ol, n) = (g.out_len(), g.n());
+    if cnt == 1 {
+        return &dy[b0 * ol..(b0 + 1) * ol];
+    }
+    let ld = cnt * n;
+    buf.clear();
+    buf.resize(g.c_out * ld, T::from_f64(0.0));
+    for t in 0..cnt {
+        for o in 0..g.c_out {
+            buf[o * ld + t * n..o * ld + (t + 1) * n]
+                .copy_from_slice(&dy[(b0 + t) * ol + o * n..(b0 + t) * ol + (o + 1) * n]);
+        }
+    }
+    buf
+}
+
+/// Forward: `y = W ⋆ x (+ bias)`, NCHW.
+pub(crate) fn conv_forward<T: WithDType>(
+    g: &ConvGeom,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    threads: usize,
+) -> Result<Vec<T>> {
+    let (k, n, ol) = (g.k(), g.n(), g.out_len());
+    let p = plan(g, threads);
+    let mut out = vec![T::from_f64(0.0); g.batch * ol];
+    if out.is_empty() {
+        return Ok(out);
+    }
+    for_chunks(&mut out, p.per * ol, p, |ci, out_c, gt| {
+        let (b0, cnt) = (ci * p.per, out_c.len() / ol);
+        let ld = cnt * n;
+        let mut cbuf = Vec::new();
+        let cols = columns(g, x, b0, cnt, &mut cbuf);
+        let mut tmp = Vec::new();
+        let dst: &mut [T] = if cnt == 1 {
+            out_c
+        } else {
+            tmp.resize(g.c_out * ld, T::from_f64(0.0));
+            &mut tmp
+        };
+        if let Some(b) = bias {
+            for (row, &bv) in dst.chunks_mut(ld).zip(b) {
+                row.fill(bv);
+            }
+        }
+        let (dm, wm, cm) = (Mat::row_major(g.c_out, ld), Mat::row_major(g.c_out, k), Mat::row_major(k, ld));
+        matmul(dst, dm, w, wm, cols, cm, bias.is_some(), gt)?;
+        if cnt > 1 {
+            for t in 0..cnt {
+                for o in 0..g.c_out {
+                    out_c[t * ol + o * n..t * ol + (o + 1) * n]
+                        .copy_from_slice(&tmp[o * ld + t * n..o * ld + (t + 1) * n]);
+                }
+            }
+        }
+        Ok(())
+    })?;
+    Ok(out)
+}
+
+/// Input gradient: `dx = col2im(Wᵀ · dy)`.
+pub(crate) fn conv_input_grad<T: WithDType>(
+    g: &ConvGeom,
+    dy: &[T],
+    w: &[T],
+    threads: usize,
+) -> Result<Vec<T>> {
+    let (k, n, il) = (g.k(), g.n(), g.in_len());
+    let p = plan(g, threads);
+    let mut dx = vec![T::from_f64(0.0); g.batch * il];
+    if dx.is_empty() {
+        return Ok(dx);
+    }
+    let wt = Mat::transposed_of_row_major(g.c_out, k);
+    for_chunks(&mut dx, p.per * il, p, |ci, dx_c, gt| {
+        let (b0, cnt) = (ci * p.per, dx_c.len() / il);
+        let ld = cnt * n;
+        let mut gbuf = Vec::new();
+        let dyc = grad_rows(g, dy, b0, cnt, &mut gbuf);
+        let gm = Mat::row_major(g.c_out, ld);
+        if cnt == 1 && g.is_pointwise() {
+            return matmul(dx_c, Mat::row_major(k, ld), w, wt, dyc, gm, false, gt);
+        }
+        let mut dcols = vec![T::from_f64(0.0); k * ld];
+        matmul(&mut dcols, Mat::row_major(k, ld), w, wt, dyc, gm, false, gt)?;
+        for (t, img) in dx_c.chunks_mut(il).enumerate() {
+            col2im(g, &dcols, ld, t * n, img);
+        }
+        Ok(())
+    })?;
+    Ok(dx)
+}
+
+/// Weight gradient `dW = dy · im2col(x)ᵀ` (c_out × K, flat), followed by the bias gradient
+/// (c_out sums of dy) when `with_bias`.
+pub(crate) fn conv_weight_grad<T: WithDType>(
+    g: &ConvGeom,
+    x: &[T],
+    dy: &[T],
+    with_bias: bool,
+    threads: usize,
+) -> Result<Vec<T>> {
+    let (k, n) = (g.k(), g.n());
+    let p = plan(g, threads);
+    let len = g.c_out * k + if with_bias { g.c_out } else { 0 };
+    let zero = T::from_f64(0.0);
+    let step = |mut acc: Vec<T>, ci: usize, gt: usize| -> Result<Vec<T>> {
+        let b0 = ci * p.per;
+        let cnt = p.per.min(g.batch - b0);
+        let ld = cnt * n;
+        let (mut cbuf, mut gbuf) = (Vec::new(), Vec::new());
+        let cols = columns(g, x, b0, cnt, &mut cbuf);
+        let dyc = grad_rows(g, dy, b0, cnt, &mut gbuf);
+        let (dw, db) = acc.split_at_mut(g.c_out * k);
+        let colst = Mat::transposed_of_row_major(k, ld);
+        matmul(dw, Mat::row_major(g.c_out, k), dyc, Mat::row_major(g.c_out, ld), cols, colst, true, gt)?;
+        if with_bias {
+            for (s, row) in db.iter_mut().zip(dyc.chunks(ld)) {
+                *s += row.iter().fold(zero, |a, &v| a + v);
+            }
+        }
+        Ok(acc)
+    };
+    if p.parallel {
+        (0..p.chunks)
+            .into_par_iter()
+            .try_fold(|| vec![zero; len], |acc, ci| step(acc, ci, 1))
+            .try_reduce(
+                || vec![zero; len],
+                |mut a, b| {
+                    a.iter_mut().zip(&b).for_each(|(x, &y)| *x += y);
+                    Ok(a)
+                },
+            )
+    } else {
+        (0..p.chunks).try_fold(vec![zero; len], |acc, ci| step(acc, ci, p.gemm_threads))
+    }
+}
+
+/// Dispatch a kernel over f32 / f64 storages.
+macro_rules! dispatch {
+    ($dt:expr, $name:expr, $f:ident) => {
+        match $dt {
+            DType::F32 => $f::<f32>(),
+            DType::F64 => $f::<f64>(),
+            dt => candle_core::bail!("{}: unsupported dtype {dt:?} (f32 or f64 only)", $name),
+        }
+    };
+}
+pub(crate) use dispatch;
+
+/// Convolution forward op; apply with `x.apply_op2(w, op)` or `x.apply_op3(w, bias, op)`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Conv2dOp {
+    pub stride: usize,
+    pub padding: usize,
+}
+
+impl Conv2dOp {
+    fn geom(&self, x: &[usize], w: &[usize]) -> Result<ConvGeom> {
+        ConvGeom::new(x, w, self.stride, self.padding)
+    }
+
+    fn out_shape(g: &ConvGeom) -> Shape {
+        Shape::from((g.batch, g.c_out, g.h_out(), g.w_out()))
+    }
+
+    fn backward(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        with_bias: bool,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let g = self.geom(x.dims(), w.dims())?;
+        let grad = grad.contiguous()?;
+        let dx = if x.track_op() {
+            Some(grad.apply_op2_no_bwd(w, &ConvInputGradOp(g))?)
+        } else {
+            None
+        };
+        let flat = x.apply_op2_no_bwd(&grad, &ConvWeightGradOp { g, with_bias })?;
+        let nw = g.c_out * g.k();
+        let dw = flat.narrow(0, 0, nw)?.reshape(w.shape())?;
+        let db = if with_bias { Some(flat.narrow(0, nw, g.c_out)?) } else { None };
+        Ok((dx, Some(dw), db))
+    }
+}
+
+impl CustomOp2 for Conv2dOp {
+    fn name(&self) -> &'static str {
+        "nets-conv2d"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let g = self.geom(l1.dims(), l2.dims())?;
+        type K = fn(&ConvGeom, [(&CpuStorage, &Layout); 2]) -> Result<CpuStorage>;
+        fn f<T: WithDType>() -> K {
+            |g, [(s1, l1), (s2, l2)]| {
+                let x = contiguous_slice::<T>("nets-conv2d", s1, l1)?;
+                let w = contiguous_slice::<T>("nets-conv2d", s2, l2)?;
+                Ok(T::to_cpu_storage_owned(conv_forward(g, x, w, None, compute_threads())?))
+            }
+        }
+        let k = dispatch!(s1.dtype(), "nets-conv2d", f);
+        Ok((k(&g, [(s1, l1), (s2, l2)])?, Self::out_shape(&g)))
+    }
+
+    fn bwd(&self, x: &Tensor, w: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let (dx, dw, _) = self.backward(x, w, false, grad)?;
+        Ok((dx, dw))
+    }
+}
+
+impl CustomOp3 for Conv2dOp {
+    fn name(&self) -> &'static str {
+        "nets-conv2d-bias"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let g = self.geom(l1.dims(), l2.dims())?;
+        if l3.dims() != [g.c_out] {
+            candle_core::bail!("nets-conv2d-bias: bias must be ({}), got {:?}", g.c_out, l3.dims());
+        }
+        type K = fn(&ConvGeom, [(&CpuStorage, &Layout); 3]) -> Result<CpuStorage>;
+        fn f<T: WithDType>() -> K {
+            |g, [(s1, l1), (s2, l2), (s3, l3)]| {
+                let x = contiguous_slice::<T>("nets-conv2d-bias", s1, l1)?;
+                let w = contiguous_slice::<T>("nets-conv2d-bias", s2, l2)?;
+                let b = contiguous_slice::<T>("nets-conv2d-bias", s3, l3)?;
+                Ok(T::to_cpu_storage_owned(conv_forward(g, x, w, Some(b), compute_threads())?))
+            }
+        }
+        let k = dispatch!(s1.dtype(), "nets-conv2d-bias", f);
+        Ok((k(&g, [(s1, l1), (s2, l2), (s3, l3)])?, Self::out_shape(&g)))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _b: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        self.backward(x, w, true, grad)
+    }
+}
+
+/// `(dy, w) -> dx` (no backward of its own).
+struct ConvInputGradOp(ConvGeom);
+
+impl CustomOp2 for ConvInputGradOp {
+    fn name(&self) -> &'static str {
+        "nets-conv2d-input-grad"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let g = self.0;
+        if l1.dims() != [g.batch, g.c_out, g.h_out(), g.w_out()] {
+            candle_core::bail!("{}: gradient shape {:?} does not match the output", self.name(), l1.dims());
+        }
+        type K = fn(&ConvGeom, [(&CpuStorage, &Layout); 2]) -> Result<CpuStorage>;
+        fn f<T: WithDType>() -> K {
+            |g, [(s1, l1), (s2, l2)]| {
+                let dy = contiguous_slice::<T>("nets-conv2d-input-grad", s1, l1)?;
+                let w = contiguous_slice::<T>("nets-conv2d-input-grad", s2, l2)?;
+                Ok(T::to_cpu_storage_owned(conv_input_grad(g, dy, w, compute_threads())?))
+            }
+        }
+        let k = dispatch!(s1.dtype(), self.name(), f);
+        Ok((k(&g, [(s1, l1), (s2, l2)])?, Shape::from((g.batch, g.c_in, g.h, g.w))))
+    }
+}
+
+/// `(x, dy) -> [dW, db]` flat (no backward of its own).
+struct ConvWeightGradOp {
+    g: ConvGeom,
+    with_bias: bool,
+}
+
+impl CustomOp2 for ConvWeightGradOp {
+    fn name(&self) -> &'static str {
+        "nets-conv2d-weight-grad"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let g = self.g;
+        if l2.dims() != [g.batch, g.c_out, g.h_out(), g.w_out()] {
+            candle_core::bail!("{}: gradient shape {:?} does not match the output", self.name(), l2.dims());
+        }
+        type K = fn(&ConvGeom, bool, [(&CpuStorage, &Layout); 2]) -> Result<CpuStorage>;
+        fn f<T: WithDType>() -> K {
+            |g, wb, [(s1, l1), (s2, l2)]| {
+                let x = contiguous_slice::<T>("nets-conv2d-weight-grad", s1, l1)?;
+                let dy = contiguous_slice::<T>("nets-conv2d-weight-grad", s2, l2)?;
+                Ok(T::to_cpu_storage_owned(conv_weight_grad(g, x, dy, wb, compute_threads())?))
+            }
+        }
+        let k = dispatch!(s1.dtype(), self.name(), f);
+        let len = g.c_out * g.k() + if self.with_bias { g.c_out } else { 0 };
+        Ok((k(&g, self.with_bias, [(s1, l1), (s2, l2)])?, Shape::from(len)))
+    }
+}
+
+/// Fast 2-D convolution: `x` (b, c, h, w), `w` (o, c, kh, kw), optional `bias` (o).
+///
+/// Same result as `candle_core::Tensor::conv2d` (+ bias), with gradients for all inputs.
+pub fn conv2d(x: &Tensor, w: &Tensor, bias: Option<&Tensor>, stride: usize, padding: usize) -> Result<Tensor> {
+    let (x, w) = (x.contiguous()?, w.contiguous()?);
+    let op = Conv2dOp { stride, padding };
+    match bias {
+        Some(b) => x.apply_op3(&w, &b.contiguous()?, op),
+        None => x.apply_op2(&w, op),
+    }
+}
