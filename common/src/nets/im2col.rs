@@ -128,6 +128,9 @@ pub(crate) fn im2col<T: WithDType>(g: &ConvGeom, x: &[T], cols: &mut [T], ld: us
                     let d = &mut dst[oy * w_out..(oy + 1) * w_out];
                     d[..xlo].fill(zero);
                     d[xhi..].fill(zero);
+                    if xlo == xhi {
+                        continue;
+                    }
                     if s == 1 {
                         d[xlo..xhi].copy_from_slice(&src[xlo + j - p..xhi + j - p]);
                     } else {
@@ -154,6 +157,9 @@ pub(crate) fn col2im<T: WithDType>(g: &ConvGeom, cols: &[T], ld: usize, col0: us
                 let row = (c * g.kh + i) * g.kw + j;
                 let src = &cols[row * ld + col0..row * ld + col0 + n];
                 let (xlo, xhi) = g.valid_cols(j);
+                if xlo == xhi {
+                    continue;
+                }
                 for oy in ylo..yhi {
                     let d = &mut plane[(oy * s + i - p) * g.w..][..g.w];
                     let srow = &src[oy * w_out..(oy + 1) * w_out];

@@ -19,6 +19,9 @@ pub mod im2col;
 pub mod norm_op;
 pub mod pool_op;
 
+#[cfg(test)]
+mod op_tests;
+
 pub use conv_op::conv2d;
 pub use im2col::ConvGeom;
 pub use norm_op::{BnStats, batch_norm};
