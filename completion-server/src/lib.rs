@@ -1,19 +1,21 @@
-//! The `completion-server` process.
+//! The `completion-server` process: serves map completion and confidence to the actors
+//! (later), and the tools around its networks, such as `bench-nets`.
+//!
+//! `main.rs` only parses the command line and calls [`run`], which tests call too.
+//!
+//! | module | what is inside |
+//! |---|---|
+//! | [`cli`] | command line, one file per subcommand |
+//! | [`netbench`] | timing of the reference networks (stock candle vs fast path) |
 
-use clap::Parser;
+pub mod cli;
+pub mod netbench;
 
-/// Command line of `completion-server`.
-#[derive(Debug, Parser)]
-#[command(name = "completion-server", version, about)]
-pub struct Cli {
-    /// Compute threads for this process.
-    #[arg(long, default_value_t = 1)]
-    pub threads: usize,
-}
+pub use cli::{Cli, Command};
 
-/// Run the process.
+/// Run the completion-server CLI.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     sscnav_common::threads::init_logging();
     sscnav_common::threads::set_compute_threads(cli.threads);
-    Ok(())
+    cli::dispatch(cli.command)
 }

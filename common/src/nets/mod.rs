@@ -9,6 +9,9 @@
 //! | module | what is inside |
 //! |---|---|
 //! | [`conv_op`] | conv2d forward / input-gradient / weight-gradient custom ops |
+//! | [`layers`] | conv, batch norm, residual block, up block with a [`ConvBackend`] switch |
+//! | [`unet`] | the reference ResNet U-Net (completion and Q networks), width presets |
+//! | [`loss`] | per-pixel cross-entropy, Q value of a pixel action |
 //! | [`im2col`] | convolution geometry, im2col and col2im |
 //! | [`norm_op`] | fused batch norm (+ ReLU) custom op |
 //! | [`pool_op`] | 2×2 max-pool, nearest ×2 up-sampling, ReLU, add + ReLU custom ops |
@@ -16,6 +19,9 @@
 pub mod conv_op;
 mod gemm;
 pub mod im2col;
+pub mod layers;
+pub mod loss;
+pub mod unet;
 pub mod norm_op;
 pub mod pool_op;
 
@@ -24,5 +30,7 @@ mod op_tests;
 
 pub use conv_op::conv2d;
 pub use im2col::ConvGeom;
+pub use layers::{BatchNorm, Conv, ConvBackend, ConvBnRelu, ConvConfig, ResBlock, UpBlock};
+pub use unet::{Preset, ResUNet, ResUNetConfig};
 pub use norm_op::{BnStats, batch_norm};
 pub use pool_op::{add_relu, max_pool2x2, relu, upsample_nearest2x};

@@ -128,8 +128,9 @@ proptest! {
 
 #[test]
 fn conv2d_batches_wider_than_one_chunk_and_large_maps_equal_stock() {
-    // 40×40 maps: one image per gemm chunk; 4×4 maps: many images per chunk.
-    for (h, batch) in [(40, 2), (4, 9)] {
+    // 48×48 maps: one image per gemm chunk (chunks run in parallel on 2 threads); 4×4 maps:
+    // many images per chunk.
+    for (h, batch) in [(48, 3), (4, 9)] {
         let x = rand_tensor(&[batch, 5, h, h], 5, DType::F32);
         let w = rand_tensor(&[6, 5, 3, 3], 6, DType::F32);
         let b = rand_tensor(&[6], 7, DType::F32);
@@ -233,6 +234,12 @@ fn batch_norm_gradients_match_finite_differences_and_stock() {
         check_gradients(&fast, &[x.clone(), g.clone(), b.clone()], 15);
         check_against_stock(&fast, &stock, &[x.clone(), g.clone(), b.clone()], 1e-10);
     }
+    // Large enough for the multi-threaded kernels.
+    let xl = rand_tensor(&[2, 4, 64, 64], 18, DType::F64);
+    let (gl, bl) = (rand_tensor(&[4], 19, DType::F64), rand_tensor(&[4], 20, DType::F64));
+    let fast = |t: &[Tensor]| Ok(batch_norm(&t[0], &t[1], &t[2], None, 1e-5, true)?.0);
+    let stock = |t: &[Tensor]| stock_batch_norm(&t[0], &t[1], &t[2], true);
+    check_against_stock(&fast, &stock, &[xl, gl, bl], 1e-9);
     // Eval mode: fixed statistics.
     let stats = BnStats { mean: vec![0.3, -0.2], var: vec![0.5, 2.0], count: 36 };
     let fast = move |t: &[Tensor]| Ok(batch_norm(&t[0], &t[1], &t[2], Some(stats.clone()), 1e-5, true)?.0);

@@ -1,0 +1,289 @@
+//! The layer set the completion, confidence and Q networks are built from, each with a
+//! [`ConvBackend`] switch between stock candle ops and the fast custom ops of this module.
+//!
+//! Both backends create the same variables under the same names (`weight`, `bias`,
+//! `running_mean`, `running_var`, as `candle_nn` does), so a checkpoint trained with one
+//! loads into the other.
+
+use candle_core::{DType, Module, ModuleT, Result, Tensor, Var};
+use candle_nn::{Init, VarBuilder};
+
+use super::{batch_norm, conv2d, max_pool2x2, pool_op, upsample_nearest2x, BnStats};
+
+/// Which kernels the layers run on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ConvBackend {
+    /// candle 0.11's own ops (slow convolutions; max-pool through reshape + max so its
+    /// gradient is right).
+    Candle,
+    /// The im2col + gemm convolution and fused custom ops of [`crate::nets`].
+    #[default]
+    Fast,
+}
+
+impl std::str::FromStr for ConvBackend {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "candle" => Ok(ConvBackend::Candle),
+            "fast" => Ok(ConvBackend::Fast),
+            other => Err(format!("unknown conv backend {other:?} (expected candle or fast)")),
+        }
+    }
+}
+
+/// Shape of one convolution layer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ConvConfig {
+    /// Input channels.
+    pub in_channels: usize,
+    /// Output channels.
+    pub out_channels: usize,
+    /// Square kernel size.
+    pub kernel: usize,
+    /// Stride (both axes).
+    pub stride: usize,
+    /// Zero padding (both axes).
+    pub padding: usize,
+    /// With a per-channel bias.
+    pub bias: bool,
+}
+
+impl ConvConfig {
+    /// A `kernel × kernel` convolution with "same" padding (`kernel / 2`), no bias.
+    pub fn same(in_channels: usize, out_channels: usize, kernel: usize, stride: usize) -> Self {
+        ConvConfig { in_channels, out_channels, kernel, stride, padding: kernel / 2, bias: false }
+    }
+}
+
+/// 2-D convolution layer (NCHW).
+#[derive(Debug, Clone)]
+pub struct Conv {
+    weight: Tensor,
+    bias: Option<Tensor>,
+    cfg: ConvConfig,
+    backend: ConvBackend,
+}
+
+impl Conv {
+    /// Variables `weight` (o, c, k, k) (Kaiming-normal init, as `candle_nn::conv2d`) and,
+    /// with `cfg.bias`, `bias` (o) (uniform ±1/√fan_in).
+    pub fn new(cfg: &ConvConfig, backend: ConvBackend, vb: VarBuilder) -> Result<Self> {
+        let shape = (cfg.out_channels, cfg.in_channels, cfg.kernel, cfg.kernel);
+        let weight = vb.get_with_hints(shape, "weight", candle_nn::init::DEFAULT_KAIMING_NORMAL)?;
+        let bias = if cfg.bias {
+            let bound = 1.0 / ((cfg.in_channels * cfg.kernel * cfg.kernel) as f64).sqrt();
+            Some(vb.get_with_hints(cfg.out_channels, "bias", Init::Uniform { lo: -bound, up: bound })?)
+        } else {
+            None
+        };
+        Ok(Conv { weight, bias, cfg: *cfg, backend })
+    }
+
+    /// The layer's shape.
+    pub fn config(&self) -> &ConvConfig {
+        &self.cfg
+    }
+}
+
+impl Module for Conv {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        match self.backend {
+            ConvBackend::Fast => conv2d(x, &self.weight, self.bias.as_ref(), self.cfg.stride, self.cfg.padding),
+            ConvBackend::Candle => {
+                let y = x.conv2d(&self.weight, self.cfg.padding, self.cfg.stride, 1, 1)?;
+                match &self.bias {
+                    Some(b) => y.broadcast_add(&b.reshape((1, (), 1, 1))?),
+                    None => Ok(y),
+                }
+            }
+        }
+    }
+}
+
+/// Spatial batch normalisation with running statistics (momentum 0.1, eps 1e-5, as
+/// PyTorch), optionally fused with the ReLU after it.
+#[derive(Debug, Clone)]
+pub struct BatchNorm {
+    weight: Tensor,
+    bias: Tensor,
+    running_mean: Var,
+    running_var: Var,
+    backend: ConvBackend,
+}
+
+/// Batch-norm epsilon.
+const BN_EPS: f64 = 1e-5;
+/// Batch-norm running-average momentum.
+const BN_MOMENTUM: f64 = 0.1;
+
+impl BatchNorm {
+    /// Variables `weight` (1), `bias` (0), `running_mean` (0), `running_var` (1), each (c).
+    pub fn new(channels: usize, backend: ConvBackend, vb: VarBuilder) -> Result<Self> {
+        let weight = vb.get_with_hints(channels, "weight", Init::Const(1.0))?;
+        let bias = vb.get_with_hints(channels, "bias", Init::Const(0.0))?;
+        let running_mean = Var::from_tensor(&vb.get_with_hints(channels, "running_mean", Init::Const(0.0))?)?;
+        let running_var = Var::from_tensor(&vb.get_with_hints(channels, "running_var", Init::Const(1.0))?)?;
+        Ok(BatchNorm { weight, bias, running_mean, running_var, backend })
+    }
+
+    /// Normalise `x` (b, c, h, w): batch statistics (and a running-average update) when
+    /// `train`, running statistics otherwise; then ReLU when `relu`.
+    pub fn forward_t(&self, x: &Tensor, train: bool, relu: bool) -> Result<Tensor> {
+        match self.backend {
+            ConvBackend::Candle => {
+                let bn = candle_nn::BatchNorm::new(
+                    self.weight.dim(0)?,
+                    self.running_mean.as_tensor().clone(),
+                    self.running_var.as_tensor().clone(),
+                    self.weight.clone(),
+                    self.bias.clone(),
+                    BN_EPS,
+                )?;
+                let y = bn.forward_t(x, train)?;
+                if relu { y.relu() } else { Ok(y) }
+            }
+            ConvBackend::Fast => {
+                let fixed = if train {
+                    None
+                } else {
+                    let f = |v: &Var| -> Result<Vec<f64>> { v.as_tensor().to_dtype(DType::F64)?.to_vec1() };
+                    Some(BnStats { mean: f(&self.running_mean)?, var: f(&self.running_var)?, count: 0 })
+                };
+                let (y, st) = batch_norm(x, &self.weight, &self.bias, fixed, BN_EPS, relu)?;
+                if train {
+                    self.update_running(&st)?;
+                }
+                Ok(y)
+            }
+        }
+    }
+
+    fn update_running(&self, st: &BnStats) -> Result<()> {
+        let n = st.count as f64;
+        let unbias = if n > 1.0 { n / (n - 1.0) } else { 1.0 };
+        let dt = self.running_mean.dtype();
+        let dev = self.running_mean.device();
+        let mean = Tensor::new(st.mean.as_slice(), dev)?.to_dtype(dt)?;
+        let var = (Tensor::new(st.var.as_slice(), dev)? * unbias)?.to_dtype(dt)?;
+        let m = BN_MOMENTUM;
+        self.running_mean.set(&((self.running_mean.as_tensor() * (1.0 - m))? + (mean * m)?)?)?;
+        self.running_var.set(&((self.running_var.as_tensor() * (1.0 - m))? + (var * m)?)?)?;
+        Ok(())
+    }
+}
+
+/// `relu(a + b)` on either backend.
+pub fn add_relu(a: &Tensor, b: &Tensor, backend: ConvBackend) -> Result<Tensor> {
+    match backend {
+        ConvBackend::Fast => pool_op::add_relu(a, b),
+        ConvBackend::Candle => (a + b)?.relu(),
+    }
+}
+
+/// 2×2 max-pool, stride 2, on either backend (both with a correct gradient).
+pub fn max_pool(x: &Tensor, backend: ConvBackend) -> Result<Tensor> {
+    match backend {
+        ConvBackend::Fast => max_pool2x2(x),
+        ConvBackend::Candle => {
+            let (b, c, h, w) = x.dims4()?;
+            x.narrow(2, 0, h / 2 * 2)?
+                .narrow(3, 0, w / 2 * 2)?
+                .reshape((b, c, h / 2, 2, w / 2, 2))?
+                .max(5)?
+                .max(3)
+        }
+    }
+}
+
+/// Nearest-neighbour ×2 up-sampling on either backend (stock: reshape + broadcast).
+pub fn upsample2x(x: &Tensor, backend: ConvBackend) -> Result<Tensor> {
+    match backend {
+        ConvBackend::Fast => upsample_nearest2x(x),
+        ConvBackend::Candle => {
+            let (b, c, h, w) = x.dims4()?;
+            x.reshape((b, c, h, 1, w, 1))?.broadcast_as((b, c, h, 2, w, 2))?.reshape((b, c, 2 * h, 2 * w))
+        }
+    }
+}
+
+/// Convolution + batch norm + ReLU.
+#[derive(Debug, Clone)]
+pub struct ConvBnRelu {
+    conv: Conv,
+    bn: BatchNorm,
+}
+
+impl ConvBnRelu {
+    /// Variables under `conv.*` and `bn.*`.
+    pub fn new(cfg: &ConvConfig, backend: ConvBackend, vb: VarBuilder) -> Result<Self> {
+        Ok(ConvBnRelu { conv: Conv::new(cfg, backend, vb.pp("conv"))?, bn: BatchNorm::new(cfg.out_channels, backend, vb.pp("bn"))? })
+    }
+}
+
+impl ModuleT for ConvBnRelu {
+    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        self.bn.forward_t(&self.conv.forward(x)?, train, true)
+    }
+}
+
+/// ResNet basic block: 3×3 conv (stride `s`) + BN + ReLU, 3×3 conv + BN, plus the input
+/// (through a 1×1 stride-`s` conv + BN when the shape changes), then ReLU.
+#[derive(Debug, Clone)]
+pub struct ResBlock {
+    conv1: ConvBnRelu,
+    conv2: Conv,
+    bn2: BatchNorm,
+    shortcut: Option<(Conv, BatchNorm)>,
+    backend: ConvBackend,
+}
+
+impl ResBlock {
+    /// Variables under `conv1.*`, `conv2`, `bn2`, and `down.conv`, `down.bn` for a shortcut.
+    pub fn new(in_c: usize, out_c: usize, stride: usize, backend: ConvBackend, vb: VarBuilder) -> Result<Self> {
+        let conv1 = ConvBnRelu::new(&ConvConfig::same(in_c, out_c, 3, stride), backend, vb.pp("conv1"))?;
+        let conv2 = Conv::new(&ConvConfig::same(out_c, out_c, 3, 1), backend, vb.pp("conv2"))?;
+        let bn2 = BatchNorm::new(out_c, backend, vb.pp("bn2"))?;
+        let shortcut = if stride != 1 || in_c != out_c {
+            let d = vb.pp("down");
+            Some((Conv::new(&ConvConfig::same(in_c, out_c, 1, stride), backend, d.pp("conv"))?, BatchNorm::new(out_c, backend, d.pp("bn"))?))
+        } else {
+            None
+        };
+        Ok(ResBlock { conv1, conv2, bn2, shortcut, backend })
+    }
+}
+
+impl ModuleT for ResBlock {
+    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let y = self.conv1.forward_t(x, train)?;
+        let y = self.bn2.forward_t(&self.conv2.forward(&y)?, train, false)?;
+        let skip = match &self.shortcut {
+            Some((c, bn)) => bn.forward_t(&c.forward(x)?, train, false)?,
+            None => x.clone(),
+        };
+        add_relu(&y, &skip, self.backend)
+    }
+}
+
+/// U-Net decoder step: nearest ×2 up-sampling, concatenation with the skip connection
+/// (channels `[up, skip]`), 3×3 conv + BN + ReLU.
+#[derive(Debug, Clone)]
+pub struct UpBlock {
+    conv: ConvBnRelu,
+    backend: ConvBackend,
+}
+
+impl UpBlock {
+    /// `in_c` channels from below, `skip_c` from the skip connection; variables `conv.*`.
+    pub fn new(in_c: usize, skip_c: usize, out_c: usize, backend: ConvBackend, vb: VarBuilder) -> Result<Self> {
+        Ok(UpBlock { conv: ConvBnRelu::new(&ConvConfig::same(in_c + skip_c, out_c, 3, 1), backend, vb.pp("conv"))?, backend })
+    }
+
+    /// Up-sample `x`, join `skip` (twice `x`'s size), convolve.
+    pub fn forward_t(&self, x: &Tensor, skip: &Tensor, train: bool) -> Result<Tensor> {
+        let up = upsample2x(x, self.backend)?;
+        self.conv.forward_t(&Tensor::cat(&[&up, skip], 1)?, train)
+    }
+}

@@ -1,0 +1,31 @@
+//! Command line of the `completion-server` binary, one file per subcommand.
+
+use clap::{Parser, Subcommand};
+
+pub mod bench_nets;
+
+/// sscnav-rs completion server: map completion / confidence networks and their tools.
+#[derive(Debug, Parser)]
+#[command(name = "completion-server", version, about)]
+pub struct Cli {
+    /// Compute threads for this process (sets RAYON_NUM_THREADS before any numeric work).
+    #[arg(long, global = true, default_value_t = 1)]
+    pub threads: usize,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Time the completion and Q networks: stock candle vs the fast path (markdown table).
+    BenchNets(bench_nets::Args),
+}
+
+/// Run one subcommand.
+pub fn dispatch(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::BenchNets(args) => bench_nets::run(args),
+    }
+}
