@@ -9,12 +9,17 @@
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Layout, Result, Shape, Tensor, WithDType};
 use rayon::prelude::*;
+use std::cell::RefCell;
+use std::thread::LocalKey;
 
 use super::gemm::{Mat, matmul};
 use super::im2col::{ConvGeom, col2im, im2col};
 
 /// Aim for at least this many columns (images × output pixels) in one gemm.
 const TARGET_COLS: usize = 2048;
+
+/// Output columns per gemm call in the forward product.
+const FWD_TILE: usize = 256;
 
 /// The contiguous slice a layout covers, or an error naming the op.
 pub(crate) fn contiguous_slice<'a, T: WithDType>(
@@ -55,7 +60,7 @@ fn plan(g: &ConvGeom, threads: usize) -> Plan {
 }
 
 /// Run `f(chunk_index, chunk, gemm_threads)` over `data` cut into `chunk_len` pieces.
-fn for_chunks<T: WithDType, F>(data: &mut [T], chunk_len: usize, p: Plan, f: F) -> Result<()>
+fn for_chunks<T: Elem, F>(data: &mut [T], chunk_len: usize, p: Plan, f: F) -> Result<()>
 where
     F: Fn(usize, &mut [T], usize) -> Result<()> + Sync + Send,
 {
@@ -70,53 +75,80 @@ where
     }
 }
 
-/// Column matrix (`K × cnt·N`) of images `b0 .. b0+cnt`, borrowed when it is the input itself.
-fn columns<'a, T: WithDType>(
-    g: &ConvGeom,
-    x: &'a [T],
-    b0: usize,
-    cnt: usize,
-    buf: &'a mut Vec<T>,
-) -> &'a [T] {
-    let (il, n) = (g.in_len(), g.n());
-    if cnt == 1 && g.is_pointwise() {
-        return &x[b0 * il..(b0 + 1) * il];
-    }
-    let ld = cnt * n;
-    buf.clear();
-    buf.resize(g.k() * ld, T::from_f64(0.0));
-    for t in 0..cnt {
-        im2col(g, &x[(b0 + t) * il..(b0 + t + 1) * il], buf, ld, t * n);
-    }
-    buf
+/// Element types of the fast convolution, each with per-thread scratch buffers.
+pub(crate) trait Elem: WithDType {
+    /// This thread's scratch buffers (column matrix, gradient rows, temporary product).
+    fn scratch() -> &'static LocalKey<[RefCell<Vec<Self>>; 3]>;
 }
 
-/// `dy` of images `b0 .. b0+cnt` as one `c_out × cnt·N` matrix (borrowed for one image).
-fn grad_rows<'a, T: WithDType>(
-    g: &ConvGeom,
-    dy: &'a [T],
-    b0: usize,
-    cnt: usize,
-    buf: &'a mut Vec<T>,
-) -> &'a [T] {
-    let (ol, n) = (g.out_len(), g.n());
-    if cnt == 1 {
-        return &dy[b0 * ol..(b0 + 1) * ol];
+thread_local! {
+    static SCRATCH_F32: [RefCell<Vec<f32>>; 3] = const { [RefCell::new(Vec::new()), RefCell::new(Vec::new()), RefCell::new(Vec::new())] };
+    static SCRATCH_F64: [RefCell<Vec<f64>>; 3] = const { [RefCell::new(Vec::new()), RefCell::new(Vec::new()), RefCell::new(Vec::new())] };
+}
+
+impl Elem for f32 {
+    fn scratch() -> &'static LocalKey<[RefCell<Vec<f32>>; 3]> {
+        &SCRATCH_F32
+    }
+}
+
+impl Elem for f64 {
+    fn scratch() -> &'static LocalKey<[RefCell<Vec<f64>>; 3]> {
+        &SCRATCH_F64
+    }
+}
+
+/// Run `f` on `len` elements of this thread's scratch buffer `slot` (contents arbitrary;
+/// kept between calls so large column matrices are not re-faulted in every layer). A
+/// buffer already in use (re-entrant call) is replaced by a fresh one.
+fn with_scratch<T: Elem, R>(slot: usize, len: usize, f: impl FnOnce(&mut [T]) -> R) -> R {
+    T::scratch().with(|s| match s[slot].try_borrow_mut() {
+        Ok(mut v) => {
+            if v.len() < len {
+                v.resize(len, T::from_f64(0.0));
+            }
+            f(&mut v[..len])
+        }
+        Err(_) => f(&mut vec![T::from_f64(0.0); len]),
+    })
+}
+
+/// Run `f` on the column matrix (`K × cnt·N`) of images `b0 .. b0+cnt` (the input itself
+/// for one image of a pointwise convolution).
+fn with_columns<T: Elem, R>(g: &ConvGeom, x: &[T], b0: usize, cnt: usize, f: impl FnOnce(&[T]) -> R) -> R {
+    let (il, n) = (g.in_len(), g.n());
+    if cnt == 1 && g.is_pointwise() {
+        return f(&x[b0 * il..(b0 + 1) * il]);
     }
     let ld = cnt * n;
-    buf.clear();
-    buf.resize(g.c_out * ld, T::from_f64(0.0));
-    for t in 0..cnt {
-        for o in 0..g.c_out {
-            buf[o * ld + t * n..o * ld + (t + 1) * n]
-                .copy_from_slice(&dy[(b0 + t) * ol + o * n..(b0 + t) * ol + (o + 1) * n]);
+    with_scratch(0, g.k() * ld, |buf| {
+        for t in 0..cnt {
+            im2col(g, &x[(b0 + t) * il..(b0 + t + 1) * il], buf, ld, t * n);
         }
+        f(buf)
+    })
+}
+
+/// Run `f` on `dy` of images `b0 .. b0+cnt` as one `c_out × cnt·N` matrix.
+fn with_grad_rows<T: Elem, R>(g: &ConvGeom, dy: &[T], b0: usize, cnt: usize, f: impl FnOnce(&[T]) -> R) -> R {
+    let (ol, n) = (g.out_len(), g.n());
+    if cnt == 1 {
+        return f(&dy[b0 * ol..(b0 + 1) * ol]);
     }
-    buf
+    let ld = cnt * n;
+    with_scratch(1, g.c_out * ld, |buf| {
+        for t in 0..cnt {
+            for o in 0..g.c_out {
+                buf[o * ld + t * n..o * ld + (t + 1) * n]
+                    .copy_from_slice(&dy[(b0 + t) * ol + o * n..(b0 + t) * ol + (o + 1) * n]);
+            }
+        }
+        f(buf)
+    })
 }
 
 /// Forward: `y = W ⋆ x (+ bias)`, NCHW.
-pub(crate) fn conv_forward<T: WithDType>(
+pub(crate) fn conv_forward<T: Elem>(
     g: &ConvGeom,
     x: &[T],
     w: &[T],
@@ -129,45 +161,49 @@ pub(crate) fn conv_forward<T: WithDType>(
     if out.is_empty() {
         return Ok(out);
     }
-    for_chunks(&mut out, p.per * ol, p, |ci, out_c, gt| {
-        let (b0, cnt) = (ci * p.per, out_c.len() / ol);
-        let ld = cnt * n;
-        let mut cbuf = Vec::new();
-        let cols = columns(g, x, b0, cnt, &mut cbuf);
-        let mut tmp = Vec::new();
-        let dst: &mut [T] = if cnt == 1 {
-            out_c
-        } else {
-            tmp.resize(g.c_out * ld, T::from_f64(0.0));
-            &mut tmp
-        };
+    let (wm, co) = (Mat::row_major(g.c_out, k), g.c_out);
+    let product = |dst: &mut [T], cols: &[T], ld: usize, gt: usize| -> Result<()> {
         if let Some(b) = bias {
             for (row, &bv) in dst.chunks_mut(ld).zip(b) {
                 row.fill(bv);
             }
         }
-        let (dm, wm, cm) = (Mat::row_major(g.c_out, ld), Mat::row_major(g.c_out, k), Mat::row_major(k, ld));
-        matmul(dst, dm, w, wm, cols, cm, bias.is_some(), gt)?;
-        if cnt > 1 {
-            for t in 0..cnt {
-                for o in 0..g.c_out {
-                    out_c[t * ol + o * n..t * ol + (o + 1) * n]
-                        .copy_from_slice(&tmp[o * ld + t * n..o * ld + (t + 1) * n]);
-                }
-            }
+        // Column tiles: gemm reads `cols` unpacked, one short run per row; tiles keep those
+        // runs in cache instead of streaming K rows of the whole width.
+        let mut n0 = 0;
+        while n0 < ld {
+            let t = FWD_TILE.min(ld - n0);
+            let dm = Mat { rows: co, cols: t, rs: ld, cs: 1 };
+            let cm = Mat { rows: k, cols: t, rs: ld, cs: 1 };
+            matmul(&mut dst[n0..], dm, w, wm, &cols[n0..], cm, bias.is_some(), gt)?;
+            n0 += t;
         }
         Ok(())
+    };
+    for_chunks(&mut out, p.per * ol, p, |ci, out_c, gt| {
+        let (b0, cnt) = (ci * p.per, out_c.len() / ol);
+        let ld = cnt * n;
+        with_columns(g, x, b0, cnt, |cols| {
+            if cnt == 1 {
+                return product(out_c, cols, ld, gt);
+            }
+            with_scratch(2, co * ld, |tmp| {
+                product(tmp, cols, ld, gt)?;
+                for t in 0..cnt {
+                    for o in 0..co {
+                        out_c[t * ol + o * n..t * ol + (o + 1) * n]
+                            .copy_from_slice(&tmp[o * ld + t * n..o * ld + (t + 1) * n]);
+                    }
+                }
+                Ok(())
+            })
+        })
     })?;
     Ok(out)
 }
 
 /// Input gradient: `dx = col2im(Wᵀ · dy)`.
-pub(crate) fn conv_input_grad<T: WithDType>(
-    g: &ConvGeom,
-    dy: &[T],
-    w: &[T],
-    threads: usize,
-) -> Result<Vec<T>> {
+pub(crate) fn conv_input_grad<T: Elem>(g: &ConvGeom, dy: &[T], w: &[T], threads: usize) -> Result<Vec<T>> {
     let (k, n, il) = (g.k(), g.n(), g.in_len());
     let p = plan(g, threads);
     let mut dx = vec![T::from_f64(0.0); g.batch * il];
@@ -178,25 +214,26 @@ pub(crate) fn conv_input_grad<T: WithDType>(
     for_chunks(&mut dx, p.per * il, p, |ci, dx_c, gt| {
         let (b0, cnt) = (ci * p.per, dx_c.len() / il);
         let ld = cnt * n;
-        let mut gbuf = Vec::new();
-        let dyc = grad_rows(g, dy, b0, cnt, &mut gbuf);
-        let gm = Mat::row_major(g.c_out, ld);
-        if cnt == 1 && g.is_pointwise() {
-            return matmul(dx_c, Mat::row_major(k, ld), w, wt, dyc, gm, false, gt);
-        }
-        let mut dcols = vec![T::from_f64(0.0); k * ld];
-        matmul(&mut dcols, Mat::row_major(k, ld), w, wt, dyc, gm, false, gt)?;
-        for (t, img) in dx_c.chunks_mut(il).enumerate() {
-            col2im(g, &dcols, ld, t * n, img);
-        }
-        Ok(())
+        with_grad_rows(g, dy, b0, cnt, |dyc| {
+            let gm = Mat::row_major(g.c_out, ld);
+            if cnt == 1 && g.is_pointwise() {
+                return matmul(dx_c, Mat::row_major(k, ld), w, wt, dyc, gm, false, gt);
+            }
+            with_scratch(2, k * ld, |dcols| {
+                matmul(dcols, Mat::row_major(k, ld), w, wt, dyc, gm, false, gt)?;
+                for (t, img) in dx_c.chunks_mut(il).enumerate() {
+                    col2im(g, dcols, ld, t * n, img);
+                }
+                Ok(())
+            })
+        })
     })?;
     Ok(dx)
 }
 
 /// Weight gradient `dW = dy · im2col(x)ᵀ` (c_out × K, flat), followed by the bias gradient
 /// (c_out sums of dy) when `with_bias`.
-pub(crate) fn conv_weight_grad<T: WithDType>(
+pub(crate) fn conv_weight_grad<T: Elem>(
     g: &ConvGeom,
     x: &[T],
     dy: &[T],
@@ -211,17 +248,19 @@ pub(crate) fn conv_weight_grad<T: WithDType>(
         let b0 = ci * p.per;
         let cnt = p.per.min(g.batch - b0);
         let ld = cnt * n;
-        let (mut cbuf, mut gbuf) = (Vec::new(), Vec::new());
-        let cols = columns(g, x, b0, cnt, &mut cbuf);
-        let dyc = grad_rows(g, dy, b0, cnt, &mut gbuf);
-        let (dw, db) = acc.split_at_mut(g.c_out * k);
-        let colst = Mat::transposed_of_row_major(k, ld);
-        matmul(dw, Mat::row_major(g.c_out, k), dyc, Mat::row_major(g.c_out, ld), cols, colst, true, gt)?;
-        if with_bias {
-            for (s, row) in db.iter_mut().zip(dyc.chunks(ld)) {
-                *s += row.iter().fold(zero, |a, &v| a + v);
-            }
-        }
+        with_columns(g, x, b0, cnt, |cols| {
+            with_grad_rows(g, dy, b0, cnt, |dyc| {
+                let (dw, db) = acc.split_at_mut(g.c_out * k);
+                let colst = Mat::transposed_of_row_major(k, ld);
+                matmul(dw, Mat::row_major(g.c_out, k), dyc, Mat::row_major(g.c_out, ld), cols, colst, true, gt)?;
+                if with_bias {
+                    for (s, row) in db.iter_mut().zip(dyc.chunks(ld)) {
+                        *s += row.iter().fold(zero, |a, &v| a + v);
+                    }
+                }
+                Ok::<(), candle_core::Error>(())
+            })
+        })?;
         Ok(acc)
     };
     if p.parallel {
@@ -298,7 +337,7 @@ impl CustomOp2 for Conv2dOp {
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
         let g = self.geom(l1.dims(), l2.dims())?;
         type K = fn(&ConvGeom, [(&CpuStorage, &Layout); 2]) -> Result<CpuStorage>;
-        fn f<T: WithDType>() -> K {
+        fn f<T: Elem>() -> K {
             |g, [(s1, l1), (s2, l2)]| {
                 let x = contiguous_slice::<T>("nets-conv2d", s1, l1)?;
                 let w = contiguous_slice::<T>("nets-conv2d", s2, l2)?;
@@ -334,7 +373,7 @@ impl CustomOp3 for Conv2dOp {
             candle_core::bail!("nets-conv2d-bias: bias must be ({}), got {:?}", g.c_out, l3.dims());
         }
         type K = fn(&ConvGeom, [(&CpuStorage, &Layout); 3]) -> Result<CpuStorage>;
-        fn f<T: WithDType>() -> K {
+        fn f<T: Elem>() -> K {
             |g, [(s1, l1), (s2, l2), (s3, l3)]| {
                 let x = contiguous_slice::<T>("nets-conv2d-bias", s1, l1)?;
                 let w = contiguous_slice::<T>("nets-conv2d-bias", s2, l2)?;
@@ -372,7 +411,7 @@ impl CustomOp2 for ConvInputGradOp {
             candle_core::bail!("{}: gradient shape {:?} does not match the output", self.name(), l1.dims());
         }
         type K = fn(&ConvGeom, [(&CpuStorage, &Layout); 2]) -> Result<CpuStorage>;
-        fn f<T: WithDType>() -> K {
+        fn f<T: Elem>() -> K {
             |g, [(s1, l1), (s2, l2)]| {
                 let dy = contiguous_slice::<T>("nets-conv2d-input-grad", s1, l1)?;
                 let w = contiguous_slice::<T>("nets-conv2d-input-grad", s2, l2)?;
@@ -401,7 +440,7 @@ impl CustomOp2 for ConvWeightGradOp {
             candle_core::bail!("{}: gradient shape {:?} does not match the output", self.name(), l2.dims());
         }
         type K = fn(&ConvGeom, bool, [(&CpuStorage, &Layout); 2]) -> Result<CpuStorage>;
-        fn f<T: WithDType>() -> K {
+        fn f<T: Elem>() -> K {
             |g, wb, [(s1, l1), (s2, l2)]| {
                 let x = contiguous_slice::<T>("nets-conv2d-weight-grad", s1, l1)?;
                 let dy = contiguous_slice::<T>("nets-conv2d-weight-grad", s2, l2)?;

@@ -113,8 +113,24 @@ pub(crate) fn im2col<T: WithDType>(g: &ConvGeom, x: &[T], cols: &mut [T], ld: us
     let (h_out, w_out, s, p) = (g.h_out(), g.w_out(), g.stride, g.padding);
     let n = h_out * w_out;
     let zero = T::from_f64(0.0);
+    // Strided convolutions read every s-th input column: split each input row into its s
+    // column phases first, so every tap becomes a contiguous copy.
+    let wp = g.w.div_ceil(s);
+    let phased: Vec<T>;
+    let (src_all, row_len) = if s == 1 {
+        (x, g.w)
+    } else {
+        let mut v = vec![zero; g.c_in * g.h * s * wp];
+        for (row, out) in x.chunks(g.w).zip(v.chunks_mut(s * wp)) {
+            for (ix, &val) in row.iter().enumerate() {
+                out[(ix % s) * wp + ix / s] = val;
+            }
+        }
+        phased = v;
+        (&phased[..], s * wp)
+    };
     for c in 0..g.c_in {
-        let plane = &x[c * g.h * g.w..(c + 1) * g.h * g.w];
+        let plane = &src_all[c * g.h * row_len..(c + 1) * g.h * row_len];
         for i in 0..g.kh {
             let (ylo, yhi) = g.valid_rows(i);
             for j in 0..g.kw {
@@ -123,21 +139,20 @@ pub(crate) fn im2col<T: WithDType>(g: &ConvGeom, x: &[T], cols: &mut [T], ld: us
                 let (xlo, xhi) = g.valid_cols(j);
                 dst[..ylo * w_out].fill(zero);
                 dst[yhi * w_out..].fill(zero);
+                // Input column of output column ox: ox·s + q = (ox + base)·s + phase.
+                let q = j as isize - p as isize;
+                let (phase, base) = (q.rem_euclid(s as isize) as usize, q.div_euclid(s as isize));
                 for oy in ylo..yhi {
-                    let src = &plane[(oy * s + i - p) * g.w..][..g.w];
+                    let src = &plane[(oy * s + i - p) * row_len..][..row_len];
                     let d = &mut dst[oy * w_out..(oy + 1) * w_out];
                     d[..xlo].fill(zero);
                     d[xhi..].fill(zero);
                     if xlo == xhi {
                         continue;
                     }
-                    if s == 1 {
-                        d[xlo..xhi].copy_from_slice(&src[xlo + j - p..xhi + j - p]);
-                    } else {
-                        for (ox, v) in d[xlo..xhi].iter_mut().enumerate() {
-                            *v = src[(ox + xlo) * s + j - p];
-                        }
-                    }
+                    let from = (phase * if s == 1 { 0 } else { wp }) as isize + xlo as isize + base;
+                    let from = from as usize;
+                    d[xlo..xhi].copy_from_slice(&src[from..from + (xhi - xlo)]);
                 }
             }
         }
@@ -169,8 +184,9 @@ pub(crate) fn col2im<T: WithDType>(g: &ConvGeom, cols: &[T], ld: usize, col0: us
                             *a += b;
                         }
                     } else {
-                        for ox in xlo..xhi {
-                            d[ox * s + j - p] += srow[ox];
+                        let to = d[xlo * s + j - p..].iter_mut().step_by(s);
+                        for (a, &b) in to.zip(&srow[xlo..xhi]) {
+                            *a += b;
                         }
                     }
                 }

@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod bench_conv;
 pub mod bench_nets;
 
 /// sscnav-rs completion server: map completion / confidence networks and their tools.
@@ -21,11 +22,14 @@ pub struct Cli {
 pub enum Command {
     /// Time the completion and Q networks: stock candle vs the fast path (markdown table).
     BenchNets(bench_nets::Args),
+    /// Time one convolution layer, forward and backward (GFLOP/s).
+    BenchConv(bench_conv::Args),
 }
 
 /// Run one subcommand.
 pub fn dispatch(command: Command) -> anyhow::Result<()> {
     match command {
         Command::BenchNets(args) => bench_nets::run(args),
+        Command::BenchConv(args) => bench_conv::run(args),
     }
 }
