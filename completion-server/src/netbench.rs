@@ -102,8 +102,16 @@ impl Runner {
         };
         let vm = VarMap::new();
         let model = ResUNet::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
-        let opt = if spec.batch > 1 { Some(AdamW::new(vm.all_vars(), ParamsAdamW::default())?) } else { None };
-        Ok(Runner { model, opt, net: spec.net })
+        let opt = if spec.batch > 1 {
+            Some(AdamW::new(vm.all_vars(), ParamsAdamW::default())?)
+        } else {
+            None
+        };
+        Ok(Runner {
+            model,
+            opt,
+            net: spec.net,
+        })
     }
 
     fn step(&mut self, data: &Data) -> Result<()> {
@@ -117,7 +125,9 @@ impl Runner {
                 let y = self.model.forward_t(&data.x, true)?;
                 let loss = match self.net {
                     Net::Completion => pixel_cross_entropy(&y, &data.labels)?,
-                    Net::Q => (pixel_q_values(&y, &data.actions)? - &data.q_target)?.sqr()?.mean_all()?,
+                    Net::Q => (pixel_q_values(&y, &data.actions)? - &data.q_target)?
+                        .sqr()?
+                        .mean_all()?,
                 };
                 opt.backward_step(&loss)?;
             }
@@ -136,9 +146,13 @@ struct Data {
 fn data(spec: &Spec, in_c: usize) -> Result<Data> {
     let mut rng = ChaCha8Rng::seed_from_u64(spec.size as u64 * 1000 + spec.batch as u64);
     let (b, s) = (spec.batch, spec.size);
-    let x: Vec<f32> = (0..b * in_c * s * s).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let x: Vec<f32> = (0..b * in_c * s * s)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
     let labels: Vec<u32> = (0..b * s * s).map(|_| rng.random_range(0..41)).collect();
-    let actions: Vec<u32> = (0..b).map(|_| rng.random_range(0..(s * s) as u32)).collect();
+    let actions: Vec<u32> = (0..b)
+        .map(|_| rng.random_range(0..(s * s) as u32))
+        .collect();
     let q: Vec<f32> = (0..b).map(|_| rng.random_range(-1.0..1.0)).collect();
     let dev = Device::Cpu;
     Ok(Data {
@@ -173,7 +187,8 @@ pub fn measure(spec: &Spec, backends: &[ConvBackend], threads: usize) -> Result<
     for it in 0..spec.warmup + spec.iters {
         for (b, r, samples) in runners.iter_mut() {
             let t = Instant::now();
-            r.step(&d).with_context(|| format!("{} {:?} step", spec.net, b))?;
+            r.step(&d)
+                .with_context(|| format!("{} {:?} step", spec.net, b))?;
             if it >= spec.warmup {
                 samples.push(t.elapsed().as_secs_f64() * 1e3);
             }
@@ -204,7 +219,10 @@ pub type RowKey = (Net, usize, usize, usize);
 /// Markdown table: one row per (net, size, batch, threads), one column per backend, and
 /// the ratios candle/fast and fast/pytorch where both are present.
 pub fn markdown_table(timings: &[Timing]) -> String {
-    let mut keys: Vec<RowKey> = timings.iter().map(|t| (t.net, t.size, t.batch, t.threads)).collect();
+    let mut keys: Vec<RowKey> = timings
+        .iter()
+        .map(|t| (t.net, t.size, t.batch, t.threads))
+        .collect();
     keys.sort_by_key(|k| (k.0 as u8, k.1, k.2, k.3));
     keys.dedup();
     let get = |k: &RowKey, b: &str| {
@@ -246,10 +264,20 @@ mod tests {
 
     #[test]
     fn measure_times_both_backends_and_the_table_has_their_ratio() {
-        let spec = Spec { net: Net::Q, preset: Preset::Default, size: 32, batch: 2, warmup: 0, iters: 1 };
+        let spec = Spec {
+            net: Net::Q,
+            preset: Preset::Default,
+            size: 32,
+            batch: 2,
+            warmup: 0,
+            iters: 1,
+        };
         let t = measure(&spec, &[ConvBackend::Candle, ConvBackend::Fast], 1).unwrap();
         assert_eq!(t.len(), 2);
-        assert!(t.iter().all(|t| t.samples_ms.len() == 1 && t.median_ms > 0.0 && t.step == "train"));
+        assert!(
+            t.iter()
+                .all(|t| t.samples_ms.len() == 1 && t.median_ms > 0.0 && t.step == "train")
+        );
         let table = markdown_table(&t);
         assert_eq!(table.lines().count(), 3);
         assert!(table.contains("| q | 32² | 2 | train | 1 |"));

@@ -7,7 +7,9 @@
 //! the chunks run in turn and each gemm gets all the threads.
 
 use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Layout, Result, Shape, Tensor, WithDType};
+use candle_core::{
+    CpuStorage, CustomOp2, CustomOp3, DType, Layout, Result, Shape, Tensor, WithDType,
+};
 use rayon::prelude::*;
 use std::cell::RefCell;
 use std::thread::LocalKey;
@@ -30,7 +32,10 @@ pub(crate) fn contiguous_slice<'a, T: WithDType>(
     let data = s.as_slice::<T>()?;
     match l.contiguous_offsets() {
         Some((a, b)) => Ok(&data[a..b]),
-        None => candle_core::bail!("{op}: input must be contiguous, got strides {:?}", l.stride()),
+        None => candle_core::bail!(
+            "{op}: input must be contiguous, got strides {:?}",
+            l.stride()
+        ),
     }
 }
 
@@ -56,7 +61,12 @@ fn plan(g: &ConvGeom, threads: usize) -> Plan {
     let per = TARGET_COLS.div_ceil(g.n().max(1)).clamp(1, g.batch.max(1));
     let chunks = g.batch.div_ceil(per);
     let parallel = threads > 1 && chunks >= threads;
-    Plan { per, chunks, parallel, gemm_threads: if parallel { 1 } else { threads } }
+    Plan {
+        per,
+        chunks,
+        parallel,
+        gemm_threads: if parallel { 1 } else { threads },
+    }
 }
 
 /// Run `f(chunk_index, chunk, gemm_threads)` over `data` cut into `chunk_len` pieces.
@@ -115,7 +125,13 @@ fn with_scratch<T: Elem, R>(slot: usize, len: usize, f: impl FnOnce(&mut [T]) ->
 
 /// Run `f` on the column matrix (`K × cnt·N`) of images `b0 .. b0+cnt` (the input itself
 /// for one image of a pointwise convolution).
-fn with_columns<T: Elem, R>(g: &ConvGeom, x: &[T], b0: usize, cnt: usize, f: impl FnOnce(&[T]) -> R) -> R {
+fn with_columns<T: Elem, R>(
+    g: &ConvGeom,
+    x: &[T],
+    b0: usize,
+    cnt: usize,
+    f: impl FnOnce(&[T]) -> R,
+) -> R {
     let (il, n) = (g.in_len(), g.n());
     if cnt == 1 && g.is_pointwise() {
         return f(&x[b0 * il..(b0 + 1) * il]);
@@ -130,7 +146,13 @@ fn with_columns<T: Elem, R>(g: &ConvGeom, x: &[T], b0: usize, cnt: usize, f: imp
 }
 
 /// Run `f` on `dy` of images `b0 .. b0+cnt` as one `c_out × cnt·N` matrix.
-fn with_grad_rows<T: Elem, R>(g: &ConvGeom, dy: &[T], b0: usize, cnt: usize, f: impl FnOnce(&[T]) -> R) -> R {
+fn with_grad_rows<T: Elem, R>(
+    g: &ConvGeom,
+    dy: &[T],
+    b0: usize,
+    cnt: usize,
+    f: impl FnOnce(&[T]) -> R,
+) -> R {
     let (ol, n) = (g.out_len(), g.n());
     if cnt == 1 {
         return f(&dy[b0 * ol..(b0 + 1) * ol]);
@@ -173,9 +195,28 @@ pub(crate) fn conv_forward<T: Elem>(
         let mut n0 = 0;
         while n0 < ld {
             let t = FWD_TILE.min(ld - n0);
-            let dm = Mat { rows: co, cols: t, rs: ld, cs: 1 };
-            let cm = Mat { rows: k, cols: t, rs: ld, cs: 1 };
-            matmul(&mut dst[n0..], dm, w, wm, &cols[n0..], cm, bias.is_some(), gt)?;
+            let dm = Mat {
+                rows: co,
+                cols: t,
+                rs: ld,
+                cs: 1,
+            };
+            let cm = Mat {
+                rows: k,
+                cols: t,
+                rs: ld,
+                cs: 1,
+            };
+            matmul(
+                &mut dst[n0..],
+                dm,
+                w,
+                wm,
+                &cols[n0..],
+                cm,
+                bias.is_some(),
+                gt,
+            )?;
             n0 += t;
         }
         Ok(())
@@ -203,7 +244,12 @@ pub(crate) fn conv_forward<T: Elem>(
 }
 
 /// Input gradient: `dx = col2im(Wᵀ · dy)`.
-pub(crate) fn conv_input_grad<T: Elem>(g: &ConvGeom, dy: &[T], w: &[T], threads: usize) -> Result<Vec<T>> {
+pub(crate) fn conv_input_grad<T: Elem>(
+    g: &ConvGeom,
+    dy: &[T],
+    w: &[T],
+    threads: usize,
+) -> Result<Vec<T>> {
     let (k, n, il) = (g.k(), g.n(), g.in_len());
     let p = plan(g, threads);
     let mut dx = vec![T::from_f64(0.0); g.batch * il];
@@ -252,7 +298,16 @@ pub(crate) fn conv_weight_grad<T: Elem>(
             with_grad_rows(g, dy, b0, cnt, |dyc| {
                 let (dw, db) = acc.split_at_mut(g.c_out * k);
                 let colst = Mat::transposed_of_row_major(k, ld);
-                matmul(dw, Mat::row_major(g.c_out, k), dyc, Mat::row_major(g.c_out, ld), cols, colst, true, gt)?;
+                matmul(
+                    dw,
+                    Mat::row_major(g.c_out, k),
+                    dyc,
+                    Mat::row_major(g.c_out, ld),
+                    cols,
+                    colst,
+                    true,
+                    gt,
+                )?;
                 if with_bias {
                     for (s, row) in db.iter_mut().zip(dyc.chunks(ld)) {
                         *s += row.iter().fold(zero, |a, &v| a + v);
@@ -324,7 +379,11 @@ impl Conv2dOp {
         let flat = x.apply_op2_no_bwd(&grad, &ConvWeightGradOp { g, with_bias })?;
         let nw = g.c_out * g.k();
         let dw = flat.narrow(0, 0, nw)?.reshape(w.shape())?;
-        let db = if with_bias { Some(flat.narrow(0, nw, g.c_out)?) } else { None };
+        let db = if with_bias {
+            Some(flat.narrow(0, nw, g.c_out)?)
+        } else {
+            None
+        };
         Ok((dx, Some(dw), db))
     }
 }
@@ -334,21 +393,39 @@ impl CustomOp2 for Conv2dOp {
         "nets-conv2d"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let g = self.geom(l1.dims(), l2.dims())?;
         type K = fn(&ConvGeom, [(&CpuStorage, &Layout); 2]) -> Result<CpuStorage>;
         fn f<T: Elem>() -> K {
             |g, [(s1, l1), (s2, l2)]| {
                 let x = contiguous_slice::<T>("nets-conv2d", s1, l1)?;
                 let w = contiguous_slice::<T>("nets-conv2d", s2, l2)?;
-                Ok(T::to_cpu_storage_owned(conv_forward(g, x, w, None, compute_threads())?))
+                Ok(T::to_cpu_storage_owned(conv_forward(
+                    g,
+                    x,
+                    w,
+                    None,
+                    compute_threads(),
+                )?))
             }
         }
         let k = dispatch!(s1.dtype(), "nets-conv2d", f);
         Ok((k(&g, [(s1, l1), (s2, l2)])?, Self::out_shape(&g)))
     }
 
-    fn bwd(&self, x: &Tensor, w: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let (dx, dw, _) = self.backward(x, w, false, grad)?;
         Ok((dx, dw))
     }
@@ -370,7 +447,11 @@ impl CustomOp3 for Conv2dOp {
     ) -> Result<(CpuStorage, Shape)> {
         let g = self.geom(l1.dims(), l2.dims())?;
         if l3.dims() != [g.c_out] {
-            candle_core::bail!("nets-conv2d-bias: bias must be ({}), got {:?}", g.c_out, l3.dims());
+            candle_core::bail!(
+                "nets-conv2d-bias: bias must be ({}), got {:?}",
+                g.c_out,
+                l3.dims()
+            );
         }
         type K = fn(&ConvGeom, [(&CpuStorage, &Layout); 3]) -> Result<CpuStorage>;
         fn f<T: Elem>() -> K {
@@ -378,7 +459,13 @@ impl CustomOp3 for Conv2dOp {
                 let x = contiguous_slice::<T>("nets-conv2d-bias", s1, l1)?;
                 let w = contiguous_slice::<T>("nets-conv2d-bias", s2, l2)?;
                 let b = contiguous_slice::<T>("nets-conv2d-bias", s3, l3)?;
-                Ok(T::to_cpu_storage_owned(conv_forward(g, x, w, Some(b), compute_threads())?))
+                Ok(T::to_cpu_storage_owned(conv_forward(
+                    g,
+                    x,
+                    w,
+                    Some(b),
+                    compute_threads(),
+                )?))
             }
         }
         let k = dispatch!(s1.dtype(), "nets-conv2d-bias", f);
@@ -405,21 +492,39 @@ impl CustomOp2 for ConvInputGradOp {
         "nets-conv2d-input-grad"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let g = self.0;
         if l1.dims() != [g.batch, g.c_out, g.h_out(), g.w_out()] {
-            candle_core::bail!("{}: gradient shape {:?} does not match the output", self.name(), l1.dims());
+            candle_core::bail!(
+                "{}: gradient shape {:?} does not match the output",
+                self.name(),
+                l1.dims()
+            );
         }
         type K = fn(&ConvGeom, [(&CpuStorage, &Layout); 2]) -> Result<CpuStorage>;
         fn f<T: Elem>() -> K {
             |g, [(s1, l1), (s2, l2)]| {
                 let dy = contiguous_slice::<T>("nets-conv2d-input-grad", s1, l1)?;
                 let w = contiguous_slice::<T>("nets-conv2d-input-grad", s2, l2)?;
-                Ok(T::to_cpu_storage_owned(conv_input_grad(g, dy, w, compute_threads())?))
+                Ok(T::to_cpu_storage_owned(conv_input_grad(
+                    g,
+                    dy,
+                    w,
+                    compute_threads(),
+                )?))
             }
         }
         let k = dispatch!(s1.dtype(), self.name(), f);
-        Ok((k(&g, [(s1, l1), (s2, l2)])?, Shape::from((g.batch, g.c_in, g.h, g.w))))
+        Ok((
+            k(&g, [(s1, l1), (s2, l2)])?,
+            Shape::from((g.batch, g.c_in, g.h, g.w)),
+        ))
     }
 }
 
@@ -434,29 +539,54 @@ impl CustomOp2 for ConvWeightGradOp {
         "nets-conv2d-weight-grad"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let g = self.g;
         if l2.dims() != [g.batch, g.c_out, g.h_out(), g.w_out()] {
-            candle_core::bail!("{}: gradient shape {:?} does not match the output", self.name(), l2.dims());
+            candle_core::bail!(
+                "{}: gradient shape {:?} does not match the output",
+                self.name(),
+                l2.dims()
+            );
         }
         type K = fn(&ConvGeom, bool, [(&CpuStorage, &Layout); 2]) -> Result<CpuStorage>;
         fn f<T: Elem>() -> K {
             |g, wb, [(s1, l1), (s2, l2)]| {
                 let x = contiguous_slice::<T>("nets-conv2d-weight-grad", s1, l1)?;
                 let dy = contiguous_slice::<T>("nets-conv2d-weight-grad", s2, l2)?;
-                Ok(T::to_cpu_storage_owned(conv_weight_grad(g, x, dy, wb, compute_threads())?))
+                Ok(T::to_cpu_storage_owned(conv_weight_grad(
+                    g,
+                    x,
+                    dy,
+                    wb,
+                    compute_threads(),
+                )?))
             }
         }
         let k = dispatch!(s1.dtype(), self.name(), f);
         let len = g.c_out * g.k() + if self.with_bias { g.c_out } else { 0 };
-        Ok((k(&g, self.with_bias, [(s1, l1), (s2, l2)])?, Shape::from(len)))
+        Ok((
+            k(&g, self.with_bias, [(s1, l1), (s2, l2)])?,
+            Shape::from(len),
+        ))
     }
 }
 
 /// Fast 2-D convolution: `x` (b, c, h, w), `w` (o, c, kh, kw), optional `bias` (o).
 ///
 /// Same result as `candle_core::Tensor::conv2d` (+ bias), with gradients for all inputs.
-pub fn conv2d(x: &Tensor, w: &Tensor, bias: Option<&Tensor>, stride: usize, padding: usize) -> Result<Tensor> {
+pub fn conv2d(
+    x: &Tensor,
+    w: &Tensor,
+    bias: Option<&Tensor>,
+    stride: usize,
+    padding: usize,
+) -> Result<Tensor> {
     let (x, w) = (x.contiguous()?, w.contiguous()?);
     let op = Conv2dOp { stride, padding };
     match bias {

@@ -22,12 +22,22 @@ pub(crate) struct Mat {
 impl Mat {
     /// A row-major `rows × cols` matrix.
     pub(crate) fn row_major(rows: usize, cols: usize) -> Mat {
-        Mat { rows, cols, rs: cols, cs: 1 }
+        Mat {
+            rows,
+            cols,
+            rs: cols,
+            cs: 1,
+        }
     }
 
     /// The transpose of a row-major `rows × cols` matrix, seen as `cols × rows`.
     pub(crate) fn transposed_of_row_major(rows: usize, cols: usize) -> Mat {
-        Mat { rows: cols, cols: rows, rs: 1, cs: cols }
+        Mat {
+            rows: cols,
+            cols: rows,
+            rs: 1,
+            cs: cols,
+        }
     }
 
     /// Number of slice elements this view needs (one past the largest index).
@@ -53,6 +63,7 @@ pub(crate) fn parallelism(threads: usize) -> gemm::Parallelism {
 ///
 /// Errors (instead of undefined behaviour) when the shapes disagree or a view reaches past
 /// the end of its slice.
+#[allow(clippy::too_many_arguments)] // three (slice, view) pairs + mode + threads
 pub(crate) fn matmul<T: WithDType>(
     dst: &mut [T],
     d: Mat,
@@ -103,7 +114,10 @@ pub(crate) fn matmul<T: WithDType>(
         }
         return Ok(());
     }
-    let (alpha, beta) = (T::from_f64(if accumulate { 1.0 } else { 0.0 }), T::from_f64(1.0));
+    let (alpha, beta) = (
+        T::from_f64(if accumulate { 1.0 } else { 0.0 }),
+        T::from_f64(1.0),
+    );
     #[allow(unsafe_code)]
     // SAFETY: every index the three views can reach was checked against its slice above;
     // `dst` is a unique borrow, so it aliases neither input; T is f32 or f64 (checked).
@@ -154,15 +168,33 @@ mod tests {
         let b: Vec<f64> = (0..k * n).map(|i| (i as f64 * 0.91).cos()).collect();
         let want = naive(&a, &b, m, k, n);
         let mut c = vec![0.0; m * n];
-        matmul(&mut c, Mat::row_major(m, n), &a, Mat::row_major(m, k), &b, Mat::row_major(k, n), false, 1)
-            .unwrap();
+        matmul(
+            &mut c,
+            Mat::row_major(m, n),
+            &a,
+            Mat::row_major(m, k),
+            &b,
+            Mat::row_major(k, n),
+            false,
+            1,
+        )
+        .unwrap();
         for (x, y) in c.iter().zip(&want) {
             assert!((x - y).abs() < 1e-12);
         }
         // bᵀ stored row-major (n × k), read through a transposed view; accumulate onto c.
         let bt: Vec<f64> = (0..n * k).map(|i| b[(i % k) * n + i / k]).collect();
-        matmul(&mut c, Mat::row_major(m, n), &a, Mat::row_major(m, k), &bt, Mat::transposed_of_row_major(n, k), true, 2)
-            .unwrap();
+        matmul(
+            &mut c,
+            Mat::row_major(m, n),
+            &a,
+            Mat::row_major(m, k),
+            &bt,
+            Mat::transposed_of_row_major(n, k),
+            true,
+            2,
+        )
+        .unwrap();
         for (x, y) in c.iter().zip(&want) {
             assert!((x - 2.0 * y).abs() < 1e-12);
         }
@@ -173,9 +205,27 @@ mod tests {
         let a = vec![0f32; 6];
         let b = vec![0f32; 5];
         let mut c = vec![0f32; 6];
-        let err = matmul(&mut c, Mat::row_major(2, 3), &a, Mat::row_major(2, 3), &b, Mat::row_major(3, 3), false, 1);
+        let err = matmul(
+            &mut c,
+            Mat::row_major(2, 3),
+            &a,
+            Mat::row_major(2, 3),
+            &b,
+            Mat::row_major(3, 3),
+            false,
+            1,
+        );
         assert!(err.is_err());
-        let err = matmul(&mut c, Mat::row_major(2, 3), &a, Mat::row_major(2, 2), &b, Mat::row_major(3, 3), false, 1);
+        let err = matmul(
+            &mut c,
+            Mat::row_major(2, 3),
+            &a,
+            Mat::row_major(2, 2),
+            &b,
+            Mat::row_major(3, 3),
+            false,
+            1,
+        );
         assert!(err.is_err());
     }
 }

@@ -51,7 +51,17 @@ impl ConvGeom {
                 w + 2 * padding
             );
         }
-        Ok(ConvGeom { batch, c_in, h, w, c_out, kh, kw, stride, padding })
+        Ok(ConvGeom {
+            batch,
+            c_in,
+            h,
+            w,
+            c_out,
+            kh,
+            kw,
+            stride,
+            padding,
+        })
     }
 
     /// Output height.
@@ -103,7 +113,11 @@ impl ConvGeom {
 /// Outputs `o` in `[lo, hi)` with `0 <= o·s + t - p < len`.
 fn valid_range(len: usize, out: usize, s: usize, p: usize, t: usize) -> (usize, usize) {
     let lo = if t >= p { 0 } else { (p - t).div_ceil(s) };
-    let hi = if len + p > t { ((len + p - t - 1) / s + 1).min(out) } else { 0 };
+    let hi = if len + p > t {
+        ((len + p - t - 1) / s + 1).min(out)
+    } else {
+        0
+    };
     (lo.min(hi), hi)
 }
 

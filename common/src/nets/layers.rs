@@ -8,7 +8,7 @@
 use candle_core::{DType, Module, ModuleT, Result, Tensor, Var};
 use candle_nn::{Init, VarBuilder};
 
-use super::{batch_norm, conv2d, max_pool2x2, pool_op, upsample_nearest2x, BnStats};
+use super::{BnStats, batch_norm, conv2d, max_pool2x2, pool_op, upsample_nearest2x};
 
 /// Which kernels the layers run on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -28,7 +28,9 @@ impl std::str::FromStr for ConvBackend {
         match s {
             "candle" => Ok(ConvBackend::Candle),
             "fast" => Ok(ConvBackend::Fast),
-            other => Err(format!("unknown conv backend {other:?} (expected candle or fast)")),
+            other => Err(format!(
+                "unknown conv backend {other:?} (expected candle or fast)"
+            )),
         }
     }
 }
@@ -53,7 +55,14 @@ pub struct ConvConfig {
 impl ConvConfig {
     /// A `kernel × kernel` convolution with "same" padding (`kernel / 2`), no bias.
     pub fn same(in_channels: usize, out_channels: usize, kernel: usize, stride: usize) -> Self {
-        ConvConfig { in_channels, out_channels, kernel, stride, padding: kernel / 2, bias: false }
+        ConvConfig {
+            in_channels,
+            out_channels,
+            kernel,
+            stride,
+            padding: kernel / 2,
+            bias: false,
+        }
     }
 }
 
@@ -74,11 +83,23 @@ impl Conv {
         let weight = vb.get_with_hints(shape, "weight", candle_nn::init::DEFAULT_KAIMING_NORMAL)?;
         let bias = if cfg.bias {
             let bound = 1.0 / ((cfg.in_channels * cfg.kernel * cfg.kernel) as f64).sqrt();
-            Some(vb.get_with_hints(cfg.out_channels, "bias", Init::Uniform { lo: -bound, up: bound })?)
+            Some(vb.get_with_hints(
+                cfg.out_channels,
+                "bias",
+                Init::Uniform {
+                    lo: -bound,
+                    up: bound,
+                },
+            )?)
         } else {
             None
         };
-        Ok(Conv { weight, bias, cfg: *cfg, backend })
+        Ok(Conv {
+            weight,
+            bias,
+            cfg: *cfg,
+            backend,
+        })
     }
 
     /// The layer's shape.
@@ -90,7 +111,13 @@ impl Conv {
 impl Module for Conv {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         match self.backend {
-            ConvBackend::Fast => conv2d(x, &self.weight, self.bias.as_ref(), self.cfg.stride, self.cfg.padding),
+            ConvBackend::Fast => conv2d(
+                x,
+                &self.weight,
+                self.bias.as_ref(),
+                self.cfg.stride,
+                self.cfg.padding,
+            ),
             ConvBackend::Candle => {
                 let y = x.conv2d(&self.weight, self.cfg.padding, self.cfg.stride, 1, 1)?;
                 match &self.bias {
@@ -123,9 +150,17 @@ impl BatchNorm {
     pub fn new(channels: usize, backend: ConvBackend, vb: VarBuilder) -> Result<Self> {
         let weight = vb.get_with_hints(channels, "weight", Init::Const(1.0))?;
         let bias = vb.get_with_hints(channels, "bias", Init::Const(0.0))?;
-        let running_mean = Var::from_tensor(&vb.get_with_hints(channels, "running_mean", Init::Const(0.0))?)?;
-        let running_var = Var::from_tensor(&vb.get_with_hints(channels, "running_var", Init::Const(1.0))?)?;
-        Ok(BatchNorm { weight, bias, running_mean, running_var, backend })
+        let running_mean =
+            Var::from_tensor(&vb.get_with_hints(channels, "running_mean", Init::Const(0.0))?)?;
+        let running_var =
+            Var::from_tensor(&vb.get_with_hints(channels, "running_var", Init::Const(1.0))?)?;
+        Ok(BatchNorm {
+            weight,
+            bias,
+            running_mean,
+            running_var,
+            backend,
+        })
     }
 
     /// Normalise `x` (b, c, h, w): batch statistics (and a running-average update) when
@@ -148,8 +183,14 @@ impl BatchNorm {
                 let fixed = if train {
                     None
                 } else {
-                    let f = |v: &Var| -> Result<Vec<f64>> { v.as_tensor().to_dtype(DType::F64)?.to_vec1() };
-                    Some(BnStats { mean: f(&self.running_mean)?, var: f(&self.running_var)?, count: 0 })
+                    let f = |v: &Var| -> Result<Vec<f64>> {
+                        v.as_tensor().to_dtype(DType::F64)?.to_vec1()
+                    };
+                    Some(BnStats {
+                        mean: f(&self.running_mean)?,
+                        var: f(&self.running_var)?,
+                        count: 0,
+                    })
                 };
                 let (y, st) = batch_norm(x, &self.weight, &self.bias, fixed, BN_EPS, relu)?;
                 if train {
@@ -168,8 +209,10 @@ impl BatchNorm {
         let mean = Tensor::new(st.mean.as_slice(), dev)?.to_dtype(dt)?;
         let var = (Tensor::new(st.var.as_slice(), dev)? * unbias)?.to_dtype(dt)?;
         let m = BN_MOMENTUM;
-        self.running_mean.set(&((self.running_mean.as_tensor() * (1.0 - m))? + (mean * m)?)?)?;
-        self.running_var.set(&((self.running_var.as_tensor() * (1.0 - m))? + (var * m)?)?)?;
+        self.running_mean
+            .set(&((self.running_mean.as_tensor() * (1.0 - m))? + (mean * m)?)?)?;
+        self.running_var
+            .set(&((self.running_var.as_tensor() * (1.0 - m))? + (var * m)?)?)?;
         Ok(())
     }
 }
@@ -203,7 +246,9 @@ pub fn upsample2x(x: &Tensor, backend: ConvBackend) -> Result<Tensor> {
         ConvBackend::Fast => upsample_nearest2x(x),
         ConvBackend::Candle => {
             let (b, c, h, w) = x.dims4()?;
-            x.reshape((b, c, h, 1, w, 1))?.broadcast_as((b, c, h, 2, w, 2))?.reshape((b, c, 2 * h, 2 * w))
+            x.reshape((b, c, h, 1, w, 1))?
+                .broadcast_as((b, c, h, 2, w, 2))?
+                .reshape((b, c, 2 * h, 2 * w))
         }
     }
 }
@@ -218,7 +263,10 @@ pub struct ConvBnRelu {
 impl ConvBnRelu {
     /// Variables under `conv.*` and `bn.*`.
     pub fn new(cfg: &ConvConfig, backend: ConvBackend, vb: VarBuilder) -> Result<Self> {
-        Ok(ConvBnRelu { conv: Conv::new(cfg, backend, vb.pp("conv"))?, bn: BatchNorm::new(cfg.out_channels, backend, vb.pp("bn"))? })
+        Ok(ConvBnRelu {
+            conv: Conv::new(cfg, backend, vb.pp("conv"))?,
+            bn: BatchNorm::new(cfg.out_channels, backend, vb.pp("bn"))?,
+        })
     }
 }
 
@@ -241,17 +289,44 @@ pub struct ResBlock {
 
 impl ResBlock {
     /// Variables under `conv1.*`, `conv2`, `bn2`, and `down.conv`, `down.bn` for a shortcut.
-    pub fn new(in_c: usize, out_c: usize, stride: usize, backend: ConvBackend, vb: VarBuilder) -> Result<Self> {
-        let conv1 = ConvBnRelu::new(&ConvConfig::same(in_c, out_c, 3, stride), backend, vb.pp("conv1"))?;
-        let conv2 = Conv::new(&ConvConfig::same(out_c, out_c, 3, 1), backend, vb.pp("conv2"))?;
+    pub fn new(
+        in_c: usize,
+        out_c: usize,
+        stride: usize,
+        backend: ConvBackend,
+        vb: VarBuilder,
+    ) -> Result<Self> {
+        let conv1 = ConvBnRelu::new(
+            &ConvConfig::same(in_c, out_c, 3, stride),
+            backend,
+            vb.pp("conv1"),
+        )?;
+        let conv2 = Conv::new(
+            &ConvConfig::same(out_c, out_c, 3, 1),
+            backend,
+            vb.pp("conv2"),
+        )?;
         let bn2 = BatchNorm::new(out_c, backend, vb.pp("bn2"))?;
         let shortcut = if stride != 1 || in_c != out_c {
             let d = vb.pp("down");
-            Some((Conv::new(&ConvConfig::same(in_c, out_c, 1, stride), backend, d.pp("conv"))?, BatchNorm::new(out_c, backend, d.pp("bn"))?))
+            Some((
+                Conv::new(
+                    &ConvConfig::same(in_c, out_c, 1, stride),
+                    backend,
+                    d.pp("conv"),
+                )?,
+                BatchNorm::new(out_c, backend, d.pp("bn"))?,
+            ))
         } else {
             None
         };
-        Ok(ResBlock { conv1, conv2, bn2, shortcut, backend })
+        Ok(ResBlock {
+            conv1,
+            conv2,
+            bn2,
+            shortcut,
+            backend,
+        })
     }
 }
 
@@ -277,8 +352,21 @@ pub struct UpBlock {
 
 impl UpBlock {
     /// `in_c` channels from below, `skip_c` from the skip connection; variables `conv.*`.
-    pub fn new(in_c: usize, skip_c: usize, out_c: usize, backend: ConvBackend, vb: VarBuilder) -> Result<Self> {
-        Ok(UpBlock { conv: ConvBnRelu::new(&ConvConfig::same(in_c + skip_c, out_c, 3, 1), backend, vb.pp("conv"))?, backend })
+    pub fn new(
+        in_c: usize,
+        skip_c: usize,
+        out_c: usize,
+        backend: ConvBackend,
+        vb: VarBuilder,
+    ) -> Result<Self> {
+        Ok(UpBlock {
+            conv: ConvBnRelu::new(
+                &ConvConfig::same(in_c + skip_c, out_c, 3, 1),
+                backend,
+                vb.pp("conv"),
+            )?,
+            backend,
+        })
     }
 
     /// Up-sample `x`, join `skip` (twice `x`'s size), convolve.

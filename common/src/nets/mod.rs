@@ -21,16 +21,18 @@ mod gemm;
 pub mod im2col;
 pub mod layers;
 pub mod loss;
-pub mod unet;
 pub mod norm_op;
 pub mod pool_op;
+pub mod unet;
 
+#[cfg(test)]
+mod layer_tests;
 #[cfg(test)]
 mod op_tests;
 
 pub use conv_op::conv2d;
 pub use im2col::ConvGeom;
 pub use layers::{BatchNorm, Conv, ConvBackend, ConvBnRelu, ConvConfig, ResBlock, UpBlock};
-pub use unet::{Preset, ResUNet, ResUNetConfig};
 pub use norm_op::{BnStats, batch_norm};
 pub use pool_op::{add_relu, max_pool2x2, relu, upsample_nearest2x};
+pub use unet::{Preset, ResUNet, ResUNetConfig};

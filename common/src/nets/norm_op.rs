@@ -41,15 +41,26 @@ fn channel_stats<T: WithDType>(x: &[T], c: usize, hw: usize, par: bool) -> BnSta
     let count = planes / c.max(1) * hw;
     let one = |ch: usize| -> (f64, f64) {
         let chan = (ch..planes).step_by(c).map(|p| &x[p * hw..(p + 1) * hw]);
-        let sum: f64 = chan.clone().map(|pl| pl.iter().map(|v| v.to_f64()).sum::<f64>()).sum();
+        let sum: f64 = chan
+            .clone()
+            .map(|pl| pl.iter().map(|v| v.to_f64()).sum::<f64>())
+            .sum();
         let mean = sum / count.max(1) as f64;
         let ss: f64 = chan
             .map(|pl| pl.iter().map(|v| (v.to_f64() - mean).powi(2)).sum::<f64>())
             .sum();
         (mean, ss / count.max(1) as f64)
     };
-    let mv: Vec<(f64, f64)> = if par { (0..c).into_par_iter().map(one).collect() } else { (0..c).map(one).collect() };
-    BnStats { mean: mv.iter().map(|m| m.0).collect(), var: mv.iter().map(|m| m.1).collect(), count }
+    let mv: Vec<(f64, f64)> = if par {
+        (0..c).into_par_iter().map(one).collect()
+    } else {
+        (0..c).map(one).collect()
+    };
+    BnStats {
+        mean: mv.iter().map(|m| m.0).collect(),
+        var: mv.iter().map(|m| m.1).collect(),
+        count,
+    }
 }
 
 /// The batch-norm forward op. `stats`: `None` = training (batch statistics, stored into
@@ -62,9 +73,20 @@ struct BatchNormOp {
 }
 
 impl BatchNormOp {
-    fn forward<T: WithDType>(&self, x: &[T], gamma: &[T], beta: &[T], c: usize, hw: usize) -> Result<Vec<T>> {
+    fn forward<T: WithDType>(
+        &self,
+        x: &[T],
+        gamma: &[T],
+        beta: &[T],
+        c: usize,
+        hw: usize,
+    ) -> Result<Vec<T>> {
         if gamma.len() != c || beta.len() != c {
-            candle_core::bail!("nets-batch-norm: {c} channels but weight {} and bias {}", gamma.len(), beta.len());
+            candle_core::bail!(
+                "nets-batch-norm: {c} channels but weight {} and bias {}",
+                gamma.len(),
+                beta.len()
+            );
         }
         let par = compute_threads() > 1 && x.len() >= PAR_MIN;
         let st = match &self.stats {
@@ -89,14 +111,21 @@ impl BatchNormOp {
         };
         if hw > 0 {
             if par {
-                y.par_chunks_mut(hw).zip(x.par_chunks(hw)).enumerate().for_each(plane);
+                y.par_chunks_mut(hw)
+                    .zip(x.par_chunks(hw))
+                    .enumerate()
+                    .for_each(plane);
             } else {
-                y.chunks_mut(hw).zip(x.chunks(hw)).enumerate().for_each(plane);
+                y.chunks_mut(hw)
+                    .zip(x.chunks(hw))
+                    .enumerate()
+                    .for_each(plane);
             }
         }
         if self.stats.is_none() {
-            *self.out_stats.lock().map_err(|_| candle_core::Error::Msg("nets-batch-norm: stats lock poisoned".into()))? =
-                Some(st);
+            *self.out_stats.lock().map_err(|_| {
+                candle_core::Error::Msg("nets-batch-norm: stats lock poisoned".into())
+            })? = Some(st);
         }
         Ok(y)
     }
@@ -127,7 +156,10 @@ impl CustomOp3 for BatchNormOp {
             }
         }
         let k = dispatch!(s1.dtype(), self.name(), f);
-        Ok((k(self, [(s1, l1), (s2, l2), (s3, l3)], c, hw)?, l1.shape().clone()))
+        Ok((
+            k(self, [(s1, l1), (s2, l2), (s3, l3)], c, hw)?,
+            l1.shape().clone(),
+        ))
     }
 
     fn bwd(
@@ -143,12 +175,22 @@ impl CustomOp3 for BatchNormOp {
             None => self
                 .out_stats
                 .lock()
-                .map_err(|_| candle_core::Error::Msg("nets-batch-norm: stats lock poisoned".into()))?
+                .map_err(|_| {
+                    candle_core::Error::Msg("nets-batch-norm: stats lock poisoned".into())
+                })?
                 .clone()
-                .ok_or_else(|| candle_core::Error::Msg("nets-batch-norm: backward before forward".into()))?,
+                .ok_or_else(|| {
+                    candle_core::Error::Msg("nets-batch-norm: backward before forward".into())
+                })?,
         };
         let gamma_v: Vec<f64> = gamma.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
-        let op = BatchNormGradOp { eps: self.eps, relu: self.relu, train: self.stats.is_none(), stats, gamma: gamma_v };
+        let op = BatchNormGradOp {
+            eps: self.eps,
+            relu: self.relu,
+            train: self.stats.is_none(),
+            stats,
+            gamma: gamma_v,
+        };
         let packed = x.apply_op3_no_bwd(&grad.contiguous()?, res, &op)?;
         let (n, c) = (x.elem_count(), gamma.elem_count());
         let dx = packed.narrow(0, 0, n)?.reshape(x.shape())?;
@@ -176,20 +218,25 @@ impl BatchNormGradOp {
         let st = &self.stats;
         let invstd: Vec<f64> = st.var.iter().map(|v| 1.0 / (v + self.eps).sqrt()).collect();
         let relu = self.relu;
-        let g = |i: usize| if relu && y[i] <= zero { 0.0 } else { dy[i].to_f64() };
         // Pass 1: Σ dy and Σ dy·x̂ per channel.
         let sums = |ch: usize| -> (f64, f64) {
             let (mut sdy, mut sdyx) = (0.0, 0.0);
+            let mean = st.mean[ch];
             for p in (ch..planes).step_by(c) {
-                for i in p * hw..(p + 1) * hw {
-                    let d = g(i);
+                let r = p * hw..(p + 1) * hw;
+                for ((&xv, &dv), &yv) in x[r.clone()].iter().zip(&dy[r.clone()]).zip(&y[r]) {
+                    let d = if relu && yv <= zero { 0.0 } else { dv.to_f64() };
                     sdy += d;
-                    sdyx += d * (x[i].to_f64() - st.mean[ch]);
+                    sdyx += d * (xv.to_f64() - mean);
                 }
             }
             (sdy, sdyx * invstd[ch])
         };
-        let s: Vec<(f64, f64)> = if par { (0..c).into_par_iter().map(sums).collect() } else { (0..c).map(sums).collect() };
+        let s: Vec<(f64, f64)> = if par {
+            (0..c).into_par_iter().map(sums).collect()
+        } else {
+            (0..c).map(sums).collect()
+        };
         // Pass 2: dx = k·dy + a·x + b per channel.
         let m = st.count.max(1) as f64;
         let coef: Vec<(T, T, T)> = (0..c)
@@ -255,7 +302,8 @@ impl CustomOp3 for BatchNormGradOp {
                 self.gamma.len()
             );
         }
-        type K = fn(&BatchNormGradOp, [(&CpuStorage, &Layout); 3], usize, usize) -> Result<CpuStorage>;
+        type K =
+            fn(&BatchNormGradOp, [(&CpuStorage, &Layout); 3], usize, usize) -> Result<CpuStorage>;
         fn f<T: WithDType>() -> K {
             |op, [(s1, l1), (s2, l2), (s3, l3)], c, hw| {
                 let x = contiguous_slice::<T>("nets-batch-norm-grad", s1, l1)?;
@@ -266,7 +314,10 @@ impl CustomOp3 for BatchNormGradOp {
         }
         let k = dispatch!(s1.dtype(), "nets-batch-norm-grad", f);
         let len = l1.shape().elem_count() + 2 * c;
-        Ok((k(self, [(s1, l1), (s2, l2), (s3, l3)], c, hw)?, Shape::from(len)))
+        Ok((
+            k(self, [(s1, l1), (s2, l2), (s3, l3)], c, hw)?,
+            Shape::from(len),
+        ))
     }
 }
 
@@ -283,15 +334,24 @@ pub fn batch_norm(
     relu: bool,
 ) -> Result<(Tensor, BnStats)> {
     let out_stats = Arc::new(Mutex::new(None));
-    let op = BatchNormOp { eps, relu, stats: stats.clone(), out_stats: out_stats.clone() };
-    let y = x.contiguous()?.apply_op3(&gamma.contiguous()?, &beta.contiguous()?, op)?;
+    let op = BatchNormOp {
+        eps,
+        relu,
+        stats: stats.clone(),
+        out_stats: out_stats.clone(),
+    };
+    let y = x
+        .contiguous()?
+        .apply_op3(&gamma.contiguous()?, &beta.contiguous()?, op)?;
     let st = match stats {
         Some(s) => s,
         None => out_stats
             .lock()
             .map_err(|_| candle_core::Error::Msg("nets-batch-norm: stats lock poisoned".into()))?
             .clone()
-            .ok_or_else(|| candle_core::Error::Msg("nets-batch-norm: forward left no statistics".into()))?,
+            .ok_or_else(|| {
+                candle_core::Error::Msg("nets-batch-norm: forward left no statistics".into())
+            })?,
     };
     Ok((y, st))
 }

@@ -1,7 +1,7 @@
 //! Tests of the custom ops: gradients against central finite differences (f64), and
 //! forward + backward against stock candle on random inputs.
 
-use candle_core::{DType, Device, Result, Tensor, Var, D};
+use candle_core::{D, DType, Device, Result, Tensor, Var};
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -12,19 +12,38 @@ fn rand_tensor(dims: &[usize], seed: u64, dtype: DType) -> Tensor {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let n: usize = dims.iter().product();
     let v: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
-    Tensor::from_vec(v, dims, &Device::Cpu).unwrap().to_dtype(dtype).unwrap()
+    Tensor::from_vec(v, dims, &Device::Cpu)
+        .unwrap()
+        .to_dtype(dtype)
+        .unwrap()
 }
 
 /// `Σ f(inputs) · r` for a fixed random `r`, and its gradient for every input.
-fn loss_and_grads(f: &dyn Fn(&[Tensor]) -> Result<Tensor>, inputs: &[Tensor], seed: u64) -> (f64, Vec<Tensor>) {
-    let vars: Vec<Var> = inputs.iter().map(|t| Var::from_tensor(t).unwrap()).collect();
+fn loss_and_grads(
+    f: &dyn Fn(&[Tensor]) -> Result<Tensor>,
+    inputs: &[Tensor],
+    seed: u64,
+) -> (f64, Vec<Tensor>) {
+    let vars: Vec<Var> = inputs
+        .iter()
+        .map(|t| Var::from_tensor(t).unwrap())
+        .collect();
     let ts: Vec<Tensor> = vars.iter().map(|v| v.as_tensor().clone()).collect();
     let out = f(&ts).unwrap();
     let r = rand_tensor(out.dims(), seed ^ 0xabc, out.dtype());
     let loss = (out * r).unwrap().sum_all().unwrap();
     let grads = loss.backward().unwrap();
-    let g = ts.iter().map(|t| grads.get(t).expect("gradient missing").clone()).collect();
-    (loss.to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap(), g)
+    let g = ts
+        .iter()
+        .map(|t| grads.get(t).expect("gradient missing").clone())
+        .collect();
+    (
+        loss.to_dtype(DType::F64)
+            .unwrap()
+            .to_scalar::<f64>()
+            .unwrap(),
+        g,
+    )
 }
 
 /// Check every input's analytic gradient against central differences.
@@ -44,16 +63,44 @@ fn check_gradients(f: &dyn Fn(&[Tensor]) -> Result<Tensor>, inputs: &[Tensor], s
             };
             let num = (eval(eps) - eval(-eps)) / (2.0 * eps);
             let tol = 1e-6 * (1.0 + num.abs());
-            assert!((num - g[j]).abs() < tol, "input {i} element {j}: analytic {} vs numeric {num}", g[j]);
+            assert!(
+                (num - g[j]).abs() < tol,
+                "input {i} element {j}: analytic {} vs numeric {num}",
+                g[j]
+            );
         }
     }
 }
 
 fn assert_close(a: &Tensor, b: &Tensor, tol: f64, what: &str) {
     assert_eq!(a.dims(), b.dims(), "{what}: shapes");
-    let d: f64 = (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_dtype(DType::F64).unwrap().to_scalar().unwrap();
-    let m: f64 = b.abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_dtype(DType::F64).unwrap().to_scalar().unwrap();
-    assert!(d <= tol * (1.0 + m), "{what}: max difference {d} (scale {m})");
+    let d: f64 = (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .max(0)
+        .unwrap()
+        .to_dtype(DType::F64)
+        .unwrap()
+        .to_scalar()
+        .unwrap();
+    let m: f64 = b
+        .abs()
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .max(0)
+        .unwrap()
+        .to_dtype(DType::F64)
+        .unwrap()
+        .to_scalar()
+        .unwrap();
+    assert!(
+        d <= tol * (1.0 + m),
+        "{what}: max difference {d} (scale {m})"
+    );
 }
 
 /// Same loss through `fast` and `stock`: equal outputs and equal gradients.
@@ -73,7 +120,13 @@ fn check_against_stock(
     }
 }
 
-fn stock_conv(x: &Tensor, w: &Tensor, b: Option<&Tensor>, stride: usize, padding: usize) -> Result<Tensor> {
+fn stock_conv(
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    stride: usize,
+    padding: usize,
+) -> Result<Tensor> {
     let y = x.conv2d(w, padding, stride, 1, 1)?;
     match b {
         Some(b) => y.broadcast_add(&b.reshape((1, (), 1, 1))?),
@@ -83,8 +136,8 @@ fn stock_conv(x: &Tensor, w: &Tensor, b: Option<&Tensor>, stride: usize, padding
 
 #[test]
 fn conv2d_gradients_match_finite_differences() {
-    // (kernel, stride, padding, bias, batch, height, width); the last two cases have strided
-    // windows that stop short of the last row/column (where stock candle's backward fails).
+    // (kernel, stride, padding, bias, batch, height, width); the last two cases leave
+    // different stride remainders in height and width (where stock candle's backward fails).
     let cases = [
         (3, 1, 1, true, 2, 5, 5),
         (3, 2, 1, false, 3, 5, 5),
@@ -97,7 +150,15 @@ fn conv2d_gradients_match_finite_differences() {
         let x = rand_tensor(&[batch, 2, h, w], 1, DType::F64);
         let w = rand_tensor(&[3, 2, k, k], 2, DType::F64);
         let b = rand_tensor(&[3], 3, DType::F64);
-        let f = move |t: &[Tensor]| conv2d(&t[0], &t[1], if bias { Some(&t[2]) } else { None }, stride, padding);
+        let f = move |t: &[Tensor]| {
+            conv2d(
+                &t[0],
+                &t[1],
+                if bias { Some(&t[2]) } else { None },
+                stride,
+                padding,
+            )
+        };
         let inputs = if bias { vec![x, w, b] } else { vec![x, w] };
         check_gradients(&f, &inputs, 11);
     }
@@ -112,10 +173,10 @@ proptest! {
         bias: bool, seed in 0u64..1000,
     ) {
         prop_assume!(h + 2 * padding >= k && w + 2 * padding >= k);
-        // Stock candle's conv2d backward (a transposed convolution) returns a wrongly sized
-        // input gradient when the strided windows do not end on the last row/column; those
-        // shapes are covered by the finite-difference test instead.
-        prop_assume!((h + 2 * padding - k) % stride == 0 && (w + 2 * padding - k) % stride == 0);
+        // Stock candle's conv2d backward sizes its transposed convolution from the height
+        // alone, so its input gradient has the wrong width when height and width leave
+        // different remainders; those shapes are covered by the finite-difference test.
+        prop_assume!((h + 2 * padding - k) % stride == (w + 2 * padding - k) % stride);
         let x = rand_tensor(&[batch, c_in, h, w], seed, DType::F32);
         let wt = rand_tensor(&[c_out, c_in, k, k], seed + 1, DType::F32);
         let b = rand_tensor(&[c_out], seed + 2, DType::F32);
@@ -155,7 +216,16 @@ fn conv2d_rejects_mismatched_shapes() {
     let x = rand_tensor(&[1, 2, 5, 5], 1, DType::F32);
     assert!(conv2d(&x, &rand_tensor(&[3, 4, 3, 3], 2, DType::F32), None, 1, 1).is_err());
     assert!(conv2d(&x, &rand_tensor(&[3, 2, 9, 9], 2, DType::F32), None, 1, 1).is_err());
-    assert!(conv2d(&x, &rand_tensor(&[3, 2, 3, 3], 2, DType::F32), Some(&rand_tensor(&[2], 3, DType::F32)), 1, 1).is_err());
+    assert!(
+        conv2d(
+            &x,
+            &rand_tensor(&[3, 2, 3, 3], 2, DType::F32),
+            Some(&rand_tensor(&[2], 3, DType::F32)),
+            1,
+            1
+        )
+        .is_err()
+    );
     assert!(conv2d(&x, &rand_tensor(&[3, 2, 3, 3], 2, DType::U8), None, 1, 1).is_err());
 }
 
@@ -168,16 +238,44 @@ fn stock_max_pool(x: &Tensor) -> Result<Tensor> {
 #[test]
 fn max_pool_gradient_is_one_at_the_argmax() {
     let x = rand_tensor(&[2, 3, 4, 6], 4, DType::F64);
-    check_gradients(&|t: &[Tensor]| max_pool2x2(&t[0]), &[x.clone()], 5);
-    check_against_stock(&|t: &[Tensor]| max_pool2x2(&t[0]), &|t: &[Tensor]| stock_max_pool(&t[0]), &[x.clone()], 1e-12);
+    check_gradients(
+        &|t: &[Tensor]| max_pool2x2(&t[0]),
+        std::slice::from_ref(&x),
+        5,
+    );
+    check_against_stock(
+        &|t: &[Tensor]| max_pool2x2(&t[0]),
+        &|t: &[Tensor]| stock_max_pool(&t[0]),
+        std::slice::from_ref(&x),
+        1e-12,
+    );
     let y = max_pool2x2(&x).unwrap();
-    assert_close(&y, &x.max_pool2d(2).unwrap(), 0.0, "forward vs candle max_pool2d");
+    assert_close(
+        &y,
+        &x.max_pool2d(2).unwrap(),
+        0.0,
+        "forward vs candle max_pool2d",
+    );
     // Each window sends exactly one unit of gradient back.
     let v = Var::from_tensor(&x).unwrap();
-    let g = max_pool2x2(v.as_tensor()).unwrap().sum_all().unwrap().backward().unwrap();
-    let g = g.get(v.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f64>().unwrap();
+    let g = max_pool2x2(v.as_tensor())
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
+    let g = g
+        .get(v.as_tensor())
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1::<f64>()
+        .unwrap();
     assert_eq!(g.iter().filter(|&&v| v == 1.0).count(), 2 * 3 * 2 * 3);
-    assert_eq!(g.iter().filter(|&&v| v == 0.0).count(), 2 * 3 * 4 * 6 - 2 * 3 * 2 * 3);
+    assert_eq!(
+        g.iter().filter(|&&v| v == 0.0).count(),
+        2 * 3 * 4 * 6 - 2 * 3 * 2 * 3
+    );
 }
 
 #[test]
@@ -191,7 +289,11 @@ fn max_pool_drops_odd_edges_like_pytorch() {
 #[test]
 fn upsample_equals_stock_and_has_correct_gradients() {
     let x = rand_tensor(&[2, 3, 3, 5], 9, DType::F64);
-    check_gradients(&|t: &[Tensor]| upsample_nearest2x(&t[0]), &[x.clone()], 6);
+    check_gradients(
+        &|t: &[Tensor]| upsample_nearest2x(&t[0]),
+        std::slice::from_ref(&x),
+        6,
+    );
     check_against_stock(
         &|t: &[Tensor]| upsample_nearest2x(&t[0]),
         &|t: &[Tensor]| t[0].upsample_nearest2d(6, 10),
@@ -204,10 +306,24 @@ fn upsample_equals_stock_and_has_correct_gradients() {
 fn relu_and_add_relu_match_stock() {
     let a = rand_tensor(&[2, 3, 4, 4], 10, DType::F64);
     let b = rand_tensor(&[2, 3, 4, 4], 11, DType::F64);
-    check_gradients(&|t: &[Tensor]| add_relu(&t[0], &t[1]), &[a.clone(), b.clone()], 3);
-    check_gradients(&|t: &[Tensor]| relu(&t[0]), &[a.clone()], 3);
-    check_against_stock(&|t: &[Tensor]| add_relu(&t[0], &t[1]), &|t: &[Tensor]| (&t[0] + &t[1])?.relu(), &[a.clone(), b], 1e-12);
-    check_against_stock(&|t: &[Tensor]| relu(&t[0]), &|t: &[Tensor]| t[0].relu(), &[a], 1e-12);
+    check_gradients(
+        &|t: &[Tensor]| add_relu(&t[0], &t[1]),
+        &[a.clone(), b.clone()],
+        3,
+    );
+    check_gradients(&|t: &[Tensor]| relu(&t[0]), std::slice::from_ref(&a), 3);
+    check_against_stock(
+        &|t: &[Tensor]| add_relu(&t[0], &t[1]),
+        &|t: &[Tensor]| (&t[0] + &t[1])?.relu(),
+        &[a.clone(), b],
+        1e-12,
+    );
+    check_against_stock(
+        &|t: &[Tensor]| relu(&t[0]),
+        &|t: &[Tensor]| t[0].relu(),
+        &[a],
+        1e-12,
+    );
 }
 
 /// Training-mode batch norm through stock candle ops (what `candle_nn::BatchNorm` computes).
@@ -217,7 +333,10 @@ fn stock_batch_norm(x: &Tensor, g: &Tensor, b: &Tensor, relu: bool) -> Result<Te
     let mean = xt.mean_keepdim(1)?;
     let xc = xt.broadcast_sub(&mean)?;
     let var = xc.sqr()?.mean_keepdim(1)?;
-    let y = xc.broadcast_div(&(var + 1e-5)?.sqrt()?)?.broadcast_mul(&g.reshape((c, 1))?)?.broadcast_add(&b.reshape((c, 1))?)?;
+    let y = xc
+        .broadcast_div(&(var + 1e-5)?.sqrt()?)?
+        .broadcast_mul(&g.reshape((c, 1))?)?
+        .broadcast_add(&b.reshape((c, 1))?)?;
     let dims = x.transpose(0, 1)?.dims().to_vec();
     let y = y.reshape(dims)?.transpose(0, 1)?;
     if relu { y.relu() } else { Ok(y) }
@@ -236,23 +355,53 @@ fn batch_norm_gradients_match_finite_differences_and_stock() {
     }
     // Large enough for the multi-threaded kernels.
     let xl = rand_tensor(&[2, 4, 64, 64], 18, DType::F64);
-    let (gl, bl) = (rand_tensor(&[4], 19, DType::F64), rand_tensor(&[4], 20, DType::F64));
+    let (gl, bl) = (
+        rand_tensor(&[4], 19, DType::F64),
+        rand_tensor(&[4], 20, DType::F64),
+    );
     let fast = |t: &[Tensor]| Ok(batch_norm(&t[0], &t[1], &t[2], None, 1e-5, true)?.0);
     let stock = |t: &[Tensor]| stock_batch_norm(&t[0], &t[1], &t[2], true);
     check_against_stock(&fast, &stock, &[xl, gl, bl], 1e-9);
     // Eval mode: fixed statistics.
-    let stats = BnStats { mean: vec![0.3, -0.2], var: vec![0.5, 2.0], count: 36 };
-    let fast = move |t: &[Tensor]| Ok(batch_norm(&t[0], &t[1], &t[2], Some(stats.clone()), 1e-5, true)?.0);
+    let stats = BnStats {
+        mean: vec![0.3, -0.2],
+        var: vec![0.5, 2.0],
+        count: 36,
+    };
+    let fast =
+        move |t: &[Tensor]| Ok(batch_norm(&t[0], &t[1], &t[2], Some(stats.clone()), 1e-5, true)?.0);
     check_gradients(&fast, &[x, g, b], 16);
 }
 
 #[test]
 fn batch_norm_returns_the_batch_statistics() {
     let x = rand_tensor(&[4, 3, 5, 5], 17, DType::F32);
-    let (_, st) = batch_norm(&x, &Tensor::ones(3, DType::F32, &Device::Cpu).unwrap(), &Tensor::zeros(3, DType::F32, &Device::Cpu).unwrap(), None, 1e-5, false).unwrap();
-    let xt = x.to_dtype(DType::F64).unwrap().transpose(0, 1).unwrap().flatten_from(1).unwrap();
+    let (_, st) = batch_norm(
+        &x,
+        &Tensor::ones(3, DType::F32, &Device::Cpu).unwrap(),
+        &Tensor::zeros(3, DType::F32, &Device::Cpu).unwrap(),
+        None,
+        1e-5,
+        false,
+    )
+    .unwrap();
+    let xt = x
+        .to_dtype(DType::F64)
+        .unwrap()
+        .transpose(0, 1)
+        .unwrap()
+        .flatten_from(1)
+        .unwrap();
     let mean: Vec<f64> = xt.mean(D::Minus1).unwrap().to_vec1().unwrap();
-    let var: Vec<f64> = xt.broadcast_sub(&xt.mean_keepdim(1).unwrap()).unwrap().sqr().unwrap().mean(1).unwrap().to_vec1().unwrap();
+    let var: Vec<f64> = xt
+        .broadcast_sub(&xt.mean_keepdim(1).unwrap())
+        .unwrap()
+        .sqr()
+        .unwrap()
+        .mean(1)
+        .unwrap()
+        .to_vec1()
+        .unwrap();
     assert_eq!(st.count, 100);
     for c in 0..3 {
         assert!((st.mean[c] - mean[c]).abs() < 1e-6 && (st.var[c] - var[c]).abs() < 1e-6);

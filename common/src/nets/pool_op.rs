@@ -3,7 +3,9 @@
 //! ReLU and fused `relu(a + b)`.
 
 use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Layout, Result, Shape, Tensor, WithDType};
+use candle_core::{
+    CpuStorage, CustomOp1, CustomOp2, DType, Layout, Result, Shape, Tensor, WithDType,
+};
 
 use super::conv_op::{contiguous_slice, dispatch};
 
@@ -54,7 +56,9 @@ impl CustomOp1 for MaxPool2 {
     }
 
     fn bwd(&self, x: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
-        Ok(Some(x.apply_op2_no_bwd(&grad.contiguous()?, &MaxPool2Grad)?))
+        Ok(Some(
+            x.apply_op2_no_bwd(&grad.contiguous()?, &MaxPool2Grad)?,
+        ))
     }
 }
 
@@ -66,10 +70,20 @@ impl CustomOp2 for MaxPool2Grad {
         "nets-max-pool-2x2-grad"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let (p, h, w, dims) = planes(self.name(), l1)?;
         if l2.dims() != [dims[0], dims[1], h / 2, w / 2] {
-            candle_core::bail!("{}: gradient shape {:?} does not match the output", self.name(), l2.dims());
+            candle_core::bail!(
+                "{}: gradient shape {:?} does not match the output",
+                self.name(),
+                l2.dims()
+            );
         }
         type K = fn([(&CpuStorage, &Layout); 2], usize, usize, usize) -> Result<CpuStorage>;
         fn f<T: WithDType>() -> K {
@@ -78,10 +92,19 @@ impl CustomOp2 for MaxPool2Grad {
                 let dy = contiguous_slice::<T>("nets-max-pool-2x2-grad", s2, l2)?;
                 let (ho, wo) = (h / 2, w / 2);
                 let mut dx = vec![T::from_f64(0.0); p * h * w];
-                for ((plane, dplane), g) in x.chunks(h * w).zip(dx.chunks_mut(h * w)).zip(dy.chunks(ho * wo)) {
+                for ((plane, dplane), g) in x
+                    .chunks(h * w)
+                    .zip(dx.chunks_mut(h * w))
+                    .zip(dy.chunks(ho * wo))
+                {
                     for oy in 0..ho {
                         for ox in 0..wo {
-                            let idx = [2 * oy * w + 2 * ox, 2 * oy * w + 2 * ox + 1, (2 * oy + 1) * w + 2 * ox, (2 * oy + 1) * w + 2 * ox + 1];
+                            let idx = [
+                                2 * oy * w + 2 * ox,
+                                2 * oy * w + 2 * ox + 1,
+                                (2 * oy + 1) * w + 2 * ox,
+                                (2 * oy + 1) * w + 2 * ox + 1,
+                            ];
                             let mut best = idx[0];
                             for &i in &idx[1..] {
                                 if plane[i] > plane[best] {
@@ -147,7 +170,10 @@ impl CustomOp1 for Upsample2Grad {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let (_, h2, w2, [b, c, ..]) = planes(self.name(), l)?;
         if h2 % 2 != 0 || w2 % 2 != 0 {
-            candle_core::bail!("{}: gradient {h2}×{w2} is not an up-sampled size", self.name());
+            candle_core::bail!(
+                "{}: gradient {h2}×{w2} is not an up-sampled size",
+                self.name()
+            );
         }
         type K = fn(&CpuStorage, &Layout, usize) -> Result<CpuStorage>;
         fn f<T: WithDType>() -> K {
@@ -190,7 +216,12 @@ impl CustomOp1 for AddRelu {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         type K = fn(&CpuStorage, &Layout) -> Result<CpuStorage>;
         fn f<T: WithDType>() -> K {
-            |s, l| Ok(T::to_cpu_storage_owned(AddRelu::kernel(contiguous_slice::<T>("nets-relu", s, l)?, None)))
+            |s, l| {
+                Ok(T::to_cpu_storage_owned(AddRelu::kernel(
+                    contiguous_slice::<T>("nets-relu", s, l)?,
+                    None,
+                )))
+            }
         }
         let k = dispatch!(s.dtype(), "nets-relu", f);
         Ok((k(s, l)?, l.shape().clone()))
@@ -206,9 +237,19 @@ impl CustomOp2 for AddRelu {
         "nets-add-relu"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         if l1.dims() != l2.dims() {
-            candle_core::bail!("nets-add-relu: shapes differ: {:?} and {:?}", l1.dims(), l2.dims());
+            candle_core::bail!(
+                "nets-add-relu: shapes differ: {:?} and {:?}",
+                l1.dims(),
+                l2.dims()
+            );
         }
         type K = fn([(&CpuStorage, &Layout); 2]) -> Result<CpuStorage>;
         fn f<T: WithDType>() -> K {
@@ -222,7 +263,13 @@ impl CustomOp2 for AddRelu {
         Ok((k([(s1, l1), (s2, l2)])?, l1.shape().clone()))
     }
 
-    fn bwd(&self, _a: &Tensor, _b: &Tensor, res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+    fn bwd(
+        &self,
+        _a: &Tensor,
+        _b: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let g = res.apply_op2_no_bwd(&grad.contiguous()?, &ReluGrad)?;
         Ok((Some(g.clone()), Some(g)))
     }
@@ -236,9 +283,19 @@ impl CustomOp2 for ReluGrad {
         "nets-relu-grad"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         if l1.dims() != l2.dims() {
-            candle_core::bail!("nets-relu-grad: shapes differ: {:?} and {:?}", l1.dims(), l2.dims());
+            candle_core::bail!(
+                "nets-relu-grad: shapes differ: {:?} and {:?}",
+                l1.dims(),
+                l2.dims()
+            );
         }
         type K = fn([(&CpuStorage, &Layout); 2]) -> Result<CpuStorage>;
         fn f<T: WithDType>() -> K {
@@ -246,7 +303,12 @@ impl CustomOp2 for ReluGrad {
                 let y = contiguous_slice::<T>("nets-relu-grad", s1, l1)?;
                 let g = contiguous_slice::<T>("nets-relu-grad", s2, l2)?;
                 let zero = T::from_f64(0.0);
-                Ok(T::to_cpu_storage_owned(y.iter().zip(g).map(|(&y, &g)| if y > zero { g } else { zero }).collect()))
+                Ok(T::to_cpu_storage_owned(
+                    y.iter()
+                        .zip(g)
+                        .map(|(&y, &g)| if y > zero { g } else { zero })
+                        .collect(),
+                ))
             }
         }
         let k = dispatch!(s1.dtype(), "nets-relu-grad", f);

@@ -11,7 +11,7 @@
 use candle_core::{Module, ModuleT, Result, Tensor};
 use candle_nn::VarBuilder;
 
-use super::layers::{max_pool, Conv, ConvBackend, ConvBnRelu, ConvConfig, ResBlock, UpBlock};
+use super::layers::{Conv, ConvBackend, ConvBnRelu, ConvConfig, ResBlock, UpBlock, max_pool};
 
 /// Network width presets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -40,7 +40,9 @@ impl std::str::FromStr for Preset {
         match s {
             "default" => Ok(Preset::Default),
             "paper" => Ok(Preset::Paper),
-            other => Err(format!("unknown preset {other:?} (expected default or paper)")),
+            other => Err(format!(
+                "unknown preset {other:?} (expected default or paper)"
+            )),
         }
     }
 }
@@ -68,12 +70,22 @@ pub struct ResUNetConfig {
 impl ResUNetConfig {
     /// The completion network: 42 → 41 channels.
     pub fn completion(preset: Preset, backend: ConvBackend) -> Self {
-        ResUNetConfig { in_channels: COMPLETION_IN_CHANNELS, out_channels: COMPLETION_OUT_CHANNELS, widths: preset.widths(), backend }
+        ResUNetConfig {
+            in_channels: COMPLETION_IN_CHANNELS,
+            out_channels: COMPLETION_OUT_CHANNELS,
+            widths: preset.widths(),
+            backend,
+        }
     }
 
     /// The Q network: [`Q_IN_CHANNELS`] → 1 channel (Q value of each pixel action).
     pub fn q(preset: Preset, backend: ConvBackend) -> Self {
-        ResUNetConfig { in_channels: Q_IN_CHANNELS, out_channels: 1, widths: preset.widths(), backend }
+        ResUNetConfig {
+            in_channels: Q_IN_CHANNELS,
+            out_channels: 1,
+            widths: preset.widths(),
+            backend,
+        }
     }
 
     /// Input sizes must be multiples of this (five halvings).
@@ -112,9 +124,22 @@ impl ResUNet {
             UpBlock::new(w0, w0, w0, b, vb.pp("up3"))?,
             UpBlock::new(w0, c, w0, b, vb.pp("up4"))?,
         ];
-        let head_cfg = ConvConfig { in_channels: w0, out_channels: cfg.out_channels, kernel: 1, stride: 1, padding: 0, bias: true };
+        let head_cfg = ConvConfig {
+            in_channels: w0,
+            out_channels: cfg.out_channels,
+            kernel: 1,
+            stride: 1,
+            padding: 0,
+            bias: true,
+        };
         let head = Conv::new(&head_cfg, b, vb.pp("head"))?;
-        Ok(ResUNet { stem, down, up, head, cfg: *cfg })
+        Ok(ResUNet {
+            stem,
+            down,
+            up,
+            head,
+            cfg: *cfg,
+        })
     }
 
     /// The configuration it was built with.

@@ -45,12 +45,28 @@ fn median(mut v: Vec<f64>) -> f64 {
 pub fn run(a: Args) -> Result<()> {
     let dev = Device::Cpu;
     let p = a.kernel / 2;
-    let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (a.batch, a.c_in, a.size, a.size), &dev)?)?;
-    let w = Var::from_tensor(&Tensor::randn(0f32, 0.1, (a.c_out, a.c_in, a.kernel, a.kernel), &dev)?)?;
+    let x = Var::from_tensor(&Tensor::randn(
+        0f32,
+        1.0,
+        (a.batch, a.c_in, a.size, a.size),
+        &dev,
+    )?)?;
+    let w = Var::from_tensor(&Tensor::randn(
+        0f32,
+        0.1,
+        (a.c_out, a.c_in, a.kernel, a.kernel),
+        &dev,
+    )?)?;
     let ho = (a.size + 2 * p - a.kernel) / a.stride + 1;
     let flop = 2.0 * (a.batch * a.c_out * a.c_in * a.kernel * a.kernel * ho * ho) as f64;
-    let backends: &[&str] = if a.candle { &["fast", "candle"] } else { &["fast"] };
-    println!("| backend | forward ms | GFLOP/s | backward ms | GFLOP/s (dW + dx) |\n|---|---|---|---|---|");
+    let backends: &[&str] = if a.candle {
+        &["fast", "candle"]
+    } else {
+        &["fast"]
+    };
+    println!(
+        "| backend | forward ms | GFLOP/s | backward ms | GFLOP/s (dW + dx) |\n|---|---|---|---|---|"
+    );
     for &b in backends {
         let (mut f, mut bw) = (Vec::new(), Vec::new());
         for _ in 0..a.iters + 1 {
@@ -64,11 +80,19 @@ pub fn run(a: Args) -> Result<()> {
             let loss = y.sum_all()?;
             let t = Instant::now();
             let g = loss.backward()?;
-            g.get(x.as_tensor()).map(|t| t.to_dtype(DType::F32)).transpose()?;
+            g.get(x.as_tensor())
+                .map(|t| t.to_dtype(DType::F32))
+                .transpose()?;
             bw.push(t.elapsed().as_secs_f64());
         }
         let (f, bw) = (median(f[1..].to_vec()), median(bw[1..].to_vec()));
-        println!("| {b} | {:.2} | {:.1} | {:.2} | {:.1} |", f * 1e3, flop / f / 1e9, bw * 1e3, 2.0 * flop / bw / 1e9);
+        println!(
+            "| {b} | {:.2} | {:.1} | {:.2} | {:.1} |",
+            f * 1e3,
+            flop / f / 1e9,
+            bw * 1e3,
+            2.0 * flop / bw / 1e9
+        );
     }
     Ok(())
 }

@@ -40,9 +40,13 @@ pub struct Args {
     /// Timed iterations per row and backend (the table shows the median).
     #[arg(long, default_value_t = 5)]
     pub iters: usize,
-    /// Timings of `bench/pytorch_nets.py --json` (JSON lines) to add as a column.
+    /// Timings (JSON lines) to add to the table: `bench/pytorch_nets.py --json` output for
+    /// the PyTorch column, or `--json` output of an earlier run. Repeatable.
     #[arg(long)]
     pub pytorch: Vec<PathBuf>,
+    /// Time nothing: only print the table of the `--pytorch` files.
+    #[arg(long)]
+    pub table_only: bool,
     /// Also write every timing here as JSON lines.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -65,14 +69,20 @@ pub fn run(args: Args) -> Result<()> {
         return run_child(&args);
     }
     let mut timings = Vec::new();
-    for &t in &args.thread_counts {
+    let counts: &[usize] = if args.table_only {
+        &[]
+    } else {
+        &args.thread_counts
+    };
+    for &t in counts {
         timings.extend(spawn_child(&args, t)?);
     }
     for p in &args.pytorch {
         timings.extend(read_jsonl(p)?);
     }
     if let Some(p) = &args.json {
-        let mut f = std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?;
+        let mut f =
+            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?;
         for t in timings.iter().filter(|t| t.backend != "pytorch") {
             writeln!(f, "{}", serde_json::to_string(t)?)?;
         }
@@ -91,7 +101,14 @@ fn run_child(args: &Args) -> Result<()> {
     for &net in &args.nets {
         for &size in &args.sizes {
             for &batch in &args.batches {
-                let spec = Spec { net, preset: args.preset, size, batch, warmup: args.warmup, iters: args.iters };
+                let spec = Spec {
+                    net,
+                    preset: args.preset,
+                    size,
+                    batch,
+                    warmup: args.warmup,
+                    iters: args.iters,
+                };
                 tracing::info!("timing {net} {size}² batch {batch} on {threads} thread(s)");
                 for t in measure(&spec, &args.backends, threads)? {
                     let mut o = out.lock();
@@ -107,7 +124,12 @@ fn run_child(args: &Args) -> Result<()> {
 fn spawn_child(args: &Args, threads: usize) -> Result<Vec<Timing>> {
     let exe = std::env::current_exe().context("locating this executable")?;
     let list = |v: &[usize]| v.iter().map(usize::to_string).collect::<Vec<_>>().join(",");
-    let nets = args.nets.iter().map(Net::to_string).collect::<Vec<_>>().join(",");
+    let nets = args
+        .nets
+        .iter()
+        .map(Net::to_string)
+        .collect::<Vec<_>>()
+        .join(",");
     let backends = args
         .backends
         .iter()
@@ -124,14 +146,29 @@ fn spawn_child(args: &Args, threads: usize) -> Result<Vec<Timing>> {
     let output = Command::new(exe)
         .env("RAYON_NUM_THREADS", threads.to_string())
         .args(["--threads", &threads.to_string(), "bench-nets", "--child"])
-        .args(["--nets", &nets, "--sizes", &list(&args.sizes), "--batches", &list(&args.batches)])
+        .args([
+            "--nets",
+            &nets,
+            "--sizes",
+            &list(&args.sizes),
+            "--batches",
+            &list(&args.batches),
+        ])
         .args(["--backends", &backends, "--preset", preset])
-        .args(["--warmup", &args.warmup.to_string(), "--iters", &args.iters.to_string()])
+        .args([
+            "--warmup",
+            &args.warmup.to_string(),
+            "--iters",
+            &args.iters.to_string(),
+        ])
         .stderr(std::process::Stdio::inherit())
         .output()
         .context("running the bench-nets child process")?;
     if !output.status.success() {
-        bail!("bench-nets child with {threads} thread(s) failed: {}", output.status);
+        bail!(
+            "bench-nets child with {threads} thread(s) failed: {}",
+            output.status
+        );
     }
     parse_jsonl(&String::from_utf8_lossy(&output.stdout), "child output")
 }
@@ -140,7 +177,9 @@ fn parse_jsonl(text: &str, what: &str) -> Result<Vec<Timing>> {
     text.lines()
         .filter(|l| !l.trim().is_empty())
         .enumerate()
-        .map(|(i, l)| serde_json::from_str(l).with_context(|| format!("{what}, line {}: {l}", i + 1)))
+        .map(|(i, l)| {
+            serde_json::from_str(l).with_context(|| format!("{what}, line {}: {l}", i + 1))
+        })
         .collect()
 }
 
