@@ -190,11 +190,13 @@ pub(crate) fn conv_forward<T: Elem>(
                 row.fill(bv);
             }
         }
-        // Column tiles: gemm reads `cols` unpacked, one short run per row; tiles keep those
-        // runs in cache instead of streaming K rows of the whole width.
+        // Column tiles. With few output channels the gemm crate reads `cols` unpacked, one
+        // short run from each of K rows; a tile width that is not a multiple of the SIMD
+        // width makes it pack the tile instead (measured ~1.7× faster for 16 channels).
+        let tile = if co < 32 { FWD_TILE - 1 } else { FWD_TILE };
         let mut n0 = 0;
         while n0 < ld {
-            let t = FWD_TILE.min(ld - n0);
+            let t = tile.min(ld - n0);
             let dm = Mat {
                 rows: co,
                 cols: t,
