@@ -5,6 +5,7 @@
 //! | [`labels`] | the 40 mpcat40 categories as map channels, the 7 targets, the palette |
 //! | [`geom`] | Habitat's axis and heading conventions, poses, oriented boxes |
 //! | [`render`] | first-person sensors: camera, z-depth / instance / colour frames, rasterizer, reference ray caster |
+//! | [`nets`] | candle networks (completion, Q) and fast CPU convolution / norm / pool ops |
 //! | [`scene`] | procedural houses: generation, JSON, OBJ export, statistics |
 //! | [`nav`] | navigability grid, geodesic distance fields, shortest paths, agent motion |
 //! | [`task`] | ObjectNav episodes and splits, sampling, reward, success and SPL, the environment |
@@ -14,6 +15,7 @@
 pub mod geom;
 pub mod labels;
 pub mod nav;
+pub mod nets;
 pub mod render;
 pub mod scene;
 pub mod task;
