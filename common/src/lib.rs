@@ -3,15 +3,19 @@
 //! | module | what is inside |
 //! |---|---|
 //! | [`labels`] | the 40 mpcat40 categories as map channels, the 7 targets, the palette |
+//! | [`mapping`] | the agent-centric semantic top-down map: point clouds, 5-frame aggregation, ground-truth maps |
 //! | [`geom`] | Habitat's axis and heading conventions, poses, oriented boxes |
 //! | [`render`] | first-person sensors: camera, z-depth / instance / colour frames, rasterizer, reference ray caster |
 //! | [`scene`] | procedural houses: generation, JSON, OBJ export, statistics |
+//! | [`stop`] | the stop checker: 4 in-place views, target pixels within 1 m |
 //! | [`threads`] | logging and compute-thread set-up for every process |
 //! | [`viz`] | pictures: PNG writing, depth/semantic images, top-down house views, a bitmap font |
 
 pub mod geom;
 pub mod labels;
+pub mod mapping;
 pub mod render;
 pub mod scene;
+pub mod stop;
 pub mod threads;
 pub mod viz;

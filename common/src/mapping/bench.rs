@@ -1,0 +1,191 @@
+//! The mapping benchmark (`actor bench map`): rendering, projection of one frame and
+//! aggregation of a 5-frame map, on the same poses and frame size, so the cost of mapping per
+//! step can be put next to the cost of rendering.
+
+use super::cloud::{PointCloud, Projector};
+use super::ego::aggregate;
+use super::{MapConfig, MappingError, TopDownMap};
+use crate::geom::{self, Pose};
+use crate::render::{Camera, Frame, Rasterizer};
+use crate::scene::House;
+use std::time::Instant;
+
+/// One row of the benchmark: a frame size, rendering, projection and map throughputs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchRow {
+    /// Frame height in pixels.
+    pub height: usize,
+    /// Frame width in pixels.
+    pub width: usize,
+    /// Rasterizer frames per second (depth + instance ids, no colour).
+    pub render_fps: f64,
+    /// Frames projected into world point clouds per second (ground-truth labels).
+    pub project_fps: f64,
+    /// Mean points kept per projected frame.
+    pub points_per_frame: f64,
+    /// Frames aggregated per map.
+    pub history: usize,
+    /// Per map size (cells per side): `history`-frame maps aggregated per second.
+    pub map_fps: Vec<(usize, f64)>,
+}
+
+impl BenchRow {
+    /// Mapping time per agent step (project the new frame, aggregate one map of `cells`) over
+    /// rendering time per step; `None` if `cells` was not measured.
+    pub fn mapping_over_render(&self, cells: usize) -> Option<f64> {
+        let (_, fps) = self.map_fps.iter().find(|(c, _)| *c == cells)?;
+        Some((1.0 / self.project_fps + 1.0 / fps) * self.render_fps)
+    }
+}
+
+/// Median of a non-empty list of seconds.
+fn median(mut t: Vec<f64>) -> f64 {
+    t.sort_by(f64::total_cmp);
+    let n = t.len();
+    if n == 0 {
+        return f64::NAN;
+    }
+    if n % 2 == 1 {
+        t[n / 2]
+    } else {
+        0.5 * (t[n / 2 - 1] + t[n / 2])
+    }
+}
+
+fn time<R>(f: impl FnOnce() -> R) -> (f64, R) {
+    let start = Instant::now();
+    let r = f();
+    (start.elapsed().as_secs_f64(), r)
+}
+
+/// The agent's last `k` poses ending at `pose`: steps of 0.25 m straight ahead, turning by
+/// 10° between steps (a plausible short trajectory; walls are not checked, renderers do not
+/// care).
+pub fn trajectory(pose: &Pose, k: usize) -> Vec<Pose> {
+    let mut out: Vec<Pose> = Vec::with_capacity(k);
+    let mut p = *pose;
+    out.push(p);
+    for _ in 1..k {
+        let h = p.heading - 10f32.to_radians();
+        let f = geom::forward(p.heading);
+        p = Pose {
+            position: [
+                p.position[0] - 0.25 * f.x,
+                p.position[1],
+                p.position[2] - 0.25 * f.z,
+            ],
+            heading: h,
+        };
+        out.push(p);
+    }
+    out.reverse();
+    out
+}
+
+/// Run the benchmark on `poses` (each the end of a [`trajectory`] of `history` frames) for
+/// each frame size `(height, width)` and each map size in `cells`, on the current thread.
+/// Throughputs are 1 / median time per operation.
+pub fn run(
+    house: &House,
+    poses: &[Pose],
+    sizes: &[(usize, usize)],
+    cells: &[usize],
+    history: usize,
+) -> Result<Vec<BenchRow>, MappingError> {
+    let raster = Rasterizer::new(house);
+    let table = house.instance_categories();
+    let mut rows = Vec::with_capacity(sizes.len());
+    let cfgs: Vec<MapConfig> = cells
+        .iter()
+        .map(|&c| MapConfig {
+            cells: c,
+            history,
+            ..MapConfig::default_preset()
+        })
+        .collect();
+    for cfg in &cfgs {
+        cfg.validate()?;
+    }
+    for &(h, w) in sizes {
+        let cam = Camera::habitat(w, h);
+        let projector = Projector::new(&cam);
+        let mut frame = Frame::new(&cam);
+        let mut clouds: Vec<PointCloud> = (0..history).map(|_| PointCloud::new()).collect();
+        let mut map = TopDownMap::unknown(1);
+        let (mut t_render, mut t_project) = (Vec::new(), Vec::new());
+        let mut t_maps: Vec<Vec<f64>> = vec![Vec::new(); cfgs.len()];
+        let mut points = 0usize;
+        // One untimed warm-up pose.
+        for (pi, pose) in poses.first().into_iter().chain(poses).enumerate() {
+            let warm = pi == 0;
+            for (k, p) in trajectory(pose, history).iter().enumerate() {
+                let (tr, ()) = time(|| raster.render(&cam, p, &mut frame, false));
+                let (tp, r) =
+                    time(|| projector.project_frame(p, &frame, &table, &cfgs[0], &mut clouds[k]));
+                r?;
+                if !warm {
+                    t_render.push(tr);
+                    t_project.push(tp);
+                    points += clouds[k].len();
+                }
+            }
+            for (cfg, t) in cfgs.iter().zip(&mut t_maps) {
+                let (tm, ()) = time(|| aggregate(&clouds, pose, cfg, &mut map));
+                if !warm {
+                    t.push(tm);
+                }
+            }
+        }
+        let frames = t_project.len().max(1) as f64;
+        rows.push(BenchRow {
+            height: h,
+            width: w,
+            render_fps: 1.0 / median(t_render),
+            project_fps: 1.0 / median(t_project),
+            points_per_frame: points as f64 / frames,
+            history,
+            map_fps: cells
+                .iter()
+                .zip(t_maps)
+                .map(|(&c, t)| (c, 1.0 / median(t)))
+                .collect(),
+        });
+    }
+    Ok(rows)
+}
+
+/// The rows as a markdown table.
+pub fn table(rows: &[BenchRow]) -> String {
+    let history = rows.first().map_or(0, |r| r.history);
+    let cells: Vec<usize> = rows
+        .first()
+        .map(|r| r.map_fps.iter().map(|(c, _)| *c).collect())
+        .unwrap_or_default();
+    let mut s = String::from("| size (h×w) | render fps | project fps | points/frame |");
+    for c in &cells {
+        s += &format!(" {history}-frame map {c}² fps |");
+    }
+    for c in &cells {
+        s += &format!(" mapping/render per step ({c}²) |");
+    }
+    s += "\n|---|---|---|---|";
+    for _ in 0..2 * cells.len() {
+        s += "---|";
+    }
+    s += "\n";
+    for r in rows {
+        s += &format!(
+            "| {}×{} | {:.0} | {:.0} | {:.0} |",
+            r.height, r.width, r.render_fps, r.project_fps, r.points_per_frame
+        );
+        for (_, fps) in &r.map_fps {
+            s += &format!(" {fps:.0} |");
+        }
+        for c in &cells {
+            let ratio = r.mapping_over_render(*c).unwrap_or(f64::NAN);
+            s += &format!(" {ratio:.2} |");
+        }
+        s += "\n";
+    }
+    s
+}

@@ -1,0 +1,273 @@
+//! The paper's stop checker (III-B): from the agent's standpoint the camera is turned in place
+//! to 4 headings (0°, 90°, 180°, 270° added to the current heading, that order); the checker
+//! says *stop* if in at least one of those views more than a threshold of pixels show the
+//! target category within 1 m of the agent.
+//!
+//! - **Distance**: a pixel counts if its unprojected point (z-depth along its pixel ray) lies
+//!   within [`STOP_RADIUS_M`] of the agent's position **on the floor plane** (horizontal
+//!   Euclidean distance `√(Δx² + Δz²)`), the same plane the task's 1 m proximity rule is
+//!   measured on. Pixels with no depth do not count.
+//! - **Threshold**: the paper's 5000 pixels of a 480×640 frame, scaled by image area:
+//!   `5000 · (w·h) / (480·640)` ([`scaled_threshold`]); a view passes when its count is
+//!   strictly greater.
+//! - **Semantics**: any [`PixelLabeler`]: ground truth from the instance ids
+//!   ([`GroundTruthLabeler`]) now, a segmentation network later, or a closure.
+
+use crate::geom::{Pose, wrap_angle};
+use crate::labels::Category;
+use crate::mapping::Projector;
+use crate::render::{Camera, Frame, Rasterizer, RayCaster};
+
+/// The paper's pixel threshold at its frame size.
+pub const PAPER_THRESHOLD_PX: f32 = 5000.0;
+/// The paper's frame width.
+pub const PAPER_WIDTH: usize = 640;
+/// The paper's frame height.
+pub const PAPER_HEIGHT: usize = 480;
+/// Distance (metres, floor plane) within which target pixels count.
+pub const STOP_RADIUS_M: f32 = 1.0;
+/// Number of in-place views.
+pub const VIEWS: usize = 4;
+
+/// The paper's threshold scaled to a `width × height` frame:
+/// `5000 · (w·h) / (480·640)` pixels.
+pub fn scaled_threshold(width: usize, height: usize) -> f32 {
+    PAPER_THRESHOLD_PX * (width * height) as f32 / (PAPER_WIDTH * PAPER_HEIGHT) as f32
+}
+
+/// Errors of the stop checker.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StopError {
+    /// A per-pixel buffer (depth or labels) does not have one value per camera pixel.
+    #[error("stop checker: `{field}` has {found} values, expected {expected} (one per pixel)")]
+    BufferSize {
+        /// `depth` or `labels`.
+        field: &'static str,
+        /// Camera width × height.
+        expected: usize,
+        /// Length found.
+        found: usize,
+    },
+    /// A rule parameter is out of range.
+    #[error("stop checker: `{field}` is {found}, expected a positive finite number")]
+    Rule {
+        /// `threshold` or `radius_m`.
+        field: &'static str,
+        /// Value found.
+        found: f32,
+    },
+}
+
+/// Something that renders a first-person frame (both renderers do).
+pub trait ViewRenderer {
+    /// Render depth and instance ids (and colour when `rgb`) of `camera` at `pose`.
+    fn render_view(&self, camera: &Camera, pose: &Pose, frame: &mut Frame, rgb: bool);
+}
+
+impl ViewRenderer for Rasterizer {
+    fn render_view(&self, camera: &Camera, pose: &Pose, frame: &mut Frame, rgb: bool) {
+        self.render(camera, pose, frame, rgb);
+    }
+}
+
+impl ViewRenderer for RayCaster {
+    fn render_view(&self, camera: &Camera, pose: &Pose, frame: &mut Frame, rgb: bool) {
+        self.render(camera, pose, frame, rgb);
+    }
+}
+
+/// Per-pixel semantics of a rendered frame.
+pub trait PixelLabeler {
+    /// Whether the labeler needs the colour buffer (a segmentation network does).
+    fn needs_rgb(&self) -> bool {
+        false
+    }
+    /// Write one label per pixel of `frame` into `out` (cleared first by the callee).
+    fn label(&mut self, frame: &Frame, out: &mut Vec<Option<Category>>);
+}
+
+/// Ground-truth semantics: instance ids through the house's instance → category table.
+#[derive(Debug, Clone, Copy)]
+pub struct GroundTruthLabeler<'a> {
+    /// Instance → category ([`House::instance_categories`](crate::scene::House::instance_categories)).
+    pub table: &'a [Option<Category>],
+}
+
+impl PixelLabeler for GroundTruthLabeler<'_> {
+    fn label(&mut self, frame: &Frame, out: &mut Vec<Option<Category>>) {
+        out.clear();
+        out.extend(
+            frame
+                .instance
+                .iter()
+                .map(|&id| self.table.get(id as usize).copied().flatten()),
+        );
+    }
+}
+
+/// Any closure from a frame to per-pixel labels is a labeler (no colour requested).
+impl<F: FnMut(&Frame) -> Vec<Option<Category>>> PixelLabeler for F {
+    fn label(&mut self, frame: &Frame, out: &mut Vec<Option<Category>>) {
+        *out = self(frame);
+    }
+}
+
+/// What the stop checker decided, with its evidence.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StopDecision {
+    /// Whether at least one view has more than `threshold` target pixels within the radius.
+    pub stop: bool,
+    /// Index (0..4) of the view with the most such pixels (the first on ties).
+    pub best_view: usize,
+    /// Heading of that view (radians, wrapped to (−π, π]).
+    pub best_heading: f32,
+    /// Target pixels within the radius in the best view.
+    pub pixels: usize,
+    /// The counts of the 4 views (0°, 90°, 180°, 270° added to the heading).
+    pub view_pixels: [usize; VIEWS],
+    /// The threshold used.
+    pub threshold: f32,
+}
+
+/// The stop checker for one camera, with its scratch buffers (no allocation per check once
+/// warm).
+#[derive(Debug, Clone)]
+pub struct StopChecker {
+    projector: Projector,
+    threshold: f32,
+    radius_m: f32,
+    frame: Frame,
+    labels: Vec<Option<Category>>,
+}
+
+impl StopChecker {
+    /// The paper's rule for frames of `camera`: [`STOP_RADIUS_M`] and the area-scaled threshold.
+    pub fn new(camera: &Camera) -> StopChecker {
+        StopChecker {
+            projector: Projector::new(camera),
+            threshold: scaled_threshold(camera.width, camera.height),
+            radius_m: STOP_RADIUS_M,
+            frame: Frame::new(camera),
+            labels: Vec::new(),
+        }
+    }
+
+    /// A checker with another threshold (pixels) and radius (metres).
+    pub fn with_rule(
+        camera: &Camera,
+        threshold: f32,
+        radius_m: f32,
+    ) -> Result<StopChecker, StopError> {
+        for (field, v) in [("threshold", threshold), ("radius_m", radius_m)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(StopError::Rule { field, found: v });
+            }
+        }
+        Ok(StopChecker {
+            threshold,
+            radius_m,
+            ..StopChecker::new(camera)
+        })
+    }
+
+    /// The camera the checker renders with.
+    pub fn camera(&self) -> &Camera {
+        self.projector.camera()
+    }
+
+    /// Pixel threshold (a view passes with strictly more pixels).
+    pub fn threshold(&self) -> f32 {
+        self.threshold
+    }
+
+    /// Radius in metres on the floor plane.
+    pub fn radius_m(&self) -> f32 {
+        self.radius_m
+    }
+
+    /// Number of pixels of one view (seen from `view_pose`, whose floor position is the
+    /// agent's) labelled `target` whose point lies within the radius of the agent on the floor
+    /// plane.
+    pub fn count_near(
+        &self,
+        view_pose: &Pose,
+        depth: &[f32],
+        labels: &[Option<Category>],
+        target: Category,
+    ) -> Result<usize, StopError> {
+        let expected = self.projector.pixels();
+        for (field, found) in [("depth", depth.len()), ("labels", labels.len())] {
+            if found != expected {
+                return Err(StopError::BufferSize {
+                    field,
+                    expected,
+                    found,
+                });
+            }
+        }
+        let (ax, az) = (view_pose.position[0], view_pose.position[2]);
+        let r2 = self.radius_m * self.radius_m;
+        let mut count = 0usize;
+        self.projector.for_each_point(view_pose, depth, |i, p| {
+            if labels[i] == Some(target) {
+                let (dx, dz) = (p[0] - ax, p[2] - az);
+                count += (dx * dx + dz * dz <= r2) as usize;
+            }
+        });
+        Ok(count)
+    }
+
+    /// The 4 in-place view poses of an agent pose (0°, 90°, 180°, 270° added to its heading).
+    pub fn view_poses(pose: &Pose) -> [Pose; VIEWS] {
+        std::array::from_fn(|k| Pose {
+            position: pose.position,
+            heading: wrap_angle(pose.heading + k as f32 * std::f32::consts::FRAC_PI_2),
+        })
+    }
+
+    /// Run the checker at `pose` for `target`: render the 4 views, label them, count.
+    pub fn check(
+        &mut self,
+        renderer: &dyn ViewRenderer,
+        pose: &Pose,
+        target: Category,
+        labeler: &mut dyn PixelLabeler,
+    ) -> Result<StopDecision, StopError> {
+        let camera = *self.projector.camera();
+        let rgb = labeler.needs_rgb();
+        let mut view_pixels = [0usize; VIEWS];
+        let poses = StopChecker::view_poses(pose);
+        let mut frame = std::mem::take(&mut self.frame);
+        let mut labels = std::mem::take(&mut self.labels);
+        let mut result = Ok(());
+        for (k, vp) in poses.iter().enumerate() {
+            renderer.render_view(&camera, vp, &mut frame, rgb);
+            labeler.label(&frame, &mut labels);
+            match self.count_near(vp, &frame.depth, &labels, target) {
+                Ok(c) => view_pixels[k] = c,
+                Err(e) => {
+                    result = Err(e);
+                    break;
+                }
+            }
+        }
+        self.frame = frame;
+        self.labels = labels;
+        result?;
+        let mut best_view = 0;
+        for k in 1..VIEWS {
+            if view_pixels[k] > view_pixels[best_view] {
+                best_view = k;
+            }
+        }
+        let pixels = view_pixels[best_view];
+        Ok(StopDecision {
+            stop: pixels as f32 > self.threshold,
+            best_view,
+            best_heading: poses[best_view].heading,
+            pixels,
+            view_pixels,
+            threshold: self.threshold,
+        })
+    }
+}
