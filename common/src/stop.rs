@@ -271,3 +271,224 @@ impl StopChecker {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::{self, heading_towards};
+    use crate::render::test_scene;
+    use crate::scene::{self, House};
+    use nalgebra::Vector2;
+    use std::f32::consts::PI;
+
+    /// Facing +z (the bed of the room test house lies at z ∈ [2.9, 4.9], x ∈ [0.3, 1.9]).
+    const FACE_PLUS_Z: f32 = PI;
+
+    fn checker_and_room(w: usize, h: usize) -> (StopChecker, House, Rasterizer) {
+        let house = test_scene::room();
+        let raster = Rasterizer::new(&house);
+        (StopChecker::new(&Camera::habitat(w, h)), house, raster)
+    }
+
+    #[test]
+    fn threshold_scales_with_image_area() {
+        assert_eq!(scaled_threshold(640, 480), 5000.0);
+        assert_eq!(scaled_threshold(160, 120), 312.5);
+        assert_eq!(scaled_threshold(320, 240), 1250.0);
+        assert_eq!(
+            scaled_threshold(128, 128),
+            5000.0 * 128.0 * 128.0 / 307_200.0
+        );
+        assert_eq!(
+            StopChecker::new(&Camera::habitat(160, 120)).threshold(),
+            312.5
+        );
+        assert!(StopChecker::with_rule(&Camera::habitat(8, 8), 0.0, 1.0).is_err());
+        assert!(StopChecker::with_rule(&Camera::habitat(8, 8), 10.0, f32::NAN).is_err());
+    }
+
+    #[test]
+    fn stops_half_a_metre_from_the_bed() {
+        let (mut stop, house, raster) = checker_and_room(160, 120);
+        let table = house.instance_categories();
+        // 0.5 m in front of the bed's foot (z = 2.9).
+        let pose = Pose::new(1.1, 2.4, FACE_PLUS_Z);
+        let d = stop
+            .check(
+                &raster,
+                &pose,
+                Category::Bed,
+                &mut GroundTruthLabeler { table: &table },
+            )
+            .unwrap();
+        assert!(d.stop, "{d:?}");
+        assert_eq!(d.best_view, 0);
+        assert!(d.pixels as f32 > d.threshold);
+        // Facing away, the checker turns round and still finds it (view 2 = +180°).
+        let away = Pose::new(1.1, 2.4, 0.0);
+        let d = stop
+            .check(
+                &raster,
+                &away,
+                Category::Bed,
+                &mut GroundTruthLabeler { table: &table },
+            )
+            .unwrap();
+        assert!(d.stop && d.best_view == 2, "{d:?}");
+        assert!((geom::wrap_angle(d.best_heading - PI)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn does_not_stop_for_other_categories_or_far_targets() {
+        let (mut stop, house, raster) = checker_and_room(160, 120);
+        let table = house.instance_categories();
+        let mut gt = GroundTruthLabeler { table: &table };
+        let pose = Pose::new(1.1, 2.4, FACE_PLUS_Z);
+        // In front of the bed, looking for a sofa (across the room) or a toilet.
+        for target in [Category::Sofa, Category::Toilet] {
+            let d = stop.check(&raster, &pose, target, &mut gt).unwrap();
+            assert!(!d.stop, "{target}: {d:?}");
+        }
+        // 1.4 m from the bed: plenty of bed pixels, none within 1 m.
+        let far = Pose::new(1.1, 1.5, FACE_PLUS_Z);
+        let d = stop.check(&raster, &far, Category::Bed, &mut gt).unwrap();
+        assert!(!d.stop && d.pixels == 0, "{d:?}");
+        let mut frame = Frame::new(stop.camera());
+        raster.render(stop.camera(), &far, &mut frame, false);
+        let bed_pixels = frame
+            .categories(&table)
+            .iter()
+            .filter(|c| **c == Some(Category::Bed))
+            .count();
+        assert!(bed_pixels as f32 > 3.0 * stop.threshold(), "{bed_pixels}");
+    }
+
+    #[test]
+    fn decision_is_the_same_at_two_sizes() {
+        let house = test_scene::room();
+        let table = house.instance_categories();
+        let raster = Rasterizer::new(&house);
+        let poses = [
+            (Pose::new(1.1, 2.4, FACE_PLUS_Z), true),
+            (Pose::new(1.1, 1.5, FACE_PLUS_Z), false),
+            // Beside the sofa (x ≥ 4.95), looking at it.
+            (Pose::new(4.4, 3.7, -PI / 2.0), true),
+        ];
+        for (pose, expected) in poses {
+            let mut counts = Vec::new();
+            for (w, h) in [(160, 120), (320, 240)] {
+                let mut stop = StopChecker::new(&Camera::habitat(w, h));
+                let target = if pose.position[0] > 4.0 {
+                    Category::Sofa
+                } else {
+                    Category::Bed
+                };
+                let d = stop
+                    .check(
+                        &raster,
+                        &pose,
+                        target,
+                        &mut GroundTruthLabeler { table: &table },
+                    )
+                    .unwrap();
+                assert_eq!(d.stop, expected, "{w}×{h} {pose:?}: {d:?}");
+                counts.push(d.pixels as f32);
+            }
+            if expected {
+                // Four times the pixels at four times the area (up to edge effects).
+                let ratio = counts[1] / counts[0];
+                assert!((3.6..4.4).contains(&ratio), "{ratio}");
+            }
+        }
+    }
+
+    #[test]
+    fn estimated_labels_plug_in_as_closures() {
+        let (mut stop, _house, raster) = checker_and_room(80, 60);
+        let pose = Pose::new(3.0, 3.0, 0.3);
+        // A labeler that calls everything a toilet sees plenty of "toilet" floor within 1 m.
+        let mut all_toilet = |f: &Frame| vec![Some(Category::Toilet); f.len()];
+        assert!(
+            stop.check(&raster, &pose, Category::Toilet, &mut all_toilet)
+                .unwrap()
+                .stop
+        );
+        let mut nothing = |f: &Frame| vec![None; f.len()];
+        assert!(
+            !stop
+                .check(&raster, &pose, Category::Toilet, &mut nothing)
+                .unwrap()
+                .stop
+        );
+        // A labeler with the wrong number of labels is an error, not a panic.
+        let mut short = |f: &Frame| vec![None; f.len() - 1];
+        assert!(matches!(
+            stop.check(&raster, &pose, Category::Toilet, &mut short),
+            Err(StopError::BufferSize {
+                field: "labels",
+                ..
+            })
+        ));
+        // The ray caster works as the renderer too.
+        let caster = RayCaster::new(&test_scene::room());
+        assert!(
+            stop.check(&caster, &pose, Category::Toilet, &mut all_toilet)
+                .unwrap()
+                .stop
+        );
+    }
+
+    /// A pose `gap` metres in front of one side of the first part of a target instance in a
+    /// generated house, in the instance's room, facing it, clear of other objects; searched
+    /// over seeds.
+    fn near_generated(target: Category, gap: f32) -> (House, Pose) {
+        for seed in 0..40 {
+            let house = scene::generate(seed);
+            let mut found = None;
+            'objects: for obj in house.instances_of(target) {
+                let b = obj.parts[0];
+                let (s, c) = b.yaw.sin_cos();
+                let sides = [
+                    ((c, -s), b.half[0]),
+                    ((-c, s), b.half[0]),
+                    ((s, c), b.half[2]),
+                    ((-s, -c), b.half[2]),
+                ];
+                for ((ax, az), h) in sides {
+                    let x = b.center[0] + ax * (h + gap);
+                    let z = b.center[2] + az * (h + gap);
+                    let same_room = house.room_at(x, z).map(|r| r.id) == obj.room;
+                    if same_room && test_scene::is_clear(&house, x, z, 0.1) {
+                        let heading = heading_towards(
+                            Vector2::new(x, z),
+                            Vector2::new(b.center[0], b.center[2]),
+                        );
+                        found = Some(Pose::new(x, z, heading));
+                        break 'objects;
+                    }
+                }
+            }
+            if let Some(pose) = found {
+                return (house, pose);
+            }
+        }
+        panic!("no clear spot beside a {target} in 40 generated houses");
+    }
+
+    #[test]
+    fn stops_beside_targets_in_generated_houses() {
+        for target in [Category::Toilet, Category::Bed] {
+            let (house, pose) = near_generated(target, 0.5);
+            let table = house.instance_categories();
+            let raster = Rasterizer::new(&house);
+            let mut stop = StopChecker::new(&Camera::habitat(160, 120));
+            let mut gt = GroundTruthLabeler { table: &table };
+            let d = stop.check(&raster, &pose, target, &mut gt).unwrap();
+            assert!(d.stop, "{target} in {}: {d:?}", house.scene_id);
+            // A category absent from the house never stops.
+            let absent = Category::GymEquipment;
+            assert_eq!(house.instances_of(absent).count(), 0);
+            assert!(!stop.check(&raster, &pose, absent, &mut gt).unwrap().stop);
+        }
+    }
+}
