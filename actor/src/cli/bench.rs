@@ -5,6 +5,7 @@ use super::view::HouseChoice;
 use anyhow::Context;
 use clap::Subcommand;
 use sscnav_common::geom::Pose;
+use sscnav_common::mapping;
 use sscnav_common::render::{Camera, Frame, Rasterizer, RayCaster, test_scene};
 use std::time::Instant;
 
@@ -22,6 +23,32 @@ pub enum BenchCommand {
     /// First-person rendering: rasterizer (depth+semantic, and with colour) vs the reference
     /// ray caster, frames per second (median per-frame time over the poses).
     Render(RenderArgs),
+    /// Top-down mapping: frames projected into point clouds per second and 5-frame maps
+    /// aggregated per second, beside the rasterizer's frames per second on the same poses.
+    Map(MapArgs),
+}
+
+/// Arguments of `actor bench map`.
+#[derive(Debug, clap::Args)]
+pub struct MapArgs {
+    /// The house.
+    #[command(flatten)]
+    pub house: HouseChoice,
+    /// Number of random poses (each the end of a 5-step trajectory).
+    #[arg(long, default_value_t = 48)]
+    pub poses: usize,
+    /// Seed of the poses.
+    #[arg(long, default_value_t = 0)]
+    pub pose_seed: u64,
+    /// Frame sizes as HEIGHTxWIDTH, comma separated.
+    #[arg(long, default_value = "120x160", value_delimiter = ',')]
+    pub sizes: Vec<String>,
+    /// Map sizes (cells per side), comma separated.
+    #[arg(long, default_value = "64,128", value_delimiter = ',')]
+    pub cells: Vec<usize>,
+    /// Frames aggregated per map.
+    #[arg(long, default_value_t = 5)]
+    pub history: usize,
 }
 
 /// Arguments of `actor bench render`.
@@ -48,6 +75,7 @@ pub struct RenderArgs {
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         BenchCommand::Render(a) => render(a),
+        BenchCommand::Map(a) => map(a),
     }
 }
 
@@ -152,5 +180,26 @@ fn render(args: RenderArgs) -> anyhow::Result<()> {
             agree.map_or("–".into(), |a| format!("{:.4} %", 100.0 * a)),
         );
     }
+    Ok(())
+}
+
+fn map(args: MapArgs) -> anyhow::Result<()> {
+    let sizes: Vec<(usize, usize)> = args
+        .sizes
+        .iter()
+        .map(|s| parse_size(s))
+        .collect::<Result<_, _>>()?;
+    let (house, desc) = args.house.load()?;
+    let poses = test_scene::random_poses(&house, args.poses, 0.25, args.pose_seed);
+    if poses.is_empty() {
+        anyhow::bail!("no free pose found in {desc}");
+    }
+    let rows = mapping::bench::run(&house, &poses, &sizes, &args.cells, args.history)?;
+    println!(
+        "{desc}: {} poses × {} frames, 1 thread; median per operation\n",
+        poses.len(),
+        args.history
+    );
+    print!("{}", mapping::bench::table(&rows));
     Ok(())
 }

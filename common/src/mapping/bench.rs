@@ -52,10 +52,20 @@ fn median(mut t: Vec<f64>) -> f64 {
     }
 }
 
-fn time<R>(f: impl FnOnce() -> R) -> (f64, R) {
+/// Repeats of every timed operation; the fastest counts (robust to a busy machine).
+const REPEATS: usize = 3;
+
+/// Fastest of [`REPEATS`] runs of `f`, with the last result.
+fn time<R>(mut f: impl FnMut() -> R) -> (f64, R) {
     let start = Instant::now();
-    let r = f();
-    (start.elapsed().as_secs_f64(), r)
+    let mut r = f();
+    let mut best = start.elapsed().as_secs_f64();
+    for _ in 1..REPEATS {
+        let start = Instant::now();
+        r = f();
+        best = best.min(start.elapsed().as_secs_f64());
+    }
+    (best, r)
 }
 
 /// The agent's last `k` poses ending at `pose`: steps of 0.25 m straight ahead, turning by
@@ -84,7 +94,7 @@ pub fn trajectory(pose: &Pose, k: usize) -> Vec<Pose> {
 
 /// Run the benchmark on `poses` (each the end of a [`trajectory`] of `history` frames) for
 /// each frame size `(height, width)` and each map size in `cells`, on the current thread.
-/// Throughputs are 1 / median time per operation.
+/// Throughputs are 1 / (median over operations of the fastest of 3 repeats of each).
 pub fn run(
     house: &House,
     poses: &[Pose],

@@ -263,6 +263,8 @@ impl Projector {
         self.project(pose, &frame.depth, labels, cfg, out)
     }
 
+    /// The projection loop: branch-free compaction into buffers sized for every pixel, then
+    /// truncated to the points kept.
     #[inline]
     fn project_with(
         &self,
@@ -273,15 +275,45 @@ impl Projector {
         out: &mut PointCloud,
         channel: impl Fn(usize) -> u8,
     ) {
-        out.x.reserve(depth.len());
-        out.y.reserve(depth.len());
-        out.z.reserve(depth.len());
-        out.channel.reserve(depth.len());
-        self.for_each_point(pose, depth, |i, p| {
-            let ch = channel(i);
-            if ch != SKIP && p[1] >= lo && p[1] <= hi {
-                out.push_raw(p, ch);
+        let n = depth.len();
+        out.x.resize(n, 0.0);
+        out.y.resize(n, 0.0);
+        out.z.resize(n, 0.0);
+        out.channel.resize(n, 0);
+        let view = self.camera.view(pose);
+        let (fw, up, rt, eye) = (view.forward, view.up, view.right, view.eye);
+        let w = self.camera.width;
+        let mut k = 0usize;
+        let (xs, ys, zs, cs) = (
+            &mut out.x[..],
+            &mut out.y[..],
+            &mut out.z[..],
+            &mut out.channel[..],
+        );
+        for (row, (&b, depth_row)) in self.b.iter().zip(depth.chunks_exact(w)).enumerate() {
+            let base = [fw[0] + b * up[0], fw[1] + b * up[1], fw[2] + b * up[2]];
+            let start = row * w;
+            for (col, (&a, &d)) in self.a.iter().zip(depth_row).enumerate() {
+                let ch = channel(start + col);
+                let y = eye[1] + d * base[1];
+                // `d > 0` is false for NaN; infinite depths give infinite points, dropped by
+                // the height test.
+                let keep = (d > 0.0) & (ch != SKIP) & (y >= lo) & (y <= hi);
+                // k < n always holds here: at most one point per pixel so far.
+                if let (Some(x), Some(yy), Some(z), Some(c)) =
+                    (xs.get_mut(k), ys.get_mut(k), zs.get_mut(k), cs.get_mut(k))
+                {
+                    *x = eye[0] + d * (base[0] + a * rt[0]);
+                    *yy = y;
+                    *z = eye[2] + d * (base[2] + a * rt[2]);
+                    *c = ch;
+                }
+                k += keep as usize;
             }
-        });
+        }
+        out.x.truncate(k);
+        out.y.truncate(k);
+        out.z.truncate(k);
+        out.channel.truncate(k);
     }
 }

@@ -36,29 +36,66 @@ pub fn aggregate<'a>(
     let lo = win.floor - FLOOR_TOLERANCE_M;
     let hi = win.floor + cfg.max_height;
     let (labels, heights) = (&mut out.labels[..], &mut out.heights[..]);
+    let outside = (n * n) as u32;
+    let lastf = (n - 1) as f32;
+    const CHUNK: usize = 256;
+    let mut idx = [0u32; CHUNK];
     for cloud in clouds {
-        let pts = cloud
-            .x
-            .iter()
-            .zip(&cloud.y)
-            .zip(&cloud.z)
-            .zip(&cloud.channel);
-        for (((&x, &y), &z), &ch) in pts {
-            let (dx, dz) = (x - ox, z - oz);
-            let u = dx * ru + dz * rv + off;
-            let v = dx * fu + dz * fv + off;
-            if u >= 0.0 && u < nf && v >= 0.0 && v < nf && y >= lo && y <= hi {
-                let col = (u as usize).min(n - 1);
-                let row = n - 1 - (v as usize).min(n - 1);
-                let i = row * n + col;
+        let len = cloud.len();
+        let mut start = 0;
+        while start < len {
+            let end = (start + CHUNK).min(len);
+            let (xs, ys, zs) = (
+                &cloud.x[start..end],
+                &cloud.y[start..end],
+                &cloud.z[start..end],
+            );
+            let chs = &cloud.channel[start..end];
+            // Pass 1, vectorised: the cell of every point (`outside` when it is not kept),
+            // with float-only floor and index arithmetic (f32 → int casts do not vectorise on
+            // baseline x86-64).
+            for (((slot, &x), &y), &z) in idx.iter_mut().zip(xs).zip(ys).zip(zs) {
+                let (dx, dz) = (x - ox, z - oz);
+                let u = dx * ru + dz * rv + off;
+                let v = dx * fu + dz * fv + off;
+                let inside = (u >= 0.0) & (u < nf) & (v >= 0.0) & (v < nf) & (y >= lo) & (y <= hi);
+                let col = floor_small(u.max(0.0).min(lastf));
+                let row = lastf - floor_small(v.max(0.0).min(lastf));
+                let i = small_to_u32(row * nf + col);
+                *slot = if inside { i } else { outside };
+            }
+            // Pass 2: highest point per cell, branch-free (which point wins is data-dependent);
+            // `outside` indexes past the map and is skipped.
+            for ((&i, &y), &ch) in idx[..end - start].iter().zip(ys).zip(chs) {
                 let h = y - win.floor;
-                if h > heights[i] {
-                    heights[i] = h;
-                    labels[i] = ch;
+                if let (Some(hc), Some(lc)) =
+                    (heights.get_mut(i as usize), labels.get_mut(i as usize))
+                {
+                    let (old_h, old_l) = (*hc, *lc);
+                    let better = h > old_h;
+                    *hc = if better { h } else { old_h };
+                    *lc = if better { ch } else { old_l };
                 }
             }
+            start = end;
         }
     }
+}
+
+/// 2²³: adding and subtracting it rounds an f32 in `[0, 2²²)` to an integer.
+const ROUND: f32 = 8_388_608.0;
+
+/// `⌊x⌋` for `x ∈ [0, 2²²)`, in float arithmetic only (vectorises).
+#[inline(always)]
+fn floor_small(x: f32) -> f32 {
+    let r = (x + ROUND) - ROUND;
+    if r > x { r - 1.0 } else { r }
+}
+
+/// An integral f32 in `[0, 2²²)` as `u32`, through its bits (vectorises, unlike `as`).
+#[inline(always)]
+fn small_to_u32(x: f32) -> u32 {
+    (x + ROUND).to_bits() - ROUND.to_bits()
 }
 
 /// The paper's observation map: the point clouds of the last [`MapConfig::history`] frames

@@ -56,13 +56,14 @@ pub fn ground_truth_map_with(
         let channel = obj.category as u8;
         for part in &obj.parts {
             let (y0, y1) = part.y_range();
-            if !(y0 <= hi && y1 >= lo) || !part.half.iter().all(|h| *h >= 0.0) {
+            if !(y0 <= hi && y1 >= lo && part.half.iter().all(|h| *h >= 0.0)) {
                 continue;
             }
             let dx = part.center[0] - win.origin[0];
             let dz = part.center[2] - win.origin[1];
             let radius = part.half[0].hypot(part.half[2]);
-            if !(dx.hypot(dz) <= reach + radius) {
+            // (A NaN centre fails the test and is skipped too.)
+            if dx.hypot(dz).partial_cmp(&(reach + radius)) != Some(std::cmp::Ordering::Less) {
                 continue;
             }
             let top = y1.min(hi) - win.floor;

@@ -47,6 +47,9 @@ use crate::geom::{self, Pose};
 /// `floor − FLOOR_TOLERANCE_M` and the floor are kept, so the floor itself is projected.
 pub const FLOOR_TOLERANCE_M: f32 = 0.05;
 
+/// Largest supported [`MapConfig::cells`] (cell indices must stay exact in f32 arithmetic).
+pub const MAX_CELLS: usize = 2048;
+
 /// Errors of map making: bad configurations and buffers that do not match the camera.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MappingError {
@@ -124,8 +127,8 @@ impl MapConfig {
                 expected,
             })
         };
-        if self.cells == 0 || self.cells > 4096 {
-            return bad("cells", self.cells.to_string(), "1..=4096");
+        if self.cells == 0 || self.cells > MAX_CELLS {
+            return bad("cells", self.cells.to_string(), "1..=2048");
         }
         if !(self.size_m.is_finite() && self.size_m > 0.0) {
             return bad(

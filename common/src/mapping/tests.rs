@@ -29,14 +29,13 @@ fn agent_f64(pose: &Pose, x: f32, z: f32) -> (f64, f64) {
     (dx * h.cos() - dz * h.sin(), -dx * h.sin() - dz * h.cos())
 }
 
+/// Depth, labels and exact hit points of an analytic frame.
+type AnalyticFrame = (Vec<f32>, Vec<Option<Category>>, Vec<Option<[f64; 3]>>);
+
 /// A depth frame of the infinite floor `y = 0` and an infinite wall facing the agent at
 /// `dist` metres ahead of it (perpendicular to its heading), computed ray by ray in f64.
 /// Returns the frame's depth and labels and the exact hit points.
-fn analytic_wall(
-    camera: &Camera,
-    pose: &Pose,
-    dist: f64,
-) -> (Vec<f32>, Vec<Option<Category>>, Vec<Option<[f64; 3]>>) {
+fn analytic_wall(camera: &Camera, pose: &Pose, dist: f64) -> AnalyticFrame {
     let view = camera.view(pose);
     let h = pose.heading as f64;
     let fwd = [-h.sin(), -h.cos()];
@@ -543,5 +542,59 @@ proptest! {
             let [cx, cz] = win.cell_center_world(row, col);
             prop_assert_eq!(win.cell_of_world(cx, cz), Some((row, col)));
         }
+    }
+}
+
+/// The plain definition of [`aggregate`]: every kept point into
+/// [`AgentWindow::cell_of_world`], strictly higher wins.
+fn naive_aggregate(clouds: &[PointCloud], pose: &Pose, cfg: &MapConfig) -> TopDownMap {
+    let win = AgentWindow::new(pose, cfg);
+    let mut out = TopDownMap::unknown(cfg.cells);
+    for c in clouds {
+        for i in 0..c.len() {
+            let (p, cat) = c.point(i).unwrap();
+            let h = p[1] - pose.position[1];
+            if !(-FLOOR_TOLERANCE_M..=cfg.max_height).contains(&h) {
+                continue;
+            }
+            if let Some((r, col)) = win.cell_of_world(p[0], p[2]) {
+                let k = r * cfg.cells + col;
+                if h > out.heights[k] {
+                    out.heights[k] = h;
+                    out.labels[k] = cat as u8;
+                }
+            }
+        }
+    }
+    out
+}
+
+proptest! {
+    #[test]
+    fn fast_aggregate_equals_the_definition(
+        px in -5.0f32..5.0, pz in -5.0f32..5.0, heading in -3.2f32..3.2,
+        cells in prop::sample::select(vec![8usize, 64, 128]),
+        pts in prop::collection::vec(
+            (-40i32..40, -40i32..40, -0.4f32..0.4, -0.4f32..0.4, -0.2f32..1.8, 0usize..40),
+            1..600,
+        ),
+    ) {
+        let cfg = MapConfig { cells, ..MapConfig::default_preset() };
+        let pose = Pose::new(px, pz, heading);
+        let s = cfg.cell_m();
+        // Points near cell centres (offsets up to 0.4 cell), some outside the window.
+        let mut clouds = vec![PointCloud::new(), PointCloud::new()];
+        for (k, &(i, j, oi, oj, y, c)) in pts.iter().enumerate() {
+            let right = (i as f32 + 0.5 + oi) * s * cells as f32 / 64.0;
+            let forward = (j as f32 + 0.5 + oj) * s * cells as f32 / 64.0;
+            let right = (right / s).floor() * s + (0.5 + oi) * s;
+            let forward = (forward / s).floor() * s + (0.5 + oj) * s;
+            let w = pose.agent_to_world(right, forward);
+            clouds[k % 2].push([w.x, y, w.y], Category::ALL[c]);
+        }
+        let mut fast = TopDownMap::unknown(1);
+        aggregate(&clouds, &pose, &cfg, &mut fast);
+        let slow = naive_aggregate(&clouds, &pose, &cfg);
+        prop_assert_eq!(fast, slow);
     }
 }
