@@ -8,14 +8,18 @@
 //! | [`render`] | first-person sensors: camera, z-depth / instance / colour frames, rasterizer, reference ray caster |
 //! | [`scene`] | procedural houses: generation, JSON, OBJ export, statistics |
 //! | [`stop`] | the stop checker: 4 in-place views, target pixels within 1 m |
+//! | [`nav`] | navigability grid, geodesic distance fields, shortest paths, agent motion |
+//! | [`task`] | ObjectNav episodes and splits, sampling, reward, success and SPL, the environment |
 //! | [`threads`] | logging and compute-thread set-up for every process |
 //! | [`viz`] | pictures: PNG writing, depth/semantic images, top-down house views, a bitmap font |
 
 pub mod geom;
 pub mod labels;
 pub mod mapping;
+pub mod nav;
 pub mod render;
 pub mod scene;
 pub mod stop;
+pub mod task;
 pub mod threads;
 pub mod viz;

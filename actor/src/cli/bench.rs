@@ -26,6 +26,11 @@ pub enum BenchCommand {
     /// Top-down mapping: frames projected into point clouds per second and 5-frame maps
     /// aggregated per second, beside the rasterizer's frames per second on the same poses.
     Map(MapArgs),
+    /// Environment steps per second (render + motion + reward) with random spatial actions,
+    /// next to the rasterizer alone on the same poses.
+    Env(super::bench_world::EnvArgs),
+    /// Per-house set-up: house generation, navigability grid, geodesic distance fields.
+    Nav(super::bench_world::NavArgs),
 }
 
 /// Arguments of `actor bench map`.
@@ -76,6 +81,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         BenchCommand::Render(a) => render(a),
         BenchCommand::Map(a) => map(a),
+        BenchCommand::Env(a) => super::bench_world::env(a),
+        BenchCommand::Nav(a) => super::bench_world::nav(a),
     }
 }
 
@@ -100,7 +107,7 @@ fn parse_size(s: &str) -> anyhow::Result<(usize, usize)> {
 /// set).
 fn median_time(poses: &[Pose], mut f: impl FnMut(&Pose)) -> f64 {
     f(&poses[0]);
-    let mut t: Vec<f64> = poses
+    let t: Vec<f64> = poses
         .iter()
         .map(|p| {
             let start = Instant::now();
@@ -108,6 +115,11 @@ fn median_time(poses: &[Pose], mut f: impl FnMut(&Pose)) -> f64 {
             start.elapsed().as_secs_f64()
         })
         .collect();
+    median(t)
+}
+
+/// Median of a non-empty sample.
+fn median(mut t: Vec<f64>) -> f64 {
     t.sort_by(f64::total_cmp);
     let n = t.len();
     if n % 2 == 1 {
@@ -196,10 +208,32 @@ fn map(args: MapArgs) -> anyhow::Result<()> {
     }
     let rows = mapping::bench::run(&house, &poses, &sizes, &args.cells, args.history)?;
     println!(
-        "{desc}: {} poses × {} frames, 1 thread; median per operation\n",
+        "{desc}: {} poses × {} frames, 1 thread; per operation the fastest of 3 repeats, median over operations\n",
         poses.len(),
         args.history
     );
     print!("{}", mapping::bench::table(&rows));
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_parse_as_height_by_width() {
+        assert_eq!(parse_size("120x160").unwrap(), (120, 160));
+        assert!(parse_size("120").is_err());
+        assert!(parse_size("0x5").is_err());
+        assert!(parse_size("ax5").is_err());
+    }
+
+    #[test]
+    fn median_of_odd_and_even_counts() {
+        assert_eq!(median(vec![3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(vec![4.0, 1.0, 3.0, 2.0]), 2.5);
+        let mut calls = 0;
+        median_time(&[Pose::new(0.0, 0.0, 0.0); 3], |_| calls += 1);
+        assert_eq!(calls, 4, "one warm-up frame, then one per pose");
+    }
 }

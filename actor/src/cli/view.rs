@@ -11,12 +11,18 @@ use std::path::PathBuf;
 /// Which house to use (shared by the commands that render one house).
 #[derive(Debug, Clone, clap::Args)]
 pub struct HouseChoice {
-    /// House JSON file (as written by `actor houses`).
+    /// Seed of a generated house (`sscnav_common::scene::generate`).
+    #[arg(long, conflicts_with_all = ["house", "test_scene", "test_room"])]
+    pub house_seed: Option<u64>,
+    /// House JSON file (as written by `actor houses export`).
     #[arg(long, conflicts_with = "test_scene")]
     pub house: Option<PathBuf>,
     /// Use the synthetic renderer test house (12 rooms, random boxes) with this seed instead.
     #[arg(long, num_args = 0..=1, default_missing_value = "0", value_name = "SEED")]
     pub test_scene: Option<u64>,
+    /// Use the hand-made furnished test room instead (one room, ten objects).
+    #[arg(long, conflicts_with_all = ["house", "test_scene"])]
+    pub test_room: bool,
     /// Total boxes of the synthetic test house.
     #[arg(long, default_value_t = 3000)]
     pub boxes: usize,
@@ -25,13 +31,20 @@ pub struct HouseChoice {
 impl HouseChoice {
     /// Load or build the chosen house; also returns a one-line description.
     pub fn load(&self) -> anyhow::Result<(House, String)> {
+        if let Some(seed) = self.house_seed {
+            let house = sscnav_common::scene::generate(seed);
+            return Ok((
+                house,
+                format!("generated house {}", sscnav_common::scene::scene_id(seed)),
+            ));
+        }
         if let Some(path) = &self.house {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read house file {}", path.display()))?;
-            let house: House = serde_json::from_str(&text)
-                .with_context(|| format!("house file {} is not a house JSON", path.display()))?;
+            let house = House::load(path)?;
             let desc = format!("house {} from {}", house.scene_id, path.display());
             return Ok((house, desc));
+        }
+        if self.test_room {
+            return Ok((test_scene::room(), "hand-made test room".into()));
         }
         if let Some(seed) = self.test_scene {
             let house = test_scene::stress(seed, self.boxes);
@@ -40,7 +53,9 @@ impl HouseChoice {
                 format!("synthetic test house (seed {seed}, {} boxes)", self.boxes),
             ));
         }
-        anyhow::bail!("choose a house: --house FILE or --test-scene [SEED]")
+        anyhow::bail!(
+            "choose a house: --house-seed S, --house FILE, --test-scene [SEED] or --test-room"
+        )
     }
 }
 
@@ -59,7 +74,8 @@ pub struct Args {
     /// Camera z in metres.
     #[arg(long, requires = "x", allow_hyphen_values = true)]
     pub z: Option<f32>,
-    /// Heading in degrees (0 faces −z, 90 faces −x).
+    /// Heading in degrees (0 faces −z, 90 faces −x; default: the heading that shows the most
+    /// categories).
     #[arg(long, allow_hyphen_values = true)]
     pub heading: Option<f32>,
     /// First-person image width in pixels.
@@ -73,7 +89,31 @@ pub struct Args {
     pub px_per_m: f32,
 }
 
-/// A free pose near the centre of the largest room, facing along the room's longer side.
+/// The most informative of 16 headings at a spot: the one whose low-resolution view shows the
+/// most distinct categories (ties: the larger mean depth).
+pub fn best_heading(house: &House, raster: &Rasterizer, x: f32, z: f32) -> f32 {
+    let camera = Camera::habitat(40, 30);
+    let mut frame = Frame::new(&camera);
+    let table = house.instance_categories();
+    let mut best = (0usize, 0.0f32, 0.0f32);
+    for k in 0..16 {
+        let heading = k as f32 * std::f32::consts::TAU / 16.0;
+        raster.render(&camera, &Pose::new(x, z, heading), &mut frame, false);
+        let mut seen = [false; sscnav_common::labels::NUM_CATEGORIES];
+        for c in frame.categories(&table).into_iter().flatten() {
+            seen[c.channel()] = true;
+        }
+        let n = seen.iter().filter(|&&s| s).count();
+        let mean = frame.depth.iter().sum::<f32>() / frame.len() as f32;
+        if (n, mean) > (best.0, best.1) {
+            best = (n, mean, heading);
+        }
+    }
+    best.2
+}
+
+/// A free pose near the centre of the largest room, facing along the room's longer side
+/// (`actor view` then turns it to [`best_heading`] unless `--heading` is given).
 pub fn default_pose(house: &House) -> anyhow::Result<Pose> {
     let room = house
         .rooms
@@ -115,13 +155,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create output folder {}", args.out.display()))?;
+    let raster = Rasterizer::new(&house);
     let mut pose = match (args.x, args.z) {
         (Some(x), Some(z)) => Pose::new(x, z, 0.0),
         _ => default_pose(&house)?,
     };
-    if let Some(h) = args.heading {
-        pose.heading = h.to_radians();
-    }
+    pose.heading = match args.heading {
+        Some(h) => h.to_radians(),
+        None => best_heading(&house, &raster, pose.position[0], pose.position[2]),
+    };
     tracing::info!(
         "{desc}: {} rooms, {} objects, {} boxes; pose x={:.2} z={:.2} heading={:.1}°",
         house.rooms.len(),
@@ -140,7 +182,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     let camera = Camera::habitat(args.width, args.height);
     let mut frame = Frame::new(&camera);
-    Rasterizer::new(&house).render(&camera, &pose, &mut frame, true);
+    raster.render(&camera, &pose, &mut frame, true);
     let path = args.out.join("rgb.png");
     viz::save_png(&viz::frame_rgb(&frame)?, &path)?;
     tracing::info!("wrote {}", path.display());
@@ -173,4 +215,90 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         names.join(", ")
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn view_writes_four_pictures_of_the_test_room() {
+        let out = std::env::temp_dir().join(format!("sscnav_view_test_{}", std::process::id()));
+        let args = Args {
+            house: HouseChoice {
+                house_seed: None,
+                house: None,
+                test_scene: None,
+                test_room: true,
+                boxes: 3000,
+            },
+            out: out.clone(),
+            x: None,
+            z: None,
+            heading: None,
+            width: 64,
+            height: 48,
+            px_per_m: 20.0,
+        };
+        run(args).unwrap();
+        for name in ["topdown.png", "rgb.png", "depth.png", "semantic.png"] {
+            let img = image::open(out.join(name)).unwrap();
+            if name != "topdown.png" {
+                assert_eq!((img.width(), img.height()), (64, 48), "{name}");
+            }
+        }
+        std::fs::remove_dir_all(&out).unwrap();
+    }
+
+    #[test]
+    fn view_of_a_generated_house_sees_its_largest_room() {
+        let out = std::env::temp_dir().join(format!("sscnav_view_gen_{}", std::process::id()));
+        let choice = HouseChoice {
+            house_seed: Some(3),
+            house: None,
+            test_scene: None,
+            test_room: false,
+            boxes: 3000,
+        };
+        let (house, desc) = choice.load().unwrap();
+        assert!(desc.contains("proc_3"));
+        let pose = default_pose(&house).unwrap();
+        let largest = house
+            .rooms
+            .iter()
+            .map(|r| r.rect.area())
+            .fold(0.0f32, f32::max);
+        let room = house.room_at(pose.position[0], pose.position[2]).unwrap();
+        assert_eq!(room.rect.area(), largest);
+        let args = Args {
+            house: choice,
+            out: out.clone(),
+            x: None,
+            z: None,
+            heading: Some(45.0),
+            width: 32,
+            height: 24,
+            px_per_m: 10.0,
+        };
+        run(args).unwrap();
+        assert!(out.join("semantic.png").is_file() && out.join("topdown.png").is_file());
+        std::fs::remove_dir_all(&out).unwrap();
+    }
+
+    #[test]
+    fn default_pose_is_free_and_in_the_largest_room() {
+        let house = test_scene::room();
+        let pose = default_pose(&house).unwrap();
+        assert!(
+            house.rooms[0]
+                .rect
+                .contains(pose.position[0], pose.position[2])
+        );
+        assert!(test_scene::is_clear(
+            &house,
+            pose.position[0],
+            pose.position[2],
+            0.25
+        ));
+    }
 }

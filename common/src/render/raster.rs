@@ -10,25 +10,22 @@
 //! - depth is taken from the face plane (`1/z` is affine in pixel coordinates), not from
 //!   interpolated vertices; the z-buffer holds `1/z` and is turned into z-depth at the end.
 //!
-//! Boxes whose bounding sphere or whose 8 corners lie outside one frustum plane are skipped.
+//! Culling never changes the picture: boxes whose bounding sphere or whose 8 corners lie
+//! outside one frustum plane are skipped; occluders (walls, floors, ceilings, doors, boxes with
+//! a face of at least 1 m²) are drawn first, then a coarse buffer of 8×8-pixel tiles records
+//! the farthest occluder depth per tile, and any other box whose nearest corner lies behind
+//! that depth in every tile under its screen rectangle is skipped.
 
 use super::boxes::{SolidBox, house_boxes};
 use super::camera::{Camera, Frame, NEAR, View};
 use super::shade::Materials;
-use crate::geom::Pose;
+use crate::geom::{OrientedBox, Pose};
 use crate::labels::Category;
 use crate::scene::House;
 use std::cell::RefCell;
 
-/// Corners of face `f` (see [`SolidBox::face_normal`]) as a cycle, in corner-index form.
-const FACE_CORNERS: [[usize; 4]; 6] = [
-    [0, 4, 6, 2], // -x
-    [1, 3, 7, 5], // +x
-    [0, 1, 5, 4], // -y
-    [2, 6, 7, 3], // +y
-    [0, 2, 3, 1], // -z
-    [4, 5, 7, 6], // +z
-];
+/// Corners of face `f` (see [`SolidBox::face_normal`]): [`OrientedBox::FACES`].
+const FACE_CORNERS: [[usize; 4]; 6] = OrientedBox::FACES;
 
 /// Largest polygon after clipping a quad against one plane.
 const MAX_VERTS: usize = 5;
@@ -125,7 +122,11 @@ thread_local! {
 #[inline]
 fn ceil_i(x: f32) -> i64 {
     let i = x as i64;
-    if (i as f32) < x { i + 1 } else { i }
+    if (i as f32) < x {
+        i.saturating_add(1)
+    } else {
+        i
+    }
 }
 
 /// A polygon edge prepared for scanline evaluation, endpoints ordered by `(y, x)`.
@@ -420,22 +421,9 @@ impl Rasterizer {
             let ids = &mut frame.instance[base + c0..base + c1];
             if RGB {
                 let fs = &mut face_ids[base + c0..base + c1];
-                for (k, ((z, id), fid)) in zs.iter_mut().zip(ids).zip(fs).enumerate() {
-                    let iz = ka * (c0 + k) as f32 + rowc;
-                    if iz > *z {
-                        *z = iz;
-                        *id = instance;
-                        *fid = tag;
-                    }
-                }
+                span::<true>(zs, ids, fs, c0, ka, rowc, instance, tag);
             } else {
-                for (k, (z, id)) in zs.iter_mut().zip(ids).enumerate() {
-                    let iz = ka * (c0 + k) as f32 + rowc;
-                    if iz > *z {
-                        *z = iz;
-                        *id = instance;
-                    }
-                }
+                span::<false>(zs, ids, &mut [], c0, ka, rowc, instance, tag);
             }
         }
     }
@@ -456,6 +444,64 @@ impl Rasterizer {
                 px.copy_from_slice(&self.materials.shade(b.instance, b.face_normal(tag % 8), p));
             }
         }
+    }
+}
+
+/// Lane offsets of one chunk of a span.
+const LANES: [f32; 8] = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0];
+
+/// Depth-test and write one span of a row starting at column `c0`, 8 pixels at a time
+/// (branch-free so the compiler vectorises it). `1/z = ka * col + rowc`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn span<const RGB: bool>(
+    zs: &mut [f32],
+    ids: &mut [u32],
+    fs: &mut [u32],
+    c0: usize,
+    ka: f32,
+    rowc: f32,
+    instance: u32,
+    tag: u32,
+) {
+    let n = zs.len();
+    let mut start = 0;
+    while start < n {
+        let len = (n - start).min(8);
+        let b = ka * (c0 + start) as f32 + rowc;
+        let z = &mut zs[start..start + len];
+        let id = &mut ids[start..start + len];
+        if len == 8 {
+            let z: &mut [f32; 8] = z.try_into().unwrap_or_else(|_| unreachable!());
+            let id: &mut [u32; 8] = id.try_into().unwrap_or_else(|_| unreachable!());
+            let mut m = [false; 8];
+            for j in 0..8 {
+                let iz = b + ka * LANES[j];
+                m[j] = iz > z[j];
+                z[j] = if m[j] { iz } else { z[j] };
+                id[j] = if m[j] { instance } else { id[j] };
+            }
+            if RGB {
+                let f: &mut [u32; 8] = (&mut fs[start..start + 8])
+                    .try_into()
+                    .unwrap_or_else(|_| unreachable!());
+                for j in 0..8 {
+                    f[j] = if m[j] { tag } else { f[j] };
+                }
+            }
+        } else {
+            for j in 0..len {
+                let iz = b + ka * LANES[j];
+                if iz > z[j] {
+                    z[j] = iz;
+                    id[j] = instance;
+                    if RGB {
+                        fs[start + j] = tag;
+                    }
+                }
+            }
+        }
+        start += len;
     }
 }
 
@@ -508,6 +554,9 @@ fn hidden(view: &View, corners: &[[f32; 3]; 8], tiles: &[f32]) -> bool {
     let c1 = ceil_i(umax).clamp(0, w - 1) as usize / TILE;
     let r0 = (vmin as i64).clamp(0, h - 1) as usize / TILE;
     let r1 = ceil_i(vmax).clamp(0, h - 1) as usize / TILE;
+    if c0 > c1 || r0 > r1 {
+        return false;
+    }
     let tw = view.width.div_ceil(TILE);
     let nearest = 1.0 / zmin;
     (r0..=r1).all(|r| {
