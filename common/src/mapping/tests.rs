@@ -448,6 +448,40 @@ fn ground_truth_rules() {
             );
         }
     }
+    // Overlap rule: a cell is sofa iff the footprint overlaps its square, checked by dense
+    // sampling of the square (a superset of the centre rule's cells).
+    let over = ground_truth_map_with(&house, &pose, &cfg, CellRule::Overlap);
+    let s = cfg.cell_m();
+    let (mut centre_cells, mut overlap_cells) = (0, 0);
+    for row in 0..cfg.cells {
+        for col in 0..cfg.cells {
+            let (r0, f0) = win.cell_center_agent(row, col);
+            let sampled = (0..=20).any(|i| {
+                (0..=20).any(|j| {
+                    let r = r0 + s * (i as f32 / 20.0 - 0.5) * 0.98;
+                    let f = f0 + s * (j as f32 / 20.0 - 0.5) * 0.98;
+                    let w = pose.agent_to_world(r, f);
+                    sofa.footprint_distance(w.x, w.y) == 0.0
+                })
+            });
+            let is_sofa = over.label(row, col) == Some(Category::Sofa);
+            if sampled != is_sofa {
+                // Only slivers thinner than the sampling margin may disagree.
+                let w = pose.agent_to_world(r0, f0);
+                let d = sofa.footprint_distance(w.x, w.y);
+                assert!(d > 0.4 * s && d < 0.75 * s, "{row},{col}: {d}");
+            }
+            overlap_cells += is_sofa as usize;
+            let centre_sofa = gt.label(row, col) == Some(Category::Sofa);
+            centre_cells += centre_sofa as usize;
+            assert!(!centre_sofa || is_sofa, "{row},{col}");
+        }
+    }
+    assert!(overlap_cells > centre_cells);
+    // The clipped cabinet stays at 1.55 m; overlap never observes fewer cells.
+    let (r, c) = win.cell_of_world(1.0, -1.0).unwrap();
+    assert_eq!(over.height(r, c), Some(1.55));
+    assert!(over.observed_cells() >= gt.observed_cells());
 }
 
 #[test]
