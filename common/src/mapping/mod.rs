@@ -42,7 +42,7 @@
 //! - [`cloud`]: [`PointCloud`] from a depth frame and per-pixel labels;
 //! - [`ego`]: [`EgoMapper`], the last `history` frames re-projected into the current pose;
 //! - [`ground_truth`]: [`ground_truth_map`] from the house boxes;
-//! - [`bench`]: the mapping benchmark behind `actor bench map`.
+//! - [`mod@bench`]: the mapping benchmark behind `actor bench map`.
 
 pub mod bench;
 pub mod cloud;
