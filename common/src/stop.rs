@@ -13,9 +13,10 @@
 //! - **Semantics**: any [`PixelLabeler`]: ground truth from the instance ids
 //!   ([`GroundTruthLabeler`]) now, a segmentation network later, or a closure.
 
-use crate::geom::{Pose, wrap_angle};
+use crate::geom::Pose;
 use crate::labels::Category;
 use crate::mapping::Projector;
+use crate::nav::look_around;
 use crate::render::{Camera, Frame, Rasterizer, RayCaster};
 
 /// The paper's pixel threshold at its frame size.
@@ -217,15 +218,8 @@ impl StopChecker {
         Ok(count)
     }
 
-    /// The 4 in-place view poses of an agent pose (0°, 90°, 180°, 270° added to its heading).
-    pub fn view_poses(pose: &Pose) -> [Pose; VIEWS] {
-        std::array::from_fn(|k| Pose {
-            position: pose.position,
-            heading: wrap_angle(pose.heading + k as f32 * std::f32::consts::FRAC_PI_2),
-        })
-    }
-
-    /// Run the checker at `pose` for `target`: render the 4 views, label them, count.
+    /// Run the checker at `pose` for `target`: render the 4 views of
+    /// [`look_around`] (0°, 90°, 180°, 270° added to the heading), label them, count.
     pub fn check(
         &mut self,
         renderer: &dyn ViewRenderer,
@@ -236,7 +230,7 @@ impl StopChecker {
         let camera = *self.projector.camera();
         let rgb = labeler.needs_rgb();
         let mut view_pixels = [0usize; VIEWS];
-        let poses = StopChecker::view_poses(pose);
+        let poses = look_around(pose);
         let mut frame = std::mem::take(&mut self.frame);
         let mut labels = std::mem::take(&mut self.labels);
         let mut result = Ok(());
