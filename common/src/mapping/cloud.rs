@@ -237,10 +237,8 @@ impl Projector {
                 }
             }),
             PixelLabels::Instances { ids, table } => {
-                // Per-instance channels once, then a plain lookup per pixel.
-                let lut: Vec<u8> = table.iter().map(|&c| projected(c)).collect();
                 self.project_with(pose, depth, lo, hi, out, |i| {
-                    lut.get(ids[i] as usize).copied().unwrap_or(SKIP)
+                    projected(table.get(ids[i] as usize).copied().flatten())
                 })
             }
         }

@@ -632,3 +632,40 @@ proptest! {
         prop_assert_eq!(fast, slow);
     }
 }
+
+#[test]
+fn projection_equals_view_unproject() {
+    let house = test_scene::room();
+    let table = house.instance_categories();
+    let raster = Rasterizer::new(&house);
+    let camera = Camera::habitat(64, 48);
+    let cfg = MapConfig {
+        max_height: 10.0,
+        ..MapConfig::default_preset()
+    };
+    let pose = Pose::new(3.0, 2.5, 0.9);
+    let mut frame = Frame::new(&camera);
+    raster.render(&camera, &pose, &mut frame, false);
+    let mut cloud = PointCloud::new();
+    Projector::new(&camera)
+        .project_frame(&pose, &frame, &table, &cfg, &mut cloud)
+        .unwrap();
+    // Every pixel with depth and a projected category, in pixel order.
+    let view = camera.view(&pose);
+    let mut k = 0;
+    for row in 0..camera.height {
+        for col in 0..camera.width {
+            let d = frame.depth[row * camera.width + col];
+            let cat = frame.category_at(&table, col, row);
+            if d > 0.0 && cat.is_some_and(|c| c.is_projected()) {
+                let (p, c) = cloud.point(k).unwrap();
+                let q = view.unproject(col, row, d);
+                assert!((0..3).all(|i| (p[i] - q[i]).abs() < 1e-4), "{p:?} vs {q:?}");
+                assert_eq!(Some(c), cat);
+                k += 1;
+            }
+        }
+    }
+    assert_eq!(k, cloud.len());
+    assert!(k > camera.width * camera.height / 2);
+}
