@@ -62,7 +62,6 @@ impl House {
 
 #[cfg(test)]
 mod tests {
-    use super::*;
     use crate::geom::OrientedBox;
 
     #[test]
