@@ -3,7 +3,9 @@
 //!
 //! `main.rs` only parses the command line and calls [`run`], which tests call too.
 
+pub mod agents;
 pub mod cli;
+pub mod eval;
 
 pub use cli::{Cli, Command};
 

@@ -3,7 +3,9 @@
 use clap::{Parser, Subcommand};
 
 pub mod bench;
+pub mod episode_view;
 pub mod episodes;
+pub mod eval;
 pub mod houses;
 pub mod view;
 
@@ -31,6 +33,10 @@ pub enum Command {
     View(view::Args),
     /// Performance benchmarks (markdown tables).
     Bench(bench::Args),
+    /// Evaluate an agent on an episode file (results per episode, Table I summary).
+    Eval(eval::Args),
+    /// Pictures of one episode: the path top-down (PNG) and an animated GIF of the views.
+    EpisodeView(episode_view::Args),
 }
 
 /// Run one subcommand.
@@ -40,5 +46,7 @@ pub fn dispatch(command: Command) -> anyhow::Result<()> {
         Command::Episodes(args) => episodes::run(args),
         Command::View(args) => view::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::Eval(args) => eval::run(args),
+        Command::EpisodeView(args) => episode_view::run(args),
     }
 }

@@ -3,6 +3,9 @@
 //! bitmap [`font`] for labels.
 
 pub mod font;
+pub mod gif;
+pub mod panels;
+pub mod path;
 
 use crate::geom::Pose;
 use crate::labels::Category;

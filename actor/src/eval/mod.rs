@@ -1,0 +1,313 @@
+//! Evaluation: every episode of a file with one agent, through the same [`Env`], stop checker
+//! and success rule; per-episode results as JSON lines and a Table I summary.
+//!
+//! | file | what is inside |
+//! |---|---|
+//! | [`runner`] | [`run_episode`](runner::run_episode): one episode, any [`Agent`](crate::agents::Agent) |
+//! | [`stop_rule`] | the stop checker the runner calls every step |
+//! | [`results`] | [`EpisodeResult`](results::EpisodeResult), the resumable JSON-lines file |
+//! | [`table`] | success / SPL per category and on average, markdown and CSV |
+//!
+//! [`evaluate`] checks the whole episode file first (category, house id, and every episode
+//! against its house), skips episodes already in `results.jsonl`, runs the rest house by house
+//! (`jobs` worker threads, one house each at a time) and writes `table.md` / `table.csv`
+//! atomically at the end.
+
+pub mod results;
+pub mod runner;
+pub mod stop_rule;
+pub mod table;
+
+use crate::agents::{AgentError, make_agent};
+use indicatif::{ProgressBar, ProgressStyle};
+use results::{EpisodeResult, ResultsError, ResultsWriter, load_results, write_atomic};
+use sscnav_common::task::{Env, EnvConfig, Episode, EpisodeFile, TaskError};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use table::Table;
+
+/// Settings of an evaluation run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalConfig {
+    /// Agent name (see [`crate::agents::AGENT_NAMES`]).
+    pub agent: String,
+    /// Episode file.
+    pub episodes: PathBuf,
+    /// Output directory (`results.jsonl`, `table.md`, `table.csv`).
+    pub out: PathBuf,
+    /// Only the first `limit` episodes of the file.
+    pub limit: Option<usize>,
+    /// Run seed.
+    pub seed: u64,
+    /// Camera width.
+    pub width: usize,
+    /// Camera height.
+    pub height: usize,
+    /// Step limit.
+    pub max_steps: u32,
+    /// Worker threads (each runs one house at a time).
+    pub jobs: usize,
+    /// Show a progress bar.
+    pub progress: bool,
+}
+
+/// Errors of an evaluation.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// Unknown agent.
+    #[error(transparent)]
+    Agent(#[from] AgentError),
+    /// The episode file cannot be read.
+    #[error(transparent)]
+    File(TaskError),
+    /// An episode is bad (unknown category or house, start off the floor …).
+    #[error("episode file {file}: episode #{index} (id '{episode_id}'): {source}")]
+    Episode {
+        /// The episode file.
+        file: String,
+        /// Position in the file.
+        index: usize,
+        /// Its id.
+        episode_id: String,
+        /// What is wrong.
+        #[source]
+        source: TaskError,
+    },
+    /// Results file trouble.
+    #[error(transparent)]
+    Results(#[from] ResultsError),
+    /// Output directory trouble.
+    #[error("output directory {path}: {source}")]
+    Out {
+        /// The directory.
+        path: String,
+        /// Underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Bad settings.
+    #[error("{0}")]
+    Config(String),
+}
+
+/// What [`evaluate`] produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalSummary {
+    /// Results of every selected episode, in file order.
+    pub results: Vec<EpisodeResult>,
+    /// The table.
+    pub table: Table,
+    /// Episodes skipped because they were already in `results.jsonl`.
+    pub resumed: usize,
+}
+
+/// Load an episode file and check every selected episode (category, house id, and the
+/// episode against its generated house), naming the file and the episode in errors.
+pub fn load_and_check(
+    path: &Path,
+    limit: Option<usize>,
+    config: &EnvConfig,
+) -> Result<Vec<Episode>, EvalError> {
+    let file = EpisodeFile::load(path).map_err(EvalError::File)?;
+    let mut eps = file.episodes;
+    if let Some(n) = limit {
+        eps.truncate(n);
+    }
+    let name = path.display().to_string();
+    let bad = |index: usize, ep: &Episode, source: TaskError| EvalError::Episode {
+        file: name.clone(),
+        index,
+        episode_id: ep.episode_id.clone(),
+        source,
+    };
+    let mut by_scene: HashMap<u64, Vec<usize>> = HashMap::new();
+    for (i, ep) in eps.iter().enumerate() {
+        ep.category().map_err(|e| bad(i, ep, e))?;
+        let seed = ep.house_seed().ok_or_else(|| {
+            bad(
+                i,
+                ep,
+                TaskError::UnknownScene {
+                    episode_id: ep.episode_id.clone(),
+                    found: ep.scene_id.clone(),
+                },
+            )
+        })?;
+        by_scene.entry(seed).or_default().push(i);
+    }
+    // Full validation against the houses (cheap: no rendering) before any episode runs.
+    let mut cfg = config.clone();
+    cfg.camera.width = 1;
+    cfg.camera.height = 1;
+    cfg.render_rgb = false;
+    let mut seeds: Vec<u64> = by_scene.keys().copied().collect();
+    seeds.sort_unstable();
+    for seed in seeds {
+        let mut env = Env::for_seed(seed, cfg.clone());
+        for &i in &by_scene[&seed] {
+            env.reset(&eps[i]).map_err(|e| bad(i, &eps[i], e))?;
+        }
+    }
+    Ok(eps)
+}
+
+/// Run an evaluation (see the [module documentation](self)).
+pub fn evaluate(cfg: &EvalConfig) -> Result<EvalSummary, EvalError> {
+    make_agent(&cfg.agent)?;
+    if cfg.width == 0 || cfg.height == 0 {
+        return Err(EvalError::Config(format!(
+            "camera size {}x{} must be positive",
+            cfg.width, cfg.height
+        )));
+    }
+    let mut env_cfg = EnvConfig::new(cfg.width, cfg.height);
+    env_cfg.max_steps = cfg.max_steps;
+    env_cfg.render_rgb = false;
+    let episodes = load_and_check(&cfg.episodes, cfg.limit, &env_cfg)?;
+    std::fs::create_dir_all(&cfg.out).map_err(|source| EvalError::Out {
+        path: cfg.out.display().to_string(),
+        source,
+    })?;
+    let results_path = cfg.out.join("results.jsonl");
+    let mut done = load_results(&results_path)?;
+    if let Some(other) = done.values().find(|r| r.agent != cfg.agent) {
+        return Err(EvalError::Config(format!(
+            "{} holds results of agent '{}', not '{}': use another --out",
+            results_path.display(),
+            other.agent,
+            cfg.agent
+        )));
+    }
+    let resumed = episodes
+        .iter()
+        .filter(|e| done.contains_key(&e.episode_id))
+        .count();
+    // Remaining episodes grouped by house, houses in order of first appearance.
+    let mut houses: Vec<(u64, Vec<&Episode>)> = Vec::new();
+    for ep in episodes
+        .iter()
+        .filter(|e| !done.contains_key(&e.episode_id))
+    {
+        let seed = ep.house_seed().unwrap_or_default();
+        match houses.iter_mut().find(|(s, _)| *s == seed) {
+            Some((_, v)) => v.push(ep),
+            None => houses.push((seed, vec![ep])),
+        }
+    }
+    let bar = if cfg.progress {
+        ProgressBar::new(episodes.len() as u64)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} {msg} (eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_position(resumed as u64);
+    let shared = Mutex::new(Shared {
+        writer: ResultsWriter::open(&results_path)?,
+        new: Vec::new(),
+        totals: done
+            .values()
+            .filter(|r| episodes.iter().any(|e| e.episode_id == r.episode_id))
+            .fold((0usize, 0usize, 0.0f64), |(n, s, p), r| {
+                (n + 1, s + usize::from(r.success), p + f64::from(r.spl))
+            }),
+    });
+    let next = Mutex::new(houses.into_iter());
+    let env_cfg = &env_cfg;
+    let failure: Mutex<Option<EvalError>> = Mutex::new(None);
+    std::thread::scope(|scope| {
+        for _ in 0..cfg.jobs.max(1) {
+            scope.spawn(|| {
+                let work = || -> Result<(), EvalError> {
+                    let mut agent = make_agent(&cfg.agent)?;
+                    loop {
+                        if failure.lock().map(|f| f.is_some()).unwrap_or(true) {
+                            return Ok(());
+                        }
+                        let Some((seed, eps)) = next.lock().ok().and_then(|mut it| it.next())
+                        else {
+                            return Ok(());
+                        };
+                        let mut env = Env::for_seed(seed, env_cfg.clone());
+                        let mut stop = stop_rule::StopRule::new(&env);
+                        for ep in eps {
+                            let r = runner::run_episode(
+                                &mut env,
+                                &mut stop,
+                                agent.as_mut(),
+                                ep,
+                                cfg.seed,
+                                &mut |_, _| {},
+                            )
+                            .map_err(|source| EvalError::Episode {
+                                file: cfg.episodes.display().to_string(),
+                                index: episodes
+                                    .iter()
+                                    .position(|e| e.episode_id == ep.episode_id)
+                                    .unwrap_or(0),
+                                episode_id: ep.episode_id.clone(),
+                                source,
+                            })?;
+                            let mut sh = shared
+                                .lock()
+                                .map_err(|_| EvalError::Config("results lock poisoned".into()))?;
+                            sh.writer.write(&r)?;
+                            sh.totals.0 += 1;
+                            sh.totals.1 += usize::from(r.success);
+                            sh.totals.2 += f64::from(r.spl);
+                            let (n, s, p) = sh.totals;
+                            bar.set_message(format!(
+                                "SR {:.3} SPL {:.3}",
+                                s as f64 / n as f64,
+                                p / n as f64
+                            ));
+                            bar.inc(1);
+                            sh.new.push(r);
+                        }
+                    }
+                };
+                if let Err(e) = work()
+                    && let Ok(mut f) = failure.lock()
+                {
+                    f.get_or_insert(e);
+                }
+            });
+        }
+    });
+    bar.finish();
+    if let Some(e) = failure.into_inner().ok().flatten() {
+        return Err(e);
+    }
+    let sh = shared
+        .into_inner()
+        .map_err(|_| EvalError::Config("results lock poisoned".into()))?;
+    for r in sh.new {
+        done.insert(r.episode_id.clone(), r);
+    }
+    let results: Vec<EpisodeResult> = episodes
+        .iter()
+        .filter_map(|e| done.get(&e.episode_id).cloned())
+        .collect();
+    let table = Table::new(&cfg.agent, &results);
+    write_atomic(&cfg.out.join("table.md"), &table.markdown())?;
+    write_atomic(&cfg.out.join("table.csv"), &table.csv())?;
+    Ok(EvalSummary {
+        results,
+        table,
+        resumed,
+    })
+}
+
+#[derive(Debug)]
+struct Shared {
+    writer: ResultsWriter,
+    new: Vec<EpisodeResult>,
+    totals: (usize, usize, f64),
+}
+
+#[cfg(test)]
+mod tests;

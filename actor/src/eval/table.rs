@@ -1,0 +1,141 @@
+//! The paper's Table I layout: success rate / SPL per target category (Bed, Counter, Shower,
+//! Sink, Sofa, Table, Toilet) and on average.
+//!
+//! **Avg is the mean over episodes**, as in the paper: its Avg column exceeds the mean of its
+//! seven category columns in every row (e.g. SSCNav: categories average 0.173 success, Avg
+//! 0.271), which only a per-episode mean weighted toward the frequent, easy table episodes
+//! gives. The mean over categories (each category weighted equally) is reported beside it.
+
+use super::results::EpisodeResult;
+use sscnav_common::labels::TARGETS;
+
+/// Success rate and SPL of a set of episodes.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Score {
+    /// Episodes.
+    pub episodes: usize,
+    /// Mean success.
+    pub success: f64,
+    /// Mean SPL.
+    pub spl: f64,
+}
+
+impl Score {
+    /// Score of some results (zeros for none).
+    pub fn of<'a>(results: impl IntoIterator<Item = &'a EpisodeResult>) -> Score {
+        let (mut n, mut s, mut p) = (0usize, 0.0f64, 0.0f64);
+        for r in results {
+            n += 1;
+            s += f64::from(u8::from(r.success));
+            p += f64::from(r.spl);
+        }
+        if n == 0 {
+            return Score::default();
+        }
+        Score {
+            episodes: n,
+            success: s / n as f64,
+            spl: p / n as f64,
+        }
+    }
+
+    fn cell(&self) -> String {
+        if self.episodes == 0 {
+            "–".to_string()
+        } else {
+            format!("{:.3}/{:.3}", self.success, self.spl)
+        }
+    }
+}
+
+/// The table of one run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Table {
+    /// Row name (the agent).
+    pub model: String,
+    /// One score per target, in [`TARGETS`] order.
+    pub categories: Vec<(String, Score)>,
+    /// Mean over episodes (the paper's Avg).
+    pub avg_episodes: Score,
+    /// Mean over the categories that have episodes, each weighted equally.
+    pub avg_categories: Score,
+}
+
+impl Table {
+    /// Table of a run's results.
+    pub fn new(model: &str, results: &[EpisodeResult]) -> Table {
+        let categories: Vec<(String, Score)> = TARGETS
+            .iter()
+            .map(|c| {
+                let name = c.name().to_string();
+                let s = Score::of(results.iter().filter(|r| r.category == name));
+                (name, s)
+            })
+            .collect();
+        let present: Vec<&Score> = categories
+            .iter()
+            .map(|(_, s)| s)
+            .filter(|s| s.episodes > 0)
+            .collect();
+        let k = present.len().max(1) as f64;
+        let avg_categories = Score {
+            episodes: present.iter().map(|s| s.episodes).sum(),
+            success: present.iter().map(|s| s.success).sum::<f64>() / k,
+            spl: present.iter().map(|s| s.spl).sum::<f64>() / k,
+        };
+        Table {
+            model: model.to_string(),
+            categories,
+            avg_episodes: Score::of(results),
+            avg_categories,
+        }
+    }
+
+    /// Markdown: the Table I row, then the episode counts and the per-category mean.
+    pub fn markdown(&self) -> String {
+        let title = |s: &str| {
+            let mut c = s.chars();
+            c.next()
+                .map(|f| f.to_uppercase().collect::<String>() + c.as_str())
+                .unwrap_or_default()
+        };
+        let mut out = String::from("| Model |");
+        for (name, _) in &self.categories {
+            out += &format!(" {} |", title(name));
+        }
+        out += " Avg |\n|---|";
+        out += &"---|".repeat(self.categories.len() + 1);
+        out += &format!("\n| {} |", self.model);
+        for (_, s) in &self.categories {
+            out += &format!(" {} |", s.cell());
+        }
+        out += &format!(" {} |\n| episodes |", self.avg_episodes.cell());
+        for (_, s) in &self.categories {
+            out += &format!(" {} |", s.episodes);
+        }
+        out += &format!(" {} |\n\n", self.avg_episodes.episodes);
+        out += &format!(
+            "Success rate / SPL. Avg = mean over episodes (as the paper's Table I); mean over \
+             categories: {}.\n",
+            self.avg_categories.cell()
+        );
+        out
+    }
+
+    /// CSV: `model,category,episodes,success,spl`, one row per category, then `avg_episodes`
+    /// and `avg_categories`.
+    pub fn csv(&self) -> String {
+        let mut out = String::from("model,category,episodes,success,spl\n");
+        let rows = self.categories.iter().map(|(n, s)| (n.as_str(), s)).chain([
+            ("avg_episodes", &self.avg_episodes),
+            ("avg_categories", &self.avg_categories),
+        ]);
+        for (name, s) in rows {
+            out += &format!(
+                "{},{},{},{:.4},{:.4}\n",
+                self.model, name, s.episodes, s.success, s.spl
+            );
+        }
+        out
+    }
+}
