@@ -165,7 +165,7 @@ fn plans_go_around_obstacles_and_reach_frontiers() {
             .any(|j| map.state(j) == CellState::Unknown)
     );
     // An enclosed goal is unreachable.
-    assert!(plan::plan(&map, from, |i, _| i == map.index_of(5.0, 5.0).unwrap()).is_none());
+    assert!(plan::plan(&map, from, |i, _| i == map.index_of(1.9, 1.9).unwrap()).is_none());
 }
 
 #[test]

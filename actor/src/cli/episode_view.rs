@@ -56,6 +56,9 @@ pub struct Args {
     /// GIF frame delay, milliseconds.
     #[arg(long, default_value_t = 120)]
     pub delay_ms: u32,
+    /// Also write every GIF frame as `frames/NNNN.png`.
+    #[arg(long)]
+    pub frames_png: bool,
     /// Height of the GIF's panels, pixels.
     #[arg(long, default_value_t = 240)]
     pub panel_height: u32,
@@ -146,7 +149,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             match pics {
                 Ok(panels) => {
                     let mut caption = vec![format!(
-                        "{} | {} | step {} | {}",
+                        "{} - {} - step {} - {}",
                         agent.name(),
                         episode.object_category,
                         rec.obs.step,
@@ -157,15 +160,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         rec.verdict.pixels,
                         rec.verdict.threshold,
                         rec.info.map_or(String::new(), |i| format!(
-                            " | to goal {:.2} m | walked {:.2} m{}",
+                            ", to goal {:.2} m, walked {:.2} m{}",
                             i.distance_to_goal,
                             i.path_length,
                             if last {
-                                if i.success {
-                                    " | SUCCESS"
-                                } else {
-                                    " | failure"
-                                }
+                                if i.success { ", SUCCESS" } else { ", failure" }
                             } else {
                                 ""
                             }
@@ -187,6 +186,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     td.draw_path(&positions);
     viz::save_png(&td.image, &args.out.join("path.png"))?;
     save_gif(&frames, args.delay_ms, &args.out.join("episode.gif"))?;
+    if args.frames_png {
+        let dir = args.out.join("frames");
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        for (k, f) in frames.iter().enumerate() {
+            viz::save_png(f, &dir.join(format!("{k:04}.png")))?;
+        }
+    }
     std::fs::write(
         args.out.join("result.json"),
         serde_json::to_string_pretty(&result)? + "\n",

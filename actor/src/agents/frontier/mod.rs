@@ -48,6 +48,11 @@ pub struct FrontierConfig {
     pub min_frontier_m: f32,
     /// Steps without progress that count as stuck.
     pub stuck_steps: usize,
+    /// Steps without the plan cost to the committed frontier shrinking by `stuck_dist_m`
+    /// before that frontier is given up.
+    pub progress_steps: u32,
+    /// A frontier within this path cost (metres) counts as reached.
+    pub reached_m: f32,
     /// Progress below this (metres) over `stuck_steps` steps is no progress.
     pub stuck_dist_m: f32,
     /// Radius of a blacklisted region, metres.
@@ -69,6 +74,8 @@ impl Default for FrontierConfig {
             goal_radius_m: 0.8,
             min_frontier_m: 1.0,
             stuck_steps: 4,
+            progress_steps: 10,
+            reached_m: 0.3,
             stuck_dist_m: 0.1,
             blacklist_radius_m: 0.5,
             approach_steps: 6,
@@ -105,6 +112,11 @@ pub struct FrontierAgent {
     rescans: u32,
     at_target_steps: u32,
     goal_cell: Option<usize>,
+    /// Frontier the agent is walking to (kept until reached or invalid, so it does not
+    /// oscillate between two frontiers), with the best plan cost to it so far and the step
+    /// that cost was reached.
+    committed: Option<(usize, f32, u32)>,
+    steps: u32,
     plan: Option<Plan>,
     mode: Mode,
 }
@@ -124,6 +136,8 @@ impl FrontierAgent {
             rescans: 0,
             at_target_steps: 0,
             goal_cell: None,
+            committed: None,
+            steps: 0,
             plan: None,
             mode: Mode::Scan,
         }
@@ -255,6 +269,9 @@ impl FrontierAgent {
     }
 
     fn explore(&mut self, here: usize) -> Option<Action> {
+        if let Some(a) = self.follow_committed(here) {
+            return Some(a);
+        }
         let map = self.map.as_ref()?;
         let blacklist = &self.blacklist;
         let min = self.cfg.min_frontier_m;
@@ -269,6 +286,38 @@ impl FrontierAgent {
         };
         self.mode = Mode::Explore;
         self.goal_cell = plan.cells.last().copied();
+        self.committed = self.goal_cell.map(|g| (g, plan.cost, self.steps));
+        Some(self.walk(plan))
+    }
+
+    /// Keep walking to the committed frontier while it is still a frontier, reachable, not
+    /// reached and getting closer; else drop it (blacklisting it if progress stalled).
+    fn follow_committed(&mut self, here: usize) -> Option<Action> {
+        let (g, best, since) = self.committed.take()?;
+        let map = self.map.as_ref()?;
+        if self.blacklist[g] || !map.is_frontier(g) {
+            return None;
+        }
+        let plan = plan::plan(map, here, |i, _| i == g)?;
+        if plan.cost <= self.cfg.reached_m {
+            return None;
+        }
+        let (best, since) = if plan.cost < best - self.cfg.stuck_dist_m {
+            (plan.cost, self.steps)
+        } else {
+            (best, since)
+        };
+        if self.steps - since > self.cfg.progress_steps {
+            tracing::debug!(
+                cell = g,
+                "frontier agent makes no progress: blacklisting its goal"
+            );
+            self.blacklist_around(g, self.cfg.blacklist_radius_m);
+            return None;
+        }
+        self.committed = Some((g, best, since));
+        self.mode = Mode::Explore;
+        self.goal_cell = Some(g);
         Some(self.walk(plan))
     }
 }
@@ -291,6 +340,7 @@ impl Agent for FrontierAgent {
     }
 
     fn act(&mut self, percept: &Percept<'_>, _env: Option<&mut Env>) -> Action {
+        self.steps += 1;
         self.update_map(percept);
         let pose = percept.obs.pose;
         self.recent.push_back([pose.position[0], pose.position[2]]);
@@ -318,6 +368,7 @@ impl Agent for FrontierAgent {
             return Action::Stop;
         };
         if let Some(a) = self.approach_target(here) {
+            self.committed = None;
             return a;
         }
         self.at_target_steps = 0;

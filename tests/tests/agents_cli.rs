@@ -1,0 +1,144 @@
+//! `actor eval` and `actor episode-view` as a user runs them.
+
+use sscnav_tests::{bin_path, temp_dir};
+use std::path::Path;
+use std::process::Command;
+
+const TEST_FILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../data/episodes/test.json");
+
+fn actor(args: &[&str]) -> std::process::Output {
+    Command::new(bin_path("actor").expect("actor binary"))
+        .args(args)
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .expect("spawn actor")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn eval_writes_results_and_tables() {
+    let dir = temp_dir("eval-oracle").unwrap();
+    let out = dir.join("run");
+    let o = actor(&[
+        "eval",
+        "--agent",
+        "oracle",
+        "--episodes",
+        TEST_FILE,
+        "--out",
+        s(&out),
+        "--limit",
+        "3",
+        "--width",
+        "80",
+        "--height",
+        "60",
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("| oracle |"), "{stdout}");
+    let lines = std::fs::read_to_string(out.join("results.jsonl")).unwrap();
+    assert_eq!(lines.lines().count(), 3);
+    for l in lines.lines() {
+        let v: serde_json::Value = serde_json::from_str(l).unwrap();
+        for key in [
+            "episode_id",
+            "scene_id",
+            "category",
+            "success",
+            "spl",
+            "steps",
+            "path_length",
+            "collisions",
+            "geodesic_distance",
+            "stop_reason",
+        ] {
+            assert!(v.get(key).is_some(), "{key} missing in {l}");
+        }
+        assert_eq!(v["success"], true);
+    }
+    let csv = std::fs::read_to_string(out.join("table.csv")).unwrap();
+    assert!(csv.starts_with("model,category,episodes,success,spl\n"));
+    assert!(out.join("table.md").is_file());
+}
+
+#[test]
+fn eval_refuses_an_episode_in_an_unknown_house_naming_file_and_episode() {
+    let dir = temp_dir("eval-bad").unwrap();
+    let text = std::fs::read_to_string(TEST_FILE).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let eps = v["episodes"].as_array_mut().unwrap();
+    eps.truncate(2);
+    eps[1]["scene_id"] = "mansion_3".into();
+    let file = dir.join("bad.json");
+    std::fs::write(&file, v.to_string()).unwrap();
+    let o = actor(&[
+        "eval",
+        "--agent",
+        "frontier",
+        "--episodes",
+        s(&file),
+        "--out",
+        s(&dir.join("run")),
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains(s(&file)) && err.contains("mansion_3"), "{err}");
+    assert!(err.contains(&format!("id '{}'", eps_id(&v))), "{err}");
+    let o = actor(&[
+        "eval",
+        "--agent",
+        "teleporter",
+        "--episodes",
+        TEST_FILE,
+        "--out",
+        s(&dir),
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("teleporter"));
+}
+
+fn eps_id(v: &serde_json::Value) -> String {
+    v["episodes"][1]["episode_id"].as_str().unwrap().to_string()
+}
+
+#[test]
+fn episode_view_draws_the_path_and_an_animation() {
+    let dir = temp_dir("episode-view").unwrap();
+    let o = actor(&[
+        "episode-view",
+        "--agent",
+        "oracle",
+        "--episodes",
+        TEST_FILE,
+        "--index",
+        "0",
+        "--out",
+        s(&dir),
+        "--width",
+        "80",
+        "--height",
+        "60",
+        "--panel-height",
+        "90",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let png = image::open(dir.join("path.png")).unwrap().to_rgb8();
+    let has = |c: [u8; 3]| png.pixels().any(|p| p.0 == c);
+    assert!(has([230, 0, 0]) && has([0, 80, 255]) && has([255, 220, 0]));
+    let result: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+    assert_eq!(result["success"], true);
+    let steps = result["steps"].as_u64().unwrap() as usize;
+    use image::AnimationDecoder;
+    let gif = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(
+        std::fs::File::open(dir.join("episode.gif")).unwrap(),
+    ))
+    .unwrap();
+    // One frame per observation: the start and one after each step.
+    assert_eq!(gif.into_frames().count(), steps + 1);
+}
