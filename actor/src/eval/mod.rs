@@ -72,7 +72,7 @@ pub enum EvalError {
         episode_id: String,
         /// What is wrong.
         #[source]
-        source: TaskError,
+        source: Box<TaskError>,
     },
     /// Results file trouble.
     #[error(transparent)]
@@ -119,7 +119,7 @@ pub fn load_and_check(
         file: name.clone(),
         index,
         episode_id: ep.episode_id.clone(),
-        source,
+        source: Box::new(source),
     };
     let mut by_scene: HashMap<u64, Vec<usize>> = HashMap::new();
     for (i, ep) in eps.iter().enumerate() {
@@ -250,7 +250,7 @@ pub fn evaluate(cfg: &EvalConfig) -> Result<EvalSummary, EvalError> {
                                     .position(|e| e.episode_id == ep.episode_id)
                                     .unwrap_or(0),
                                 episode_id: ep.episode_id.clone(),
-                                source,
+                                source: Box::new(source),
                             })?;
                             let mut sh = shared
                                 .lock()

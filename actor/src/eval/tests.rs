@@ -109,7 +109,8 @@ fn bad_file(name: &str, edit: impl Fn(&mut serde_json::Value)) -> PathBuf {
 
 #[test]
 fn unknown_houses_and_categories_are_refused_naming_file_and_episode() {
-    let cases: [(&str, Box<dyn Fn(&mut serde_json::Value)>, &str); 3] = [
+    type Edit = Box<dyn Fn(&mut serde_json::Value)>;
+    let cases: [(&str, Edit, &str); 3] = [
         (
             "scene",
             Box::new(|e| e["scene_id"] = "castle_7".into()),
