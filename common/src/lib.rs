@@ -3,9 +3,12 @@
 //! | module | what is inside |
 //! |---|---|
 //! | [`labels`] | the 40 mpcat40 categories as map channels, the 7 targets, the palette |
+//! | [`mapping`] | the agent-centric semantic top-down map: point clouds, 5-frame aggregation, ground-truth maps |
 //! | [`geom`] | Habitat's axis and heading conventions, poses, oriented boxes |
 //! | [`render`] | first-person sensors: camera, z-depth / instance / colour frames, rasterizer, reference ray caster |
+//! | [`nets`] | candle networks (completion, Q) and fast CPU convolution / norm / pool ops |
 //! | [`scene`] | procedural houses: generation, JSON, OBJ export, statistics |
+//! | [`stop`] | the stop checker: 4 in-place views, target pixels within 1 m |
 //! | [`nav`] | navigability grid, geodesic distance fields, shortest paths, agent motion |
 //! | [`task`] | ObjectNav episodes and splits, sampling, reward, success and SPL, the environment |
 //! | [`threads`] | logging and compute-thread set-up for every process |
@@ -13,9 +16,12 @@
 
 pub mod geom;
 pub mod labels;
+pub mod mapping;
 pub mod nav;
+pub mod nets;
 pub mod render;
 pub mod scene;
+pub mod stop;
 pub mod task;
 pub mod threads;
 pub mod viz;

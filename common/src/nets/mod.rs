@@ -1,0 +1,44 @@
+//! Convolutional networks on candle, with a fast CPU path.
+//!
+//! candle 0.11's own CPU convolution kernels reach ~10 GFLOP/s and its input gradient is a
+//! direct-loop transposed convolution; this module adds custom ops (im2col/col2im + gemm
+//! convolution, 2×2 max-pool with a correct gradient, nearest ×2 up-sampling, fused batch
+//! norm (+ ReLU), fused add + ReLU) with their own backward, so models stay ordinary candle
+//! modules and autograd keeps working. f32 and f64, CPU only.
+//!
+//! Threads: the ops use candle's thread count (`RAYON_NUM_THREADS`, read once; see
+//! [`crate::threads::set_compute_threads`]) on the global rayon pool: with at least as many
+//! gemm chunks as threads the chunks run in parallel with single-threaded gemms, otherwise
+//! each gemm gets `gemm::Parallelism::Rayon(threads)`; never more threads than that count.
+//! Each thread keeps its largest column matrix as a scratch buffer between calls.
+//!
+//! | module | what is inside |
+//! |---|---|
+//! | [`conv_op`] | conv2d forward / input-gradient / weight-gradient custom ops |
+//! | [`layers`] | conv, batch norm, residual block, up block with a [`ConvBackend`] switch |
+//! | [`unet`] | the reference ResNet U-Net (completion and Q networks), width presets |
+//! | [`loss`] | per-pixel cross-entropy, Q value of a pixel action |
+//! | [`im2col`] | convolution geometry, im2col and col2im |
+//! | [`norm_op`] | fused batch norm (+ ReLU) custom op |
+//! | [`pool_op`] | 2×2 max-pool, nearest ×2 up-sampling, ReLU, add + ReLU custom ops |
+
+pub mod conv_op;
+mod gemm;
+pub mod im2col;
+pub mod layers;
+pub mod loss;
+pub mod norm_op;
+pub mod pool_op;
+pub mod unet;
+
+#[cfg(test)]
+mod layer_tests;
+#[cfg(test)]
+mod op_tests;
+
+pub use conv_op::conv2d;
+pub use im2col::ConvGeom;
+pub use layers::{BatchNorm, Conv, ConvBackend, ConvBnRelu, ConvConfig, ResBlock, UpBlock};
+pub use norm_op::{BnStats, batch_norm};
+pub use pool_op::{add_relu, max_pool2x2, relu, upsample_nearest2x};
+pub use unet::{Preset, ResUNet, ResUNetConfig};
