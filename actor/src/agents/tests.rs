@@ -1,7 +1,8 @@
 use super::frontier::map::{CellState, GlobalMap};
-use super::frontier::{plan, projection};
+use super::frontier::plan;
 use super::*;
 use sscnav_common::geom::Pose;
+use sscnav_common::mapping::{MapConfig, PixelLabels, PointCloud, Projector};
 use sscnav_common::render::{Frame, Rasterizer, test_scene};
 
 fn observation(pose: Pose, w: usize, h: usize) -> Observation {
@@ -104,9 +105,21 @@ fn mapped_room(pose: Pose) -> GlobalMap {
     Rasterizer::new(&house).render(&cam, &pose, &mut frame, false);
     let labels = frame.categories(&table);
     let mut map = GlobalMap::new([3.0, 2.5], 0.0, 100, 0.1, 0.18, 0.8, Category::Bed);
-    projection::for_each_point(&cam, &pose, &frame.depth, &labels, |p, c| {
-        map.add_point(p, c)
-    });
+    let mut cloud = PointCloud::new();
+    let cfg = MapConfig::default_preset();
+    Projector::new(&cam)
+        .project(
+            &pose,
+            &frame.depth,
+            PixelLabels::Categories(&labels),
+            &cfg,
+            &mut cloud,
+        )
+        .unwrap();
+    for i in 0..cloud.len() {
+        let (p, c) = cloud.point(i).unwrap();
+        map.add_point(p, c);
+    }
     map
 }
 

@@ -1,13 +1,17 @@
 //! `actor episode-view`: one episode with one agent, as pictures: the walked path on the
 //! house top-down (`path.png`: start blue, end yellow, path red, as the paper's Fig. 5), an
 //! animated GIF (`episode.gif`) of the first-person colour view beside the depth and semantic
-//! views and the agent's own pictures (the frontier agent's map), and `result.json`.
+//! views, the egocentric 6 m × 6 m semantic map of the last 5 frames
+//! ([`EgoMapper`], ground-truth labels) and the agent's own pictures (the frontier agent's
+//! allocentric map), and `result.json`. The frame is a row of [`Panel`]s, so completion,
+//! confidence and Q-value maps are one more panel each.
 
 use crate::agents::make_agent;
 use crate::eval::runner::run_episode;
 use crate::eval::stop_rule::StopRule;
 use anyhow::Context;
 use nalgebra::Vector2;
+use sscnav_common::mapping::{EgoMapper, MapConfig, PixelLabels};
 use sscnav_common::render::Frame;
 use sscnav_common::task::{Action, Env, EnvConfig, EpisodeFile, TaskError};
 use sscnav_common::viz::{
@@ -115,6 +119,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut positions: Vec<Vector2<f32>> = Vec::new();
     let mut frames = Vec::new();
     let mut render_err: Option<anyhow::Error> = None;
+    let mut ego = EgoMapper::new(MapConfig::default_preset(), &env.config().camera)?;
     let every = args.every.max(1);
     let result = run_episode(
         &mut env,
@@ -125,6 +130,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &mut |rec, agent| {
             positions.push(rec.obs.pose.xz());
             let last = rec.action.is_none();
+            let labels = PixelLabels::Instances {
+                ids: &rec.obs.semantic,
+                table: &table,
+            };
+            if let Err(e) = ego.push(&rec.obs.pose, &rec.obs.depth, labels) {
+                render_err.get_or_insert(e.into());
+            }
             if !(rec.obs.step % every == 0 || last) || render_err.is_some() {
                 return;
             }
@@ -140,6 +152,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     Panel::new("rgb", viz::frame_rgb(&frame)?),
                     Panel::new("depth", viz::depth_image(&frame, 5.0)?),
                     Panel::new("semantic", viz::semantic_image(&frame, &table)?),
+                    Panel::new("ego map", ego.map(&rec.obs.pose).to_image(4)),
                 ];
                 for (title, img) in agent.debug_images() {
                     p.push(Panel::new(title, img));

@@ -72,7 +72,9 @@ pub fn run_episode(
     let mut last_info: Option<StepInfo> = None;
     loop {
         ground_truth_labels(&obs, &table, &mut labels);
-        let verdict = stop.check(env, &obs.pose, category);
+        let verdict = stop
+            .check(env, &obs.pose, category)
+            .map_err(|e| TaskError::Env(format!("episode '{}': {e}", episode.episode_id)))?;
         let (action, reason) = if verdict.stop {
             (Action::Stop, StopReason::StopChecker)
         } else {

@@ -1,5 +1,5 @@
 //! The frontier agent's persistent allocentric map: a square grid of the floor plane centred
-//! on the episode's start, filled from every observation (see [`super::projection`]).
+//! on the episode's start, filled from every observation's point cloud.
 //!
 //! A cell is *unknown* until a point lands in it; *obstacle* once a non-floor point between
 //! [`BODY_Y_MIN`] and [`BODY_Y_MAX`] above the floor lands in it (the agent's body would hit

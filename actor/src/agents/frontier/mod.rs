@@ -1,5 +1,6 @@
 //! Frontier exploration, the classical baseline: a persistent allocentric semantic map
-//! ([`map::GlobalMap`]) built from every observation; frontier cells are free cells next to
+//! ([`map::GlobalMap`]) built from every observation through the same point projection as
+//! the egocentric maps ([`sscnav_common::mapping::Projector`]); frontier cells are free cells next to
 //! unknown ones. The agent
 //!
 //! 1. starts (and, when it has nowhere to go, restarts) by turning in place through four
@@ -20,7 +21,6 @@
 pub mod map;
 pub mod picture;
 pub mod plan;
-pub mod projection;
 
 use super::{Access, Agent, EpisodeStart, Percept};
 use map::GlobalMap;
@@ -28,8 +28,8 @@ use plan::Plan;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sscnav_common::labels::Category;
+use sscnav_common::mapping::{MapConfig, PixelLabels, PointCloud, Projector};
 use sscnav_common::nav::AGENT_RADIUS;
-use sscnav_common::render::Camera;
 use sscnav_common::task::{Action, Env};
 use std::collections::VecDeque;
 
@@ -102,7 +102,8 @@ pub enum Mode {
 #[derive(Debug)]
 pub struct FrontierAgent {
     cfg: FrontierConfig,
-    camera: Option<Camera>,
+    projector: Option<Projector>,
+    cloud: PointCloud,
     goal: Category,
     map: Option<GlobalMap>,
     blacklist: Vec<bool>,
@@ -126,7 +127,8 @@ impl FrontierAgent {
     pub fn new(cfg: FrontierConfig) -> FrontierAgent {
         FrontierAgent {
             cfg,
-            camera: None,
+            projector: None,
+            cloud: PointCloud::new(),
             goal: Category::Bed,
             map: None,
             blacklist: Vec::new(),
@@ -193,14 +195,19 @@ impl FrontierAgent {
         if self.blacklist.len() != map.len() {
             self.blacklist = vec![false; map.len()];
         }
-        if let Some(camera) = &self.camera {
-            projection::for_each_point(
-                camera,
-                &pose,
-                &percept.obs.depth,
-                percept.labels,
-                |p, c| map.add_point(p, c),
-            );
+        if let Some(projector) = &self.projector {
+            let labels = PixelLabels::Categories(percept.labels);
+            let cfg = MapConfig::default_preset();
+            match projector.project(&pose, &percept.obs.depth, labels, &cfg, &mut self.cloud) {
+                Ok(()) => {
+                    for i in 0..self.cloud.len() {
+                        if let Some((p, c)) = self.cloud.point(i) {
+                            map.add_point(p, c);
+                        }
+                    }
+                }
+                Err(e) => tracing::warn!("frontier agent: observation not mapped: {e}"),
+            }
         }
         map.mark_visited(
             pose.position[0],
@@ -333,7 +340,7 @@ impl Agent for FrontierAgent {
 
     fn reset(&mut self, start: &EpisodeStart) {
         *self = FrontierAgent::new(self.cfg);
-        self.camera = Some(start.camera);
+        self.projector = Some(Projector::new(&start.camera));
         self.goal = start.goal;
         self.rng = ChaCha8Rng::seed_from_u64(start.seed);
         self.scan_left = 3;
