@@ -370,8 +370,32 @@ impl UpBlock {
     }
 
     /// Up-sample `x`, join `skip` (twice `x`'s size), convolve.
+    ///
+    /// The fast backend never builds the concatenation: a convolution of `[up, skip]` is
+    /// the sum of the convolutions of `up` and `skip` with the matching halves of the
+    /// weight, and the half whose input needs no gradient (the network input at the last
+    /// up block) then computes none.
     pub fn forward_t(&self, x: &Tensor, skip: &Tensor, train: bool) -> Result<Tensor> {
         let up = upsample2x(x, self.backend)?;
-        self.conv.forward_t(&Tensor::cat(&[&up, skip], 1)?, train)
+        match self.backend {
+            ConvBackend::Candle => self.conv.forward_t(&Tensor::cat(&[&up, skip], 1)?, train),
+            ConvBackend::Fast => {
+                let conv = &self.conv.conv;
+                let (cu, cs) = (up.dim(1)?, skip.dim(1)?);
+                let w = &conv.weight;
+                if w.dim(1)? != cu + cs {
+                    candle_core::bail!(
+                        "UpBlock: weight has {} input channels, up + skip give {cu} + {cs}",
+                        w.dim(1)?
+                    );
+                }
+                let (s, p) = (conv.cfg.stride, conv.cfg.padding);
+                let wu = w.narrow(1, 0, cu)?.contiguous()?;
+                let ws = w.narrow(1, cu, cs)?.contiguous()?;
+                let y =
+                    (conv2d(&up, &wu, conv.bias.as_ref(), s, p)? + conv2d(skip, &ws, None, s, p)?)?;
+                self.conv.bn.forward_t(&y, train, true)
+            }
+        }
     }
 }
