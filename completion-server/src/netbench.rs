@@ -12,7 +12,9 @@ use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use sscnav_common::nets::loss::{pixel_cross_entropy, pixel_q_values};
+use sscnav_common::nets::loss::{
+    pixel_cross_entropy, pixel_cross_entropy_reference, pixel_q_values,
+};
 use sscnav_common::nets::{ConvBackend, Preset, ResUNet, ResUNetConfig};
 
 /// Which reference network.
@@ -92,6 +94,7 @@ struct Runner {
     model: ResUNet,
     opt: Option<AdamW>,
     net: Net,
+    backend: ConvBackend,
 }
 
 impl Runner {
@@ -111,6 +114,7 @@ impl Runner {
             model,
             opt,
             net: spec.net,
+            backend,
         })
     }
 
@@ -124,6 +128,10 @@ impl Runner {
             Some(opt) => {
                 let y = self.model.forward_t(&data.x, true)?;
                 let loss = match self.net {
+                    // Stock candle: the loss from stock ops too.
+                    Net::Completion if self.backend == ConvBackend::Candle => {
+                        pixel_cross_entropy_reference(&y, &data.labels)?
+                    }
                     Net::Completion => pixel_cross_entropy(&y, &data.labels)?,
                     Net::Q => (pixel_q_values(&y, &data.actions)? - &data.q_target)?
                         .sqr()?

@@ -1,18 +1,37 @@
 //! Losses over per-pixel network outputs.
 
-use candle_core::{D, Result, Tensor};
+use candle_core::{D, DType, Result, Tensor};
 
 /// Mean per-pixel cross-entropy of `logits` (b, c, h, w) against class indices `target`
 /// (b, h, w), integer dtype (u32 or i64).
+///
+/// f32 / f64 CPU tensors go through the fused op
+/// ([`super::ce_op::pixel_cross_entropy_fused`]); anything else through
+/// [`pixel_cross_entropy_reference`].
 pub fn pixel_cross_entropy(logits: &Tensor, target: &Tensor) -> Result<Tensor> {
-    let (b, c, h, w) = logits.dims4()?;
+    check_dims(logits, target)?;
+    if logits.device().is_cpu() && matches!(logits.dtype(), DType::F32 | DType::F64) {
+        super::ce_op::pixel_cross_entropy_fused(logits, target)
+    } else {
+        pixel_cross_entropy_reference(logits, target)
+    }
+}
+
+fn check_dims(logits: &Tensor, target: &Tensor) -> Result<()> {
+    let (b, _, h, w) = logits.dims4()?;
     if target.dims() != [b, h, w] {
         candle_core::bail!(
             "pixel_cross_entropy: target must be ({b}, {h}, {w}), got {:?}",
             target.dims()
         );
     }
-    let _ = c;
+    Ok(())
+}
+
+/// [`pixel_cross_entropy`] from stock candle ops (`log_softmax`, `gather`, `mean`): the
+/// definition the fused op is tested against, and the loss of the stock-candle benchmark.
+pub fn pixel_cross_entropy_reference(logits: &Tensor, target: &Tensor) -> Result<Tensor> {
+    check_dims(logits, target)?;
     let logp = candle_nn::ops::log_softmax(logits, 1)?;
     let picked = logp.gather(&target.unsqueeze(1)?.contiguous()?, 1)?;
     picked.mean_all()?.neg()

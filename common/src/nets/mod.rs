@@ -18,10 +18,12 @@
 //! | [`layers`] | conv, batch norm, residual block, up block with a [`ConvBackend`] switch |
 //! | [`unet`] | the reference ResNet U-Net (completion and Q networks), width presets |
 //! | [`loss`] | per-pixel cross-entropy, Q value of a pixel action |
+//! | [`ce_op`] | fused per-pixel cross-entropy custom op (forward + backward) |
 //! | [`im2col`] | convolution geometry, im2col and col2im |
 //! | [`norm_op`] | fused batch norm (+ ReLU) custom op |
 //! | [`pool_op`] | 2×2 max-pool, nearest ×2 up-sampling, ReLU, add + ReLU custom ops |
 
+pub mod ce_op;
 pub mod conv_op;
 mod gemm;
 pub mod im2col;

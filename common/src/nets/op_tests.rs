@@ -202,6 +202,75 @@ fn conv2d_batches_wider_than_one_chunk_and_large_maps_equal_stock() {
 }
 
 #[test]
+fn conv2d_row_tiles_and_many_channel_chunks_equal_stock() {
+    // 16 output channels with a large reduction (K = 24·49): the row-tiled path with many
+    // row tiles per image (stride 2, padding 3, 96×96 input, rows of 48 columns).
+    let x = rand_tensor(&[2, 24, 96, 96], 15, DType::F32);
+    let w = rand_tensor(&[16, 24, 7, 7], 16, DType::F32);
+    let b = rand_tensor(&[16], 17, DType::F32);
+    let fast = |t: &[Tensor]| conv2d(&t[0], &t[1], Some(&t[2]), 2, 3);
+    let stock = |t: &[Tensor]| stock_conv(&t[0], &t[1], Some(&t[2]), 2, 3);
+    check_against_stock(&fast, &stock, &[x, w, b], 1e-4);
+    // 33 output channels: the whole-chunk column matrix path (several images per chunk).
+    let x = rand_tensor(&[3, 4, 9, 9], 18, DType::F32);
+    let w = rand_tensor(&[33, 4, 3, 3], 19, DType::F32);
+    let fast = |t: &[Tensor]| conv2d(&t[0], &t[1], None, 1, 1);
+    let stock = |t: &[Tensor]| stock_conv(&t[0], &t[1], None, 1, 1);
+    check_against_stock(&fast, &stock, &[x, w], 1e-4);
+}
+
+#[test]
+fn conv2d_many_channel_gradients_match_finite_differences() {
+    let x = rand_tensor(&[2, 2, 4, 4], 21, DType::F64);
+    let w = rand_tensor(&[33, 2, 3, 3], 22, DType::F64);
+    let b = rand_tensor(&[33], 23, DType::F64);
+    let f = |t: &[Tensor]| conv2d(&t[0], &t[1], Some(&t[2]), 2, 1);
+    check_gradients(&f, &[x, w, b], 24);
+}
+
+fn rand_classes(n: usize, classes: u32, seed: u64) -> Vec<u32> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n).map(|_| rng.random_range(0..classes)).collect()
+}
+
+#[test]
+fn fused_cross_entropy_gradient_matches_finite_differences() {
+    let t = Tensor::from_vec(rand_classes(2 * 3 * 2, 4, 31), (2, 3, 2), &Device::Cpu).unwrap();
+    let x = (rand_tensor(&[2, 4, 3, 2], 32, DType::F64) * 3.0).unwrap();
+    let f = move |v: &[Tensor]| ce_op::pixel_cross_entropy_fused(&v[0], &t);
+    check_gradients(&f, &[x], 33);
+}
+
+#[test]
+fn fused_cross_entropy_equals_stock_for_u32_and_i64_targets() {
+    let labels = rand_classes(3 * 5 * 7, 41, 41);
+    let t32 = Tensor::from_vec(labels.clone(), (3, 5, 7), &Device::Cpu).unwrap();
+    let t64 = t32.to_dtype(DType::I64).unwrap();
+    // Large logits: the max subtraction must keep exp finite.
+    let x = (rand_tensor(&[3, 41, 5, 7], 42, DType::F32) * 40.0).unwrap();
+    for t in [t32, t64] {
+        let t2 = t.clone();
+        let fast = move |v: &[Tensor]| loss::pixel_cross_entropy(&v[0], &t);
+        let stock = move |v: &[Tensor]| loss::pixel_cross_entropy_reference(&v[0], &t2);
+        check_against_stock(&fast, &stock, std::slice::from_ref(&x), 1e-5);
+    }
+}
+
+#[test]
+fn fused_cross_entropy_rejects_bad_targets() {
+    let x = rand_tensor(&[1, 3, 2, 2], 51, DType::F32);
+    let dev = &Device::Cpu;
+    let out_of_range = Tensor::from_vec(vec![0u32, 1, 2, 3], (1, 2, 2), dev).unwrap();
+    assert!(ce_op::pixel_cross_entropy_fused(&x, &out_of_range).is_err());
+    let negative = Tensor::from_vec(vec![0i64, -1, 2, 1], (1, 2, 2), dev).unwrap();
+    assert!(ce_op::pixel_cross_entropy_fused(&x, &negative).is_err());
+    let wrong_shape = Tensor::from_vec(vec![0u32, 1, 2], (1, 3, 1), dev).unwrap();
+    assert!(ce_op::pixel_cross_entropy_fused(&x, &wrong_shape).is_err());
+    let float_target = Tensor::from_vec(vec![0f32, 1., 2., 1.], (1, 2, 2), dev).unwrap();
+    assert!(ce_op::pixel_cross_entropy_fused(&x, &float_target).is_err());
+}
+
+#[test]
 fn conv2d_skips_the_input_gradient_of_plain_tensors() {
     let x = rand_tensor(&[1, 2, 5, 5], 1, DType::F32);
     let w = Var::from_tensor(&rand_tensor(&[3, 2, 3, 3], 2, DType::F32)).unwrap();

@@ -1,0 +1,207 @@
+//! Fused per-pixel cross-entropy: log-softmax over the channel axis, pick of the target
+//! class and mean, in one pass over the logits; its backward (`softmax − one-hot`, scaled)
+//! in one more. candle's composition (`log_softmax` + `gather` + `mean`) makes several full
+//! passes over the `b × c × h × w` logits forward and backward.
+
+use candle_core::backend::BackendStorage;
+use candle_core::{CpuStorage, CustomOp2, DType, Layout, Result, Shape, Tensor};
+
+use super::conv_op::{Elem, contiguous_slice, dispatch};
+
+/// Class indices of `target` as `usize`, each checked against `classes`.
+fn class_indices(s: &CpuStorage, l: &Layout, classes: usize) -> Result<Vec<usize>> {
+    let idx: Vec<usize> = match s.dtype() {
+        DType::U32 => contiguous_slice::<u32>("nets-pixel-ce", s, l)?
+            .iter()
+            .map(|&v| v as usize)
+            .collect(),
+        DType::I64 => {
+            let v = contiguous_slice::<i64>("nets-pixel-ce", s, l)?;
+            if let Some(&bad) = v.iter().find(|&&t| t < 0) {
+                candle_core::bail!("nets-pixel-ce: negative class index {bad}");
+            }
+            v.iter().map(|&t| t as usize).collect()
+        }
+        dt => candle_core::bail!("nets-pixel-ce: target must be u32 or i64, got {dt:?}"),
+    };
+    if let Some(&bad) = idx.iter().find(|&&t| t >= classes) {
+        candle_core::bail!("nets-pixel-ce: class index {bad} out of range (0..{classes})");
+    }
+    Ok(idx)
+}
+
+/// Element types of the fused loss: the convolution's, with their own `exp`.
+pub(crate) trait CeElem: Elem {
+    /// `e^self` at this type's precision.
+    fn exp_(self) -> Self;
+}
+
+impl CeElem for f32 {
+    fn exp_(self) -> Self {
+        self.exp()
+    }
+}
+
+impl CeElem for f64 {
+    fn exp_(self) -> Self {
+        self.exp()
+    }
+}
+
+/// Per-pixel maximum over the channels of one image's logits (`c × hw`).
+fn channel_max<T: Elem>(x: &[T], c: usize, hw: usize) -> Vec<T> {
+    let mut m = x[..hw].to_vec();
+    for ch in 1..c {
+        for (a, &v) in m.iter_mut().zip(&x[ch * hw..(ch + 1) * hw]) {
+            if v > *a {
+                *a = v;
+            }
+        }
+    }
+    m
+}
+
+/// Per-pixel maximum and `Σ exp(x − max)` of one image's logits (`c × hw`).
+fn max_and_sum<T: CeElem>(x: &[T], c: usize, hw: usize) -> (Vec<T>, Vec<T>) {
+    let m = channel_max(x, c, hw);
+    let mut s = vec![T::from_f64(0.0); hw];
+    for ch in 0..c {
+        for ((a, &v), &mx) in s.iter_mut().zip(&x[ch * hw..(ch + 1) * hw]).zip(&m) {
+            *a += (v - mx).exp_();
+        }
+    }
+    (m, s)
+}
+
+/// Checked shapes: (b, c, h·w) of `logits` (b, c, h, w) and `target` (b, h, w).
+fn dims(logits: &[usize], target: &[usize]) -> Result<(usize, usize, usize)> {
+    match (logits, target) {
+        (&[b, c, h, w], &[tb, th, tw]) if (tb, th, tw) == (b, h, w) && c > 0 => Ok((b, c, h * w)),
+        _ => candle_core::bail!(
+            "pixel_cross_entropy: need logits (b, c, h, w), c > 0, and target (b, h, w), got {logits:?} and {target:?}"
+        ),
+    }
+}
+
+fn ce_forward<T: CeElem>(x: &[T], t: &[usize], b: usize, c: usize, hw: usize) -> T {
+    let mut total = 0.0f64;
+    for img in 0..b {
+        let xi = &x[img * c * hw..(img + 1) * c * hw];
+        let ti = &t[img * hw..(img + 1) * hw];
+        let (m, s) = max_and_sum(xi, c, hw);
+        for p in 0..hw {
+            total += s[p].to_f64().ln() + m[p].to_f64() - xi[ti[p] * hw + p].to_f64();
+        }
+    }
+    T::from_f64(total / (b * hw).max(1) as f64)
+}
+
+fn ce_grad<T: CeElem>(x: &[T], t: &[usize], b: usize, c: usize, hw: usize) -> Vec<T> {
+    let scale = 1.0 / (b * hw).max(1) as f64;
+    let mut d = vec![T::from_f64(0.0); x.len()];
+    for img in 0..b {
+        let xi = &x[img * c * hw..(img + 1) * c * hw];
+        let di = &mut d[img * c * hw..(img + 1) * c * hw];
+        let ti = &t[img * hw..(img + 1) * hw];
+        let m = channel_max(xi, c, hw);
+        // exp(x − max) into d while summing, then scale by 1 / (count · Σ).
+        let mut s = vec![T::from_f64(0.0); hw];
+        for ch in 0..c {
+            let (dr, xr) = (&mut di[ch * hw..(ch + 1) * hw], &xi[ch * hw..(ch + 1) * hw]);
+            for p in 0..hw {
+                let e = (xr[p] - m[p]).exp_();
+                dr[p] = e;
+                s[p] += e;
+            }
+        }
+        let inv: Vec<T> = s.iter().map(|&v| T::from_f64(scale / v.to_f64())).collect();
+        for ch in 0..c {
+            for (v, &f) in di[ch * hw..(ch + 1) * hw].iter_mut().zip(&inv) {
+                *v *= f;
+            }
+        }
+        for p in 0..hw {
+            let v = &mut di[ti[p] * hw + p];
+            *v = T::from_f64(v.to_f64() - scale);
+        }
+    }
+    d
+}
+
+/// `(logits, target) -> mean cross-entropy` (a scalar).
+struct PixelCeOp;
+
+impl CustomOp2 for PixelCeOp {
+    fn name(&self) -> &'static str {
+        "nets-pixel-ce"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (b, c, hw) = dims(l1.dims(), l2.dims())?;
+        let t = class_indices(s2, l2, c)?;
+        type K = fn(&CpuStorage, &Layout, &[usize], [usize; 3]) -> Result<CpuStorage>;
+        fn f<T: CeElem>() -> K {
+            |s, l, t, [b, c, hw]| {
+                let x = contiguous_slice::<T>("nets-pixel-ce", s, l)?;
+                Ok(T::to_cpu_storage_owned(vec![ce_forward(x, t, b, c, hw)]))
+            }
+        }
+        let k = dispatch!(s1.dtype(), self.name(), f);
+        Ok((k(s1, l1, &t, [b, c, hw])?, Shape::from(())))
+    }
+
+    fn bwd(
+        &self,
+        logits: &Tensor,
+        target: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let d = logits.apply_op2_no_bwd(target, &PixelCeGradOp)?;
+        Ok((Some(d.broadcast_mul(grad)?), None))
+    }
+}
+
+/// `(logits, target) -> d mean-CE / d logits` (no backward of its own).
+struct PixelCeGradOp;
+
+impl CustomOp2 for PixelCeGradOp {
+    fn name(&self) -> &'static str {
+        "nets-pixel-ce-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (b, c, hw) = dims(l1.dims(), l2.dims())?;
+        let t = class_indices(s2, l2, c)?;
+        type K = fn(&CpuStorage, &Layout, &[usize], [usize; 3]) -> Result<CpuStorage>;
+        fn f<T: CeElem>() -> K {
+            |s, l, t, [b, c, hw]| {
+                let x = contiguous_slice::<T>("nets-pixel-ce-grad", s, l)?;
+                Ok(T::to_cpu_storage_owned(ce_grad(x, t, b, c, hw)))
+            }
+        }
+        let k = dispatch!(s1.dtype(), self.name(), f);
+        Ok((k(s1, l1, &t, [b, c, hw])?, Shape::from(l1.dims())))
+    }
+}
+
+/// Mean per-pixel cross-entropy of `logits` (b, c, h, w) against class indices `target`
+/// (b, h, w, u32 or i64), fused into one custom op with its own backward (CPU, f32/f64).
+pub fn pixel_cross_entropy_fused(logits: &Tensor, target: &Tensor) -> Result<Tensor> {
+    dims(logits.dims(), target.dims())?;
+    logits
+        .contiguous()?
+        .apply_op2(&target.contiguous()?, PixelCeOp)
+}
