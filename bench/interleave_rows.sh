@@ -5,7 +5,7 @@
 set -euo pipefail
 out=${1:?OUT_DIR}; sizes=${2:-"64 128"}; batches=${3:-"1 8 32"}; threads=${4:-"1 2"}
 iters=${5:-3}; backends=${6:-fast}
-bin=target/release/completion-server
+bin=${BIN:-target/release/completion-server}  # BIN=... to time another build
 mkdir -p "$out"
 for size in $sizes; do for net in completion q; do for batch in $batches; do for t in $threads; do
   tag="$net-$size-$batch-$t"

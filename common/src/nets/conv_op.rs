@@ -15,13 +15,232 @@ use std::cell::RefCell;
 use std::thread::LocalKey;
 
 use super::gemm::{Mat, matmul};
-use super::im2col::{ConvGeom, col2im, im2col};
+use super::im2col::{ConvGeom, Phased, col2im, col2im_rows, im2col, im2col_rows};
 
 /// Aim for at least this many columns (images × output pixels) in one gemm.
 const TARGET_COLS: usize = 2048;
 
 /// Output columns per gemm call in the forward product.
 const FWD_TILE: usize = 256;
+
+/// Layers with fewer output channels than this take the row-tiled path (see
+/// [`tiled_rows`]): their gemm does only 2·c_out FLOP per column element, so a column
+/// matrix larger than the cache makes them memory-bound.
+const FEW_CHANNELS: usize = 32;
+
+/// Elements of one column tile of the row-tiled path (1 MiB of f32: stays in L2).
+const TILE_ELEMS: usize = 1 << 18;
+
+/// Output rows per column tile of the row-tiled path, or `None` where the whole-chunk
+/// column matrix is used (many output channels, or a pointwise convolution).
+fn tiled_rows(g: &ConvGeom) -> Option<usize> {
+    if g.c_out >= FEW_CHANNELS || g.is_pointwise() {
+        return None;
+    }
+    Some((TILE_ELEMS / (g.k() * g.w_out()).max(1)).clamp(1, g.h_out().max(1)))
+}
+
+/// Run `f(image, out_image, gemm_threads)` over the images of `out` (`len` elements each):
+/// in parallel with single-threaded gemms when there are at least as many images as
+/// threads, otherwise in turn with all threads per gemm.
+fn for_images<T: Elem, F>(out: &mut [T], len: usize, threads: usize, f: F) -> Result<()>
+where
+    F: Fn(usize, &mut [T], usize) -> Result<()> + Sync + Send,
+{
+    let images = out.len() / len.max(1);
+    if threads > 1 && images >= threads {
+        out.par_chunks_mut(len)
+            .enumerate()
+            .try_for_each(|(b, o)| f(b, o, 1))
+    } else {
+        out.chunks_mut(len)
+            .enumerate()
+            .try_for_each(|(b, o)| f(b, o, threads))
+    }
+}
+
+/// Call `f(r0, r1, cols)` for each tile of `rows` output rows of image `xb`, `cols` holding
+/// that tile's column matrix (`K × (r1 - r0)·w_out`, row-major).
+fn for_row_tiles<T: Elem>(
+    g: &ConvGeom,
+    xb: &[T],
+    rows: usize,
+    mut f: impl FnMut(usize, usize, &[T]) -> Result<()>,
+) -> Result<()> {
+    let (k, wo, ho) = (g.k(), g.w_out(), g.h_out());
+    let src = Phased::new(g, xb);
+    with_scratch(0, k * rows * wo, |buf: &mut [T]| {
+        let mut r0 = 0;
+        while r0 < ho {
+            let r1 = (r0 + rows).min(ho);
+            let t = (r1 - r0) * wo;
+            im2col_rows(g, &src, buf, t, 0, r0, r1);
+            f(r0, r1, &buf[..k * t])?;
+            r0 = r1;
+        }
+        Ok(())
+    })
+}
+
+/// Forward of the row-tiled path: per image, per tile of output rows, im2col the tile into
+/// a cache-sized buffer and multiply it straight into the output.
+fn conv_forward_tiled<T: Elem>(
+    g: &ConvGeom,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    rows: usize,
+    threads: usize,
+) -> Result<Vec<T>> {
+    let (k, n, ol, il, wo, co) = (g.k(), g.n(), g.out_len(), g.in_len(), g.w_out(), g.c_out);
+    let mut out = vec![T::from_f64(0.0); g.batch * ol];
+    if out.is_empty() {
+        return Ok(out);
+    }
+    for_images(&mut out, ol, threads, |b, ob, gt| {
+        for_row_tiles(g, &x[b * il..(b + 1) * il], rows, |r0, r1, cols| {
+            let t = (r1 - r0) * wo;
+            let dst = &mut ob[r0 * wo..];
+            if let Some(bv) = bias {
+                for (o, &v) in bv.iter().enumerate() {
+                    dst[o * n..o * n + t].fill(v);
+                }
+            }
+            let dm = Mat {
+                rows: co,
+                cols: t,
+                rs: n,
+                cs: 1,
+            };
+            let wm = Mat::row_major(co, k);
+            matmul(
+                dst,
+                dm,
+                w,
+                wm,
+                cols,
+                Mat::row_major(k, t),
+                bias.is_some(),
+                gt,
+            )
+        })
+    })?;
+    Ok(out)
+}
+
+/// Input gradient of the row-tiled path: per image, per tile of output rows,
+/// `dcols_tile = Wᵀ · dy_tile` into a cache-sized buffer, then col2im of the tile.
+fn conv_input_grad_tiled<T: Elem>(
+    g: &ConvGeom,
+    dy: &[T],
+    w: &[T],
+    rows: usize,
+    threads: usize,
+) -> Result<Vec<T>> {
+    let (k, n, ol, il, wo, ho, co) = (
+        g.k(),
+        g.n(),
+        g.out_len(),
+        g.in_len(),
+        g.w_out(),
+        g.h_out(),
+        g.c_out,
+    );
+    let mut dx = vec![T::from_f64(0.0); g.batch * il];
+    if dx.is_empty() {
+        return Ok(dx);
+    }
+    let wt = Mat::transposed_of_row_major(co, k);
+    for_images(&mut dx, il, threads, |b, dxb, gt| {
+        let dyb = &dy[b * ol..(b + 1) * ol];
+        with_scratch(2, k * rows * wo, |buf: &mut [T]| {
+            let mut r0 = 0;
+            while r0 < ho {
+                let r1 = (r0 + rows).min(ho);
+                let t = (r1 - r0) * wo;
+                let gm = Mat {
+                    rows: co,
+                    cols: t,
+                    rs: n,
+                    cs: 1,
+                };
+                let dcols = &mut buf[..k * t];
+                matmul(
+                    dcols,
+                    Mat::row_major(k, t),
+                    w,
+                    wt,
+                    &dyb[r0 * wo..],
+                    gm,
+                    false,
+                    gt,
+                )?;
+                col2im_rows(g, dcols, t, 0, r0, r1, dxb);
+                r0 = r1;
+            }
+            Ok(())
+        })
+    })?;
+    Ok(dx)
+}
+
+/// Weight gradient of the row-tiled path: `dW += dy_tile · cols_tileᵀ` tile by tile.
+fn conv_weight_grad_tiled<T: Elem>(
+    g: &ConvGeom,
+    x: &[T],
+    dy: &[T],
+    with_bias: bool,
+    rows: usize,
+    threads: usize,
+) -> Result<Vec<T>> {
+    let (k, n, ol, il, wo, co) = (g.k(), g.n(), g.out_len(), g.in_len(), g.w_out(), g.c_out);
+    let len = co * k + if with_bias { co } else { 0 };
+    let zero = T::from_f64(0.0);
+    let step = |mut acc: Vec<T>, b: usize, gt: usize| -> Result<Vec<T>> {
+        let dyb = &dy[b * ol..(b + 1) * ol];
+        let (dw, db) = acc.split_at_mut(co * k);
+        for_row_tiles(g, &x[b * il..(b + 1) * il], rows, |r0, r1, cols| {
+            let t = (r1 - r0) * wo;
+            let gm = Mat {
+                rows: co,
+                cols: t,
+                rs: n,
+                cs: 1,
+            };
+            let colst = Mat::transposed_of_row_major(k, t);
+            matmul(
+                dw,
+                Mat::row_major(co, k),
+                &dyb[r0 * wo..],
+                gm,
+                cols,
+                colst,
+                true,
+                gt,
+            )
+        })?;
+        if with_bias {
+            for (s, row) in db.iter_mut().zip(dyb.chunks(n)) {
+                *s += row.iter().fold(zero, |a, &v| a + v);
+            }
+        }
+        Ok(acc)
+    };
+    if threads > 1 && g.batch >= threads {
+        (0..g.batch)
+            .into_par_iter()
+            .try_fold(|| vec![zero; len], |acc, b| step(acc, b, 1))
+            .try_reduce(
+                || vec![zero; len],
+                |mut a, b| {
+                    a.iter_mut().zip(&b).for_each(|(x, &y)| *x += y);
+                    Ok(a)
+                },
+            )
+    } else {
+        (0..g.batch).try_fold(vec![zero; len], |acc, b| step(acc, b, threads))
+    }
+}
 
 /// The contiguous slice a layout covers, or an error naming the op.
 pub(crate) fn contiguous_slice<'a, T: WithDType>(
@@ -177,6 +396,9 @@ pub(crate) fn conv_forward<T: Elem>(
     bias: Option<&[T]>,
     threads: usize,
 ) -> Result<Vec<T>> {
+    if let Some(rows) = tiled_rows(g) {
+        return conv_forward_tiled(g, x, w, bias, rows, threads);
+    }
     let (k, n, ol) = (g.k(), g.n(), g.out_len());
     let p = plan(g, threads);
     let mut out = vec![T::from_f64(0.0); g.batch * ol];
@@ -252,6 +474,9 @@ pub(crate) fn conv_input_grad<T: Elem>(
     w: &[T],
     threads: usize,
 ) -> Result<Vec<T>> {
+    if let Some(rows) = tiled_rows(g) {
+        return conv_input_grad_tiled(g, dy, w, rows, threads);
+    }
     let (k, n, il) = (g.k(), g.n(), g.in_len());
     let p = plan(g, threads);
     let mut dx = vec![T::from_f64(0.0); g.batch * il];
@@ -288,6 +513,9 @@ pub(crate) fn conv_weight_grad<T: Elem>(
     with_bias: bool,
     threads: usize,
 ) -> Result<Vec<T>> {
+    if let Some(rows) = tiled_rows(g) {
+        return conv_weight_grad_tiled(g, x, dy, with_bias, rows, threads);
+    }
     let (k, n) = (g.k(), g.n());
     let p = plan(g, threads);
     let len = g.c_out * k + if with_bias { g.c_out } else { 0 };

@@ -124,47 +124,87 @@ fn valid_range(len: usize, out: usize, s: usize, p: usize, t: usize) -> (usize, 
 /// Write the column matrix of one image `x` (c_in·h·w) into `cols`, whose rows are `ld` long,
 /// starting at column `col0`.
 pub(crate) fn im2col<T: WithDType>(g: &ConvGeom, x: &[T], cols: &mut [T], ld: usize, col0: usize) {
-    let (h_out, w_out, s, p) = (g.h_out(), g.w_out(), g.stride, g.padding);
-    let n = h_out * w_out;
-    let zero = T::from_f64(0.0);
-    // Strided convolutions read every s-th input column: split each input row into its s
-    // column phases first, so every tap becomes a contiguous copy.
-    let wp = g.w.div_ceil(s);
-    let phased: Vec<T>;
-    let (src_all, row_len) = if s == 1 {
-        (x, g.w)
-    } else {
-        let mut v = vec![zero; g.c_in * g.h * s * wp];
+    let src = Phased::new(g, x);
+    im2col_rows(g, &src, cols, ld, col0, 0, g.h_out());
+}
+
+/// One image's input, laid out for contiguous im2col copies: strided convolutions read
+/// every s-th input column, so each input row is split into its s column phases first.
+pub(crate) struct Phased<'a, T: Clone> {
+    data: std::borrow::Cow<'a, [T]>,
+    /// Elements per (phased) input row.
+    row_len: usize,
+    /// Elements per phase within a row (0 for stride 1: one phase).
+    phase_len: usize,
+}
+
+impl<'a, T: WithDType> Phased<'a, T> {
+    /// Phase the image `x` (c_in·h·w) of convolution `g` (a borrow for stride 1).
+    pub(crate) fn new(g: &ConvGeom, x: &'a [T]) -> Self {
+        let s = g.stride;
+        if s == 1 {
+            return Phased {
+                data: std::borrow::Cow::Borrowed(x),
+                row_len: g.w,
+                phase_len: 0,
+            };
+        }
+        let wp = g.w.div_ceil(s);
+        let mut v = vec![T::from_f64(0.0); g.c_in * g.h * s * wp];
         for (row, out) in x.chunks(g.w).zip(v.chunks_mut(s * wp)) {
-            for (ix, &val) in row.iter().enumerate() {
-                out[(ix % s) * wp + ix / s] = val;
+            for (ph, dst) in out.chunks_mut(wp).enumerate() {
+                for (d, &val) in dst.iter_mut().zip(row.iter().skip(ph).step_by(s)) {
+                    *d = val;
+                }
             }
         }
-        phased = v;
-        (&phased[..], s * wp)
-    };
+        Phased {
+            data: std::borrow::Cow::Owned(v),
+            row_len: s * wp,
+            phase_len: wp,
+        }
+    }
+}
+
+/// Write the columns of output rows `r0 .. r1` of one (phased) image into `cols` (rows `ld`
+/// long; output pixel `(oy, ox)` goes to column `col0 + (oy - r0)·w_out + ox`).
+pub(crate) fn im2col_rows<T: WithDType>(
+    g: &ConvGeom,
+    x: &Phased<'_, T>,
+    cols: &mut [T],
+    ld: usize,
+    col0: usize,
+    r0: usize,
+    r1: usize,
+) {
+    let (w_out, s, p) = (g.w_out(), g.stride, g.padding);
+    let n = (r1 - r0) * w_out;
+    let zero = T::from_f64(0.0);
+    let (src_all, row_len) = (&x.data[..], x.row_len);
     for c in 0..g.c_in {
         let plane = &src_all[c * g.h * row_len..(c + 1) * g.h * row_len];
         for i in 0..g.kh {
             let (ylo, yhi) = g.valid_rows(i);
+            let lo = ylo.clamp(r0, r1);
+            let hi = yhi.clamp(lo, r1);
             for j in 0..g.kw {
                 let row = (c * g.kh + i) * g.kw + j;
                 let dst = &mut cols[row * ld + col0..row * ld + col0 + n];
                 let (xlo, xhi) = g.valid_cols(j);
-                dst[..ylo * w_out].fill(zero);
-                dst[yhi * w_out..].fill(zero);
+                dst[..(lo - r0) * w_out].fill(zero);
+                dst[(hi - r0) * w_out..].fill(zero);
                 // Input column of output column ox: ox·s + q = (ox + base)·s + phase.
                 let q = j as isize - p as isize;
                 let (phase, base) = (q.rem_euclid(s as isize) as usize, q.div_euclid(s as isize));
-                for oy in ylo..yhi {
+                for oy in lo..hi {
                     let src = &plane[(oy * s + i - p) * row_len..][..row_len];
-                    let d = &mut dst[oy * w_out..(oy + 1) * w_out];
+                    let d = &mut dst[(oy - r0) * w_out..(oy - r0 + 1) * w_out];
                     d[..xlo].fill(zero);
                     d[xhi..].fill(zero);
                     if xlo == xhi {
                         continue;
                     }
-                    let from = (phase * if s == 1 { 0 } else { wp }) as isize + xlo as isize + base;
+                    let from = (phase * x.phase_len) as isize + xlo as isize + base;
                     let from = from as usize;
                     d[xlo..xhi].copy_from_slice(&src[from..from + (xhi - xlo)]);
                 }
@@ -176,12 +216,28 @@ pub(crate) fn im2col<T: WithDType>(g: &ConvGeom, x: &[T], cols: &mut [T], ld: us
 /// Add the column matrix `cols` (rows `ld` long, this image from column `col0`) back onto
 /// the image `dx` (c_in·h·w): the adjoint of [`im2col`].
 pub(crate) fn col2im<T: WithDType>(g: &ConvGeom, cols: &[T], ld: usize, col0: usize, dx: &mut [T]) {
-    let (h_out, w_out, s, p) = (g.h_out(), g.w_out(), g.stride, g.padding);
-    let n = h_out * w_out;
+    col2im_rows(g, cols, ld, col0, 0, g.h_out(), dx);
+}
+
+/// Add the columns of output rows `r0 .. r1` (laid out as [`im2col_rows`] writes them) back
+/// onto the image `dx`: the adjoint of [`im2col_rows`] (on the unphased image).
+pub(crate) fn col2im_rows<T: WithDType>(
+    g: &ConvGeom,
+    cols: &[T],
+    ld: usize,
+    col0: usize,
+    r0: usize,
+    r1: usize,
+    dx: &mut [T],
+) {
+    let (w_out, s, p) = (g.w_out(), g.stride, g.padding);
+    let n = (r1 - r0) * w_out;
     for c in 0..g.c_in {
         let plane = &mut dx[c * g.h * g.w..(c + 1) * g.h * g.w];
         for i in 0..g.kh {
             let (ylo, yhi) = g.valid_rows(i);
+            let lo = ylo.clamp(r0, r1);
+            let hi = yhi.clamp(lo, r1);
             for j in 0..g.kw {
                 let row = (c * g.kh + i) * g.kw + j;
                 let src = &cols[row * ld + col0..row * ld + col0 + n];
@@ -189,9 +245,9 @@ pub(crate) fn col2im<T: WithDType>(g: &ConvGeom, cols: &[T], ld: usize, col0: us
                 if xlo == xhi {
                     continue;
                 }
-                for oy in ylo..yhi {
+                for oy in lo..hi {
                     let d = &mut plane[(oy * s + i - p) * g.w..][..g.w];
-                    let srow = &src[oy * w_out..(oy + 1) * w_out];
+                    let srow = &src[(oy - r0) * w_out..(oy - r0 + 1) * w_out];
                     if s == 1 {
                         let d = &mut d[xlo + j - p..xhi + j - p];
                         for (a, &b) in d.iter_mut().zip(&srow[xlo..xhi]) {
@@ -253,6 +309,37 @@ mod tests {
                 .map(|(r, col)| cols[r * ld + ld_extra + col] * y[r * ld + ld_extra + col]).sum();
             let rhs: f64 = x.iter().zip(&back).map(|(a, b)| a * b).sum();
             prop_assert_eq!(lhs, rhs);
+        }
+
+        #[test]
+        fn im2col_of_row_ranges_matches_the_whole_matrix(
+            c in 1usize..4, h in 1usize..9, w in 1usize..9, k in 1usize..6,
+            stride in 1usize..4, padding in 0usize..4, split in 0usize..9, seed in 0u64..1000,
+        ) {
+            prop_assume!(h + 2 * padding >= k && w + 2 * padding >= k);
+            let g = ConvGeom::new(&[1, c, h, w], &[1, c, k, k], stride, padding).unwrap();
+            let (kk, n, wo) = (g.k(), g.n(), g.w_out());
+            let x: Vec<f64> = (0..g.in_len()).map(|i| ((i as u64 * 7919 + seed) % 97) as f64 - 48.0).collect();
+            let mut whole = vec![f64::NAN; kk * n];
+            im2col(&g, &x, &mut whole, n, 0);
+            let r = split.min(g.h_out());
+            let src = Phased::new(&g, &x);
+            let (na, nb) = (r * wo, n - r * wo);
+            let mut a = vec![f64::NAN; kk * na];
+            let mut b = vec![f64::NAN; kk * nb];
+            im2col_rows(&g, &src, &mut a, na, 0, 0, r);
+            im2col_rows(&g, &src, &mut b, nb, 0, r, g.h_out());
+            for row in 0..kk {
+                prop_assert_eq!(&whole[row * n..row * n + na], &a[row * na..(row + 1) * na]);
+                prop_assert_eq!(&whole[row * n + na..(row + 1) * n], &b[row * nb..(row + 1) * nb]);
+            }
+            // col2im of the pieces adds up to col2im of the whole matrix.
+            let mut back_whole = vec![0.0; g.in_len()];
+            col2im(&g, &whole, n, 0, &mut back_whole);
+            let mut back = vec![0.0; g.in_len()];
+            col2im_rows(&g, &a, na, 0, 0, r, &mut back);
+            col2im_rows(&g, &b, nb, 0, r, g.h_out(), &mut back);
+            prop_assert_eq!(back, back_whole);
         }
     }
 }
