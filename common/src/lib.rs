@@ -3,6 +3,7 @@
 //! | module | what is inside |
 //! |---|---|
 //! | [`labels`] | the 40 mpcat40 categories as map channels, the 7 targets, the palette |
+//! | [`dataset`] | scene-completion training data: exploration samples, verified shards, manifest, reader |
 //! | [`mapping`] | the agent-centric semantic top-down map: point clouds, 5-frame aggregation, ground-truth maps |
 //! | [`geom`] | Habitat's axis and heading conventions, poses, oriented boxes |
 //! | [`render`] | first-person sensors: camera, z-depth / instance / colour frames, rasterizer, reference ray caster |
@@ -14,6 +15,7 @@
 //! | [`threads`] | logging and compute-thread set-up for every process |
 //! | [`viz`] | pictures: PNG writing, depth/semantic images, top-down house views, a bitmap font |
 
+pub mod dataset;
 pub mod geom;
 pub mod labels;
 pub mod mapping;

@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 
 pub mod bench;
 pub mod bench_world;
+pub mod datagen;
 pub mod episodes;
 pub mod houses;
 pub mod view;
@@ -30,6 +31,8 @@ pub enum Command {
     Episodes(episodes::Args),
     /// Pictures of a house: top-down map and a first-person colour / depth / semantic view.
     View(view::Args),
+    /// Scene-completion training data: shards of ground-truth maps and partial inputs.
+    Datagen(datagen::Args),
     /// Performance benchmarks (markdown tables).
     Bench(bench::Args),
 }
@@ -41,5 +44,6 @@ pub fn dispatch(command: Command) -> anyhow::Result<()> {
         Command::Episodes(args) => episodes::run(args),
         Command::View(args) => view::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::Datagen(args) => datagen::run(args),
     }
 }
