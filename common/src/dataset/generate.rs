@@ -5,8 +5,8 @@
 //! from `(seed, k)`), so regenerating a missing shard gives identical bytes.
 
 use super::{
-    DatasetError, FORMAT_VERSION, Fnv1a64, INPUTS_PER_SAMPLE, MANIFEST_NAME, Manifest,
-    SHARD_MAGIC, ShardEntry, ShardHeader, describe_map, shard_file_name,
+    DatasetError, FORMAT_VERSION, Fnv1a64, INPUTS_PER_SAMPLE, MANIFEST_NAME, Manifest, SHARD_MAGIC,
+    ShardEntry, ShardHeader, describe_map, shard_file_name,
 };
 use crate::geom::Pose;
 use crate::labels::Category;
@@ -144,7 +144,10 @@ impl DatagenConfig {
             return bad("camera size must be positive".into());
         }
         if self.split.parse::<Split>().is_err() {
-            return bad(format!("split '{}' (expected train, val or test)", self.split));
+            return bad(format!(
+                "split '{}' (expected train, val or test)",
+                self.split
+            ));
         }
         if self.samples == 0 || self.shard_size == 0 {
             return bad("samples and shard size must be positive".into());
@@ -175,7 +178,10 @@ impl DatagenConfig {
     /// `(first sample, samples)` of shard `k`.
     pub fn shard_range(&self, k: usize) -> (usize, usize) {
         let first = k * self.shard_size;
-        (first, self.shard_size.min(self.samples.saturating_sub(first)))
+        (
+            first,
+            self.shard_size.min(self.samples.saturating_sub(first)),
+        )
     }
 
     fn split(&self) -> Split {
@@ -186,7 +192,9 @@ impl DatagenConfig {
 /// Random stream of shard `k`.
 fn shard_rng(seed: u64, k: usize) -> ChaCha8Rng {
     let mix = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15)
-        ^ (k as u64).wrapping_add(1).wrapping_mul(0xd1b5_4a32_d192_ed03);
+        ^ (k as u64)
+            .wrapping_add(1)
+            .wrapping_mul(0xd1b5_4a32_d192_ed03);
     ChaCha8Rng::seed_from_u64(mix)
 }
 
@@ -258,7 +266,13 @@ pub fn shard_samples(cfg: &DatagenConfig, k: usize) -> Result<Vec<super::Sample>
             raster.render(&camera, pose, &mut frame, false);
             let mut cloud = PointCloud::new();
             projector
-                .project(pose, &frame.depth, labels.labels(&frame), &cfg.map, &mut cloud)
+                .project(
+                    pose,
+                    &frame.depth,
+                    labels.labels(&frame),
+                    &cfg.map,
+                    &mut cloud,
+                )
                 .map_err(|e| DatasetError::Config(e.to_string()))?;
             clouds.push(cloud);
         }
@@ -276,7 +290,12 @@ pub fn shard_samples(cfg: &DatagenConfig, k: usize) -> Result<Vec<super::Sample>
                 recent.shuffle(&mut rng);
                 recent.truncate(h - remove);
                 recent.sort_unstable();
-                aggregate(recent.iter().map(|&i| &clouds[i]), &poses[t], &cfg.map, &mut map);
+                aggregate(
+                    recent.iter().map(|&i| &clouds[i]),
+                    &poses[t],
+                    &cfg.map,
+                    &mut map,
+                );
                 map.labels.clone()
             });
             out.push(super::Sample {
@@ -338,14 +357,26 @@ pub(crate) fn verify_shard(
 ) -> Result<VerifiedShard, DatasetError> {
     let mm = |what, e: String, f: String| DatasetError::mismatch(path, what, e, f);
     if bytes.len() < 24 {
-        return Err(mm("file size", "at least 24 bytes".into(), bytes.len().to_string()));
+        return Err(mm(
+            "file size",
+            "at least 24 bytes".into(),
+            bytes.len().to_string(),
+        ));
     }
     if bytes[..8] != SHARD_MAGIC {
-        return Err(mm("magic", format!("{SHARD_MAGIC:?}"), format!("{:?}", &bytes[..8])));
+        return Err(mm(
+            "magic",
+            format!("{SHARD_MAGIC:?}"),
+            format!("{:?}", &bytes[..8]),
+        ));
     }
     let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
     if version != FORMAT_VERSION {
-        return Err(mm("format version", FORMAT_VERSION.to_string(), version.to_string()));
+        return Err(mm(
+            "format version",
+            FORMAT_VERSION.to_string(),
+            version.to_string(),
+        ));
     }
     let (body, tail) = bytes.split_at(bytes.len() - 8);
     let stored = u64::from_le_bytes(tail.try_into().unwrap_or([0; 8]));
@@ -360,17 +391,26 @@ pub(crate) fn verify_shard(
     let hlen = u32::from_le_bytes([bytes[12], bytes[13], bytes[14], bytes[15]]) as usize;
     let data_offset = 16 + hlen;
     let Some(json) = body.get(16..data_offset) else {
-        return Err(mm("header length", format!("≤ {}", body.len() - 16), hlen.to_string()));
+        return Err(mm(
+            "header length",
+            format!("≤ {}", body.len() - 16),
+            hlen.to_string(),
+        ));
     };
-    let header: ShardHeader = serde_json::from_slice(json).map_err(|source| DatasetError::Json {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let header: ShardHeader =
+        serde_json::from_slice(json).map_err(|source| DatasetError::Json {
+            path: path.to_path_buf(),
+            source,
+        })?;
     if header.config.map != cfg.map || header.config.preset != cfg.preset {
         return Err(mm(
             "map preset",
             format!("{} ({})", cfg.preset, describe_map(&cfg.map)),
-            format!("{} ({})", header.config.preset, describe_map(&header.config.map)),
+            format!(
+                "{} ({})",
+                header.config.preset,
+                describe_map(&header.config.map)
+            ),
         ));
     }
     if header.config != *cfg {
@@ -385,7 +425,10 @@ pub(crate) fn verify_shard(
         return Err(mm(
             "shard index / first sample / samples",
             format!("{k} / {first} / {count}"),
-            format!("{} / {} / {}", header.shard, header.first_sample, header.samples),
+            format!(
+                "{} / {} / {}",
+                header.shard, header.first_sample, header.samples
+            ),
         ));
     }
     if header.cells != cfg.map.cells || header.house_seeds.len() != count {
@@ -397,7 +440,11 @@ pub(crate) fn verify_shard(
     }
     let want = count * cfg.map.cells * cfg.map.cells * (1 + INPUTS_PER_SAMPLE);
     if body.len() - data_offset != want {
-        return Err(mm("payload bytes", want.to_string(), (body.len() - data_offset).to_string()));
+        return Err(mm(
+            "payload bytes",
+            want.to_string(),
+            (body.len() - data_offset).to_string(),
+        ));
     }
     Ok(VerifiedShard {
         header,
@@ -496,7 +543,9 @@ pub fn write_dataset(
             todo.push((k, false));
             continue;
         }
-        let listed = old.as_ref().and_then(|m| m.shards.iter().find(|e| e.file == shard_file_name(k)));
+        let listed = old
+            .as_ref()
+            .and_then(|m| m.shards.iter().find(|e| e.file == shard_file_name(k)));
         match check_existing(&path, cfg, k, listed) {
             Ok(entry) => {
                 on_event(ShardEvent::Kept {
@@ -582,7 +631,8 @@ fn write_manifest(
         complete: shards.len() == entries.len(),
         shards,
     };
-    let mut text = serde_json::to_vec_pretty(&m).map_err(|e| DatasetError::Config(e.to_string()))?;
+    let mut text =
+        serde_json::to_vec_pretty(&m).map_err(|e| DatasetError::Config(e.to_string()))?;
     text.push(b'\n');
     write_atomic(path, &text)?;
     Ok(m)

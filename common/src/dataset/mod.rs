@@ -99,14 +99,19 @@ pub struct Sample {
 impl Sample {
     /// The loss mask: cells observed in the ground truth.
     pub fn loss_mask(&self) -> Vec<bool> {
-        self.gt.iter().map(|&l| usize::from(l) != UNKNOWN_CHANNEL).collect()
+        self.gt
+            .iter()
+            .map(|&l| usize::from(l) != UNKNOWN_CHANNEL)
+            .collect()
     }
 
     /// Cells of input `k` left unobserved (`None` for `k ≥ 4`).
     pub fn unobserved(&self, k: usize) -> Option<Vec<bool>> {
-        self.inputs
-            .get(k)
-            .map(|m| m.iter().map(|&l| usize::from(l) == UNKNOWN_CHANNEL).collect())
+        self.inputs.get(k).map(|m| {
+            m.iter()
+                .map(|&l| usize::from(l) == UNKNOWN_CHANNEL)
+                .collect()
+        })
     }
 }
 

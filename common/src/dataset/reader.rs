@@ -3,8 +3,8 @@
 
 use super::generate::{read_manifest, verify_shard};
 use super::{
-    DatagenConfig, DatasetError, INPUTS_PER_SAMPLE, MANIFEST_NAME, Manifest, Sample,
-    describe_map, shard_file_name,
+    DatagenConfig, DatasetError, INPUTS_PER_SAMPLE, MANIFEST_NAME, Manifest, Sample, describe_map,
+    shard_file_name,
 };
 use crate::mapping::MapConfig;
 use std::fs::File;

@@ -57,7 +57,10 @@ fn same_seed_same_bytes_other_seed_other_bytes() {
     assert_eq!(read_all(&d1, &cfg), read_all(&d2, &cfg));
     assert_eq!(read_all(&d1, &cfg)[1], a);
     assert_eq!(m1.total_samples, 5);
-    assert_eq!(m1.shards.iter().map(|s| s.samples).collect::<Vec<_>>(), [3, 2]);
+    assert_eq!(
+        m1.shards.iter().map(|s| s.samples).collect::<Vec<_>>(),
+        [3, 2]
+    );
     assert!(m1.complete);
 }
 
@@ -66,7 +69,13 @@ fn resume_regenerates_only_the_missing_shard() {
     let cfg = small(6, 2);
     let dir = tmp("resume");
     let (m1, e1) = write(&dir, &cfg);
-    assert!(e1.iter().all(|e| matches!(e, ShardEvent::Written { replaced: false, .. })));
+    assert!(e1.iter().all(|e| matches!(
+        e,
+        ShardEvent::Written {
+            replaced: false,
+            ..
+        }
+    )));
     let bytes1 = read_all(&dir, &cfg);
     let manifest1 = std::fs::read(dir.join(MANIFEST_NAME)).unwrap();
     std::fs::remove_file(dir.join(shard_file_name(1))).unwrap();
@@ -74,9 +83,19 @@ fn resume_regenerates_only_the_missing_shard() {
     assert_eq!(
         e2,
         [
-            ShardEvent::Kept { shard: 0, samples: 2 },
-            ShardEvent::Kept { shard: 2, samples: 2 },
-            ShardEvent::Written { shard: 1, samples: 2, replaced: false },
+            ShardEvent::Kept {
+                shard: 0,
+                samples: 2
+            },
+            ShardEvent::Kept {
+                shard: 2,
+                samples: 2
+            },
+            ShardEvent::Written {
+                shard: 1,
+                samples: 2,
+                replaced: false
+            },
         ]
     );
     assert_eq!(m1, m2);
@@ -96,7 +115,10 @@ fn truncated_or_corrupt_shard_is_named_and_regenerated() {
     let p1 = dir.join(shard_file_name(1));
     std::fs::write(&p1, &good[1][..good[1].len() - 100]).unwrap();
     let err = Dataset::open(&dir).unwrap_err().to_string();
-    assert!(err.contains("shard-00001.bin") && err.contains("checksum"), "{err}");
+    assert!(
+        err.contains("shard-00001.bin") && err.contains("checksum"),
+        "{err}"
+    );
     // One flipped payload byte.
     let mut bad = good[0].clone();
     let mid = bad.len() - 50;
@@ -104,10 +126,17 @@ fn truncated_or_corrupt_shard_is_named_and_regenerated() {
     std::fs::write(dir.join(shard_file_name(0)), &bad).unwrap();
     std::fs::write(&p1, &good[1]).unwrap();
     let err = Dataset::open(&dir).unwrap_err().to_string();
-    assert!(err.contains("shard-00000.bin") && err.contains("checksum"), "{err}");
+    assert!(
+        err.contains("shard-00000.bin") && err.contains("checksum"),
+        "{err}"
+    );
     // Rerunning the writer replaces the bad file with identical bytes.
     let (_, events) = write(&dir, &cfg);
-    assert!(events.contains(&ShardEvent::Written { shard: 0, samples: 2, replaced: true }));
+    assert!(events.contains(&ShardEvent::Written {
+        shard: 0,
+        samples: 2,
+        replaced: true
+    }));
     assert_eq!(read_all(&dir, &cfg), good);
     assert_eq!(Dataset::open(&dir).unwrap().len(), 4);
 }
@@ -120,16 +149,28 @@ fn wrong_preset_is_refused() {
     let mut paper = cfg.clone();
     paper.preset = "paper".into();
     paper.map = crate::mapping::MapConfig::paper();
-    let err = write_dataset(&dir, &paper, &mut |_| {}).unwrap_err().to_string();
-    assert!(err.contains("manifest.json") && err.contains("map preset"), "{err}");
+    let err = write_dataset(&dir, &paper, &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("manifest.json") && err.contains("map preset"),
+        "{err}"
+    );
     assert!(err.contains("128x128") && err.contains("64x64"), "{err}");
-    let err = Dataset::open_expecting(&dir, &paper.map).unwrap_err().to_string();
-    assert!(err.contains("map preset") && err.contains("128x128"), "{err}");
+    let err = Dataset::open_expecting(&dir, &paper.map)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("map preset") && err.contains("128x128"),
+        "{err}"
+    );
     assert!(Dataset::open_expecting(&dir, &cfg.map).is_ok());
     // Another seed into the same directory is refused too (no silent mixing).
     let mut reseeded = cfg.clone();
     reseeded.seed += 1;
-    let err = write_dataset(&dir, &reseeded, &mut |_| {}).unwrap_err().to_string();
+    let err = write_dataset(&dir, &reseeded, &mut |_| {})
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("generation config"), "{err}");
 }
 
@@ -141,14 +182,26 @@ fn shard_from_another_config_is_detected() {
     other.map = crate::mapping::MapConfig::paper();
     let bytes = encode_shard(&other, 0).unwrap();
     let path = Path::new("x/shard-00000.bin");
-    let err = generate::verify_shard(path, &bytes, &cfg, 0).err().unwrap().to_string();
-    assert!(err.contains("shard-00000.bin") && err.contains("map preset"), "{err}");
+    let err = generate::verify_shard(path, &bytes, &cfg, 0)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("shard-00000.bin") && err.contains("map preset"),
+        "{err}"
+    );
     let good = encode_shard(&cfg, 0).unwrap();
-    let err = generate::verify_shard(path, &good, &cfg, 1).err().unwrap().to_string();
+    let err = generate::verify_shard(path, &good, &cfg, 1)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(err.contains("shard index"), "{err}");
     let mut v2 = good.clone();
     v2[8] = 2;
-    let err = generate::verify_shard(path, &v2, &cfg, 0).err().unwrap().to_string();
+    let err = generate::verify_shard(path, &v2, &cfg, 0)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(err.contains("format version"), "{err}");
 }
 
@@ -191,7 +244,10 @@ fn inputs_are_subsets_of_the_ground_truth() {
     let mean_gt = gt_obs as f64 / ds.len() as f64;
     eprintln!("observed cells: gt {mean_gt:.1}, inputs {mean_in:.1}");
     assert!(mean_in < mean_gt && mean_in > 0.0, "{mean_in} vs {mean_gt}");
-    assert!(matches!(ds.get(12), Err(DatasetError::OutOfRange { index: 12, len: 12 })));
+    assert!(matches!(
+        ds.get(12),
+        Err(DatasetError::OutOfRange { index: 12, len: 12 })
+    ));
 }
 
 #[test]
@@ -216,5 +272,8 @@ fn incomplete_dataset_is_refused_by_the_reader() {
     m.complete = false;
     std::fs::write(&mpath, serde_json::to_vec(&m).unwrap()).unwrap();
     let err = Dataset::open(&dir).unwrap_err().to_string();
-    assert!(err.contains("manifest.json") && err.contains("shards listed"), "{err}");
+    assert!(
+        err.contains("manifest.json") && err.contains("shards listed"),
+        "{err}"
+    );
 }
