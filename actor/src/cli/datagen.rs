@@ -3,7 +3,7 @@
 //! per sample, written as verified shards plus `manifest.json` (docs/dataset-format.md).
 //!
 //! ```text
-//! actor datagen --out data/completion/train --samples 20000 --shard-size 500 --split train --seed 0
+//! actor datagen --out data/completion/train --samples 52300 --shard-size 500 --split train --seed 0
 //! actor datagen --out data/completion/val --samples 1000 --shard-size 500 --split val --seed 1
 //! ```
 //!
@@ -24,7 +24,7 @@ pub struct Args {
     #[arg(long)]
     pub out: PathBuf,
     /// Total samples (one ground-truth map and 4 inputs each).
-    #[arg(long, default_value_t = 20_000)]
+    #[arg(long, default_value_t = 52_300)]
     pub samples: usize,
     /// Samples per shard.
     #[arg(long, default_value_t = 500)]
