@@ -562,12 +562,11 @@ pub fn write_dataset(
     }
     let batch = rayon::current_num_threads().max(1);
     for chunk in todo.chunks(batch) {
-        let made: Vec<Result<(usize, bool, Vec<u8>), DatasetError>> = chunk
+        let made = chunk
             .par_iter()
             .map(|&(k, replaced)| encode_shard(cfg, k).map(|b| (k, replaced, b)))
-            .collect();
-        for r in made {
-            let (k, replaced, bytes) = r?;
+            .collect::<Result<Vec<_>, DatasetError>>()?;
+        for (k, replaced, bytes) in made {
             let file = shard_file_name(k);
             write_atomic(&dir.join(&file), &bytes)?;
             let (first, samples) = cfg.shard_range(k);
