@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 
 pub mod bench;
 pub mod bench_world;
+pub mod datagen;
 pub mod episode_view;
 pub mod episodes;
 pub mod eval;
@@ -32,6 +33,8 @@ pub enum Command {
     Episodes(episodes::Args),
     /// Pictures of a house: top-down map and a first-person colour / depth / semantic view.
     View(view::Args),
+    /// Scene-completion training data: shards of ground-truth maps and partial inputs.
+    Datagen(datagen::Args),
     /// Performance benchmarks (markdown tables).
     Bench(bench::Args),
     /// Evaluate an agent on an episode file (results per episode, Table I summary).
@@ -49,5 +52,6 @@ pub fn dispatch(command: Command) -> anyhow::Result<()> {
         Command::Bench(args) => bench::run(args),
         Command::Eval(args) => eval::run(args),
         Command::EpisodeView(args) => episode_view::run(args),
+        Command::Datagen(args) => datagen::run(args),
     }
 }
