@@ -1,10 +1,11 @@
-//! The `launch` process.
+//! The `launch` process. Its subcommands arrive with the distributed actor-learner issue; today
+//! the binary only answers `--help` and `--version`.
 
 use clap::Parser;
 
 /// Command line of `launch`.
 #[derive(Debug, Parser)]
-#[command(name = "launch", version, about)]
+#[command(name = "launch", version, about, arg_required_else_help = true)]
 pub struct Cli {
     /// Compute threads for this process (default: RAYON_NUM_THREADS if set, else 1).
     #[arg(long)]
