@@ -5,6 +5,7 @@
 //! executable's target directory. The README's test command builds them first.
 
 use std::path::PathBuf;
+use std::process::{Command, Output};
 
 /// Path of a workspace binary (`"actor"`, `"launch"` …) in the same target directory as
 /// the running test, or an error that says how to build it.
@@ -39,4 +40,12 @@ pub fn temp_dir(test: &str) -> anyhow::Result<PathBuf> {
     }
     std::fs::create_dir_all(&dir)?;
     Ok(dir)
+}
+
+/// Run a workspace binary with `args` and one compute thread, and collect its output.
+pub fn run_bin(name: &str, args: &[&str]) -> anyhow::Result<Output> {
+    Ok(Command::new(bin_path(name)?)
+        .args(args)
+        .env("RAYON_NUM_THREADS", "1")
+        .output()?)
 }

@@ -1,17 +1,12 @@
 //! `actor eval` and `actor episode-view` as a user runs them.
 
-use sscnav_tests::{bin_path, temp_dir};
+use sscnav_tests::{run_bin, temp_dir};
 use std::path::Path;
-use std::process::Command;
 
 const TEST_FILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../data/episodes/test.json");
 
 fn actor(args: &[&str]) -> std::process::Output {
-    Command::new(bin_path("actor").expect("actor binary"))
-        .args(args)
-        .env("RAYON_NUM_THREADS", "1")
-        .output()
-        .expect("spawn actor")
+    run_bin("actor", args).expect("spawn actor")
 }
 
 fn s(p: &Path) -> &str {

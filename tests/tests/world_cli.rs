@@ -1,16 +1,10 @@
 //! The world tools, run as a user runs them: the real `actor` binary.
 
 use sscnav_common::scene::House;
-use sscnav_tests::{bin_path, temp_dir};
-use std::process::Command;
+use sscnav_tests::{run_bin, temp_dir};
 
 fn actor(args: &[&str]) -> std::process::Output {
-    let bin = bin_path("actor").expect("actor binary");
-    Command::new(bin)
-        .args(args)
-        .env("RAYON_NUM_THREADS", "1")
-        .output()
-        .expect("spawn actor")
+    run_bin("actor", args).expect("spawn actor")
 }
 
 #[test]

@@ -3,10 +3,10 @@
 
 use super::ego::aggregate;
 use super::*;
-use crate::geom::{OrientedBox, Rect};
+use crate::geom::OrientedBox;
 use crate::labels::{Category, NUM_CHANNELS, UNKNOWN_CHANNEL};
 use crate::render::{Camera, Frame, Rasterizer, test_scene};
-use crate::scene::{HOUSE_FORMAT_VERSION, House, Object};
+use crate::scene::House;
 use proptest::prelude::*;
 
 /// Cell of an agent-frame point by the documented formula, in f64; `None` outside.
@@ -378,24 +378,7 @@ fn object_seen_only_in_an_old_frame_stays_in_place() {
 
 /// A house of loose boxes (one object per box), no rooms.
 fn boxes_house(boxes: &[(Category, OrientedBox)]) -> House {
-    House {
-        version: HOUSE_FORMAT_VERSION,
-        scene_id: "boxes".into(),
-        seed: 0,
-        footprint: Rect::new([-10.0, -10.0], [10.0, 10.0]),
-        wall_height: 2.6,
-        rooms: Vec::new(),
-        objects: boxes
-            .iter()
-            .enumerate()
-            .map(|(i, (c, b))| Object {
-                instance_id: i as u32 + 1,
-                category: *c,
-                room: None,
-                parts: vec![*b],
-            })
-            .collect(),
-    }
+    test_scene::loose_boxes(boxes, 10.0)
 }
 
 #[test]

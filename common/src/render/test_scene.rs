@@ -339,3 +339,26 @@ pub fn random_poses(house: &House, n: usize, radius: f32, seed: u64) -> Vec<Pose
     }
     out
 }
+
+/// A house of loose boxes, one object per box (ids from 1 in order), no rooms, with a square
+/// footprint of `±half_extent` metres around the origin.
+pub fn loose_boxes(boxes: &[(Category, OrientedBox)], half_extent: f32) -> House {
+    House {
+        version: HOUSE_FORMAT_VERSION,
+        scene_id: "boxes".into(),
+        seed: 0,
+        footprint: Rect::new([-half_extent; 2], [half_extent; 2]),
+        wall_height: 2.6,
+        rooms: Vec::new(),
+        objects: boxes
+            .iter()
+            .enumerate()
+            .map(|(i, (c, b))| Object {
+                instance_id: i as u32 + 1,
+                category: *c,
+                room: None,
+                parts: vec![*b],
+            })
+            .collect(),
+    }
+}

@@ -3,31 +3,14 @@
 
 use super::test_scene;
 use super::*;
-use crate::geom::{OrientedBox, Pose, Rect};
+use crate::geom::{OrientedBox, Pose};
 use crate::labels::Category;
-use crate::scene::{HOUSE_FORMAT_VERSION, House, Object};
+use crate::scene::House;
 use proptest::prelude::*;
 
-/// A house of loose boxes (one object per box) with no rooms.
+/// A house of loose boxes (one object per box), no rooms.
 fn boxes_house(boxes: &[(Category, OrientedBox)]) -> House {
-    House {
-        version: HOUSE_FORMAT_VERSION,
-        scene_id: "boxes".into(),
-        seed: 0,
-        footprint: Rect::new([-100.0, -100.0], [100.0, 100.0]),
-        wall_height: 2.6,
-        rooms: Vec::new(),
-        objects: boxes
-            .iter()
-            .enumerate()
-            .map(|(i, (c, b))| Object {
-                instance_id: i as u32 + 1,
-                category: *c,
-                room: None,
-                parts: vec![*b],
-            })
-            .collect(),
-    }
+    test_scene::loose_boxes(boxes, 100.0)
 }
 
 fn level_camera(width: usize, height: usize) -> Camera {
