@@ -4,6 +4,7 @@
 //! |---|---|
 //! | [`labels`] | the 40 mpcat40 categories as map channels, the 7 targets, the palette |
 //! | [`dataset`] | scene-completion training data: exploration samples, verified shards, manifest, reader |
+//! | [`ipc`] | iceoryx2 set-up: per-run prefix, nodes, service names, message layouts by direction |
 //! | [`mapping`] | the agent-centric semantic top-down map: point clouds, 5-frame aggregation, ground-truth maps |
 //! | [`geom`] | Habitat's axis and heading conventions, poses, oriented boxes |
 //! | [`render`] | first-person sensors: camera, z-depth / instance / colour frames, rasterizer, reference ray caster |
@@ -17,6 +18,7 @@
 
 pub mod dataset;
 pub mod geom;
+pub mod ipc;
 pub mod labels;
 pub mod mapping;
 pub mod nav;
