@@ -3,6 +3,7 @@
 //! | module | what is inside |
 //! |---|---|
 //! | [`labels`] | the 40 mpcat40 categories as map channels, the 7 targets, the palette |
+//! | [`completion`] | the completion + confidence networks as a pair: input encoding, inference, checkpoints |
 //! | [`dataset`] | scene-completion training data: exploration samples, verified shards, manifest, reader |
 //! | [`ipc`] | iceoryx2 set-up: per-run prefix, nodes, service names, message layouts by direction |
 //! | [`mapping`] | the agent-centric semantic top-down map: point clouds, 5-frame aggregation, ground-truth maps |
@@ -16,6 +17,7 @@
 //! | [`threads`] | logging and compute-thread set-up for every process |
 //! | [`viz`] | pictures: PNG writing, depth/semantic images, top-down house views, a bitmap font |
 
+pub mod completion;
 pub mod dataset;
 pub mod geom;
 pub mod ipc;

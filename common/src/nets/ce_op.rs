@@ -8,26 +8,39 @@ use candle_core::{CpuStorage, CustomOp2, DType, Layout, Result, Shape, Tensor};
 
 use super::conv_op::{Elem, contiguous_slice, dispatch};
 
-/// Class indices of `target` as `usize`, each checked against `classes`.
+/// Target value of a pixel the loss ignores: `u32::MAX` in u32 targets, any negative value
+/// in i64 targets. The mean is over the pixels not ignored (0 when all are).
+pub const IGNORE_INDEX: u32 = u32::MAX;
+
+/// Class indices of `target` as `usize` (`usize::MAX` = ignored), each checked against
+/// `classes`.
 fn class_indices(s: &CpuStorage, l: &Layout, classes: usize) -> Result<Vec<usize>> {
     let idx: Vec<usize> = match s.dtype() {
         DType::U32 => contiguous_slice::<u32>("nets-pixel-ce", s, l)?
             .iter()
-            .map(|&v| v as usize)
+            .map(|&v| {
+                if v == IGNORE_INDEX {
+                    usize::MAX
+                } else {
+                    v as usize
+                }
+            })
             .collect(),
-        DType::I64 => {
-            let v = contiguous_slice::<i64>("nets-pixel-ce", s, l)?;
-            if let Some(&bad) = v.iter().find(|&&t| t < 0) {
-                candle_core::bail!("nets-pixel-ce: negative class index {bad}");
-            }
-            v.iter().map(|&t| t as usize).collect()
-        }
+        DType::I64 => contiguous_slice::<i64>("nets-pixel-ce", s, l)?
+            .iter()
+            .map(|&t| if t < 0 { usize::MAX } else { t as usize })
+            .collect(),
         dt => candle_core::bail!("nets-pixel-ce: target must be u32 or i64, got {dt:?}"),
     };
-    if let Some(&bad) = idx.iter().find(|&&t| t >= classes) {
+    if let Some(&bad) = idx.iter().find(|&&t| t >= classes && t != usize::MAX) {
         candle_core::bail!("nets-pixel-ce: class index {bad} out of range (0..{classes})");
     }
     Ok(idx)
+}
+
+/// Pixels not ignored.
+fn counted(t: &[usize]) -> usize {
+    t.iter().filter(|&&v| v != usize::MAX).count()
 }
 
 /// Element types of the fused loss: the convolution's, with their own `exp`.
@@ -90,14 +103,16 @@ fn ce_forward<T: CeElem>(x: &[T], t: &[usize], b: usize, c: usize, hw: usize) ->
         let ti = &t[img * hw..(img + 1) * hw];
         let (m, s) = max_and_sum(xi, c, hw);
         for p in 0..hw {
-            total += s[p].to_f64().ln() + m[p].to_f64() - xi[ti[p] * hw + p].to_f64();
+            if ti[p] != usize::MAX {
+                total += s[p].to_f64().ln() + m[p].to_f64() - xi[ti[p] * hw + p].to_f64();
+            }
         }
     }
-    T::from_f64(total / (b * hw).max(1) as f64)
+    T::from_f64(total / counted(t).max(1) as f64)
 }
 
 fn ce_grad<T: CeElem>(x: &[T], t: &[usize], b: usize, c: usize, hw: usize) -> Vec<T> {
-    let scale = 1.0 / (b * hw).max(1) as f64;
+    let scale = 1.0 / counted(t).max(1) as f64;
     let mut d = vec![T::from_f64(0.0); x.len()];
     for img in 0..b {
         let xi = &x[img * c * hw..(img + 1) * c * hw];
@@ -114,15 +129,27 @@ fn ce_grad<T: CeElem>(x: &[T], t: &[usize], b: usize, c: usize, hw: usize) -> Ve
                 s[p] += e;
             }
         }
-        let inv: Vec<T> = s.iter().map(|&v| T::from_f64(scale / v.to_f64())).collect();
+        let inv: Vec<T> = s
+            .iter()
+            .zip(ti)
+            .map(|(&v, &tp)| {
+                T::from_f64(if tp == usize::MAX {
+                    0.0
+                } else {
+                    scale / v.to_f64()
+                })
+            })
+            .collect();
         for ch in 0..c {
             for (v, &f) in di[ch * hw..(ch + 1) * hw].iter_mut().zip(&inv) {
                 *v *= f;
             }
         }
         for p in 0..hw {
-            let v = &mut di[ti[p] * hw + p];
-            *v = T::from_f64(v.to_f64() - scale);
+            if ti[p] != usize::MAX {
+                let v = &mut di[ti[p] * hw + p];
+                *v = T::from_f64(v.to_f64() - scale);
+            }
         }
     }
     d

@@ -24,6 +24,7 @@
 //! | [`pool_op`] | 2×2 max-pool, nearest ×2 up-sampling, ReLU, add + ReLU custom ops |
 
 pub mod ce_op;
+pub mod checkpoint;
 pub mod conv_op;
 mod gemm;
 pub mod im2col;

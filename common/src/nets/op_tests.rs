@@ -256,14 +256,93 @@ fn fused_cross_entropy_equals_stock_for_u32_and_i64_targets() {
     }
 }
 
+fn with_ignored(labels: &[u32], seed: u64) -> Vec<u32> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    labels
+        .iter()
+        .map(|&l| {
+            if rng.random_bool(0.4) {
+                ce_op::IGNORE_INDEX
+            } else {
+                l
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn masked_cross_entropy_gradient_matches_finite_differences_and_stock() {
+    let labels = with_ignored(&rand_classes(2 * 3 * 4, 5, 61), 62);
+    let t = Tensor::from_vec(labels, (2, 3, 4), &Device::Cpu).unwrap();
+    let x = (rand_tensor(&[2, 5, 3, 4], 63, DType::F64) * 3.0).unwrap();
+    let t1 = t.clone();
+    let f = move |v: &[Tensor]| ce_op::pixel_cross_entropy_fused(&v[0], &t1);
+    check_gradients(&f, std::slice::from_ref(&x), 64);
+    let t64 = t.to_dtype(DType::I64).unwrap(); // u32::MAX stays positive: map to -1 instead
+    let t64 = t64
+        .ge(i64::from(ce_op::IGNORE_INDEX))
+        .unwrap()
+        .where_cond(
+            &Tensor::full(-1i64, t64.shape(), &Device::Cpu).unwrap(),
+            &t64,
+        )
+        .unwrap();
+    for t in [t, t64] {
+        let t2 = t.clone();
+        let fast = move |v: &[Tensor]| loss::pixel_cross_entropy(&v[0], &t);
+        let stock = move |v: &[Tensor]| loss::pixel_cross_entropy_reference(&v[0], &t2);
+        check_against_stock(&fast, &stock, std::slice::from_ref(&x), 1e-9);
+    }
+}
+
+#[test]
+fn the_loss_ignores_cells_outside_the_mask() {
+    // Changing the logits of ignored cells changes neither the loss nor its gradient
+    // elsewhere, and their own gradient is exactly zero.
+    let labels = with_ignored(&rand_classes(4 * 6, 41, 71), 72);
+    let t = Tensor::from_vec(labels.clone(), (1, 4, 6), &Device::Cpu).unwrap();
+    let x = rand_tensor(&[1, 41, 4, 6], 73, DType::F32);
+    let noise = (rand_tensor(&[1, 41, 4, 6], 74, DType::F32) * 50.0).unwrap();
+    let ignored: Vec<f32> = labels
+        .iter()
+        .map(|&l| f32::from(u8::from(l == ce_op::IGNORE_INDEX)))
+        .collect();
+    let m = Tensor::from_vec(ignored, (1, 1, 4, 6), &Device::Cpu).unwrap();
+    let x2 = (&x + noise.broadcast_mul(&m).unwrap()).unwrap();
+    let run = |x: &Tensor| {
+        let v = candle_core::Var::from_tensor(x).unwrap();
+        let l = loss::pixel_cross_entropy(v.as_tensor(), &t).unwrap();
+        let g = l.backward().unwrap().get(v.as_tensor()).unwrap().clone();
+        (
+            l.to_scalar::<f32>().unwrap(),
+            g.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+        )
+    };
+    let ((l1, g1), (l2, g2)) = (run(&x), run(&x2));
+    assert!((l1 - l2).abs() < 1e-6, "{l1} vs {l2}");
+    for (i, (a, b)) in g1.iter().zip(&g2).enumerate() {
+        assert!((a - b).abs() < 1e-6, "gradient {i}: {a} vs {b}");
+        if labels[i % 24] == ce_op::IGNORE_INDEX {
+            assert_eq!(*a, 0.0, "ignored cell {} has a gradient", i % 24);
+        }
+    }
+    // All ignored: zero loss, zero gradient, no NaN.
+    let none = Tensor::full(ce_op::IGNORE_INDEX, (1, 4, 6), &Device::Cpu).unwrap();
+    let l = loss::pixel_cross_entropy(&x, &none)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert_eq!(l, 0.0);
+}
+
 #[test]
 fn fused_cross_entropy_rejects_bad_targets() {
     let x = rand_tensor(&[1, 3, 2, 2], 51, DType::F32);
     let dev = &Device::Cpu;
     let out_of_range = Tensor::from_vec(vec![0u32, 1, 2, 3], (1, 2, 2), dev).unwrap();
     assert!(ce_op::pixel_cross_entropy_fused(&x, &out_of_range).is_err());
-    let negative = Tensor::from_vec(vec![0i64, -1, 2, 1], (1, 2, 2), dev).unwrap();
-    assert!(ce_op::pixel_cross_entropy_fused(&x, &negative).is_err());
+    let too_big = Tensor::from_vec(vec![0i64, 7, 2, 1], (1, 2, 2), dev).unwrap();
+    assert!(ce_op::pixel_cross_entropy_fused(&x, &too_big).is_err());
     let wrong_shape = Tensor::from_vec(vec![0u32, 1, 2], (1, 3, 1), dev).unwrap();
     assert!(ce_op::pixel_cross_entropy_fused(&x, &wrong_shape).is_err());
     let float_target = Tensor::from_vec(vec![0f32, 1., 2., 1.], (1, 2, 2), dev).unwrap();

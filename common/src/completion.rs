@@ -1,0 +1,344 @@
+//! The confidence-aware scene-completion module: the completion network (observed map →
+//! 41-channel logits) and the confidence network (observed map + completion softmax → one
+//! sigmoid per cell), their input encoding, and loading / saving the pair.
+//!
+//! Shared by the completion server (training, evaluation, serving) and by single-process
+//! tools that run the models in-process.
+//!
+//! Inputs and outputs, per map of `cells × cells` (row-major, agent at the centre facing up):
+//! - observed map: one byte per cell, a map channel 0..39 or [`UNKNOWN_CHANNEL`] (40);
+//! - completion network input (42 ch): the one-hot of the 41 channels + an observed mask;
+//! - completion: softmax over the 41 channels (f32, channel-major `41 × cells²`), the
+//!   representation the Q-network's state takes (the paper feeds the softmax);
+//! - confidence network input (83 ch): the 42 input channels + the completion softmax;
+//! - confidence: `sigmoid`, one f32 per cell, trained towards "the completion's arg-max is
+//!   the true class".
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use candle_core::{DType, Device, Result, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+
+use crate::labels::{NUM_CHANNELS, UNKNOWN_CHANNEL};
+use crate::nets::checkpoint::{self, CheckpointError};
+use crate::nets::{ConvBackend, Preset, ResUNet, ResUNetConfig};
+
+/// Input channels of the confidence network: the completion input + the completion softmax.
+pub const CONFIDENCE_IN_CHANNELS: usize = crate::nets::unet::COMPLETION_IN_CHANNELS + NUM_CHANNELS;
+
+/// `format` metadata value of a completion checkpoint.
+pub const CHECKPOINT_FORMAT: &str = "sscnav-completion-v1";
+
+/// Shape of the completion module.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CompletionConfig {
+    /// Network widths.
+    pub preset: Preset,
+    /// Map cells per side (a multiple of 32).
+    pub cells: usize,
+    /// Kernels to run on.
+    pub backend: ConvBackend,
+}
+
+impl CompletionConfig {
+    /// The completion network's U-Net configuration.
+    pub fn completion_net(&self) -> ResUNetConfig {
+        ResUNetConfig::completion(self.preset, self.backend)
+    }
+
+    /// The confidence network's: the same structure, [`CONFIDENCE_IN_CHANNELS`] → 1.
+    pub fn confidence_net(&self) -> ResUNetConfig {
+        ResUNetConfig {
+            in_channels: CONFIDENCE_IN_CHANNELS,
+            out_channels: 1,
+            ..self.completion_net()
+        }
+    }
+
+    /// Metadata identifying checkpoints of this configuration.
+    pub fn metadata(&self) -> BTreeMap<String, String> {
+        let preset = match self.preset {
+            Preset::Default => "default",
+            Preset::Paper => "paper",
+        };
+        BTreeMap::from([
+            ("format".to_string(), CHECKPOINT_FORMAT.to_string()),
+            ("preset".to_string(), preset.to_string()),
+            ("cells".to_string(), self.cells.to_string()),
+        ])
+    }
+}
+
+/// Encode `batch` observed maps (`batch · cells²` bytes) as the completion network's input
+/// (batch, 42, cells, cells): one-hot of the 41 channels, then 1 where observed. A byte above
+/// [`UNKNOWN_CHANNEL`] is an error.
+pub fn encode_observed(
+    labels: &[u8],
+    batch: usize,
+    cells: usize,
+    device: &Device,
+) -> Result<Tensor> {
+    let n = cells * cells;
+    if labels.len() != batch * n {
+        candle_core::bail!(
+            "encode_observed: {} bytes for {batch} maps of {cells}×{cells} (expected {})",
+            labels.len(),
+            batch * n
+        );
+    }
+    let c_in = crate::nets::unet::COMPLETION_IN_CHANNELS;
+    let mut x = vec![0f32; batch * c_in * n];
+    for b in 0..batch {
+        let out = &mut x[b * c_in * n..(b + 1) * c_in * n];
+        for (i, &l) in labels[b * n..(b + 1) * n].iter().enumerate() {
+            let l = usize::from(l);
+            if l > UNKNOWN_CHANNEL {
+                candle_core::bail!(
+                    "encode_observed: map {b} cell {i} has label {l} (expected 0..=40)"
+                );
+            }
+            out[l * n + i] = 1.0;
+            if l != UNKNOWN_CHANNEL {
+                out[NUM_CHANNELS * n + i] = 1.0;
+            }
+        }
+    }
+    Tensor::from_vec(x, (batch, c_in, cells, cells), device)
+}
+
+/// Output of [`CompletionNets::complete`] for a batch.
+#[derive(Debug, Clone)]
+pub struct CompletionOutput {
+    /// Maps in the batch.
+    pub batch: usize,
+    /// Cells per side.
+    pub cells: usize,
+    /// Completion softmax, `batch × 41 × cells²` (channel-major per map).
+    pub probs: Vec<f32>,
+    /// Confidence, `batch × cells²`, in [0, 1].
+    pub confidence: Vec<f32>,
+}
+
+impl CompletionOutput {
+    /// Arg-max class of every cell, `batch × cells²`.
+    pub fn labels(&self) -> Vec<u8> {
+        let n = self.cells * self.cells;
+        let mut out = vec![0u8; self.batch * n];
+        for b in 0..self.batch {
+            let p = &self.probs[b * NUM_CHANNELS * n..(b + 1) * NUM_CHANNELS * n];
+            for i in 0..n {
+                let mut best = (0usize, f32::NEG_INFINITY);
+                for c in 0..NUM_CHANNELS {
+                    if p[c * n + i] > best.1 {
+                        best = (c, p[c * n + i]);
+                    }
+                }
+                out[b * n + i] = best.0 as u8;
+            }
+        }
+        out
+    }
+}
+
+/// The completion and confidence networks, variables `completion.*` and `confidence.*`.
+#[derive(Debug, Clone)]
+pub struct CompletionNets {
+    /// Completion network (42 → 41 logits).
+    pub completion: ResUNet,
+    /// Confidence network (83 → 1 logit).
+    pub confidence: ResUNet,
+    cfg: CompletionConfig,
+}
+
+impl CompletionNets {
+    /// Build both networks under `vb.pp("completion")` and `vb.pp("confidence")`.
+    pub fn new(cfg: &CompletionConfig, vb: VarBuilder) -> Result<Self> {
+        if cfg.cells == 0 || cfg.cells % ResUNetConfig::SIZE_MULTIPLE != 0 {
+            candle_core::bail!(
+                "CompletionConfig: cells must be a positive multiple of {}, got {}",
+                ResUNetConfig::SIZE_MULTIPLE,
+                cfg.cells
+            );
+        }
+        Ok(CompletionNets {
+            completion: ResUNet::new(&cfg.completion_net(), vb.pp("completion"))?,
+            confidence: ResUNet::new(&cfg.confidence_net(), vb.pp("confidence"))?,
+            cfg: *cfg,
+        })
+    }
+
+    /// Fresh variables (seeded by candle's global RNG: use for tests and training starts).
+    pub fn init(cfg: &CompletionConfig) -> Result<(Self, VarMap)> {
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
+        let nets = CompletionNets::new(cfg, vb)?;
+        Ok((nets, varmap))
+    }
+
+    /// Load both networks from a checkpoint written by [`save`](Self::save) (or the training
+    /// command), checking its format, preset, map size and every tensor's shape.
+    pub fn load(
+        cfg: &CompletionConfig,
+        path: &Path,
+    ) -> std::result::Result<(Self, VarMap), CheckpointError> {
+        let (nets, varmap) = Self::init(cfg).map_err(|e| CheckpointError::Candle {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        })?;
+        let ckpt = checkpoint::read(path)?;
+        for (k, v) in cfg.metadata() {
+            ckpt.expect_meta(path, &k, &v)?;
+        }
+        checkpoint::load_into(&varmap, &ckpt, path, "completion.")?;
+        checkpoint::load_into(&varmap, &ckpt, path, "confidence.")?;
+        Ok((nets, varmap))
+    }
+
+    /// Write both networks' variables to `path` atomically, with this configuration's
+    /// metadata plus `extra`.
+    pub fn save(
+        &self,
+        varmap: &VarMap,
+        path: &Path,
+        extra: &BTreeMap<String, String>,
+    ) -> std::result::Result<(), CheckpointError> {
+        let all = checkpoint::varmap_tensors(varmap);
+        let tensors: BTreeMap<String, Tensor> = all
+            .into_iter()
+            .filter(|(k, _)| k.starts_with("completion.") || k.starts_with("confidence."))
+            .collect();
+        let mut meta = self.cfg.metadata();
+        meta.extend(extra.clone());
+        checkpoint::save(path, &tensors, &meta)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &CompletionConfig {
+        &self.cfg
+    }
+
+    /// Completion logits (b, 41, H, W) of an encoded input (b, 42, H, W).
+    pub fn completion_logits(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        candle_core::ModuleT::forward_t(&self.completion, x, train)
+    }
+
+    /// Confidence logits (b, 1, H, W) from the encoded input and the completion softmax.
+    pub fn confidence_logits(&self, x: &Tensor, probs: &Tensor, train: bool) -> Result<Tensor> {
+        let inp = Tensor::cat(&[x, probs], 1)?;
+        candle_core::ModuleT::forward_t(&self.confidence, &inp, train)
+    }
+
+    /// Inference on `batch` observed maps (`batch · cells²` bytes): completion softmax and
+    /// confidence.
+    pub fn complete(&self, labels: &[u8], batch: usize) -> Result<CompletionOutput> {
+        let cells = self.cfg.cells;
+        let x = encode_observed(labels, batch, cells, &Device::Cpu)?;
+        let logits = self.completion_logits(&x, false)?;
+        let probs = candle_nn::ops::softmax(&logits, 1)?;
+        let conf = candle_nn::ops::sigmoid(&self.confidence_logits(&x, &probs, false)?)?;
+        Ok(CompletionOutput {
+            batch,
+            cells,
+            probs: probs.flatten_all()?.to_vec1::<f32>()?,
+            confidence: conf.flatten_all()?.to_vec1::<f32>()?,
+        })
+    }
+}
+
+/// Arg-max over the channel axis of (b, c, h, w) logits or probabilities → (b, h, w) u32.
+pub fn argmax_channels(t: &Tensor) -> Result<Tensor> {
+    t.argmax_keepdim(1)?.squeeze(1)?.to_dtype(DType::U32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> CompletionConfig {
+        CompletionConfig {
+            preset: Preset::Default,
+            cells: 32,
+            backend: ConvBackend::Fast,
+        }
+    }
+
+    #[test]
+    fn encoding_is_one_hot_plus_observed_mask() {
+        let mut labels = vec![UNKNOWN_CHANNEL as u8; 2 * 32 * 32];
+        labels[5] = 3;
+        labels[1024 + 7] = 0;
+        let x = encode_observed(&labels, 2, 32, &Device::Cpu).unwrap();
+        let f = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let n = 1024;
+        let at = |b: usize, c: usize, i: usize| f[b * 42 * n + c * n + i];
+        assert_eq!(at(0, 3, 5), 1.0);
+        assert_eq!(at(0, 41, 5), 1.0);
+        assert_eq!(at(0, 40, 5), 0.0);
+        assert_eq!(at(0, 40, 6), 1.0);
+        assert_eq!(at(0, 41, 6), 0.0);
+        assert_eq!(at(1, 0, 7), 1.0);
+        assert_eq!(f.iter().sum::<f32>(), (2 * n + 2) as f32);
+        labels[9] = 41;
+        let err = encode_observed(&labels, 2, 32, &Device::Cpu)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("label 41"), "{err}");
+        assert!(encode_observed(&labels[..100], 2, 32, &Device::Cpu).is_err());
+    }
+
+    #[test]
+    fn save_load_round_trips_and_refuses_another_preset() {
+        let dir = std::env::temp_dir().join(format!("sscnav-completion-{}", std::process::id()));
+        let path = dir.join("c.safetensors");
+        let (nets, vm) = CompletionNets::init(&cfg()).unwrap();
+        nets.save(&vm, &path, &BTreeMap::new()).unwrap();
+        let labels = vec![UNKNOWN_CHANNEL as u8; 1024];
+        let a = nets.complete(&labels, 1).unwrap();
+        let (back, _) = CompletionNets::load(&cfg(), &path).unwrap();
+        let b = back.complete(&labels, 1).unwrap();
+        assert_eq!(a.probs, b.probs);
+        assert_eq!(a.confidence, b.confidence);
+        assert!(a.confidence.iter().all(|&c| (0.0..=1.0).contains(&c)));
+        let s: f32 = (0..41).map(|c| a.probs[c * 1024]).sum();
+        assert!((s - 1.0).abs() < 1e-4);
+        // Another map size: metadata mismatch naming the key.
+        let other = CompletionConfig { cells: 64, ..cfg() };
+        let err = CompletionNets::load(&other, &path)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            err.contains("\"cells\"") && err.contains("c.safetensors"),
+            "{err}"
+        );
+        // Another preset's widths: a shape error naming a tensor.
+        let paper = CompletionConfig {
+            preset: Preset::Paper,
+            ..cfg()
+        };
+        let (pn, pvm) = CompletionNets::init(&paper).unwrap();
+        pn.save(&pvm, &path, &BTreeMap::new()).unwrap();
+        let mut meta_lie = checkpoint::read(&path).unwrap();
+        meta_lie.metadata.insert("preset".into(), "default".into());
+        let tensors: BTreeMap<String, Tensor> = meta_lie.tensors.into_iter().collect();
+        checkpoint::save(&path, &tensors, &meta_lie.metadata).unwrap();
+        let err = CompletionNets::load(&cfg(), &path)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            err.contains("has shape") && err.contains("expected"),
+            "{err}"
+        );
+        // Truncated file.
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+        let err = CompletionNets::load(&cfg(), &path)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains("not a valid safetensors"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
