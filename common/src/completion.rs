@@ -246,6 +246,45 @@ impl CompletionNets {
     }
 }
 
+/// Errors of a [`Completer`].
+#[derive(Debug, thiserror::Error)]
+pub enum CompleterError {
+    /// The model failed (bad input size, candle error).
+    #[error("completion model: {0}")]
+    Model(#[from] candle_core::Error),
+    /// The transport to a completion server failed, or the server answered with an error.
+    #[error(transparent)]
+    Ipc(#[from] crate::ipc::IpcError),
+}
+
+/// Anything that completes observed maps: the networks in-process ([`CompletionNets`]) or a
+/// client of the completion server, behind the same interface so single-actor tools and
+/// distributed actors share one code path.
+pub trait Completer {
+    /// Cells per side of the maps it takes.
+    fn cells(&self) -> usize;
+    /// Complete `batch` observed maps (`batch · cells²` bytes).
+    fn complete_maps(
+        &mut self,
+        labels: &[u8],
+        batch: usize,
+    ) -> std::result::Result<CompletionOutput, CompleterError>;
+}
+
+impl Completer for CompletionNets {
+    fn cells(&self) -> usize {
+        self.cfg.cells
+    }
+
+    fn complete_maps(
+        &mut self,
+        labels: &[u8],
+        batch: usize,
+    ) -> std::result::Result<CompletionOutput, CompleterError> {
+        Ok(self.complete(labels, batch)?)
+    }
+}
+
 /// Arg-max over the channel axis of (b, c, h, w) logits or probabilities → (b, h, w) u32.
 pub fn argmax_channels(t: &Tensor) -> Result<Tensor> {
     t.argmax_keepdim(1)?.squeeze(1)?.to_dtype(DType::U32)

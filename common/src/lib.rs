@@ -10,6 +10,7 @@
 //! | [`geom`] | Habitat's axis and heading conventions, poses, oriented boxes |
 //! | [`render`] | first-person sensors: camera, z-depth / instance / colour frames, rasterizer, reference ray caster |
 //! | [`nets`] | candle networks (completion, Q) and fast CPU convolution / norm / pool ops |
+//! | [`runfile`] | the TOML run file of a distributed run: sections, validation, errors naming the key |
 //! | [`scene`] | procedural houses: generation, JSON, OBJ export, statistics |
 //! | [`stop`] | the stop checker: 4 in-place views, target pixels within 1 m |
 //! | [`nav`] | navigability grid, geodesic distance fields, shortest paths, agent motion |
@@ -26,6 +27,7 @@ pub mod mapping;
 pub mod nav;
 pub mod nets;
 pub mod render;
+pub mod runfile;
 pub mod scene;
 pub mod stop;
 pub mod task;

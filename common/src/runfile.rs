@@ -1,0 +1,531 @@
+//! The run file: one TOML file describes a whole distributed run (preset, variant, actor
+//! count, houses, budgets, seeds). `launch` reads it and every process it spawns reads the
+//! same file, so there is one source of truth. An unknown key, a missing section or an
+//! impossible value is an error naming the file, the key and what was expected.
+//!
+//! ```toml
+//! [run]
+//! name = "sscnav-default"   # service names and run directory name
+//! seed = 0                  # every random choice of the run flows from it
+//! preset = "default"        # default (64² maps, [16,32,64,64]) | paper (128², [32,64,128,128])
+//! variant = "sscnav"        # sscnav | cf | f | bc | sa
+//! segmentation = "gt"       # gt (G+); estimated segmentation later
+//!
+//! [houses]
+//! train = "0..200"          # house seeds of training episodes (within the train split)
+//! eval_episodes = "data/episodes/test.json"
+//!
+//! [actors]
+//! count = 2
+//! threads = 1
+//! camera_width = 160
+//! camera_height = 120
+//! max_episode_steps = 500
+//! epsilon_start = 1.0
+//! epsilon_end = 0.05
+//! epsilon_decay_steps = 20000
+//! weights_poll_steps = 10   # how often an actor looks for new broadcast weights
+//!
+//! [learner]
+//! threads = 1
+//! replay_capacity = 4000
+//! batch_size = 16
+//! gamma = 0.99
+//! learning_rate = 0.0001
+//! target_update = 500       # updates between target-network copies
+//! publish_every = 20        # updates between weight broadcasts
+//! warmup_transitions = 500
+//! checkpoint_every = 250    # updates between checkpoints
+//! total_updates = 20000     # the run's budget
+//! updates_per_transition = 0.25
+//!
+//! [completion]
+//! weights = "weights/completion-default.safetensors"
+//! threads = 1
+//! max_batch = 8
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::nets::Preset;
+
+/// Errors reading a run file.
+#[derive(Debug, thiserror::Error)]
+pub enum RunFileError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The run file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// Not valid TOML, an unknown key, a missing key or a value of the wrong type (toml's
+    /// message names the key and the line).
+    #[error("{path}: {detail}")]
+    Parse {
+        /// The run file.
+        path: PathBuf,
+        /// What is wrong, with line and column.
+        detail: String,
+    },
+    /// A value outside what the run can use.
+    #[error("{path}: {key} = {found}: expected {expected}")]
+    Invalid {
+        /// The run file.
+        path: PathBuf,
+        /// `section.key`.
+        key: String,
+        /// The value found.
+        found: String,
+        /// What would be accepted.
+        expected: String,
+    },
+}
+
+/// The navigation variants of the paper's Table I.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Variant {
+    /// Completion + learned confidence + spatial action map.
+    Sscnav,
+    /// -CF: no completion, no confidence (the observed map itself).
+    Cf,
+    /// -F: completion without confidence.
+    F,
+    /// /BC: completion with binary confidence (1 observed, 0 unobserved).
+    Bc,
+    /// /SA: as SSCNav with 8 sparse actions instead of the spatial action map.
+    Sa,
+}
+
+impl Variant {
+    /// Name as in the paper's table.
+    pub fn paper_name(self) -> &'static str {
+        match self {
+            Variant::Sscnav => "SSCNav",
+            Variant::Cf => "SSCNav-CF",
+            Variant::F => "SSCNav-F",
+            Variant::Bc => "SSCNav/BC",
+            Variant::Sa => "SSCNav/SA",
+        }
+    }
+}
+
+/// `[run]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSection {
+    /// Run name: service names (`sscnav/<name>/…`) and the run directory's default name.
+    pub name: String,
+    /// Seed of every random choice of the run.
+    pub seed: u64,
+    /// Network and map preset.
+    pub preset: Preset,
+    /// Navigation variant.
+    pub variant: Variant,
+    /// Segmentation of the observed map: `"gt"` (ground truth, the paper's G+).
+    pub segmentation: String,
+}
+
+/// `[houses]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HousesSection {
+    /// House seeds of training episodes, `"a..b"`, inside the train split.
+    pub train: String,
+    /// Held-out episode file for `launch eval` (relative paths: to the run file's directory,
+    /// then the working directory).
+    pub eval_episodes: PathBuf,
+}
+
+/// `[actors]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActorsSection {
+    /// Actor processes.
+    pub count: usize,
+    /// Compute threads per actor.
+    pub threads: usize,
+    /// Camera width in pixels.
+    pub camera_width: usize,
+    /// Camera height in pixels.
+    pub camera_height: usize,
+    /// Step limit per episode (the paper: 500).
+    pub max_episode_steps: u32,
+    /// ε at the start of training.
+    pub epsilon_start: f64,
+    /// ε after the decay.
+    pub epsilon_end: f64,
+    /// Env steps (over all actors) of the linear decay.
+    pub epsilon_decay_steps: u64,
+    /// Steps between looks for new broadcast weights.
+    pub weights_poll_steps: u32,
+}
+
+/// `[learner]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearnerSection {
+    /// Compute threads of the learner.
+    pub threads: usize,
+    /// Transitions the replay buffer keeps.
+    pub replay_capacity: usize,
+    /// Transitions per update.
+    pub batch_size: usize,
+    /// Discount γ.
+    pub gamma: f64,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// Updates between copies of the online network into the target network.
+    pub target_update: u64,
+    /// Updates between weight broadcasts.
+    pub publish_every: u64,
+    /// Transitions in the buffer before the first update.
+    pub warmup_transitions: usize,
+    /// Updates between checkpoints.
+    pub checkpoint_every: u64,
+    /// Updates of the whole run (the budget; the run ends there).
+    pub total_updates: u64,
+    /// Updates per received transition (the replay ratio).
+    pub updates_per_transition: f64,
+}
+
+/// `[completion]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CompletionSection {
+    /// Completion + confidence checkpoint (relative: to the run file's directory, then the
+    /// working directory).
+    pub weights: PathBuf,
+    /// Compute threads of the completion server.
+    pub threads: usize,
+    /// Most requests answered in one batch.
+    pub max_batch: usize,
+}
+
+/// A parsed and validated run file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunFile {
+    /// `[run]`.
+    pub run: RunSection,
+    /// `[houses]`.
+    pub houses: HousesSection,
+    /// `[actors]`.
+    pub actors: ActorsSection,
+    /// `[learner]`.
+    pub learner: LearnerSection,
+    /// `[completion]`.
+    pub completion: CompletionSection,
+}
+
+/// Parse `"a..b"` (a < b) as a half-open seed range.
+pub fn parse_seed_range(s: &str) -> Option<std::ops::Range<u64>> {
+    let (a, b) = s.trim().split_once("..")?;
+    let (a, b): (u64, u64) = (a.trim().parse().ok()?, b.trim().parse().ok()?);
+    (a < b).then_some(a..b)
+}
+
+impl RunFile {
+    /// Read, parse and validate `path`.
+    pub fn load(path: &Path) -> Result<RunFile, RunFileError> {
+        let text = std::fs::read_to_string(path).map_err(|source| RunFileError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        RunFile::parse(&text, path)
+    }
+
+    /// Parse and validate TOML `text` (`path` names it in errors).
+    pub fn parse(text: &str, path: &Path) -> Result<RunFile, RunFileError> {
+        let rf: RunFile = toml::from_str(text).map_err(|e| RunFileError::Parse {
+            path: path.to_path_buf(),
+            detail: e.to_string().trim_end().to_string(),
+        })?;
+        rf.validate(path)?;
+        Ok(rf)
+    }
+
+    /// The run file as TOML (the run directory's config copy).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).unwrap_or_default()
+    }
+
+    /// House seeds of training episodes.
+    pub fn train_seeds(&self) -> std::ops::Range<u64> {
+        parse_seed_range(&self.houses.train).unwrap_or(0..1)
+    }
+
+    /// Map cells per side of the run's preset.
+    pub fn map_cells(&self) -> usize {
+        match self.run.preset {
+            Preset::Default => 64,
+            Preset::Paper => 128,
+        }
+    }
+
+    /// Resolve a path of the run file: absolute as is; relative to the run file's directory
+    /// if it exists there, else relative to the working directory.
+    pub fn resolve(&self, run_file: &Path, p: &Path) -> PathBuf {
+        if p.is_absolute() {
+            return p.to_path_buf();
+        }
+        if let Some(dir) = run_file.parent() {
+            let cand = dir.join(p);
+            if cand.exists() {
+                return cand;
+            }
+        }
+        p.to_path_buf()
+    }
+
+    fn validate(&self, path: &Path) -> Result<(), RunFileError> {
+        let bad = |key: &str, found: String, expected: &str| {
+            Err(RunFileError::Invalid {
+                path: path.to_path_buf(),
+                key: key.to_string(),
+                found,
+                expected: expected.to_string(),
+            })
+        };
+        if crate::ipc::RunPrefix::new(&self.run.name).is_err() || self.run.name.len() > 24 {
+            return bad(
+                "run.name",
+                format!("{:?}", self.run.name),
+                "1–24 characters from [A-Za-z0-9_-]",
+            );
+        }
+        if self.run.segmentation != "gt" {
+            return bad(
+                "run.segmentation",
+                format!("{:?}", self.run.segmentation),
+                "\"gt\" (estimated segmentation is not implemented yet)",
+            );
+        }
+        match parse_seed_range(&self.houses.train) {
+            Some(r)
+                if r.start >= crate::task::splits::TRAIN_SEEDS.start
+                    && r.end <= crate::task::splits::TRAIN_SEEDS.end => {}
+            _ => {
+                return bad(
+                    "houses.train",
+                    format!("{:?}", self.houses.train),
+                    "a seed range \"a..b\" (a < b) inside the train split 0..10000",
+                );
+            }
+        }
+        let a = &self.actors;
+        if a.count == 0 || a.count > crate::ipc::services::MAX_ACTORS {
+            return bad(
+                "actors.count",
+                a.count.to_string(),
+                &format!("1..={}", crate::ipc::services::MAX_ACTORS),
+            );
+        }
+        for (key, v) in [
+            ("actors.threads", a.threads),
+            ("learner.threads", self.learner.threads),
+            ("completion.threads", self.completion.threads),
+        ] {
+            if v == 0 || v > 64 {
+                return bad(key, v.to_string(), "1..=64");
+            }
+        }
+        if a.camera_width < 8
+            || a.camera_height < 8
+            || a.camera_width > 4096
+            || a.camera_height > 4096
+        {
+            return bad(
+                "actors.camera_width/camera_height",
+                format!("{}×{}", a.camera_width, a.camera_height),
+                "8..=4096 pixels each",
+            );
+        }
+        if a.max_episode_steps == 0 {
+            return bad(
+                "actors.max_episode_steps",
+                "0".into(),
+                "at least 1 (the paper: 500)",
+            );
+        }
+        for (key, v) in [
+            ("actors.epsilon_start", a.epsilon_start),
+            ("actors.epsilon_end", a.epsilon_end),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return bad(key, v.to_string(), "a probability in [0, 1]");
+            }
+        }
+        if a.weights_poll_steps == 0 {
+            return bad("actors.weights_poll_steps", "0".into(), "at least 1");
+        }
+        let l = &self.learner;
+        if l.batch_size == 0 || l.batch_size > l.replay_capacity {
+            return bad(
+                "learner.batch_size",
+                l.batch_size.to_string(),
+                &format!("1..=replay_capacity ({})", l.replay_capacity),
+            );
+        }
+        if l.replay_capacity < 2 || l.replay_capacity > 1_000_000 {
+            return bad(
+                "learner.replay_capacity",
+                l.replay_capacity.to_string(),
+                "2..=1000000",
+            );
+        }
+        if !(l.gamma > 0.0 && l.gamma < 1.0) {
+            return bad("learner.gamma", l.gamma.to_string(), "in (0, 1)");
+        }
+        if !(l.learning_rate > 0.0 && l.learning_rate < 1.0) {
+            return bad(
+                "learner.learning_rate",
+                l.learning_rate.to_string(),
+                "in (0, 1)",
+            );
+        }
+        for (key, v) in [
+            ("learner.target_update", l.target_update),
+            ("learner.publish_every", l.publish_every),
+            ("learner.checkpoint_every", l.checkpoint_every),
+            ("learner.total_updates", l.total_updates),
+        ] {
+            if v == 0 {
+                return bad(key, "0".into(), "at least 1");
+            }
+        }
+        if l.warmup_transitions < l.batch_size || l.warmup_transitions > l.replay_capacity {
+            return bad(
+                "learner.warmup_transitions",
+                l.warmup_transitions.to_string(),
+                &format!(
+                    "batch_size..=replay_capacity ({}..={})",
+                    l.batch_size, l.replay_capacity
+                ),
+            );
+        }
+        if !(l.updates_per_transition > 0.0 && l.updates_per_transition <= 64.0) {
+            return bad(
+                "learner.updates_per_transition",
+                l.updates_per_transition.to_string(),
+                "in (0, 64]",
+            );
+        }
+        if self.completion.max_batch == 0 || self.completion.max_batch > 64 {
+            return bad(
+                "completion.max_batch",
+                self.completion.max_batch.to_string(),
+                "1..=64",
+            );
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The example of the module docs.
+    pub(crate) const EXAMPLE: &str = r#"
+[run]
+name = "sscnav-default"
+seed = 0
+preset = "default"
+variant = "sscnav"
+segmentation = "gt"
+
+[houses]
+train = "0..200"
+eval_episodes = "data/episodes/test.json"
+
+[actors]
+count = 2
+threads = 1
+camera_width = 160
+camera_height = 120
+max_episode_steps = 500
+epsilon_start = 1.0
+epsilon_end = 0.05
+epsilon_decay_steps = 20000
+weights_poll_steps = 10
+
+[learner]
+threads = 1
+replay_capacity = 4000
+batch_size = 16
+gamma = 0.99
+learning_rate = 0.0001
+target_update = 500
+publish_every = 20
+warmup_transitions = 500
+checkpoint_every = 250
+total_updates = 20000
+updates_per_transition = 0.25
+
+[completion]
+weights = "weights/completion-default.safetensors"
+threads = 1
+max_batch = 8
+"#;
+
+    fn p() -> &'static Path {
+        Path::new("run.toml")
+    }
+
+    #[test]
+    fn the_documented_example_parses_and_round_trips() {
+        let rf = RunFile::parse(EXAMPLE, p()).unwrap();
+        assert_eq!(rf.actors.count, 2);
+        assert_eq!(rf.run.variant, Variant::Sscnav);
+        assert_eq!(rf.train_seeds(), 0..200);
+        assert_eq!(rf.map_cells(), 64);
+        assert_eq!(RunFile::parse(&rf.to_toml(), p()).unwrap(), rf);
+    }
+
+    #[test]
+    fn an_unknown_key_is_named() {
+        let text = EXAMPLE.replace("count = 2", "count = 2\nnum_actors = 3");
+        let err = RunFile::parse(&text, p()).unwrap_err().to_string();
+        assert!(
+            err.contains("run.toml") && err.contains("num_actors"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn impossible_values_are_refused_naming_the_key() {
+        for (from, to, key) in [
+            ("count = 2", "count = 0", "actors.count"),
+            ("gamma = 0.99", "gamma = 1.5", "learner.gamma"),
+            (
+                "train = \"0..200\"",
+                "train = \"20000..20100\"",
+                "houses.train",
+            ),
+            ("batch_size = 16", "batch_size = 5000", "learner.batch_size"),
+            (
+                "epsilon_end = 0.05",
+                "epsilon_end = 2.0",
+                "actors.epsilon_end",
+            ),
+            ("name = \"sscnav-default\"", "name = \"a b\"", "run.name"),
+        ] {
+            let err = RunFile::parse(&EXAMPLE.replace(from, to), p())
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(key), "{to}: {err}");
+        }
+        let err = RunFile::parse(
+            &EXAMPLE.replace("variant = \"sscnav\"", "variant = \"xyz\""),
+            p(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("variant") && err.contains("xyz"), "{err}");
+    }
+}
