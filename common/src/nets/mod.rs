@@ -23,6 +23,7 @@
 //! | [`norm_op`] | fused batch norm (+ ReLU) custom op |
 //! | [`pool_op`] | 2×2 max-pool, nearest ×2 up-sampling, ReLU, add + ReLU custom ops |
 
+pub mod adam;
 pub mod ce_op;
 pub mod checkpoint;
 pub mod conv_op;
