@@ -176,6 +176,14 @@ impl CompletionNets {
         Ok((nets, varmap))
     }
 
+    /// Fresh variables drawn from `seed` ([`crate::nets::init::reinit_seeded`]): the same seed
+    /// gives the same networks.
+    pub fn init_seeded(cfg: &CompletionConfig, seed: u64) -> Result<(Self, VarMap)> {
+        let (nets, varmap) = Self::init(cfg)?;
+        crate::nets::init::reinit_seeded(&varmap, seed)?;
+        Ok((nets, varmap))
+    }
+
     /// Load both networks from a checkpoint written by [`save`](Self::save) (or the training
     /// command), checking its format, preset, map size and every tensor's shape.
     pub fn load(

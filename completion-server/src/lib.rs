@@ -6,10 +6,12 @@
 //! | module | what is inside |
 //! |---|---|
 //! | [`cli`] | command line, one file per subcommand |
+//! | [`training`] | completion / confidence training: batches, masked losses, checkpoints, curves |
 //! | [`netbench`] | timing of the reference networks (stock candle vs fast path) |
 
 pub mod cli;
 pub mod netbench;
+pub mod training;
 
 pub use cli::{Cli, Command};
 

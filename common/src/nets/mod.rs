@@ -19,6 +19,9 @@
 //! | [`unet`] | the reference ResNet U-Net (completion and Q networks), width presets |
 //! | [`loss`] | per-pixel cross-entropy, Q value of a pixel action |
 //! | [`ce_op`] | fused per-pixel cross-entropy custom op (forward + backward) |
+//! | [`init`] | seeded (deterministic) re-initialisation of a VarMap's convolutions |
+//! | [`adam`] | Adam / AdamW with checkpointable moments |
+//! | [`checkpoint`] | atomic safetensors checkpoints with metadata, shape-checked loading |
 //! | [`im2col`] | convolution geometry, im2col and col2im |
 //! | [`norm_op`] | fused batch norm (+ ReLU) custom op |
 //! | [`pool_op`] | 2×2 max-pool, nearest ×2 up-sampling, ReLU, add + ReLU custom ops |
@@ -29,6 +32,7 @@ pub mod checkpoint;
 pub mod conv_op;
 mod gemm;
 pub mod im2col;
+pub mod init;
 pub mod layers;
 pub mod loss;
 pub mod norm_op;

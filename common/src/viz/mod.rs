@@ -6,6 +6,7 @@ pub mod font;
 pub mod gif;
 pub mod panels;
 pub mod path;
+pub mod plot;
 
 use crate::geom::Pose;
 use crate::labels::Category;

@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 
 pub mod bench_conv;
 pub mod bench_nets;
+pub mod train;
 
 /// sscnav-rs completion server: map completion / confidence networks and their tools.
 #[derive(Debug, Parser)]
@@ -25,6 +26,10 @@ pub enum Command {
     BenchNets(bench_nets::Args),
     /// Time one convolution layer, forward and backward (GFLOP/s).
     BenchConv(bench_conv::Args),
+    /// Train the completion network (stage 1; resumable).
+    TrainCompletion(train::Args),
+    /// Train the confidence network with the completion frozen (stage 2; resumable).
+    TrainConfidence(train::Args),
 }
 
 /// Run one subcommand.
@@ -32,5 +37,7 @@ pub fn dispatch(command: Command) -> anyhow::Result<()> {
     match command {
         Command::BenchNets(args) => bench_nets::run(args),
         Command::BenchConv(args) => bench_conv::run(args),
+        Command::TrainCompletion(args) => train::run(crate::training::Stage::Completion, args),
+        Command::TrainConfidence(args) => train::run(crate::training::Stage::Confidence, args),
     }
 }
