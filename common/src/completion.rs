@@ -238,19 +238,41 @@ impl CompletionNets {
     }
 
     /// Inference on `batch` observed maps (`batch · cells²` bytes): completion softmax and
-    /// confidence.
+    /// confidence, with observed cells kept as observed: their completion is the one-hot of
+    /// the observed label and their confidence 1 (both networks are trained on unobserved
+    /// cells only, as in the paper, so their raw outputs on observed cells mean nothing).
     pub fn complete(&self, labels: &[u8], batch: usize) -> Result<CompletionOutput> {
         let cells = self.cfg.cells;
         let x = encode_observed(labels, batch, cells, &Device::Cpu)?;
         let logits = self.completion_logits(&x, false)?;
         let probs = candle_nn::ops::softmax(&logits, 1)?;
         let conf = candle_nn::ops::sigmoid(&self.confidence_logits(&x, &probs, false)?)?;
-        Ok(CompletionOutput {
+        let mut out = CompletionOutput {
             batch,
             cells,
             probs: probs.flatten_all()?.to_vec1::<f32>()?,
             confidence: conf.flatten_all()?.to_vec1::<f32>()?,
-        })
+        };
+        keep_observed(&mut out, labels);
+        Ok(out)
+    }
+}
+
+/// Overwrite the observed cells of `out` with the observation: one-hot completion,
+/// confidence 1.
+pub fn keep_observed(out: &mut CompletionOutput, labels: &[u8]) {
+    let n = out.cells * out.cells;
+    for b in 0..out.batch {
+        let p = &mut out.probs[b * NUM_CHANNELS * n..(b + 1) * NUM_CHANNELS * n];
+        for (i, &l) in labels[b * n..(b + 1) * n].iter().enumerate() {
+            let l = usize::from(l);
+            if l < UNKNOWN_CHANNEL {
+                for c in 0..NUM_CHANNELS {
+                    p[c * n + i] = if c == l { 1.0 } else { 0.0 };
+                }
+                out.confidence[b * n + i] = 1.0;
+            }
+        }
     }
 }
 
@@ -349,6 +371,13 @@ mod tests {
         assert!(a.confidence.iter().all(|&c| (0.0..=1.0).contains(&c)));
         let s: f32 = (0..41).map(|c| a.probs[c * 1024]).sum();
         assert!((s - 1.0).abs() < 1e-4);
+        // Observed cells keep their observation with confidence 1.
+        let mut obs = labels.clone();
+        obs[3] = 7;
+        let o = nets.complete(&obs, 1).unwrap();
+        assert_eq!(o.labels()[3], 7);
+        assert_eq!(o.probs[7 * 1024 + 3], 1.0);
+        assert_eq!(o.confidence[3], 1.0);
         // Another map size: metadata mismatch naming the key.
         let other = CompletionConfig { cells: 64, ..cfg() };
         let err = CompletionNets::load(&other, &path)

@@ -6,10 +6,12 @@
 //! | module | what is inside |
 //! |---|---|
 //! | [`cli`] | command line, one file per subcommand |
+//! | [`evaluation`] | IoU vs nearest fill / no completion, ECE and AUROC vs binary confidence, Fig. 4 |
 //! | [`training`] | completion / confidence training: batches, masked losses, checkpoints, curves |
 //! | [`netbench`] | timing of the reference networks (stock candle vs fast path) |
 
 pub mod cli;
+pub mod evaluation;
 pub mod netbench;
 pub mod training;
 

@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 
 pub mod bench_conv;
 pub mod bench_nets;
+pub mod eval;
 pub mod train;
 
 /// sscnav-rs completion server: map completion / confidence networks and their tools.
@@ -30,6 +31,8 @@ pub enum Command {
     TrainCompletion(train::Args),
     /// Train the confidence network with the completion frozen (stage 2; resumable).
     TrainConfidence(train::Args),
+    /// Evaluate completion (IoU vs baselines) and confidence (ECE, AUROC vs binary).
+    Eval(eval::Args),
 }
 
 /// Run one subcommand.
@@ -39,5 +42,6 @@ pub fn dispatch(command: Command) -> anyhow::Result<()> {
         Command::BenchConv(args) => bench_conv::run(args),
         Command::TrainCompletion(args) => train::run(crate::training::Stage::Completion, args),
         Command::TrainConfidence(args) => train::run(crate::training::Stage::Confidence, args),
+        Command::Eval(args) => eval::run(args),
     }
 }

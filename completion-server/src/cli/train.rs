@@ -52,6 +52,9 @@ pub struct Args {
     /// Validation maps per pass.
     #[arg(long, default_value_t = 256)]
     pub val_samples: usize,
+    /// Stop after this many steps (checkpoint written); the same command continues.
+    #[arg(long)]
+    pub stop_after: Option<u64>,
 }
 
 /// Run one stage.
@@ -71,6 +74,7 @@ pub fn run(stage: Stage, a: Args) -> anyhow::Result<()> {
         eval_every: a.eval_every,
         checkpoint_every: a.checkpoint_every,
         val_samples: a.val_samples,
+        stop_after: a.stop_after,
     };
     let path = train(&opts)?;
     println!("{}", path.display());

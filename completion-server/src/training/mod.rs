@@ -13,6 +13,8 @@
 
 pub mod batch;
 pub mod curve;
+#[cfg(test)]
+mod tests;
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -89,6 +91,9 @@ pub struct TrainOptions {
     pub checkpoint_every: u64,
     /// Validation maps per pass.
     pub val_samples: usize,
+    /// Stop (with a checkpoint) after this many steps of this invocation, to continue later
+    /// with the same command; `None` = run to `steps`.
+    pub stop_after: Option<u64>,
 }
 
 /// Map configuration of a preset (the dataset must match it).
@@ -333,7 +338,10 @@ pub fn train(opts: &TrainOptions) -> anyhow::Result<PathBuf> {
     bar.set_prefix(opts.stage.name());
     bar.set_position(start);
     let (mut acc_loss, mut acc_q, mut acc_n) = (0.0f64, 0.0f64, 0usize);
-    for step in start..opts.steps {
+    let end = opts
+        .stop_after
+        .map_or(opts.steps, |n| (start + n).min(opts.steps));
+    for step in start..end {
         let lr = lr_at(opts.lr, step, opts.steps);
         adam.cfg.lr = lr;
         let b = load_batch(&ds, &step_pairs(opts.seed, step, opts.batch, ds.len()))?;
@@ -375,11 +383,18 @@ pub fn train(opts: &TrainOptions) -> anyhow::Result<PathBuf> {
                 opts.stage.name(),
             )?;
         }
-        if done % opts.checkpoint_every == 0 || done == opts.steps {
+        if done % opts.checkpoint_every == 0 || done == opts.steps || done == end {
             save(&adam, done)?;
         }
     }
     bar.finish();
+    if end < opts.steps {
+        tracing::info!(
+            "stopped at step {end} of {}; run the same command to continue",
+            opts.steps
+        );
+        return Ok(ckpt_path);
+    }
     let mut extra = BTreeMap::from([
         (
             format!("{}_steps", opts.stage.name()),

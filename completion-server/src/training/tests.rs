@@ -1,0 +1,174 @@
+use super::*;
+use sscnav_common::dataset::{DatagenConfig, write_dataset};
+
+/// A temporary directory removed on drop.
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn new(name: &str) -> TempDir {
+        let d = std::env::temp_dir().join(format!("sscnav-train-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        TempDir(d)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// A handful of real samples (64² maps from a small camera).
+fn tiny_dataset(dir: &Path, samples: usize) {
+    let mut cfg = DatagenConfig::new("default", samples, samples).unwrap();
+    cfg.camera_width = 48;
+    cfg.camera_height = 36;
+    cfg.steps_per_episode = 10;
+    cfg.samples_per_episode = 4;
+    cfg.seed = 3;
+    write_dataset(dir, &cfg, &mut |_| {}).unwrap();
+}
+
+fn opts(data: &Path, out: &Path, steps: u64) -> TrainOptions {
+    TrainOptions {
+        stage: Stage::Completion,
+        data: data.to_path_buf(),
+        val: None,
+        out: out.to_path_buf(),
+        init: None,
+        preset: Preset::Default,
+        backend: ConvBackend::Fast,
+        steps,
+        batch: 4,
+        lr: 3e-3,
+        seed: 1,
+        eval_every: 10,
+        checkpoint_every: 10,
+        val_samples: 4,
+        stop_after: None,
+    }
+}
+
+fn metrics(out: &Path) -> Vec<MetricsLine> {
+    std::fs::read_to_string(out.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+#[test]
+fn a_tiny_model_overfits_a_handful_of_samples_then_its_confidence_learns() {
+    let tmp = TempDir::new("overfit");
+    let (data, out) = (tmp.0.join("data"), tmp.0.join("c"));
+    tiny_dataset(&data, 3);
+    let w = train(&opts(&data, &out, 150)).unwrap();
+    let m = metrics(&out);
+    let (first, last) = (m.first().unwrap().loss, m.last().unwrap().loss);
+    assert!(last < first / 10.0, "completion loss {first} → {last}");
+    assert!(out.join("curve.png").exists());
+    // Stage 2 from the trained pair: the confidence MSE falls too.
+    let out2 = tmp.0.join("f");
+    let mut o = opts(&data, &out2, 60);
+    o.stage = Stage::Confidence;
+    o.init = Some(w.clone());
+    let w2 = train(&o).unwrap();
+    let m2 = metrics(&out2);
+    let (first, last) = (m2.first().unwrap().loss, m2.last().unwrap().loss);
+    assert!(last < first * 0.7, "confidence loss {first} → {last}");
+    // The completion part was frozen: identical in both files.
+    let a = checkpoint::read(&w).unwrap();
+    let b = checkpoint::read(&w2).unwrap();
+    for (k, t) in a
+        .tensors
+        .iter()
+        .filter(|(k, _)| k.starts_with("completion."))
+    {
+        let d = (t - &b.tensors[k])
+            .unwrap()
+            .abs()
+            .unwrap()
+            .sum_all()
+            .unwrap();
+        assert_eq!(d.to_scalar::<f32>().unwrap(), 0.0, "{k} changed");
+    }
+}
+
+#[test]
+fn a_stopped_run_resumes_to_the_same_weights_as_an_uninterrupted_one() {
+    let tmp = TempDir::new("resume");
+    let data = tmp.0.join("data");
+    tiny_dataset(&data, 2);
+    let (a, b) = (tmp.0.join("a"), tmp.0.join("b"));
+    train(&opts(&data, &a, 12)).unwrap();
+    let mut o = opts(&data, &b, 12);
+    o.stop_after = Some(5);
+    train(&o).unwrap();
+    assert!(!b.join("weights.safetensors").exists());
+    o.stop_after = None;
+    train(&o).unwrap();
+    let (wa, wb) = (
+        checkpoint::read(&a.join("weights.safetensors")).unwrap(),
+        checkpoint::read(&b.join("weights.safetensors")).unwrap(),
+    );
+    assert_eq!(wa.tensors.len(), wb.tensors.len());
+    for (k, t) in &wa.tensors {
+        let d = (t - &wb.tensors[k])
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap();
+        assert_eq!(
+            d.to_scalar::<f32>().unwrap(),
+            0.0,
+            "{k} differs after resuming"
+        );
+    }
+    // Metrics hold each step once.
+    let steps: Vec<u64> = metrics(&b).iter().map(|m| m.step).collect();
+    assert_eq!(steps, vec![10, 12]);
+}
+
+#[test]
+fn bad_checkpoints_and_datasets_are_refused_naming_the_file() {
+    let tmp = TempDir::new("bad");
+    let data = tmp.0.join("data");
+    tiny_dataset(&data, 1);
+    let out = tmp.0.join("o");
+    std::fs::create_dir_all(&out).unwrap();
+    // A corrupt checkpoint.
+    std::fs::write(
+        out.join("checkpoint.safetensors"),
+        b"\x10\x00\x00\x00\x00\x00\x00\x00{not json",
+    )
+    .unwrap();
+    let err = format!("{:#}", train(&opts(&data, &out, 2)).unwrap_err());
+    assert!(
+        err.contains("checkpoint.safetensors") && err.contains("not a valid safetensors"),
+        "{err}"
+    );
+    // A dataset of another preset.
+    let mut o = opts(&data, &tmp.0.join("p"), 2);
+    o.preset = Preset::Paper;
+    let err = format!("{:#}", train(&o).unwrap_err());
+    assert!(
+        err.contains("manifest.json") && err.contains("map preset"),
+        "{err}"
+    );
+    // Confidence without the completion weights.
+    let mut o = opts(&data, &tmp.0.join("q"), 2);
+    o.stage = Stage::Confidence;
+    let err = format!("{:#}", train(&o).unwrap_err());
+    assert!(err.contains("--init"), "{err}");
+    // A truncated shard.
+    let shard = data.join("shard-00000.bin");
+    let bytes = std::fs::read(&shard).unwrap();
+    std::fs::write(&shard, &bytes[..bytes.len() - 100]).unwrap();
+    let err = format!(
+        "{:#}",
+        train(&opts(&data, &tmp.0.join("r"), 2)).unwrap_err()
+    );
+    assert!(err.contains("shard-00000.bin"), "{err}");
+}
