@@ -154,7 +154,7 @@ pub struct CompletionNets {
 impl CompletionNets {
     /// Build both networks under `vb.pp("completion")` and `vb.pp("confidence")`.
     pub fn new(cfg: &CompletionConfig, vb: VarBuilder) -> Result<Self> {
-        if cfg.cells == 0 || cfg.cells % ResUNetConfig::SIZE_MULTIPLE != 0 {
+        if cfg.cells == 0 || !cfg.cells.is_multiple_of(ResUNetConfig::SIZE_MULTIPLE) {
             candle_core::bail!(
                 "CompletionConfig: cells must be a positive multiple of {}, got {}",
                 ResUNetConfig::SIZE_MULTIPLE,

@@ -307,7 +307,7 @@ impl RunFile {
         }
         match parse_seed_range(&self.houses.train) {
             Some(r)
-                if r.start >= crate::task::splits::TRAIN_SEEDS.start
+                if crate::task::splits::TRAIN_SEEDS.contains(&r.start)
                     && r.end <= crate::task::splits::TRAIN_SEEDS.end => {}
             _ => {
                 return bad(
