@@ -5,12 +5,25 @@ use super::*;
 
 const TEST_FILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../data/episodes/test.json");
 
+/// Output directories of this test process, removed at exit of each test by [`Cleanup`].
 fn out_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("sscnav-eval-{name}-{}", std::process::id()));
     if d.exists() {
         std::fs::remove_dir_all(&d).unwrap();
     }
     d
+}
+
+/// Removes the directories named `sscnav-eval-<name>-<pid>` of the given names on drop.
+struct Cleanup(Vec<String>);
+
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        for n in &self.0 {
+            let d = std::env::temp_dir().join(format!("sscnav-eval-{n}-{}", std::process::id()));
+            let _ = std::fs::remove_dir_all(d);
+        }
+    }
 }
 
 /// Small, cheap settings: 80 × 60 camera, the first `n` episodes of the committed test file.
@@ -35,6 +48,7 @@ fn successes(s: &EvalSummary) -> usize {
 
 #[test]
 fn oracle_succeeds_with_spl_near_one() {
+    let _cleanup = Cleanup(vec!["oracle".into()]);
     let out = out_dir("oracle");
     let s = evaluate(&config("oracle", 6, out.clone())).unwrap();
     assert_eq!(s.results.len(), 6);
@@ -52,6 +66,7 @@ fn oracle_succeeds_with_spl_near_one() {
 
 #[test]
 fn frontier_beats_random_and_random_rarely_succeeds() {
+    let _cleanup = Cleanup(vec!["random".into(), "frontier".into()]);
     let (ro, fo) = (out_dir("random"), out_dir("frontier"));
     let random = evaluate(&config("random", 10, ro.clone())).unwrap();
     let frontier = evaluate(&config("frontier", 10, fo.clone())).unwrap();
@@ -73,6 +88,7 @@ fn frontier_beats_random_and_random_rarely_succeeds() {
 
 #[test]
 fn runs_resume_from_the_results_file_and_agree_with_a_fresh_run() {
+    let _cleanup = Cleanup(vec!["resume".into(), "fresh".into()]);
     let out = out_dir("resume");
     let first = evaluate(&config("frontier", 2, out.clone())).unwrap();
     assert_eq!((first.resumed, first.results.len()), (0, 2));
@@ -109,6 +125,15 @@ fn bad_file(name: &str, edit: impl Fn(&mut serde_json::Value)) -> PathBuf {
 
 #[test]
 fn unknown_houses_and_categories_are_refused_naming_file_and_episode() {
+    let _cleanup = Cleanup(vec![
+        "scene".into(),
+        "scene-out".into(),
+        "category".into(),
+        "category-out".into(),
+        "nontarget".into(),
+        "nontarget-out".into(),
+        "missing".into(),
+    ]);
     type Edit = Box<dyn Fn(&mut serde_json::Value)>;
     let cases: [(&str, Edit, &str); 3] = [
         (

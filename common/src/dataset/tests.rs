@@ -13,10 +13,26 @@ fn small(samples: usize, shard_size: usize) -> DatagenConfig {
     cfg
 }
 
-fn tmp(name: &str) -> std::path::PathBuf {
+/// A temporary directory, removed when the test ends (pass or fail).
+struct Tmp(std::path::PathBuf);
+
+impl std::ops::Deref for Tmp {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Tmp {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn tmp(name: &str) -> Tmp {
     let d = std::env::temp_dir().join(format!("sscnav-dataset-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
-    d
+    Tmp(d)
 }
 
 fn write(dir: &Path, cfg: &DatagenConfig) -> (Manifest, Vec<ShardEvent>) {
