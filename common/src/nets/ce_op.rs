@@ -38,11 +38,6 @@ fn class_indices(s: &CpuStorage, l: &Layout, classes: usize) -> Result<Vec<usize
     Ok(idx)
 }
 
-/// Pixels not ignored.
-fn counted(t: &[usize]) -> usize {
-    t.iter().filter(|&&v| v != usize::MAX).count()
-}
-
 /// Element types of the fused loss: the convolution's, with their own `exp`.
 pub(crate) trait CeElem: Elem {
     /// `e^self` at this type's precision.
@@ -96,7 +91,19 @@ fn dims(logits: &[usize], target: &[usize]) -> Result<(usize, usize, usize)> {
     }
 }
 
-fn ce_forward<T: CeElem>(x: &[T], t: &[usize], b: usize, c: usize, hw: usize) -> T {
+/// Weight of every pixel: its class's weight (1 without class weights), 0 when ignored.
+fn pixel_weights(t: &[usize], class_weights: Option<&[f64]>) -> Vec<f64> {
+    t.iter()
+        .map(|&v| match (v, class_weights) {
+            (usize::MAX, _) => 0.0,
+            (v, Some(w)) => w.get(v).copied().unwrap_or(1.0),
+            (_, None) => 1.0,
+        })
+        .collect()
+}
+
+fn ce_forward<T: CeElem>(x: &[T], t: &[usize], pw: &[f64], b: usize, c: usize, hw: usize) -> T {
+    let wsum: f64 = pw.iter().sum();
     let mut total = 0.0f64;
     for img in 0..b {
         let xi = &x[img * c * hw..(img + 1) * c * hw];
@@ -104,20 +111,23 @@ fn ce_forward<T: CeElem>(x: &[T], t: &[usize], b: usize, c: usize, hw: usize) ->
         let (m, s) = max_and_sum(xi, c, hw);
         for p in 0..hw {
             if ti[p] != usize::MAX {
-                total += s[p].to_f64().ln() + m[p].to_f64() - xi[ti[p] * hw + p].to_f64();
+                let nll = s[p].to_f64().ln() + m[p].to_f64() - xi[ti[p] * hw + p].to_f64();
+                total += pw[img * hw + p] * nll;
             }
         }
     }
-    T::from_f64(total / counted(t).max(1) as f64)
+    T::from_f64(if wsum > 0.0 { total / wsum } else { 0.0 })
 }
 
-fn ce_grad<T: CeElem>(x: &[T], t: &[usize], b: usize, c: usize, hw: usize) -> Vec<T> {
-    let scale = 1.0 / counted(t).max(1) as f64;
+fn ce_grad<T: CeElem>(x: &[T], t: &[usize], pw: &[f64], b: usize, c: usize, hw: usize) -> Vec<T> {
+    let wsum: f64 = pw.iter().sum();
+    let inv_w = if wsum > 0.0 { 1.0 / wsum } else { 0.0 };
     let mut d = vec![T::from_f64(0.0); x.len()];
     for img in 0..b {
         let xi = &x[img * c * hw..(img + 1) * c * hw];
         let di = &mut d[img * c * hw..(img + 1) * c * hw];
         let ti = &t[img * hw..(img + 1) * hw];
+        let wi = &pw[img * hw..(img + 1) * hw];
         let m = channel_max(xi, c, hw);
         // exp(x − max) into d while summing, then scale by 1 / (count · Σ).
         let mut s = vec![T::from_f64(0.0); hw];
@@ -131,14 +141,8 @@ fn ce_grad<T: CeElem>(x: &[T], t: &[usize], b: usize, c: usize, hw: usize) -> Ve
         }
         let inv: Vec<T> = s
             .iter()
-            .zip(ti)
-            .map(|(&v, &tp)| {
-                T::from_f64(if tp == usize::MAX {
-                    0.0
-                } else {
-                    scale / v.to_f64()
-                })
-            })
+            .zip(wi)
+            .map(|(&v, &w)| T::from_f64(w * inv_w / v.to_f64()))
             .collect();
         for ch in 0..c {
             for (v, &f) in di[ch * hw..(ch + 1) * hw].iter_mut().zip(&inv) {
@@ -148,15 +152,17 @@ fn ce_grad<T: CeElem>(x: &[T], t: &[usize], b: usize, c: usize, hw: usize) -> Ve
         for p in 0..hw {
             if ti[p] != usize::MAX {
                 let v = &mut di[ti[p] * hw + p];
-                *v = T::from_f64(v.to_f64() - scale);
+                *v = T::from_f64(v.to_f64() - wi[p] * inv_w);
             }
         }
     }
     d
 }
 
-/// `(logits, target) -> mean cross-entropy` (a scalar).
-struct PixelCeOp;
+/// `(logits, target) -> mean cross-entropy` (a scalar), optionally class-weighted.
+struct PixelCeOp {
+    class_weights: Option<Vec<f64>>,
+}
 
 impl CustomOp2 for PixelCeOp {
     fn name(&self) -> &'static str {
@@ -172,15 +178,18 @@ impl CustomOp2 for PixelCeOp {
     ) -> Result<(CpuStorage, Shape)> {
         let (b, c, hw) = dims(l1.dims(), l2.dims())?;
         let t = class_indices(s2, l2, c)?;
-        type K = fn(&CpuStorage, &Layout, &[usize], [usize; 3]) -> Result<CpuStorage>;
+        let pw = pixel_weights(&t, self.class_weights.as_deref());
+        type K = fn(&CpuStorage, &Layout, &[usize], &[f64], [usize; 3]) -> Result<CpuStorage>;
         fn f<T: CeElem>() -> K {
-            |s, l, t, [b, c, hw]| {
+            |s, l, t, pw, [b, c, hw]| {
                 let x = contiguous_slice::<T>("nets-pixel-ce", s, l)?;
-                Ok(T::to_cpu_storage_owned(vec![ce_forward(x, t, b, c, hw)]))
+                Ok(T::to_cpu_storage_owned(vec![ce_forward(
+                    x, t, pw, b, c, hw,
+                )]))
             }
         }
         let k = dispatch!(s1.dtype(), self.name(), f);
-        Ok((k(s1, l1, &t, [b, c, hw])?, Shape::from(())))
+        Ok((k(s1, l1, &t, &pw, [b, c, hw])?, Shape::from(())))
     }
 
     fn bwd(
@@ -190,13 +199,18 @@ impl CustomOp2 for PixelCeOp {
         _res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let d = logits.apply_op2_no_bwd(target, &PixelCeGradOp)?;
+        let op = PixelCeGradOp {
+            class_weights: self.class_weights.clone(),
+        };
+        let d = logits.apply_op2_no_bwd(target, &op)?;
         Ok((Some(d.broadcast_mul(grad)?), None))
     }
 }
 
 /// `(logits, target) -> d mean-CE / d logits` (no backward of its own).
-struct PixelCeGradOp;
+struct PixelCeGradOp {
+    class_weights: Option<Vec<f64>>,
+}
 
 impl CustomOp2 for PixelCeGradOp {
     fn name(&self) -> &'static str {
@@ -212,23 +226,43 @@ impl CustomOp2 for PixelCeGradOp {
     ) -> Result<(CpuStorage, Shape)> {
         let (b, c, hw) = dims(l1.dims(), l2.dims())?;
         let t = class_indices(s2, l2, c)?;
-        type K = fn(&CpuStorage, &Layout, &[usize], [usize; 3]) -> Result<CpuStorage>;
+        let pw = pixel_weights(&t, self.class_weights.as_deref());
+        type K = fn(&CpuStorage, &Layout, &[usize], &[f64], [usize; 3]) -> Result<CpuStorage>;
         fn f<T: CeElem>() -> K {
-            |s, l, t, [b, c, hw]| {
+            |s, l, t, pw, [b, c, hw]| {
                 let x = contiguous_slice::<T>("nets-pixel-ce-grad", s, l)?;
-                Ok(T::to_cpu_storage_owned(ce_grad(x, t, b, c, hw)))
+                Ok(T::to_cpu_storage_owned(ce_grad(x, t, pw, b, c, hw)))
             }
         }
         let k = dispatch!(s1.dtype(), self.name(), f);
-        Ok((k(s1, l1, &t, [b, c, hw])?, Shape::from(l1.dims())))
+        Ok((k(s1, l1, &t, &pw, [b, c, hw])?, Shape::from(l1.dims())))
     }
 }
 
 /// Mean per-pixel cross-entropy of `logits` (b, c, h, w) against class indices `target`
 /// (b, h, w, u32 or i64), fused into one custom op with its own backward (CPU, f32/f64).
 pub fn pixel_cross_entropy_fused(logits: &Tensor, target: &Tensor) -> Result<Tensor> {
-    dims(logits.dims(), target.dims())?;
-    logits
-        .contiguous()?
-        .apply_op2(&target.contiguous()?, PixelCeOp)
+    pixel_cross_entropy_weighted(logits, target, None)
+}
+
+/// [`pixel_cross_entropy_fused`] with a weight per class: `Σ w[t_p]·nll_p / Σ w[t_p]` over
+/// the pixels not ignored (`None` = every class weight 1).
+pub fn pixel_cross_entropy_weighted(
+    logits: &Tensor,
+    target: &Tensor,
+    class_weights: Option<&[f64]>,
+) -> Result<Tensor> {
+    let (_, c, _) = dims(logits.dims(), target.dims())?;
+    if let Some(w) = class_weights {
+        if w.len() != c || w.iter().any(|&v| !(v.is_finite() && v >= 0.0)) {
+            candle_core::bail!(
+                "nets-pixel-ce: need {c} finite non-negative class weights, got {} ({w:?})",
+                w.len()
+            );
+        }
+    }
+    let op = PixelCeOp {
+        class_weights: class_weights.map(<[f64]>::to_vec),
+    };
+    logits.contiguous()?.apply_op2(&target.contiguous()?, op)
 }

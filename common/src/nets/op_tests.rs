@@ -296,6 +296,38 @@ fn masked_cross_entropy_gradient_matches_finite_differences_and_stock() {
 }
 
 #[test]
+fn class_weighted_cross_entropy_matches_finite_differences_and_its_definition() {
+    let labels = with_ignored(&rand_classes(2 * 3 * 4, 5, 81), 82);
+    let t = Tensor::from_vec(labels.clone(), (2, 3, 4), &Device::Cpu).unwrap();
+    let x = (rand_tensor(&[2, 5, 3, 4], 83, DType::F64) * 3.0).unwrap();
+    let w = [0.5, 2.0, 1.0, 0.0, 3.0];
+    let t1 = t.clone();
+    let f = move |v: &[Tensor]| ce_op::pixel_cross_entropy_weighted(&v[0], &t1, Some(&w));
+    check_gradients(&f, std::slice::from_ref(&x), 84);
+    // Definition: Σ w[t]·nll / Σ w[t] from per-pixel log-softmax.
+    let logp = candle_nn::ops::log_softmax(&x, 1).unwrap();
+    let lp: Vec<f64> = logp.flatten_all().unwrap().to_vec1().unwrap();
+    let (mut num, mut den) = (0.0, 0.0);
+    for (i, &l) in labels.iter().enumerate() {
+        if l == ce_op::IGNORE_INDEX {
+            continue;
+        }
+        let (img, p) = (i / 12, i % 12);
+        num += w[l as usize] * -lp[img * 60 + l as usize * 12 + p];
+        den += w[l as usize];
+    }
+    let got = ce_op::pixel_cross_entropy_weighted(&x, &t, Some(&w))
+        .unwrap()
+        .to_scalar::<f64>()
+        .unwrap();
+    assert!((got - num / den).abs() < 1e-12, "{got} vs {}", num / den);
+    assert!(ce_op::pixel_cross_entropy_weighted(&x, &t, Some(&w[..3])).is_err());
+    assert!(
+        ce_op::pixel_cross_entropy_weighted(&x, &t, Some(&[1.0, -1.0, 1.0, 1.0, 1.0])).is_err()
+    );
+}
+
+#[test]
 fn the_loss_ignores_cells_outside_the_mask() {
     // Changing the logits of ignored cells changes neither the loss nor its gradient
     // elsewhere, and their own gradient is exactly zero.

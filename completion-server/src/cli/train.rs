@@ -55,6 +55,9 @@ pub struct Args {
     /// Stop after this many steps (checkpoint written); the same command continues.
     #[arg(long)]
     pub stop_after: Option<u64>,
+    /// Weight the completion loss per class by inverse square-root frequency.
+    #[arg(long)]
+    pub class_weights: bool,
 }
 
 /// Run one stage.
@@ -75,6 +78,7 @@ pub fn run(stage: Stage, a: Args) -> anyhow::Result<()> {
         checkpoint_every: a.checkpoint_every,
         val_samples: a.val_samples,
         stop_after: a.stop_after,
+        class_weights: a.class_weights,
     };
     let path = train(&opts)?;
     println!("{}", path.display());

@@ -94,6 +94,38 @@ pub struct TrainOptions {
     /// Stop (with a checkpoint) after this many steps of this invocation, to continue later
     /// with the same command; `None` = run to `steps`.
     pub stop_after: Option<u64>,
+    /// Weight the completion loss per class by inverse square-root frequency (counted on the
+    /// loss cells of the first samples of the training data), so rare categories count.
+    pub class_weights: bool,
+}
+
+/// Samples whose loss cells the class frequencies are counted on.
+const WEIGHT_SAMPLES: usize = 2000;
+
+/// Class weights `w_c ∝ (f_c + 1e-4)^(-1/2)`, normalised so the frequency-weighted mean
+/// is 1 and capped at 50, from the loss cells of the first [`WEIGHT_SAMPLES`] samples.
+pub fn class_weights(ds: &Dataset) -> anyhow::Result<Vec<f64>> {
+    let mut counts = vec![0u64; sscnav_common::labels::NUM_CHANNELS];
+    for i in 0..WEIGHT_SAMPLES.min(ds.len()) {
+        let s = ds.get(i)?;
+        for input in &s.inputs {
+            for (g, m) in s.gt.iter().zip(batch::loss_mask(input, &s.gt)) {
+                if m {
+                    counts[usize::from(*g)] += 1;
+                }
+            }
+        }
+    }
+    let total = counts.iter().sum::<u64>().max(1) as f64;
+    let f: Vec<f64> = counts.iter().map(|&c| c as f64 / total).collect();
+    let raw: Vec<f64> = f.iter().map(|&x| (x + 1e-4).powf(-0.5)).collect();
+    let mean: f64 = f
+        .iter()
+        .zip(&raw)
+        .map(|(a, b)| a * b)
+        .sum::<f64>()
+        .max(1e-12);
+    Ok(raw.iter().map(|w| (w / mean).min(50.0)).collect())
 }
 
 /// Map configuration of a preset (the dataset must match it).
@@ -129,10 +161,20 @@ struct StepLoss {
     masked: usize,
 }
 
-fn completion_loss(nets: &CompletionNets, b: &Batch, train: bool) -> anyhow::Result<StepLoss> {
+fn completion_loss(
+    nets: &CompletionNets,
+    b: &Batch,
+    train: bool,
+    weights: Option<&[f64]>,
+) -> anyhow::Result<StepLoss> {
     let logits = nets.completion_logits(&b.x, train)?;
     let target = b.completion_target()?;
-    let loss = pixel_cross_entropy(&logits, &target)?;
+    let loss = match weights {
+        Some(w) => {
+            sscnav_common::nets::ce_op::pixel_cross_entropy_weighted(&logits, &target, Some(w))?
+        }
+        None => pixel_cross_entropy(&logits, &target)?,
+    };
     let pred = sscnav_common::completion::argmax_channels(&logits.detach())?
         .flatten_all()?
         .to_vec1::<u32>()?;
@@ -185,9 +227,10 @@ fn step_loss(
     nets: &CompletionNets,
     b: &Batch,
     train: bool,
+    weights: Option<&[f64]>,
 ) -> anyhow::Result<StepLoss> {
     match stage {
-        Stage::Completion => completion_loss(nets, b, train),
+        Stage::Completion => completion_loss(nets, b, train, weights),
         Stage::Confidence => confidence_loss(nets, b, train),
     }
 }
@@ -219,6 +262,7 @@ fn meta(opts: &TrainOptions, cells: usize, step: u64) -> BTreeMap<String, String
         ("batch".into(), opts.batch.to_string()),
         ("steps".into(), opts.steps.to_string()),
         ("step".into(), step.to_string()),
+        ("class_weights".into(), opts.class_weights.to_string()),
     ])
 }
 
@@ -287,6 +331,19 @@ pub fn train(opts: &TrainOptions) -> anyhow::Result<PathBuf> {
         ..Default::default()
     };
     let mut adam = Adam::new(&varmap, opts.stage.var_prefix(), adam_cfg)?;
+    let weights = if opts.class_weights && opts.stage == Stage::Completion {
+        let w = class_weights(&ds)?;
+        tracing::info!(
+            "class weights: {}",
+            w.iter()
+                .map(|v| format!("{v:.2}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
+        Some(w)
+    } else {
+        None
+    };
     let mut start = 0u64;
     if ckpt_path.exists() {
         let ck = checkpoint::read(&ckpt_path)?;
@@ -345,7 +402,7 @@ pub fn train(opts: &TrainOptions) -> anyhow::Result<PathBuf> {
         let lr = lr_at(opts.lr, step, opts.steps);
         adam.cfg.lr = lr;
         let b = load_batch(&ds, &step_pairs(opts.seed, step, opts.batch, ds.len()))?;
-        let l = step_loss(opts.stage, &nets, &b, true)?;
+        let l = step_loss(opts.stage, &nets, &b, true, weights.as_deref())?;
         adam.backward_step(&l.loss)?;
         let lv = f64::from(l.loss.to_scalar::<f32>()?);
         if !lv.is_finite() {
@@ -369,7 +426,8 @@ pub fn train(opts: &TrainOptions) -> anyhow::Result<PathBuf> {
             bar.set_message(format!("loss {:.4} q {:.3}", line.loss, line.quality));
             (acc_loss, acc_q, acc_n) = (0.0, 0.0, 0);
             if let (Some(v), Some(pairs)) = (&val, &val_pairs) {
-                let (loss, quality) = validate(opts.stage, &nets, v, pairs, opts.batch)?;
+                let (loss, quality) =
+                    validate(opts.stage, &nets, v, pairs, opts.batch, weights.as_deref())?;
                 line.split = "val".into();
                 line.loss = loss;
                 line.quality = quality;
@@ -419,11 +477,12 @@ fn validate(
     ds: &Dataset,
     pairs: &[(usize, usize)],
     batch: usize,
+    weights: Option<&[f64]>,
 ) -> anyhow::Result<(f64, f64)> {
     let (mut loss, mut q, mut n) = (0.0, 0.0, 0usize);
     for chunk in pairs.chunks(batch.max(1)) {
         let b = load_batch(ds, chunk)?;
-        let l = step_loss(stage, nets, &b, false)?;
+        let l = step_loss(stage, nets, &b, false, weights)?;
         let w = l.masked.max(1);
         loss += f64::from(l.loss.to_scalar::<f32>()?) * w as f64;
         q += l.quality * w as f64;

@@ -47,6 +47,7 @@ fn opts(data: &Path, out: &Path, steps: u64) -> TrainOptions {
         checkpoint_every: 10,
         val_samples: 4,
         stop_after: None,
+        class_weights: false,
     }
 }
 
