@@ -1,5 +1,6 @@
 //! The `completion-server` process: serves map completion and confidence to the actors
-//! (later), and the tools around its networks, such as `bench-nets`.
+//! over iceoryx2 (`serve`), and the tools around its networks, such as `bench-nets` and
+//! `bench-serve`.
 //!
 //! `main.rs` only parses the command line and calls [`run`], which tests call too.
 //!
@@ -7,9 +8,11 @@
 //! |---|---|
 //! | [`cli`] | command line, one file per subcommand |
 //! | [`netbench`] | timing of the reference networks (stock candle vs fast path) |
+//! | [`serve`] | the serving core: batching requests, answering, waking clients, the WaitSet loop |
 
 pub mod cli;
 pub mod netbench;
+pub mod serve;
 
 pub use cli::{Cli, Command};
 

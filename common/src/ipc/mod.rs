@@ -6,12 +6,20 @@
 //! |---|---|
 //! | [`node`] | [`node::RunPrefix`] (per-run / per-test isolation), node creation, clean-up of a run's files |
 //! | [`services`] | every service name and capacity constant, in one place |
+//! | [`actor_to_server`] | actor → completion server: the completion request header (map as a `[u8]` slice) |
+//! | [`server_to_actor`] | completion server → actor: the response header, status codes (softmax + confidence as a `[f32]` slice) |
+//! | [`completion_service`] | opening the completion request-response service and its two wake-up event services with the shared limits |
+//! | [`completion_client`] | [`completion_client::CompletionClient`]: a [`crate::completion::Completer`] served by the completion server |
 //!
 //! Every layout is `#[repr(C)]`, `ZeroCopySend` and carries a versioned `#[type_name]`;
 //! `docs/ipc.md` lists each field with its type and bytes so a client in another language
 //! can read the streams.
 
+pub mod actor_to_server;
+pub mod completion_client;
+pub mod completion_service;
 pub mod node;
+pub mod server_to_actor;
 pub mod services;
 
 pub use node::{IpcError, RunPrefix, create_node, remove_run_files};

@@ -38,6 +38,26 @@ pub enum IpcError {
         /// What is wrong (expected vs found).
         detail: String,
     },
+    /// No completion server answered in time, or the server went away with the request
+    /// (crashed, restarting, shutting down): the caller may retry, the client re-opens its
+    /// ports on the next call.
+    #[error("completion server not answering on {service}: {detail}")]
+    ServerNotAnswering {
+        /// Service the request went to.
+        service: String,
+        /// What happened (no server, timeout, disconnected).
+        detail: String,
+    },
+    /// The server answered, but refused the request (bad version, map size, label).
+    #[error("completion server refused the request on {service}: status {status}: {detail}")]
+    Refused {
+        /// Service the request went to.
+        service: String,
+        /// The status code of the response (see `server_to_actor::CompletionStatus`).
+        status: u32,
+        /// The server's error text.
+        detail: String,
+    },
     /// File-system error while cleaning up a run's files.
     #[error("{path}: {source}")]
     Io {
@@ -49,6 +69,12 @@ pub enum IpcError {
 }
 
 impl IpcError {
+    /// Whether retrying later may succeed (the peer is missing or restarting), as opposed to
+    /// a request that will be refused again.
+    pub fn is_retryable(&self) -> bool {
+        matches!(self, IpcError::ServerNotAnswering { .. })
+    }
+
     /// Wrap an iceoryx2 error `e` raised while doing `what`.
     pub fn iceoryx(what: impl Into<String>, e: impl std::fmt::Debug) -> IpcError {
         IpcError::Iceoryx {

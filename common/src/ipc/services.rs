@@ -13,6 +13,26 @@ pub const MAX_ACTORS: usize = 16;
 /// up), learner, completion server, launch, and tools such as benchmarks.
 pub const MAX_NODES: usize = 2 * MAX_ACTORS + 8;
 
+/// Largest map (cells per side) a completion request may carry: the paper preset's 128.
+pub const COMPLETION_MAX_CELLS: usize = 128;
+
+/// Clients the completion service admits: every actor, plus room for tools (benchmarks,
+/// `completion-server request`) and for a restarted actor while its dead predecessor is
+/// cleaned up (clients clean up dead nodes before they open a port).
+pub const COMPLETION_MAX_CLIENTS: usize = MAX_ACTORS + 8;
+
+/// Completion servers on one service: one serving, plus one restarted while the dead one
+/// awaits clean-up.
+pub const COMPLETION_MAX_SERVERS: usize = 2;
+
+/// Requests one client may have in flight: a client pipelines a batch of maps this many at
+/// a time so the server can batch them. The server's response segment is pre-sized from
+/// clients × 2 · this × (buffer + borrowed + loaned) responses, so keep it small.
+pub const COMPLETION_MAX_ACTIVE_REQUESTS_PER_CLIENT: usize = 2;
+
+/// Responses a pending request buffers (the server sends exactly one per request).
+pub const COMPLETION_RESPONSE_BUFFER: usize = 1;
+
 /// The services of one run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Channel {
@@ -20,8 +40,8 @@ pub enum Channel {
     Completion,
     /// Event: actors wake the completion server after sending a request.
     CompletionServerWake,
-    /// Event: the completion server wakes one actor (event id = its client index) after
-    /// answering.
+    /// Event: the completion server wakes one actor after answering (it notifies only the
+    /// listener whose id came in the request header).
     CompletionClientWake,
     /// Publish-subscribe: transitions, every actor → learner.
     Transitions,

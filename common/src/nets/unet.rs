@@ -25,6 +25,14 @@ pub enum Preset {
 }
 
 impl Preset {
+    /// Map cells per side of a run with this preset: 64 (default), 128 (paper).
+    pub fn map_cells(self) -> usize {
+        match self {
+            Preset::Default => 64,
+            Preset::Paper => 128,
+        }
+    }
+
     /// Encoder widths of the four residual stages.
     pub fn widths(self) -> [usize; 4] {
         match self {

@@ -4,6 +4,9 @@ use clap::{Parser, Subcommand};
 
 pub mod bench_conv;
 pub mod bench_nets;
+pub mod bench_serve;
+pub mod request;
+pub mod serve;
 
 /// sscnav-rs completion server: map completion / confidence networks and their tools.
 #[derive(Debug, Parser)]
@@ -25,6 +28,12 @@ pub enum Command {
     BenchNets(bench_nets::Args),
     /// Time one convolution layer, forward and backward (GFLOP/s).
     BenchConv(bench_conv::Args),
+    /// Serve completions of one run over iceoryx2 until SIGINT / SIGTERM.
+    Serve(serve::Args),
+    /// Send seeded maps to a running server (smoke test, bench client).
+    Request(request::Args),
+    /// Requests/s and latency percentiles of a served completion, 1/2/4 clients, max-batch 1 vs 8.
+    BenchServe(bench_serve::Args),
 }
 
 /// Run one subcommand.
@@ -32,5 +41,8 @@ pub fn dispatch(command: Command) -> anyhow::Result<()> {
     match command {
         Command::BenchNets(args) => bench_nets::run(args),
         Command::BenchConv(args) => bench_conv::run(args),
+        Command::Serve(args) => serve::run(args),
+        Command::Request(args) => request::run(args),
+        Command::BenchServe(args) => bench_serve::run(args),
     }
 }

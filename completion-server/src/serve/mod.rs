@@ -1,0 +1,283 @@
+//! The serving core of `completion-server serve`: receive completion requests from every
+//! client, batch them, run the networks once per batch, answer each request and wake exactly
+//! its client.
+//!
+//! [`Server::serve_once`] handles what is queued (at most `max_batch` requests) without
+//! waiting; [`Server::run`] is the process loop: it waits on a WaitSet (the server wake-up
+//! listener plus a modest timeout), drains the listener with `try_wait` after every return
+//! (lost wake-ups, see `shared/notes/iceoryx2.md`), serves until the queue is empty, and
+//! returns on SIGINT / SIGTERM (iceoryx2's termination request).
+//!
+//! A bad request (version, map size, label) is answered with an error status and never
+//! stops the server; a client that died with a request in flight only costs an undelivered
+//! answer; dead nodes are cleaned up every few seconds.
+
+mod answer;
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use sscnav_common::completion::CompletionNets;
+use sscnav_common::ipc::completion_service::{
+    CompletionServerPort, CompletionService, WakeService, open_completion_service,
+    open_wake_service,
+};
+use sscnav_common::ipc::server_to_actor::response_len;
+use sscnav_common::ipc::services::Channel;
+use sscnav_common::ipc::{IpcError, RunPrefix, create_node};
+use tracing::{debug, info, warn};
+
+pub use answer::check_request;
+
+/// How often dead nodes (crashed clients or servers) are cleaned up.
+const CLEANUP_EVERY: Duration = Duration::from_secs(2);
+
+/// Why [`Server::run`] returned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopReason {
+    /// SIGTERM.
+    Terminated,
+    /// SIGINT (or another signal interrupted the wait).
+    Interrupted,
+}
+
+/// Counters since the server started.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ServeStats {
+    /// Requests received (answered, refused or undeliverable).
+    pub requests: u64,
+    /// Requests answered with the completion.
+    pub answered: u64,
+    /// Requests answered with an error status.
+    pub refused: u64,
+    /// Answers that could not be delivered (client gone, loan or send failed).
+    pub undelivered: u64,
+    /// Batches run through the networks.
+    pub batches: u64,
+}
+
+/// Everything but the wake-up listener (so the loop can borrow the listener for its WaitSet
+/// while serving).
+#[derive(Debug)]
+struct Core {
+    server: CompletionServerPort,
+    client_wake: Notifier<ipc::Service>,
+    nets: CompletionNets,
+    cells: usize,
+    max_batch: usize,
+    maps: Vec<u8>,
+    stats: ServeStats,
+    service: String,
+    _completion: CompletionService,
+    _client_wake_service: WakeService,
+}
+
+/// A completion server of one run.
+#[derive(Debug)]
+pub struct Server {
+    // Ports before the node: fields drop in order.
+    core: Core,
+    wake: Listener<ipc::Service>,
+    _wake_service: WakeService,
+    node: Node<ipc::Service>,
+}
+
+impl Server {
+    /// Open run `run`'s completion services under `prefix` and serve `nets` (its map size is
+    /// the one requests must have), at most `max_batch` maps per network call.
+    pub fn open(
+        prefix: &RunPrefix,
+        run: &str,
+        nets: CompletionNets,
+        max_batch: usize,
+    ) -> Result<Server, IpcError> {
+        let node = create_node(prefix, &format!("completion-server-{}", std::process::id()))?;
+        let _ = node.try_cleanup_dead_nodes();
+        let cells = nets.config().cells;
+        let service = Channel::Completion.service_name(run);
+        // Listener first: once the server port exists, clients notify it.
+        let wake_service = open_wake_service(&node, Channel::CompletionServerWake, run)?;
+        let wake = wake_service
+            .listener_builder()
+            .create()
+            .map_err(|e| IpcError::iceoryx("server wake-up listener", e))?;
+        let client_wake_service = open_wake_service(&node, Channel::CompletionClientWake, run)?;
+        let client_wake = client_wake_service
+            .notifier_builder()
+            .create()
+            .map_err(|e| IpcError::iceoryx("client wake-up notifier", e))?;
+        let completion = open_completion_service(&node, run)?;
+        let server = completion
+            .server_builder()
+            .initial_max_slice_len(response_len(cells))
+            .allocation_strategy(AllocationStrategy::Static)
+            .max_loaned_responses_per_request(1)
+            .create()
+            .map_err(|e| IpcError::iceoryx(format!("server port on {service}"), e))?;
+        Ok(Server {
+            core: Core {
+                server,
+                client_wake,
+                nets,
+                cells,
+                max_batch: max_batch.max(1),
+                maps: Vec::new(),
+                stats: ServeStats::default(),
+                service,
+                _completion: completion,
+                _client_wake_service: client_wake_service,
+            },
+            wake,
+            _wake_service: wake_service,
+            node,
+        })
+    }
+
+    /// Map cells per side this server takes.
+    pub fn cells(&self) -> usize {
+        self.core.cells
+    }
+
+    /// Counters since start.
+    pub fn stats(&self) -> ServeStats {
+        self.core.stats
+    }
+
+    /// Handle what is queued now, at most `max_batch` requests, without waiting: returns how
+    /// many requests were handled (answered or refused).
+    pub fn serve_once(&mut self) -> usize {
+        drain(&self.wake);
+        self.core.serve_batch()
+    }
+
+    /// Serve until SIGINT / SIGTERM; `wait_timeout` bounds each wait (a lost wake-up costs
+    /// at most that).
+    pub fn run(&mut self, wait_timeout: Duration) -> Result<StopReason, IpcError> {
+        let waitset = WaitSetBuilder::new()
+            .create::<ipc::Service>()
+            .map_err(|e| IpcError::iceoryx("creating the WaitSet", e))?;
+        let _guard = waitset
+            .attach_notification(&self.wake)
+            .map_err(|e| IpcError::iceoryx("attaching the wake-up listener", e))?;
+        let mut last_cleanup = Instant::now();
+        info!(
+            service = %self.core.service,
+            cells = self.core.cells,
+            max_batch = self.core.max_batch,
+            "serving completions"
+        );
+        loop {
+            // Serve until a batch comes back short: the queue was empty at its last receive.
+            while self.core.serve_batch() == self.core.max_batch {}
+            let res = waitset
+                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, wait_timeout)
+                .map_err(|e| IpcError::iceoryx("waiting on the WaitSet", e))?;
+            drain(&self.wake);
+            match res {
+                WaitSetRunResult::TerminationRequest => return Ok(StopReason::Terminated),
+                WaitSetRunResult::Interrupt => return Ok(StopReason::Interrupted),
+                WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => {}
+            }
+            if last_cleanup.elapsed() >= CLEANUP_EVERY {
+                let c = self.node.try_cleanup_dead_nodes();
+                if c.cleanups > 0 || c.failed_cleanups > 0 {
+                    info!(
+                        cleaned = c.cleanups,
+                        failed = c.failed_cleanups,
+                        "cleaned up dead nodes"
+                    );
+                }
+                last_cleanup = Instant::now();
+            }
+        }
+    }
+}
+
+/// Take every pending notification off `listener` (after every WaitSet return: a listener
+/// left with events it never collected was seen to stop waking under load).
+fn drain(listener: &Listener<ipc::Service>) {
+    if let Err(e) = listener.try_wait(|_| {}) {
+        debug!("draining the wake-up listener: {e:?}");
+    }
+}
+
+impl Core {
+    /// Receive up to `max_batch` requests, refuse the bad ones, complete the rest in one
+    /// network call, answer and wake their clients.
+    fn serve_batch(&mut self) -> usize {
+        let t0 = Instant::now();
+        let n = self.cells * self.cells;
+        let mut batch = Vec::new();
+        let mut wake = Vec::new();
+        let mut refused = 0usize;
+        self.maps.clear();
+        while batch.len() + refused < self.max_batch {
+            let req = match self.server.receive() {
+                Ok(Some(r)) => r,
+                Ok(None) => break,
+                Err(e) => {
+                    warn!("receiving requests on {}: {e:?}", self.service);
+                    break;
+                }
+            };
+            self.stats.requests += 1;
+            let h = *req.user_header();
+            wake.push(h.listener_id_u128());
+            match check_request(&h, req.payload(), self.cells) {
+                Ok(()) => {
+                    self.maps.extend_from_slice(req.payload());
+                    batch.push((req, h));
+                }
+                Err((status, text)) => {
+                    debug!(client = h.client, seq = h.seq, "refused: {text}");
+                    refused += 1;
+                    self.stats.refused += 1;
+                    if !answer::send_error(&req, &h, self.cells, status, &text) {
+                        self.stats.undelivered += 1;
+                    }
+                }
+            }
+        }
+        let handled = batch.len() + refused;
+        if !batch.is_empty() {
+            self.stats.batches += 1;
+            match self.nets.complete(&self.maps, batch.len()) {
+                Ok(out) => {
+                    for (i, (req, h)) in batch.iter().enumerate() {
+                        if answer::send_completion(req, h, &out, i, n) {
+                            self.stats.answered += 1;
+                        } else {
+                            self.stats.undelivered += 1;
+                        }
+                    }
+                }
+                Err(e) => {
+                    warn!("completion of a batch of {} failed: {e}", batch.len());
+                    let text = format!("model error: {e}");
+                    for (req, h) in &batch {
+                        self.stats.refused += 1;
+                        let status =
+                            sscnav_common::ipc::server_to_actor::CompletionStatus::ModelError;
+                        if !answer::send_error(req, h, self.cells, status, &text) {
+                            self.stats.undelivered += 1;
+                        }
+                    }
+                }
+            }
+        }
+        if handled > 0 {
+            answer::wake_clients(&self.client_wake, &wake);
+            debug!(
+                batch = batch.len(),
+                refused,
+                ms = t0.elapsed().as_secs_f64() * 1e3,
+                answered_total = self.stats.answered,
+                "batch served"
+            );
+        }
+        handled
+    }
+}
