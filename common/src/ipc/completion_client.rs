@@ -393,3 +393,126 @@ impl Completer for CompletionClient {
         Ok(self.request(labels, batch)?)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ipc::remove_run_files;
+    use crate::ipc::server_to_actor::CompletionResponseHeader;
+
+    const CELLS: usize = 32;
+
+    /// A hand-written server on the wire format: answers request k with every softmax value
+    /// = k + the first map byte and confidence = 0.5, or refuses it when its first byte is
+    /// 13, waking the requesting listener by id. Stops after `answers` requests.
+    fn raw_server(prefix: RunPrefix, answers: usize, ready: std::sync::mpsc::Sender<()>) {
+        let node = create_node(&prefix, "raw-server").unwrap();
+        let svc = open_completion_service(&node, "r").unwrap();
+        let wake_svc = open_wake_service(&node, Channel::CompletionServerWake, "r").unwrap();
+        let wake = wake_svc.listener_builder().create().unwrap();
+        let cw_svc = open_wake_service(&node, Channel::CompletionClientWake, "r").unwrap();
+        let cw = cw_svc.notifier_builder().create().unwrap();
+        let server = svc
+            .server_builder()
+            .initial_max_slice_len(response_len(CELLS))
+            .create()
+            .unwrap();
+        ready.send(()).unwrap();
+        let mut done = 0;
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while done < answers && Instant::now() < deadline {
+            wake.timed_wait(|_| {}, Duration::from_millis(10)).unwrap();
+            while let Some(req) = server.receive().unwrap() {
+                let h = *req.user_header();
+                let mut rh = CompletionResponseHeader {
+                    cells: CELLS as u32,
+                    seq: h.seq,
+                    client: h.client,
+                    ..Default::default()
+                };
+                let first = req.payload()[0];
+                let len = if first == 13 {
+                    rh.set_error(CompletionStatus::BadLabel, "thirteen is unlucky");
+                    0
+                } else {
+                    response_len(CELLS)
+                };
+                let mut resp = req.loan_slice_uninit(len).unwrap();
+                *resp.user_header_mut() = rh;
+                let split = NUM_CHANNELS * CELLS * CELLS;
+                let v = done as f32 + f32::from(first);
+                resp.write_from_fn(|k| if k < split { v } else { 0.5 })
+                    .send()
+                    .unwrap();
+                let id = h.listener_id_u128();
+                cw.for_each_listener(|m, d| {
+                    if d.listener_id.value() == id {
+                        m.notify().unwrap();
+                    }
+                    CallbackProgression::Continue
+                });
+                done += 1;
+            }
+        }
+    }
+
+    #[test]
+    fn answers_refusals_and_batches_are_decoded() {
+        let prefix = RunPrefix::unique("client-raw");
+        let (tx, rx) = std::sync::mpsc::channel();
+        let p = prefix.clone();
+        let server = std::thread::spawn(move || raw_server(p, 4, tx));
+        rx.recv().unwrap();
+        let mut c = CompletionClient::connect(&prefix, "r", CELLS, Duration::from_secs(30))
+            .unwrap()
+            .with_client_number(7);
+        let n = CELLS * CELLS;
+        let out = c.request(&vec![2u8; n], 1).unwrap();
+        assert_eq!((out.batch, out.cells), (1, CELLS));
+        assert!(out.probs.iter().all(|&v| v == 2.0));
+        assert!(out.confidence.iter().all(|&v| v == 0.5));
+        // A batch of two goes out as two pipelined requests; each lands in its slot.
+        let mut maps = vec![3u8; 2 * n];
+        maps[n..].fill(4);
+        let out = c.complete_maps(&maps, 2).unwrap();
+        let split = NUM_CHANNELS * n;
+        let firsts = (out.probs[0], out.probs[split]);
+        assert!(
+            firsts == (4.0, 6.0) || firsts == (5.0, 5.0),
+            "request k answers k + first byte: {firsts:?}"
+        );
+        assert_eq!(out.confidence.len(), 2 * n);
+        let err = c.request(&vec![13u8; n], 1).unwrap_err();
+        match &err {
+            IpcError::Refused { status, detail, .. } => {
+                assert_eq!(*status, CompletionStatus::BadLabel as u32);
+                assert_eq!(detail, "thirteen is unlucky");
+            }
+            other => panic!("expected a refusal, got {other}"),
+        }
+        assert!(!err.is_retryable());
+        // Wrong input size is the caller's error, caught before sending.
+        let err = c.request(&[0u8; 10], 1).unwrap_err().to_string();
+        assert!(err.contains("10 bytes for 1 maps"), "{err}");
+        assert!(c.server_present());
+        server.join().unwrap();
+        assert!(!c.server_present());
+        // The server is gone: retryable, and the next call re-opens the ports.
+        let err = c.request(&vec![2u8; n], 1).unwrap_err();
+        assert!(err.is_retryable(), "{err}");
+        drop(c);
+        remove_run_files(&prefix).unwrap();
+    }
+
+    #[test]
+    fn connect_refuses_impossible_map_sizes() {
+        let prefix = RunPrefix::unique("client-cells");
+        for cells in [0, COMPLETION_MAX_CELLS + 1] {
+            let err = CompletionClient::connect(&prefix, "r", cells, Duration::from_secs(1))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("expected 1..=128"), "{err}");
+        }
+        remove_run_files(&prefix).unwrap();
+    }
+}

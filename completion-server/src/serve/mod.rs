@@ -281,3 +281,6 @@ impl Core {
         handled
     }
 }
+
+#[cfg(test)]
+mod tests;
