@@ -402,6 +402,15 @@ mod tests {
 
     const CELLS: usize = 32;
 
+    /// Removes the run's files when dropped (declared first, so it drops last).
+    struct RunFiles(RunPrefix);
+
+    impl Drop for RunFiles {
+        fn drop(&mut self) {
+            let _ = remove_run_files(&self.0);
+        }
+    }
+
     /// A hand-written server on the wire format: answers request k with every softmax value
     /// = k + the first map byte and confidence = 0.5, or refuses it when its first byte is
     /// 13, waking the requesting listener by id. Stops after `answers` requests.
@@ -459,6 +468,7 @@ mod tests {
     #[test]
     fn answers_refusals_and_batches_are_decoded() {
         let prefix = RunPrefix::unique("client-raw");
+        let _files = RunFiles(prefix.clone());
         let (tx, rx) = std::sync::mpsc::channel();
         let p = prefix.clone();
         let server = std::thread::spawn(move || raw_server(p, 4, tx));
@@ -471,6 +481,10 @@ mod tests {
         assert_eq!((out.batch, out.cells), (1, CELLS));
         assert!(out.probs.iter().all(|&v| v == 2.0));
         assert!(out.confidence.iter().all(|&v| v == 0.5));
+        assert!(
+            c.server_present(),
+            "the raw server still has 3 requests to answer"
+        );
         // A batch of two goes out as two pipelined requests; each lands in its slot.
         let mut maps = vec![3u8; 2 * n];
         maps[n..].fill(4);
@@ -494,25 +508,23 @@ mod tests {
         // Wrong input size is the caller's error, caught before sending.
         let err = c.request(&[0u8; 10], 1).unwrap_err().to_string();
         assert!(err.contains("10 bytes for 1 maps"), "{err}");
-        assert!(c.server_present());
         server.join().unwrap();
         assert!(!c.server_present());
         // The server is gone: retryable, and the next call re-opens the ports.
         let err = c.request(&vec![2u8; n], 1).unwrap_err();
         assert!(err.is_retryable(), "{err}");
         drop(c);
-        remove_run_files(&prefix).unwrap();
     }
 
     #[test]
     fn connect_refuses_impossible_map_sizes() {
         let prefix = RunPrefix::unique("client-cells");
+        let _files = RunFiles(prefix.clone());
         for cells in [0, COMPLETION_MAX_CELLS + 1] {
             let err = CompletionClient::connect(&prefix, "r", cells, Duration::from_secs(1))
                 .unwrap_err()
                 .to_string();
             assert!(err.contains("expected 1..=128"), "{err}");
         }
-        remove_run_files(&prefix).unwrap();
     }
 }

@@ -14,6 +14,16 @@ use crate::cli::request::sample_observed_map;
 
 const CELLS: usize = 32;
 
+/// Removes the run's iceoryx2 files when dropped (declare it first: it drops last, also on
+/// a failed assertion).
+struct RunFiles(RunPrefix);
+
+impl Drop for RunFiles {
+    fn drop(&mut self) {
+        let _ = remove_run_files(&self.0);
+    }
+}
+
 fn nets() -> CompletionNets {
     let cfg = CompletionConfig {
         preset: Preset::Default,
@@ -48,6 +58,7 @@ fn serve_until_done<T>(server: &mut Server, handles: Vec<std::thread::JoinHandle
 #[test]
 fn several_clients_each_get_their_own_answer() {
     let prefix = RunPrefix::unique("serve-many");
+    let _files = RunFiles(prefix.clone());
     let nets = nets();
     let reference = nets.clone();
     let mut server = Server::open(&prefix, "r", nets, 4).unwrap();
@@ -80,12 +91,12 @@ fn several_clients_each_get_their_own_answer() {
     assert_eq!((s.requests, s.answered, s.refused), (6, 6, 0));
     assert!(s.batches >= 2 && s.batches <= 6, "{s:?}");
     drop(server);
-    remove_run_files(&prefix).unwrap();
 }
 
 #[test]
 fn bad_requests_are_answered_with_an_error_and_a_dead_client_costs_nothing() {
     let prefix = RunPrefix::unique("serve-bad");
+    let _files = RunFiles(prefix.clone());
     let mut server = Server::open(&prefix, "r", nets(), 8).unwrap();
     let node = create_node(&prefix, "raw-client").unwrap();
     let service = open_completion_service(&node, "r").unwrap();
@@ -106,10 +117,34 @@ fn bad_requests_are_answered_with_an_error_and_a_dead_client_costs_nothing() {
     let mut label41 = good.clone();
     label41[5] = 41;
     let cases = [
-        (2, CELLS as u32, good.clone(), CompletionStatus::BadVersion, "version 2"),
-        (1, 64, vec![40u8; 64 * 64], CompletionStatus::WrongCells, "cells 64"),
-        (1, CELLS as u32, good[..100].to_vec(), CompletionStatus::WrongSize, "100 map bytes"),
-        (1, CELLS as u32, label41, CompletionStatus::BadLabel, "label 41 at cell 5"),
+        (
+            2,
+            CELLS as u32,
+            good.clone(),
+            CompletionStatus::BadVersion,
+            "version 2",
+        ),
+        (
+            1,
+            64,
+            vec![40u8; 64 * 64],
+            CompletionStatus::WrongCells,
+            "cells 64",
+        ),
+        (
+            1,
+            CELLS as u32,
+            good[..100].to_vec(),
+            CompletionStatus::WrongSize,
+            "100 map bytes",
+        ),
+        (
+            1,
+            CELLS as u32,
+            label41,
+            CompletionStatus::BadLabel,
+            "label 41 at cell 5",
+        ),
     ];
     for (seq, (version, cells, map, status, text)) in cases.into_iter().enumerate() {
         let pending = send(version, cells, &map, seq as u64);
@@ -133,28 +168,26 @@ fn bad_requests_are_answered_with_an_error_and_a_dead_client_costs_nothing() {
     // And the server still answers a good request.
     let prefix2 = prefix.clone();
     let h = std::thread::spawn(move || {
-        let mut c = CompletionClient::connect(&prefix2, "r", CELLS, Duration::from_secs(30)).unwrap();
-        c.request(&sample_observed_map(2, CELLS), 1).map(|o: CompletionOutput| o.batch)
+        let mut c =
+            CompletionClient::connect(&prefix2, "r", CELLS, Duration::from_secs(30)).unwrap();
+        c.request(&sample_observed_map(2, CELLS), 1)
+            .map(|o: CompletionOutput| o.batch)
     });
     let r = serve_until_done(&mut server, vec![h]);
     assert_eq!(r[0].as_ref().unwrap(), &1);
     drop(service);
     drop(node);
     drop(server);
-    remove_run_files(&prefix).unwrap();
 }
 
 #[test]
 fn a_client_without_a_server_gets_a_retryable_error() {
     let prefix = RunPrefix::unique("serve-none");
+    let _files = RunFiles(prefix.clone());
     let mut c = CompletionClient::connect(&prefix, "r", CELLS, Duration::from_secs(5)).unwrap();
     let err = c.request(&vec![40u8; CELLS * CELLS], 1).unwrap_err();
     assert!(err.is_retryable(), "{err}");
-    assert!(
-        matches!(err, IpcError::ServerNotAnswering { .. }),
-        "{err}"
-    );
+    assert!(matches!(err, IpcError::ServerNotAnswering { .. }), "{err}");
     assert!(err.to_string().contains("not answering"), "{err}");
     drop(c);
-    remove_run_files(&prefix).unwrap();
 }
