@@ -239,11 +239,25 @@ fn concurrent_clients_each_get_their_own_answer() {
     assert!(status.success(), "{status}\n{}", run.server_log(1));
 }
 
+/// Requests the server completed so far, from its debug log ("batch served batch=N").
+fn served(log: &str) -> usize {
+    log.lines()
+        .filter(|l| l.contains("batch served"))
+        .filter_map(|l| l.split(" batch=").nth(1))
+        .filter_map(|r| r.split_whitespace().next()?.parse::<usize>().ok())
+        .sum()
+}
+
 #[test]
 fn a_killed_client_does_not_take_the_server_down() {
     let mut run = Run::new("serve-killed");
     let server = run.spawn_server(4);
-    for round in 0..2 {
+    // Kill client processes until one died with a request the server received but had not
+    // answered: the victim saw 2 answers (its start-up probe and request 0), so a third
+    // request served in its round was in flight when it died. At most 8 tries.
+    let mut in_flight = false;
+    for round in 0..8 {
+        let before = served(&run.server_log(1));
         // A client process sending back-to-back requests, killed right after an answer (so
         // its next request is on its way or being computed).
         let mut victim = Command::new(bin_path("completion-server").unwrap())
@@ -267,7 +281,18 @@ fn a_killed_client_does_not_take_the_server_down() {
         victim.kill().unwrap();
         victim.wait().unwrap();
         run.watchdog.check();
+        // Give the server time to finish the batch it may be computing.
+        std::thread::sleep(Duration::from_millis(500));
+        if served(&run.server_log(1)) - before >= 3 {
+            in_flight = true;
+            break;
+        }
     }
+    assert!(
+        in_flight,
+        "no client died with a request in flight:\n{}",
+        run.server_log(1)
+    );
     // The server still answers others correctly.
     let mut client = run.client(Duration::from_secs(30));
     for seed in [3, 4] {

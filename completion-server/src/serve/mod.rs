@@ -38,9 +38,9 @@ const CLEANUP_EVERY: Duration = Duration::from_secs(2);
 /// Why [`Server::run`] returned.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum StopReason {
-    /// SIGTERM.
+    /// A termination request (SIGINT / SIGTERM) seen before a wait began.
     Terminated,
-    /// SIGINT (or another signal interrupted the wait).
+    /// A signal interrupted the wait (SIGINT or SIGTERM arriving while waiting).
     Interrupted,
 }
 
@@ -49,11 +49,12 @@ pub enum StopReason {
 pub struct ServeStats {
     /// Requests received (answered, refused or undeliverable).
     pub requests: u64,
-    /// Requests answered with the completion.
+    /// Requests answered with the completion (sent: a client killed with SIGKILL is only
+    /// noticed once its node is cleaned up, so an answer to it may count here).
     pub answered: u64,
     /// Requests answered with an error status.
     pub refused: u64,
-    /// Answers that could not be delivered (client gone, loan or send failed).
+    /// Answers not delivered (client known to be gone, loan or send failed).
     pub undelivered: u64,
     /// Batches run through the networks.
     pub batches: u64,
