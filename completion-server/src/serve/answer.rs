@@ -9,7 +9,8 @@ use sscnav_common::ipc::server_to_actor::{CompletionResponseHeader, CompletionSt
 use sscnav_common::labels::{NUM_CHANNELS, UNKNOWN_CHANNEL};
 use tracing::debug;
 
-type Request =
+/// A request being answered.
+pub(super) type Request =
     ActiveRequest<ipc::Service, [u8], CompletionRequestHeader, [f32], CompletionResponseHeader>;
 
 /// Check a request for a server of `cells × cells` maps: the status and text to answer with

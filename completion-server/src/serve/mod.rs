@@ -2,8 +2,8 @@
 //! client, batch them, run the networks once per batch, answer each request and wake exactly
 //! its client.
 //!
-//! [`Server::serve_once`] handles what is queued (at most `max_batch` requests) without
-//! waiting; [`Server::run`] is the process loop: it waits on a WaitSet (the server wake-up
+//! [`Server::serve_once`] handles what is queued without waiting (every request moves to a
+//! first-come first-served backlog, at most `max_batch` of it per network call); [`Server::run`] is the process loop: it waits on a WaitSet (the server wake-up
 //! listener plus a modest timeout), drains the listener with `try_wait` after every return
 //! (lost wake-ups, see `shared/notes/iceoryx2.md`), serves until the queue is empty, and
 //! returns on SIGINT / SIGTERM (iceoryx2's termination request).
@@ -14,6 +14,7 @@
 
 mod answer;
 
+use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::listener::Listener;
@@ -21,11 +22,12 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use sscnav_common::completion::CompletionNets;
+use sscnav_common::ipc::actor_to_server::CompletionRequestHeader;
 use sscnav_common::ipc::completion_service::{
     CompletionServerPort, CompletionService, WakeService, open_completion_service,
     open_wake_service,
 };
-use sscnav_common::ipc::server_to_actor::response_len;
+use sscnav_common::ipc::server_to_actor::{CompletionStatus, response_len};
 use sscnav_common::ipc::services::Channel;
 use sscnav_common::ipc::{IpcError, RunPrefix, create_node};
 use tracing::{debug, info, warn};
@@ -70,6 +72,7 @@ struct Core {
     cells: usize,
     max_batch: usize,
     maps: Vec<u8>,
+    backlog: VecDeque<(answer::Request, CompletionRequestHeader)>,
     stats: ServeStats,
     service: String,
     _completion: CompletionService,
@@ -126,6 +129,7 @@ impl Server {
                 cells,
                 max_batch: max_batch.max(1),
                 maps: Vec::new(),
+                backlog: VecDeque::new(),
                 stats: ServeStats::default(),
                 service,
                 _completion: completion,
@@ -147,8 +151,9 @@ impl Server {
         self.core.stats
     }
 
-    /// Handle what is queued now, at most `max_batch` requests, without waiting: returns how
-    /// many requests were handled (answered or refused).
+    /// Handle what is queued now without waiting: refuse every bad request, answer the
+    /// oldest `max_batch` good ones (the rest wait in a first-come first-served backlog);
+    /// returns how many requests were handled (answered or refused).
     pub fn serve_once(&mut self) -> usize {
         drain(&self.wake);
         self.core.serve_batch()
@@ -171,8 +176,8 @@ impl Server {
             "serving completions"
         );
         loop {
-            // Serve until a batch comes back short: the queue was empty at its last receive.
-            while self.core.serve_batch() == self.core.max_batch {}
+            // Serve until a call finds nothing to do: queue and backlog are empty.
+            while self.core.serve_batch() > 0 {}
             let res = waitset
                 .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, wait_timeout)
                 .map_err(|e| IpcError::iceoryx("waiting on the WaitSet", e))?;
@@ -206,19 +211,17 @@ fn drain(listener: &Listener<ipc::Service>) {
 }
 
 impl Core {
-    /// Receive up to `max_batch` requests, refuse the bad ones, complete the rest in one
-    /// network call, answer and wake their clients.
-    fn serve_batch(&mut self) -> usize {
-        let t0 = Instant::now();
-        let n = self.cells * self.cells;
-        let mut batch = Vec::new();
-        let mut wake = Vec::new();
-        let mut refused = 0usize;
-        self.maps.clear();
-        while batch.len() + refused < self.max_batch {
+    /// Move every queued request into the backlog (bad ones are refused on the spot):
+    /// iceoryx2 hands out requests connection by connection, always starting with the first
+    /// client, so taking only `max_batch` from it would starve later clients; the backlog is
+    /// served first-come first-served instead. Returns how many were refused; their
+    /// listeners go to `wake`.
+    fn drain_queue(&mut self, wake: &mut Vec<u128>) -> usize {
+        let mut refused = 0;
+        loop {
             let req = match self.server.receive() {
                 Ok(Some(r)) => r,
-                Ok(None) => break,
+                Ok(None) | Err(iceoryx2::port::ReceiveError::ExceedsMaxBorrows) => break,
                 Err(e) => {
                     warn!("receiving requests on {}: {e:?}", self.service);
                     break;
@@ -226,23 +229,37 @@ impl Core {
             };
             self.stats.requests += 1;
             let h = *req.user_header();
-            wake.push(h.listener_id_u128());
             match check_request(&h, req.payload(), self.cells) {
-                Ok(()) => {
-                    self.maps.extend_from_slice(req.payload());
-                    batch.push((req, h));
-                }
+                Ok(()) => self.backlog.push_back((req, h)),
                 Err((status, text)) => {
                     debug!(client = h.client, seq = h.seq, "refused: {text}");
                     refused += 1;
                     self.stats.refused += 1;
+                    wake.push(h.listener_id_u128());
                     if !answer::send_error(&req, &h, self.cells, status, &text) {
                         self.stats.undelivered += 1;
                     }
                 }
             }
         }
-        let handled = batch.len() + refused;
+        refused
+    }
+
+    /// Drain the queue, complete the oldest `max_batch` good requests in one network call,
+    /// answer them and wake their clients: returns how many requests were handled
+    /// (answered or refused).
+    fn serve_batch(&mut self) -> usize {
+        let t0 = Instant::now();
+        let n = self.cells * self.cells;
+        let mut wake = Vec::new();
+        let refused = self.drain_queue(&mut wake);
+        let take = self.backlog.len().min(self.max_batch);
+        let batch: Vec<_> = self.backlog.drain(..take).collect();
+        self.maps.clear();
+        for (req, h) in &batch {
+            self.maps.extend_from_slice(req.payload());
+            wake.push(h.listener_id_u128());
+        }
         if !batch.is_empty() {
             self.stats.batches += 1;
             match self.nets.complete(&self.maps, batch.len()) {
@@ -260,20 +277,26 @@ impl Core {
                     let text = format!("model error: {e}");
                     for (req, h) in &batch {
                         self.stats.refused += 1;
-                        let status =
-                            sscnav_common::ipc::server_to_actor::CompletionStatus::ModelError;
-                        if !answer::send_error(req, h, self.cells, status, &text) {
+                        if !answer::send_error(
+                            req,
+                            h,
+                            self.cells,
+                            CompletionStatus::ModelError,
+                            &text,
+                        ) {
                             self.stats.undelivered += 1;
                         }
                     }
                 }
             }
         }
+        let handled = batch.len() + refused;
         if handled > 0 {
             answer::wake_clients(&self.client_wake, &wake);
             debug!(
                 batch = batch.len(),
                 refused,
+                backlog = self.backlog.len(),
                 ms = t0.elapsed().as_secs_f64() * 1e3,
                 answered_total = self.stats.answered,
                 "batch served"

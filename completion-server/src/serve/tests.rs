@@ -191,3 +191,49 @@ fn a_client_without_a_server_gets_a_retryable_error() {
     assert!(err.to_string().contains("not answering"), "{err}");
     drop(c);
 }
+
+#[test]
+fn requests_are_served_first_come_first_served_across_clients() {
+    let prefix = RunPrefix::unique("serve-fifo");
+    let _files = RunFiles(prefix.clone());
+    let mut server = Server::open(&prefix, "r", nets(), 1).unwrap();
+    let node = create_node(&prefix, "raw-clients").unwrap();
+    let service = open_completion_service(&node, "r").unwrap();
+    let port = || {
+        service
+            .client_builder()
+            .initial_max_slice_len(CELLS * CELLS)
+            .create()
+            .unwrap()
+    };
+    let (a, b) = (port(), port());
+    let map = sample_observed_map(3, CELLS);
+    let send = |c: &sscnav_common::ipc::completion_service::CompletionClientPort, seq: u64| {
+        let mut req = c.loan_slice_uninit(map.len()).unwrap();
+        let h = req.user_header_mut();
+        h.cells = CELLS as u32;
+        h.seq = seq;
+        req.write_from_slice(&map).send().unwrap()
+    };
+    // A is the first connection, which iceoryx2 always reads first.
+    let a1 = send(&a, 1);
+    let a2 = send(&a, 2);
+    let b1 = send(&b, 10);
+    assert_eq!(server.serve_once(), 1);
+    assert!(a1.receive().unwrap().is_some());
+    drop(a1); // frees one of A's two active-request slots
+    // A sends again at once; B's older request must still go first after A's second.
+    let a3 = send(&a, 3);
+    assert_eq!(server.serve_once(), 1);
+    assert!(a2.receive().unwrap().is_some());
+    assert_eq!(server.serve_once(), 1);
+    assert!(b1.receive().unwrap().is_some(), "B starved behind A");
+    assert!(a3.receive().unwrap().is_none());
+    assert_eq!(server.serve_once(), 1);
+    assert!(a3.receive().unwrap().is_some());
+    assert_eq!(server.serve_once(), 0);
+    drop((a2, a3, b1, a, b));
+    drop(service);
+    drop(node);
+    drop(server);
+}
