@@ -2,10 +2,11 @@
 //! completion for 1, 2 and 4 concurrent client processes, at max-batch 1 and 8 side by side.
 //!
 //! The parent writes an untrained checkpoint (weights do not change the timing) to a temp
-//! directory, spawns `serve` (this binary) once per max-batch value, and for each client
+//! directory, spawns `serve` (this binary) once per max-batch value (all up front, idle
+//! while not measured, so a row's columns are measured back to back), and for each client
 //! count spawns that many `request --json` processes that start their measured requests at
 //! the same wall-clock time. Throughput is all measured requests over the span from the
-//! first client's start to the last client's end.
+//! first client's start to the last client's end, summed over the rounds.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -35,15 +36,23 @@ pub struct Args {
     /// Server max-batch values (one column group each).
     #[arg(long, value_delimiter = ',', default_value = "1,8")]
     pub max_batches: Vec<usize>,
-    /// Measured requests per client.
-    #[arg(long, default_value_t = 40)]
+    /// Measured requests per client (split over the rounds).
+    #[arg(long, default_value_t = 60)]
     pub requests: usize,
+    /// Rounds: each round measures every max-batch value once per client count, in turn, so
+    /// the machine's load drift spreads over the columns alike.
+    #[arg(long, default_value_t = 3)]
+    pub rounds: usize,
     /// Unmeasured requests per client first.
     #[arg(long, default_value_t = 3)]
     pub warmup: usize,
     /// Compute threads of the server.
     #[arg(long, default_value_t = 1)]
     pub server_threads: usize,
+    /// Write each server's debug log (one line per batch: size, ms, backlog) to
+    /// `DIR/server-mb<B>.log`.
+    #[arg(long)]
+    pub server_log_dir: Option<PathBuf>,
 }
 
 /// One table cell group: throughput and latency percentiles.
@@ -132,22 +141,60 @@ fn spawn_server(
     weights: &Path,
     mb: usize,
 ) -> Result<Child> {
-    Command::new(exe()?)
-        .args(["--threads", &args.server_threads.to_string(), "serve"])
+    let mut cmd = Command::new(exe()?);
+    cmd.args(["--threads", &args.server_threads.to_string(), "serve"])
         .args(["--prefix", prefix.as_str(), "--run", run])
         .arg("--weights")
         .arg(weights)
         .args(["--preset", preset_name(args.preset)])
         .args(["--backend", backend_name(args.backend)])
         .args(["--max-batch", &mb.to_string()])
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .spawn()
-        .context("spawning the server")
+        .env("NO_COLOR", "1")
+        .stdout(Stdio::null());
+    match &args.server_log_dir {
+        Some(dir) => {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            let path = dir.join(format!("server-mb{mb}.log"));
+            let log = std::fs::File::create(&path)
+                .with_context(|| format!("creating {}", path.display()))?;
+            cmd.env("RUST_LOG", "debug").stderr(Stdio::from(log));
+        }
+        None => {
+            cmd.env("RUST_LOG", "warn");
+        }
+    }
+    cmd.spawn().context("spawning the server")
 }
 
-/// Run `clients` request processes against run `run` and collect their latencies.
-fn measure(args: &Args, prefix: &RunPrefix, run: &str, clients: usize) -> Result<Row> {
+/// Latencies (µs) of measured requests and the wall time they spanned (ms).
+#[derive(Debug, Clone, Default)]
+struct Sample {
+    latencies: Vec<u64>,
+    span_ms: u64,
+}
+
+impl Sample {
+    fn row(&self) -> Row {
+        let mut all = self.latencies.clone();
+        all.sort_unstable();
+        Row {
+            rps: all.len() as f64 / (self.span_ms.max(1) as f64 / 1e3),
+            p50: percentile(&all, 0.5),
+            p90: percentile(&all, 0.9),
+            p99: percentile(&all, 0.99),
+        }
+    }
+}
+
+/// Run `clients` request processes (`count` measured requests each) against run `run` and
+/// collect their latencies.
+fn measure(
+    args: &Args,
+    prefix: &RunPrefix,
+    run: &str,
+    clients: usize,
+    count: usize,
+) -> Result<Sample> {
     let start_at = unix_ms() + 1500 + 300 * clients as u64;
     let mut procs = Vec::new();
     for c in 0..clients {
@@ -155,7 +202,7 @@ fn measure(args: &Args, prefix: &RunPrefix, run: &str, clients: usize) -> Result
             .args(["--threads", "1", "request"])
             .args(["--prefix", prefix.as_str(), "--run", run])
             .args(["--preset", preset_name(args.preset)])
-            .args(["--count", &args.requests.to_string()])
+            .args(["--count", &count.to_string()])
             .args(["--warmup", &args.warmup.to_string()])
             .args(["--seed", &(1000 * c as u64).to_string()])
             .args(["--client", &c.to_string()])
@@ -186,20 +233,20 @@ fn measure(args: &Args, prefix: &RunPrefix, run: &str, clients: usize) -> Result
         first = first.min(v["start_unix_ms"].as_u64().context("start_unix_ms")?);
         last = last.max(v["end_unix_ms"].as_u64().context("end_unix_ms")?);
     }
-    all.sort_unstable();
-    let span_s = (last.saturating_sub(first)).max(1) as f64 / 1e3;
-    Ok(Row {
-        rps: all.len() as f64 / span_s,
-        p50: percentile(&all, 0.5),
-        p90: percentile(&all, 0.9),
-        p99: percentile(&all, 0.99),
+    Ok(Sample {
+        latencies: all,
+        span_ms: last.saturating_sub(first),
     })
 }
 
 /// Run `bench-serve` and print the markdown table.
 pub fn run(args: Args) -> Result<()> {
-    if args.clients.is_empty() || args.max_batches.is_empty() || args.requests == 0 {
-        bail!("--clients, --max-batches and --requests must not be empty / zero");
+    if args.clients.is_empty()
+        || args.max_batches.is_empty()
+        || args.requests == 0
+        || args.rounds == 0
+    {
+        bail!("--clients, --max-batches, --requests and --rounds must not be empty / zero");
     }
     let cells = args.preset.map_cells();
     let prefix = RunPrefix::unique("benchserve");
@@ -234,7 +281,8 @@ pub fn run(args: Args) -> Result<()> {
         compute.push((b, t0.elapsed().as_secs_f64() * 1e3 / (reps * b) as f64));
     }
 
-    let mut table: BTreeMap<(usize, usize), Row> = BTreeMap::new();
+    // One server per max-batch value, all started first and idle while another is measured,
+    // so the columns of a row are measured back to back (the machine's load drifts).
     for &mb in &args.max_batches {
         let run = format!("bench-mb{mb}");
         guard
@@ -242,28 +290,39 @@ pub fn run(args: Args) -> Result<()> {
             .push(spawn_server(&args, &prefix, &run, &weights, mb)?);
         let mut probe = CompletionClient::connect(&prefix, &run, cells, Duration::from_secs(60))?;
         probe.wait_for_server(Duration::from_secs(120))?;
-        drop(probe);
-        for &c in &args.clients {
-            let row = measure(&args, &prefix, &run, c)?;
-            eprintln!(
-                "max-batch {mb}, {c} client(s): {:.1} req/s, p50 {:.2} ms",
-                row.rps, row.p50
-            );
-            table.insert((c, mb), row);
+    }
+    let per_round = args.requests.div_ceil(args.rounds);
+    let mut samples: BTreeMap<(usize, usize), Sample> = BTreeMap::new();
+    for &c in &args.clients {
+        for round in 0..args.rounds {
+            for &mb in &args.max_batches {
+                let s = measure(&args, &prefix, &format!("bench-mb{mb}"), c, per_round)?;
+                let row = s.row();
+                eprintln!(
+                    "round {round}, max-batch {mb}, {c} client(s): {:.1} req/s, p50 {:.2} ms",
+                    row.rps, row.p50
+                );
+                let acc = samples.entry((c, mb)).or_default();
+                acc.latencies.extend(s.latencies);
+                acc.span_ms += s.span_ms;
+            }
         }
-        let mut server = guard.children.pop().context("server process")?;
+    }
+    let table: BTreeMap<(usize, usize), Row> = samples.iter().map(|(k, s)| (*k, s.row())).collect();
+    for mut server in std::mem::take(&mut guard.children) {
         let status = terminate(&mut server)?;
         if !status.success() {
-            bail!("the server exited with {status} on SIGTERM");
+            bail!("a server exited with {status} on SIGTERM");
         }
     }
 
     println!(
-        "completion server, preset {}, {cells}² maps, backend {}, server threads {}, {} measured requests per client\n",
+        "completion server, preset {}, {cells}² maps, backend {}, server threads {}, {} measured requests per client in {} rounds\n",
         preset_name(args.preset),
         backend_name(args.backend),
         args.server_threads,
-        args.requests
+        per_round * args.rounds,
+        args.rounds
     );
     let mut head = String::from("| clients |");
     let mut rule = String::from("|---|");
