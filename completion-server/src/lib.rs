@@ -1,5 +1,6 @@
 //! The `completion-server` process: serves map completion and confidence to the actors
-//! (later), and the tools around its networks, such as `bench-nets`.
+//! over iceoryx2 (`serve`), and the tools around its networks, such as `bench-nets` and
+//! `bench-serve`.
 //!
 //! `main.rs` only parses the command line and calls [`run`], which tests call too.
 //!
@@ -9,10 +10,12 @@
 //! | [`evaluation`] | IoU vs nearest fill / no completion, ECE and AUROC vs binary confidence, Fig. 4 |
 //! | [`training`] | completion / confidence training: batches, masked losses, checkpoints, curves |
 //! | [`netbench`] | timing of the reference networks (stock candle vs fast path) |
+//! | [`serve`] | the serving core: batching requests, answering, waking clients, the WaitSet loop |
 
 pub mod cli;
 pub mod evaluation;
 pub mod netbench;
+pub mod serve;
 pub mod training;
 
 pub use cli::{Cli, Command};

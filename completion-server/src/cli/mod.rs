@@ -4,7 +4,10 @@ use clap::{Parser, Subcommand};
 
 pub mod bench_conv;
 pub mod bench_nets;
+pub mod bench_serve;
 pub mod eval;
+pub mod request;
+pub mod serve;
 pub mod train;
 
 /// sscnav-rs completion server: map completion / confidence networks and their tools.
@@ -33,6 +36,12 @@ pub enum Command {
     TrainConfidence(train::Args),
     /// Evaluate completion (IoU vs baselines) and confidence (ECE, AUROC vs binary).
     Eval(eval::Args),
+    /// Serve completions of one run over iceoryx2 until SIGINT / SIGTERM.
+    Serve(serve::Args),
+    /// Send seeded maps to a running server (smoke test, bench client).
+    Request(request::Args),
+    /// Requests/s and latency percentiles of a served completion, 1/2/4 clients, max-batch 1 vs 8.
+    BenchServe(bench_serve::Args),
 }
 
 /// Run one subcommand.
@@ -43,5 +52,8 @@ pub fn dispatch(command: Command) -> anyhow::Result<()> {
         Command::TrainCompletion(args) => train::run(crate::training::Stage::Completion, args),
         Command::TrainConfidence(args) => train::run(crate::training::Stage::Confidence, args),
         Command::Eval(args) => eval::run(args),
+        Command::Serve(args) => serve::run(args),
+        Command::Request(args) => request::run(args),
+        Command::BenchServe(args) => bench_serve::run(args),
     }
 }
