@@ -6,12 +6,38 @@
 //! |---|---|
 //! | [`node`] | [`node::RunPrefix`] (per-run / per-test isolation), node creation, clean-up of a run's files |
 //! | [`services`] | every service name and capacity constant, in one place |
+//! | [`actor_to_learner`] | transitions (header + compact state) and episode results |
+//! | [`learner_to_actor`] | the Q-network weights broadcast (header + safetensors blob) |
+//! | [`heartbeat`] | liveness and progress of every process → launch |
 //!
 //! Every layout is `#[repr(C)]`, `ZeroCopySend` and carries a versioned `#[type_name]`;
 //! `docs/ipc.md` lists each field with its type and bytes so a client in another language
 //! can read the streams.
 
+pub mod actor_to_learner;
+pub mod heartbeat;
+pub mod learner_to_actor;
 pub mod node;
 pub mod services;
 
 pub use node::{IpcError, RunPrefix, create_node, remove_run_files};
+
+/// Byte code of a network preset in message headers: 0 default, 1 paper.
+pub fn preset_code(p: crate::nets::Preset) -> u8 {
+    match p {
+        crate::nets::Preset::Default => 0,
+        crate::nets::Preset::Paper => 1,
+    }
+}
+
+/// Byte code of a navigation variant in message headers: 0 SSCNav, 1 -CF, 2 -F, 3 /BC, 4 /SA.
+pub fn variant_code(v: crate::runfile::Variant) -> u8 {
+    use crate::runfile::Variant;
+    match v {
+        Variant::Sscnav => 0,
+        Variant::Cf => 1,
+        Variant::F => 2,
+        Variant::Bc => 3,
+        Variant::Sa => 4,
+    }
+}

@@ -13,6 +13,56 @@ pub const MAX_ACTORS: usize = 16;
 /// up), learner, completion server, launch, and tools such as benchmarks.
 pub const MAX_NODES: usize = 2 * MAX_ACTORS + 8;
 
+/// Publishers of the transition and episode-result streams: every actor, plus one restarted
+/// copy each while the dead one is cleaned up.
+pub const MAX_ACTOR_PUBLISHERS: usize = 2 * MAX_ACTORS;
+
+/// Subscribers of the transition stream (the learner, a restarted learner, a tool).
+pub const TRANSITIONS_MAX_SUBSCRIBERS: usize = 3;
+
+/// Transitions buffered per actor → learner connection before the oldest is overwritten
+/// (safe overflow: an actor never blocks on a slow or dead learner; the learner counts a
+/// gap in an actor's sequence numbers as lost transitions).
+pub const TRANSITIONS_BUFFER: usize = 256;
+
+/// Samples the learner may hold at once from the transition stream (it copies each into the
+/// replay buffer and releases it at once).
+pub const TRANSITIONS_MAX_BORROWED: usize = 2;
+
+/// Publishers of the weights broadcast (the learner and a restarted copy).
+pub const WEIGHTS_MAX_PUBLISHERS: usize = 2;
+
+/// Subscribers of the weights broadcast: every actor (and its restarted copy), evaluators, tools.
+pub const WEIGHTS_MAX_SUBSCRIBERS: usize = 2 * MAX_ACTORS + 4;
+
+/// Weights messages buffered per subscriber (the newest overwrites the older: an actor only
+/// ever wants the latest).
+pub const WEIGHTS_BUFFER: usize = 2;
+
+/// Weights messages a late joiner receives on connecting (the latest).
+pub const WEIGHTS_HISTORY: usize = 1;
+
+/// Subscribers of the episode-result stream (launch, the learner, a tool, restarts).
+pub const EPISODE_RESULTS_MAX_SUBSCRIBERS: usize = 4;
+
+/// Episode results buffered per actor connection.
+pub const EPISODE_RESULTS_BUFFER: usize = 64;
+
+/// Publishers of heartbeats: every node of a run.
+pub const HEARTBEATS_MAX_PUBLISHERS: usize = MAX_NODES;
+
+/// Subscribers of heartbeats (launch, a restarted launch, tools).
+pub const HEARTBEATS_MAX_SUBSCRIBERS: usize = 4;
+
+/// Heartbeats buffered per process connection (the newest overwrites the oldest).
+pub const HEARTBEATS_BUFFER: usize = 8;
+
+/// Notifiers of a wake event opened by actors (every actor and its restarted copy, tools).
+pub const WAKE_MAX_NOTIFIERS: usize = 2 * MAX_ACTORS + 4;
+
+/// Listeners of a wake event (the process being woken and a restarted copy, a tool).
+pub const WAKE_MAX_LISTENERS: usize = 3;
+
 /// The services of one run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Channel {

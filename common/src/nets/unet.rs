@@ -51,8 +51,9 @@ impl std::str::FromStr for Preset {
 pub const COMPLETION_IN_CHANNELS: usize = 42;
 /// Output channels of the completion network: one logit per map channel.
 pub const COMPLETION_OUT_CHANNELS: usize = crate::labels::NUM_CHANNELS;
-/// Input channels of the Q network: completion (41) + confidence (41) + goal one-hot tiled (41).
-pub const Q_IN_CHANNELS: usize = 3 * crate::labels::NUM_CHANNELS;
+/// Input channels of the Q network: completion softmax (41) + confidence (1) + goal one-hot
+/// tiled (41) = 83 (see [`crate::dqn::state`]).
+pub const Q_IN_CHANNELS: usize = 2 * crate::labels::NUM_CHANNELS + 1;
 
 /// Configuration of a [`ResUNet`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1,0 +1,281 @@
+//! The Q-network's state, per variant, in a compact form that crosses the wire and fills the
+//! replay buffer, and its expansion into the network input.
+//!
+//! # Compact state (what is stored and sent)
+//! Per map of `n = cells²` cells, `(2·k + 1) · n` bytes ([`state_len`]), plane-major:
+//! - `labels[j·n + i]`, `j < k`: the map channel (0..=40) of the `j`-th most probable class
+//!   of cell `i` (descending probability, ties to the lower channel);
+//! - `probs[k·n + j·n + i]`: its probability quantised as `round(p · 255)`;
+//! - `conf[2k·n + i]`: the cell's confidence quantised as `round(c · 255)`.
+//!
+//! With `k` = [`TOP_K`] = 4 that is 9 bytes a cell: 36,864 bytes at 64² (the f32 state
+//! would be 83 × 4 × 4096 = 1.36 MB; the f32 softmax + confidence alone 672 KB), 147,456 at
+//! 128². The mass outside the top 4 is dropped (not renormalised).
+//!
+//! **The actor acts on exactly what the learner trains on**: it builds the compact state, then
+//! expands it with [`CompactState::write_q_input`], the same function the learner uses.
+//!
+//! # Network input (83 channels)
+//! Channels 0..41: the completion (Σ of the top-k probabilities into their channels);
+//! channel 41: confidence; channels 42..83: the target's one-hot over the 41 map channels,
+//! tiled (the paper's N + 1 = 41 goal channels).
+//!
+//! # Variants
+//! | variant | channels 0..41 | confidence channel |
+//! |---|---|---|
+//! | SSCNav, /SA | completion softmax (top-k) | the confidence network's sigmoid |
+//! | -CF | the observed map's one-hot (unknown cells: channel 40), no completion | 0 everywhere |
+//! | -F | completion softmax (top-k) | 1 everywhere (no confidence estimate: a constant carries no information; 1 = "trust the completion") |
+//! | /BC | completion softmax (top-k) | 1 where observed, 0 where not |
+
+use super::DqnError;
+use crate::labels::{Category, NUM_CHANNELS, UNKNOWN_CHANNEL};
+use crate::mapping::{AgentWindow, MapConfig};
+use crate::runfile::Variant;
+use crate::task::Action;
+
+/// Classes kept per cell in the compact state.
+pub const TOP_K: usize = 4;
+
+pub use crate::nets::unet::Q_IN_CHANNELS;
+
+/// Bytes of a compact state of `cells²` cells with `top_k` classes a cell.
+pub fn state_len(cells: usize, top_k: usize) -> usize {
+    (2 * top_k + 1) * cells * cells
+}
+
+/// Whether a variant runs the completion (and confidence) networks.
+pub fn needs_completion(variant: Variant) -> bool {
+    variant != Variant::Cf
+}
+
+/// A compact state ([module docs](self)): top-[`TOP_K`] labels + u8 probabilities + u8
+/// confidence per cell, and the target.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CompactState {
+    cells: usize,
+    goal: u8,
+    bytes: Vec<u8>,
+}
+
+fn quantise(p: f32) -> u8 {
+    (p.clamp(0.0, 1.0) * 255.0).round() as u8
+}
+
+impl CompactState {
+    /// Wrap received bytes, checking their length, every label and the goal.
+    pub fn from_bytes(cells: usize, goal: u8, bytes: Vec<u8>) -> Result<CompactState, DqnError> {
+        let want = state_len(cells, TOP_K);
+        if bytes.len() != want {
+            return Err(DqnError::State(format!(
+                "{} bytes for {cells}×{cells} cells (expected {want})",
+                bytes.len()
+            )));
+        }
+        if usize::from(goal) >= NUM_CHANNELS {
+            return Err(DqnError::State(format!(
+                "goal channel {goal} (expected 0..41)"
+            )));
+        }
+        let n = cells * cells;
+        if let Some(i) = bytes[..TOP_K * n]
+            .iter()
+            .position(|&l| usize::from(l) > UNKNOWN_CHANNEL)
+        {
+            return Err(DqnError::State(format!(
+                "label {} at byte {i} (expected 0..=40)",
+                bytes[i]
+            )));
+        }
+        Ok(CompactState { cells, goal, bytes })
+    }
+
+    /// The bytes ([`state_len`] of them).
+    pub fn bytes(&self) -> &[u8] {
+        &self.bytes
+    }
+
+    /// Cells per side.
+    pub fn cells(&self) -> usize {
+        self.cells
+    }
+
+    /// Target's map channel.
+    pub fn goal(&self) -> u8 {
+        self.goal
+    }
+
+    /// The state of `variant` from the observed map (`cells²` channels 0..=40) and, for every
+    /// variant but -CF, the completion softmax (`41 · cells²`, channel-major) and confidence
+    /// (`cells²`) of that map.
+    pub fn build(
+        variant: Variant,
+        goal: Category,
+        cells: usize,
+        observed: &[u8],
+        completion: Option<(&[f32], &[f32])>,
+    ) -> Result<CompactState, DqnError> {
+        let n = cells * cells;
+        if observed.len() != n {
+            return Err(DqnError::State(format!(
+                "observed map of {} cells (expected {n})",
+                observed.len()
+            )));
+        }
+        let mut bytes = vec![0u8; state_len(cells, TOP_K)];
+        let (labels, rest) = bytes.split_at_mut(TOP_K * n);
+        let (probs, conf) = rest.split_at_mut(TOP_K * n);
+        if variant == Variant::Cf {
+            for (i, &l) in observed.iter().enumerate() {
+                if usize::from(l) > UNKNOWN_CHANNEL {
+                    return Err(DqnError::State(format!(
+                        "observed cell {i} has label {l} (expected 0..=40)"
+                    )));
+                }
+                labels[i] = l;
+                probs[i] = 255;
+            }
+            // Confidence stays 0.
+        } else {
+            let Some((p, c)) = completion else {
+                return Err(DqnError::State(format!(
+                    "variant {variant:?} needs the completion and confidence"
+                )));
+            };
+            if p.len() != NUM_CHANNELS * n || c.len() != n {
+                return Err(DqnError::State(format!(
+                    "completion of {} values and confidence of {} (expected {} and {n})",
+                    p.len(),
+                    c.len(),
+                    NUM_CHANNELS * n
+                )));
+            }
+            for i in 0..n {
+                let mut best = [(0u8, f32::NEG_INFINITY); TOP_K];
+                for ch in 0..NUM_CHANNELS {
+                    let v = p[ch * n + i];
+                    if v > best[TOP_K - 1].1 {
+                        let mut j = TOP_K - 1;
+                        while j > 0 && v > best[j - 1].1 {
+                            best[j] = best[j - 1];
+                            j -= 1;
+                        }
+                        best[j] = (ch as u8, v);
+                    }
+                }
+                for (j, (l, v)) in best.iter().enumerate() {
+                    labels[j * n + i] = *l;
+                    probs[j * n + i] = quantise(*v);
+                }
+                conf[i] = match variant {
+                    Variant::F => 255,
+                    Variant::Bc => {
+                        if usize::from(observed[i]) == UNKNOWN_CHANNEL {
+                            0
+                        } else {
+                            255
+                        }
+                    }
+                    _ => quantise(c[i]),
+                };
+            }
+        }
+        Ok(CompactState {
+            cells,
+            goal: goal.channel() as u8,
+            bytes,
+        })
+    }
+
+    /// Expand into the network input, `83 · cells²` f32 (channel-major) written into `out`.
+    pub fn write_q_input(&self, out: &mut [f32]) -> Result<(), DqnError> {
+        let n = self.cells * self.cells;
+        if out.len() != Q_IN_CHANNELS * n {
+            return Err(DqnError::State(format!(
+                "Q input buffer of {} values (expected {})",
+                out.len(),
+                Q_IN_CHANNELS * n
+            )));
+        }
+        out[..NUM_CHANNELS * n].fill(0.0);
+        let (labels, rest) = self.bytes.split_at(TOP_K * n);
+        let (probs, conf) = rest.split_at(TOP_K * n);
+        for j in 0..TOP_K {
+            let (l, p) = (&labels[j * n..(j + 1) * n], &probs[j * n..(j + 1) * n]);
+            for i in 0..n {
+                out[usize::from(l[i]) * n + i] += f32::from(p[i]) / 255.0;
+            }
+        }
+        let c_out = &mut out[NUM_CHANNELS * n..(NUM_CHANNELS + 1) * n];
+        for (o, &c) in c_out.iter_mut().zip(conf) {
+            *o = f32::from(c) / 255.0;
+        }
+        let g = &mut out[(NUM_CHANNELS + 1) * n..];
+        g.fill(0.0);
+        let goal = usize::from(self.goal);
+        g[goal * n..(goal + 1) * n].fill(1.0);
+        Ok(())
+    }
+}
+
+/// The action set of a variant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActionSpace {
+    /// One action per map pixel (`cells²`): turn toward the pixel's centre and move ≤ 0.25 m.
+    Spatial {
+        /// Cells per side.
+        cells: usize,
+    },
+    /// /SA: the paper's 8 sparse actions (turn right `k · 45°`, move 0.25 m).
+    Sparse,
+}
+
+/// Sparse actions of /SA.
+pub const SPARSE_ACTIONS: usize = 8;
+
+impl ActionSpace {
+    /// The action set of `variant` on maps of `cells²`.
+    pub fn of(variant: Variant, cells: usize) -> ActionSpace {
+        if variant == Variant::Sa {
+            ActionSpace::Sparse
+        } else {
+            ActionSpace::Spatial { cells }
+        }
+    }
+
+    /// Number of actions.
+    pub fn len(&self) -> usize {
+        match self {
+            ActionSpace::Spatial { cells } => cells * cells,
+            ActionSpace::Sparse => SPARSE_ACTIONS,
+        }
+    }
+
+    /// Whether there are no actions (never, for a valid map).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The environment action of action `index` taken at the agent-centred map of `pose`.
+    pub fn to_env_action(
+        &self,
+        index: usize,
+        pose: &crate::geom::Pose,
+        map: &MapConfig,
+    ) -> Result<Action, DqnError> {
+        if index >= self.len() {
+            return Err(DqnError::State(format!(
+                "action {index} outside 0..{}",
+                self.len()
+            )));
+        }
+        Ok(match self {
+            ActionSpace::Spatial { cells } => {
+                let win = AgentWindow::new(pose, map);
+                let [x, z] = win.cell_center_world(index / cells, index % cells);
+                Action::MoveToward { x, z }
+            }
+            ActionSpace::Sparse => Action::Sparse(index as u8),
+        })
+    }
+}
