@@ -189,33 +189,53 @@ impl CompactState {
 
     /// Expand into the network input, `83 · cells²` f32 (channel-major) written into `out`.
     pub fn write_q_input(&self, out: &mut [f32]) -> Result<(), DqnError> {
-        let n = self.cells * self.cells;
-        if out.len() != Q_IN_CHANNELS * n {
-            return Err(DqnError::State(format!(
-                "Q input buffer of {} values (expected {})",
-                out.len(),
-                Q_IN_CHANNELS * n
-            )));
-        }
-        out[..NUM_CHANNELS * n].fill(0.0);
-        let (labels, rest) = self.bytes.split_at(TOP_K * n);
-        let (probs, conf) = rest.split_at(TOP_K * n);
-        for j in 0..TOP_K {
-            let (l, p) = (&labels[j * n..(j + 1) * n], &probs[j * n..(j + 1) * n]);
-            for i in 0..n {
-                out[usize::from(l[i]) * n + i] += f32::from(p[i]) / 255.0;
-            }
-        }
-        let c_out = &mut out[NUM_CHANNELS * n..(NUM_CHANNELS + 1) * n];
-        for (o, &c) in c_out.iter_mut().zip(conf) {
-            *o = f32::from(c) / 255.0;
-        }
-        let g = &mut out[(NUM_CHANNELS + 1) * n..];
-        g.fill(0.0);
-        let goal = usize::from(self.goal);
-        g[goal * n..(goal + 1) * n].fill(1.0);
-        Ok(())
+        write_q_input(&self.bytes, self.cells, self.goal, out)
     }
+}
+
+/// Expand compact-state `bytes` (checked by [`CompactState::from_bytes`] or built by
+/// [`CompactState::build`]) of `cells²` cells and target channel `goal` into the network
+/// input, `83 · cells²` f32 (channel-major) written into `out`.
+pub fn write_q_input(
+    bytes: &[u8],
+    cells: usize,
+    goal: u8,
+    out: &mut [f32],
+) -> Result<(), DqnError> {
+    let n = cells * cells;
+    if out.len() != Q_IN_CHANNELS * n || bytes.len() != state_len(cells, TOP_K) {
+        return Err(DqnError::State(format!(
+            "Q input buffer of {} values from a state of {} bytes (expected {} and {})",
+            out.len(),
+            bytes.len(),
+            Q_IN_CHANNELS * n,
+            state_len(cells, TOP_K)
+        )));
+    }
+    let goal = usize::from(goal);
+    if goal >= NUM_CHANNELS {
+        return Err(DqnError::State(format!(
+            "goal channel {goal} (expected 0..41)"
+        )));
+    }
+    out[..NUM_CHANNELS * n].fill(0.0);
+    let (labels, rest) = bytes.split_at(TOP_K * n);
+    let (probs, conf) = rest.split_at(TOP_K * n);
+    for j in 0..TOP_K {
+        let (l, p) = (&labels[j * n..(j + 1) * n], &probs[j * n..(j + 1) * n]);
+        for i in 0..n {
+            let ch = usize::from(l[i]).min(UNKNOWN_CHANNEL);
+            out[ch * n + i] += f32::from(p[i]) / 255.0;
+        }
+    }
+    let c_out = &mut out[NUM_CHANNELS * n..(NUM_CHANNELS + 1) * n];
+    for (o, &c) in c_out.iter_mut().zip(conf) {
+        *o = f32::from(c) / 255.0;
+    }
+    let g = &mut out[(NUM_CHANNELS + 1) * n..];
+    g.fill(0.0);
+    g[goal * n..(goal + 1) * n].fill(1.0);
+    Ok(())
 }
 
 /// The action set of a variant.

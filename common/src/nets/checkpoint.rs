@@ -121,8 +121,19 @@ pub fn save(
     tensors: &BTreeMap<String, Tensor>,
     metadata: &BTreeMap<String, String>,
 ) -> Result<(), CheckpointError> {
+    let bytes = to_bytes(tensors, metadata, path)?;
+    write_atomic(path, &bytes)
+}
+
+/// `tensors` and `metadata` as the bytes of a safetensors file (for [`save`], or to send
+/// over IPC); `origin` names the destination in errors.
+pub fn to_bytes(
+    tensors: &BTreeMap<String, Tensor>,
+    metadata: &BTreeMap<String, String>,
+    origin: &Path,
+) -> Result<Vec<u8>, CheckpointError> {
     let cand = |e: candle_core::Error| CheckpointError::Candle {
-        path: path.to_path_buf(),
+        path: origin.to_path_buf(),
         detail: e.to_string(),
     };
     // Contiguous CPU copies (safetensors reads raw bytes).
@@ -137,13 +148,12 @@ pub fn save(
         ));
     }
     let meta: HashMap<String, String> = metadata.clone().into_iter().collect();
-    let bytes =
-        safetensors::tensor::serialize(owned.iter().map(|(k, t)| (k.as_str(), t)), Some(meta))
-            .map_err(|e| CheckpointError::Format {
-                path: path.to_path_buf(),
-                detail: e.to_string(),
-            })?;
-    write_atomic(path, &bytes)
+    safetensors::tensor::serialize(owned.iter().map(|(k, t)| (k.as_str(), t)), Some(meta)).map_err(
+        |e| CheckpointError::Format {
+            path: origin.to_path_buf(),
+            detail: e.to_string(),
+        },
+    )
 }
 
 /// Write `bytes` to `path` through a temp file in the same directory and a rename.
@@ -172,13 +182,19 @@ pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
         path: path.to_path_buf(),
         source,
     })?;
-    let st =
-        safetensors::SafeTensors::deserialize(&bytes).map_err(|e| CheckpointError::Format {
-            path: path.to_path_buf(),
-            detail: e.to_string(),
-        })?;
+    from_bytes(&bytes, path)
+}
+
+/// Parse the bytes of a safetensors file (from disk or a message); `origin` names them in
+/// errors.
+pub fn from_bytes(bytes: &[u8], origin: &Path) -> Result<Checkpoint, CheckpointError> {
+    let path = origin;
+    let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| CheckpointError::Format {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    })?;
     let (_, header) =
-        safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| CheckpointError::Format {
+        safetensors::SafeTensors::read_metadata(bytes).map_err(|e| CheckpointError::Format {
             path: path.to_path_buf(),
             detail: e.to_string(),
         })?;

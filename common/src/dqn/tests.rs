@@ -1,0 +1,474 @@
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use candle_core::{Device, Tensor, Var};
+use proptest::prelude::*;
+
+use super::qnet::{QConfig, QNet, argmax};
+use super::replay::{ReplayBuffer, Sampled};
+use super::state::{ActionSpace, CompactState, Q_IN_CHANNELS, TOP_K, state_len};
+use super::train::{DqnConfig, DqnTrainer, dqn_loss};
+use crate::ipc::actor_to_learner::{FLAG_DONE, FLAG_TERMINAL, TransitionHeader};
+use crate::labels::{Category, NUM_CHANNELS, UNKNOWN_CHANNEL};
+use crate::nets::{ConvBackend, Preset};
+use crate::runfile::Variant;
+
+const CELLS: usize = 32;
+const N: usize = CELLS * CELLS;
+
+fn qcfg(variant: Variant) -> QConfig {
+    QConfig {
+        preset: Preset::Default,
+        variant,
+        cells: CELLS,
+        backend: ConvBackend::Fast,
+    }
+}
+
+fn dcfg() -> DqnConfig {
+    DqnConfig {
+        gamma: 0.9,
+        learning_rate: 1e-3,
+        target_update: 1000,
+    }
+}
+
+/// A completion where cell i's top class is i % 41 with p = 0.7, then (i+1) % 41 with 0.2.
+fn completion() -> (Vec<f32>, Vec<f32>) {
+    let mut p = vec![0.1 / 39.0; NUM_CHANNELS * N];
+    for i in 0..N {
+        p[(i % 41) * N + i] = 0.7;
+        p[((i + 1) % 41) * N + i] = 0.2;
+    }
+    let c: Vec<f32> = (0..N).map(|i| (i % 5) as f32 / 4.0).collect();
+    (p, c)
+}
+
+fn observed() -> Vec<u8> {
+    (0..N)
+        .map(|i| if i % 3 == 0 { 7 } else { UNKNOWN_CHANNEL as u8 })
+        .collect()
+}
+
+fn state(seed: u8) -> CompactState {
+    let (mut p, c) = completion();
+    p[usize::from(seed % 41) * N] = 0.99;
+    CompactState::build(
+        Variant::Sscnav,
+        Category::Bed,
+        CELLS,
+        &observed(),
+        Some((&p, &c)),
+    )
+    .unwrap()
+}
+
+#[test]
+fn the_compact_state_keeps_the_top_classes_and_expands_per_variant() {
+    let (p, c) = completion();
+    let obs = observed();
+    let goal = Category::Toilet;
+    let mut x = vec![0f32; Q_IN_CHANNELS * N];
+    let at = |x: &[f32], ch: usize, i: usize| x[ch * N + i];
+    for variant in [Variant::Sscnav, Variant::F, Variant::Bc, Variant::Sa] {
+        let s = CompactState::build(variant, goal, CELLS, &obs, Some((&p, &c))).unwrap();
+        assert_eq!(s.bytes().len(), state_len(CELLS, TOP_K));
+        s.write_q_input(&mut x).unwrap();
+        for i in [0usize, 1, 100, 1023] {
+            assert!(
+                (at(&x, i % 41, i) - 0.7).abs() < 0.003,
+                "{variant:?} cell {i}"
+            );
+            assert!((at(&x, (i + 1) % 41, i) - 0.2).abs() < 0.003);
+            let want_conf = match variant {
+                Variant::F => 1.0,
+                Variant::Bc => f32::from(i % 3 == 0),
+                _ => (i % 5) as f32 / 4.0,
+            };
+            assert!((at(&x, 41, i) - want_conf).abs() < 0.003, "{variant:?}");
+            assert_eq!(at(&x, 42 + goal.channel(), i), 1.0);
+            assert_eq!(at(&x, 42, i), 0.0);
+        }
+        // Mass kept: the top two (0.9) plus two of the 0.1/39 tails.
+        let kept: f32 = (0..41).map(|ch| at(&x, ch, 5)).sum();
+        assert!((kept - (0.9 + 2.0 * 0.1 / 39.0)).abs() < 0.01, "{kept}");
+    }
+    let s = CompactState::build(Variant::Cf, goal, CELLS, &obs, None).unwrap();
+    s.write_q_input(&mut x).unwrap();
+    assert_eq!(at(&x, 7, 0), 1.0);
+    assert_eq!(at(&x, UNKNOWN_CHANNEL, 1), 1.0);
+    assert_eq!(at(&x, 7, 1), 0.0);
+    assert_eq!(at(&x, 41, 0), 0.0);
+    assert_eq!((0..41).map(|ch| at(&x, ch, 2)).sum::<f32>(), 1.0);
+    // Errors name what is wrong.
+    let err = CompactState::build(Variant::Sscnav, goal, CELLS, &obs, None).unwrap_err();
+    assert!(err.to_string().contains("needs the completion"), "{err}");
+    assert!(CompactState::build(Variant::Cf, goal, CELLS, &obs[1..], None).is_err());
+}
+
+proptest! {
+    #[test]
+    fn compact_states_round_trip_through_their_bytes(labels in proptest::collection::vec(0u8..=40, N), goal in 0u8..41) {
+        let s = CompactState::build(Variant::Cf, Category::from_channel(usize::from(goal) % 40).unwrap(), CELLS, &labels, None).unwrap();
+        let back = CompactState::from_bytes(CELLS, s.goal(), s.bytes().to_vec()).unwrap();
+        prop_assert_eq!(&back, &s);
+        let mut bad = s.bytes().to_vec();
+        bad[3] = 41;
+        prop_assert!(CompactState::from_bytes(CELLS, s.goal(), bad).is_err());
+        prop_assert!(CompactState::from_bytes(CELLS, 41, s.bytes().to_vec()).is_err());
+        prop_assert!(CompactState::from_bytes(CELLS, 0, s.bytes()[1..].to_vec()).is_err());
+    }
+}
+
+#[test]
+fn spatial_actions_walk_toward_their_pixel_and_sparse_ones_are_eight() {
+    let map = crate::mapping::MapConfig {
+        cells: CELLS,
+        ..crate::mapping::MapConfig::default_preset()
+    };
+    let pose = crate::geom::Pose {
+        position: [1.0, 0.0, 2.0],
+        heading: 0.0,
+    };
+    let sp = ActionSpace::of(Variant::Sscnav, CELLS);
+    assert_eq!(sp.len(), N);
+    // Row 0, middle column: straight ahead (heading 0 faces −z), 3 m minus half a cell.
+    match sp.to_env_action(CELLS / 2, &pose, &map).unwrap() {
+        crate::task::Action::MoveToward { x, z } => {
+            assert!((x - (1.0 + 0.5 * 6.0 / 32.0)).abs() < 1e-4, "{x}");
+            assert!((z - (2.0 - 3.0 + 0.5 * 6.0 / 32.0)).abs() < 1e-4, "{z}");
+        }
+        a => panic!("{a:?}"),
+    }
+    assert!(sp.to_env_action(N, &pose, &map).is_err());
+    let sa = ActionSpace::of(Variant::Sa, CELLS);
+    assert_eq!(sa.len(), 8);
+    assert_eq!(
+        sa.to_env_action(3, &pose, &map).unwrap(),
+        crate::task::Action::Sparse(3)
+    );
+}
+
+fn header(
+    actor: u32,
+    seq: u64,
+    episode: u64,
+    action: u32,
+    reward: f32,
+    flags: u8,
+) -> TransitionHeader {
+    TransitionHeader {
+        layout_version: 1,
+        actor_id: actor,
+        seq,
+        episode,
+        action,
+        reward,
+        flags,
+        cells: CELLS as u16,
+        top_k: TOP_K as u8,
+        goal: 2,
+        payload_len: state_len(CELLS, TOP_K) as u32,
+        ..Default::default()
+    }
+}
+
+fn bytes_of(v: u8) -> Vec<u8> {
+    let mut b = vec![0u8; state_len(CELLS, TOP_K)];
+    b[0] = v % 41;
+    b
+}
+
+#[test]
+fn replay_links_successors_counts_gaps_and_forgets_the_oldest() {
+    let mut r = ReplayBuffer::new(4, CELLS, 1).unwrap();
+    // Actor 0: s0 → s1 (terminal). Actor 1 interleaved: s0, then a gap (seq 1 lost), s2.
+    r.push(&header(0, 0, 0, 5, 0.5, 0), &bytes_of(10)).unwrap();
+    r.push(&header(1, 0, 0, 6, 0.1, 0), &bytes_of(20)).unwrap();
+    assert_eq!(r.len(), 0);
+    r.push(
+        &header(0, 1, 0, 7, 1.0, FLAG_DONE | FLAG_TERMINAL),
+        &bytes_of(11),
+    )
+    .unwrap();
+    assert_eq!(r.len(), 2);
+    let t = r.get(0);
+    assert_eq!(
+        (t.action, t.reward, t.next.map(|n| n[0])),
+        (5, 0.5, Some(11))
+    );
+    assert!(r.get(2).next.is_none());
+    r.push(&header(1, 2, 0, 8, 0.2, 0), &bytes_of(22)).unwrap();
+    assert_eq!(r.lost(), 1);
+    assert_eq!(r.len(), 2, "actor 1's s0 lost its successor");
+    // Wrap around: slot 0 (actor 0's s0, complete) is overwritten.
+    r.push(&header(1, 3, 0, 9, 0.3, 0), &bytes_of(23)).unwrap();
+    assert_eq!(
+        r.len(),
+        2,
+        "-1 for the overwritten s0, +1 for actor 1's s2 → s3"
+    );
+    let t = r.get(3);
+    assert_eq!((t.state[0], t.next.map(|n| n[0])), (22, Some(23)));
+    assert!(
+        r.push(&header(1, 4, 0, 9, 0.3, 0), &bytes_of(1)[1..])
+            .is_err()
+    );
+}
+
+#[test]
+fn replay_sampling_is_determined_by_the_seed() {
+    let fill = |seed: u64| {
+        let mut r = ReplayBuffer::new(64, CELLS, seed).unwrap();
+        for i in 0..50u64 {
+            let flags = if i % 10 == 9 {
+                FLAG_DONE | FLAG_TERMINAL
+            } else {
+                0
+            };
+            r.push(
+                &header(0, i, i / 10, i as u32, 0.0, flags),
+                &bytes_of(i as u8),
+            )
+            .unwrap();
+        }
+        assert_eq!(r.len(), 50);
+        (0..5).map(|_| r.sample(8).unwrap()).collect::<Vec<_>>()
+    };
+    assert_eq!(fill(3), fill(3));
+    assert_ne!(fill(3), fill(4));
+    let mut r = ReplayBuffer::new(8, CELLS, 0).unwrap();
+    assert!(r.sample(1).is_none());
+}
+
+#[test]
+fn the_loss_reaches_only_the_taken_action() {
+    let q = Var::from_tensor(
+        &Tensor::from_vec(
+            (0..12).map(|i| i as f32 * 0.1).collect::<Vec<_>>(),
+            (2, 6),
+            &Device::Cpu,
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let a = Tensor::from_vec(vec![4u32, 1], (2, 1), &Device::Cpu).unwrap();
+    let y = Tensor::from_vec(vec![0.0f32, 10.0], 2, &Device::Cpu).unwrap();
+    let loss = dqn_loss(q.as_tensor(), &a, &y).unwrap();
+    // Huber: sample 0 error 0.4 (quadratic, 0.08), sample 1 error −9.3 (linear, 8.8).
+    let l = loss.to_scalar::<f32>().unwrap();
+    assert!((l - (0.08 + 8.8) / 2.0).abs() < 1e-5, "{l}");
+    let g = loss.backward().unwrap();
+    let g = g.get(q.as_tensor()).unwrap().to_vec2::<f32>().unwrap();
+    for (b, row) in g.iter().enumerate() {
+        for (j, &v) in row.iter().enumerate() {
+            let want = match (b, j) {
+                (0, 4) => 0.4 / 2.0,
+                (1, 1) => -1.0 / 2.0,
+                _ => 0.0,
+            };
+            assert!((v - want).abs() < 1e-6, "grad[{b}][{j}] = {v}, want {want}");
+        }
+    }
+}
+
+#[test]
+fn double_dqn_targets_use_the_online_argmax_valued_by_the_target_net() {
+    let mut tr = DqnTrainer::new(&qcfg(Variant::Sscnav), dcfg(), 11).unwrap();
+    let (s0, s1, s2) = (state(1), state(2), state(3));
+    // One update so that the online and target networks differ.
+    let b = [Sampled {
+        state: s0.bytes(),
+        goal: s0.goal(),
+        action: 17,
+        reward: 1.0,
+        next: Some(s1.bytes()),
+    }];
+    tr.update(&b).unwrap();
+    let batch = [
+        Sampled {
+            state: s0.bytes(),
+            goal: s0.goal(),
+            action: 3,
+            reward: 0.5,
+            next: Some(s1.bytes()),
+        },
+        Sampled {
+            state: s1.bytes(),
+            goal: s1.goal(),
+            action: 4,
+            reward: -0.25,
+            next: None,
+        },
+        Sampled {
+            state: s1.bytes(),
+            goal: s1.goal(),
+            action: 5,
+            reward: 0.0,
+            next: Some(s2.bytes()),
+        },
+    ];
+    let y = tr.targets(&batch).unwrap();
+    let by_hand = |r: f32, next: &CompactState| {
+        let qo = tr.online().q_of_state(next).unwrap();
+        let qt = tr.target().q_of_state(next).unwrap();
+        r + 0.9 * qt[argmax(&qo)]
+    };
+    assert!(
+        (y[0] - by_hand(0.5, &s1)).abs() < 1e-5,
+        "{} vs {}",
+        y[0],
+        by_hand(0.5, &s1)
+    );
+    assert_eq!(y[1], -0.25, "terminal: no bootstrap");
+    assert!((y[2] - by_hand(0.0, &s2)).abs() < 1e-5);
+    let qo = tr.online().q_of_state(&s1).unwrap();
+    let qt = tr.target().q_of_state(&s1).unwrap();
+    assert_ne!(qo, qt, "the update changed the online network only");
+}
+
+#[test]
+fn a_tiny_q_net_learns_the_rewarded_pixel_of_a_one_step_problem() {
+    let mut tr = DqnTrainer::new(
+        &qcfg(Variant::Sscnav),
+        DqnConfig {
+            gamma: 0.9,
+            learning_rate: 3e-3,
+            target_update: 10,
+        },
+        5,
+    )
+    .unwrap();
+    let s = state(9);
+    let good = 3 * CELLS + 20;
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(2);
+    // Batches of 16: 4 × the rewarded pixel, 6 of its neighbours (the hard negatives of a
+    // smooth network), 6 anywhere; all terminal (a one-step problem).
+    for _ in 0..60 {
+        let batch: Vec<Sampled<'_>> = (0..16)
+            .map(|k| {
+                let a = match k {
+                    0..4 => good,
+                    4..10 => {
+                        let dr = rand::Rng::random_range(&mut rng, -3i64..=3);
+                        let dc = rand::Rng::random_range(&mut rng, -3i64..=3);
+                        (good as i64 + dr * CELLS as i64 + dc) as usize
+                    }
+                    _ => rand::Rng::random_range(&mut rng, 0..N),
+                };
+                Sampled {
+                    state: s.bytes(),
+                    goal: s.goal(),
+                    action: a as u32,
+                    reward: if a == good { 1.0 } else { 0.0 },
+                    next: None,
+                }
+            })
+            .collect();
+        tr.update(&batch).unwrap();
+    }
+    let q = tr.online().q_of_state(&s).unwrap();
+    assert_eq!(
+        argmax(&q),
+        good,
+        "Q at the good pixel {} vs max elsewhere {}",
+        q[good],
+        {
+            let mut o = q.clone();
+            o[good] = f32::NEG_INFINITY;
+            o[argmax(&o)]
+        }
+    );
+}
+
+#[test]
+fn checkpoints_round_trip_and_another_preset_or_variant_is_refused() {
+    let dir = std::env::temp_dir().join(format!("sscnav-dqn-ckpt-{}", std::process::id()));
+    let path = dir.join("checkpoint.safetensors");
+    let mut tr = DqnTrainer::new(&qcfg(Variant::Sscnav), dcfg(), 1).unwrap();
+    let (s0, s1) = (state(1), state(2));
+    let b = [Sampled {
+        state: s0.bytes(),
+        goal: s0.goal(),
+        action: 9,
+        reward: 1.0,
+        next: Some(s1.bytes()),
+    }];
+    tr.update(&b).unwrap();
+    tr.update(&b).unwrap();
+    let q_saved = tr.online().q_of_state(&s1).unwrap();
+    let extra = BTreeMap::from([("transitions".to_string(), "77".to_string())]);
+    tr.save(&path, &extra).unwrap();
+    let mut back = DqnTrainer::new(&qcfg(Variant::Sscnav), dcfg(), 2).unwrap();
+    let meta = back.load(&path).unwrap();
+    assert_eq!(meta["transitions"], "77");
+    assert_eq!(back.updates(), 2);
+    assert_eq!(
+        back.online().q_of_state(&s0).unwrap(),
+        tr.online().q_of_state(&s0).unwrap()
+    );
+    assert_eq!(
+        back.target().q_of_state(&s0).unwrap(),
+        tr.target().q_of_state(&s0).unwrap()
+    );
+    // The same next update from both: Adam's moments came back too.
+    let a = tr.update(&b).unwrap();
+    let c = back.update(&b).unwrap();
+    assert_eq!(a, c);
+    assert_eq!(
+        back.online().q_of_state(&s1).unwrap(),
+        tr.online().q_of_state(&s1).unwrap()
+    );
+    // Another preset / variant: refused naming the metadata key.
+    let mut paper = DqnTrainer::new(
+        &QConfig {
+            preset: Preset::Paper,
+            ..qcfg(Variant::Sscnav)
+        },
+        dcfg(),
+        1,
+    )
+    .unwrap();
+    let err = paper.load(&path).unwrap_err().to_string();
+    assert!(
+        err.contains("\"preset\"") && err.contains("checkpoint.safetensors"),
+        "{err}"
+    );
+    let mut sa = DqnTrainer::new(&qcfg(Variant::Sa), dcfg(), 1).unwrap();
+    let err = sa.load(&path).unwrap_err().to_string();
+    assert!(err.contains("\"variant\""), "{err}");
+    // The eval agent's loader takes the online network out of the checkpoint.
+    let q = QNet::new(&qcfg(Variant::Sscnav), 9).unwrap();
+    assert_eq!(q.load_file(&path).unwrap(), 2);
+    assert_eq!(q.q_of_state(&s1).unwrap(), q_saved);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn weight_blobs_round_trip_and_are_checked() {
+    let a = QNet::new(&qcfg(Variant::Sscnav), 1).unwrap();
+    let b = QNet::new(&qcfg(Variant::Sscnav), 2).unwrap();
+    let s = state(4);
+    assert_ne!(a.q_of_state(&s).unwrap(), b.q_of_state(&s).unwrap());
+    let again = QNet::new(&qcfg(Variant::Sscnav), 1).unwrap();
+    assert_eq!(
+        a.q_of_state(&s).unwrap(),
+        again.q_of_state(&s).unwrap(),
+        "init is seeded"
+    );
+    let blob = a.to_blob(42).unwrap();
+    assert_eq!(b.load_blob(&blob, Path::new("msg")).unwrap(), 42);
+    assert_eq!(a.q_of_state(&s).unwrap(), b.q_of_state(&s).unwrap());
+    let sa = QNet::new(&qcfg(Variant::Sa), 1).unwrap();
+    assert_eq!(sa.q_of_state(&s).unwrap().len(), 8);
+    let err = sa
+        .load_blob(&blob, Path::new("msg"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("\"variant\"") && err.contains("msg"), "{err}");
+    let err = b
+        .load_blob(&blob[..blob.len() / 2], Path::new("msg"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("not a valid safetensors"), "{err}");
+}
