@@ -123,7 +123,7 @@ fn normal(rng: &mut ChaCha8Rng, std: f64) -> f32 {
 impl QNet {
     /// A fresh network, initialised deterministically from `seed`.
     pub fn new(cfg: &QConfig, seed: u64) -> Result<QNet, DqnError> {
-        if cfg.cells == 0 || cfg.cells % ResUNetConfig::SIZE_MULTIPLE != 0 {
+        if cfg.cells == 0 || !cfg.cells.is_multiple_of(ResUNetConfig::SIZE_MULTIPLE) {
             return Err(DqnError::Config(format!(
                 "Q network: cells must be a positive multiple of {}, got {}",
                 ResUNetConfig::SIZE_MULTIPLE,
@@ -143,7 +143,7 @@ impl QNet {
     }
 
     fn reinit(&self, seed: u64) -> Result<(), DqnError> {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x51_4e45_54u64);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x514e_4554_u64);
         for (name, var) in self.sorted_vars() {
             let dims = var.dims().to_vec();
             if dims.len() == 4 && name.ends_with(".weight") {

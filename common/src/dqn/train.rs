@@ -172,7 +172,7 @@ impl DqnTrainer {
         let grads = loss.backward()?;
         self.adam.step(&grads)?;
         self.updates += 1;
-        if self.updates % self.cfg.target_update == 0 {
+        if self.updates.is_multiple_of(self.cfg.target_update) {
             self.target.copy_from(&self.online)?;
         }
         let mean_q = q_sa.mean_all()?.to_scalar::<f32>()?;
