@@ -1,0 +1,320 @@
+//! The learner's loop.
+//!
+//! 1. Load the run file's configuration; resume from `<run-dir>/learner/checkpoint.safetensors`
+//!    when it exists (networks, Adam, update and transition counters, the sampling
+//!    generator's position; the replay buffer is refilled from the actors).
+//! 2. Publish the current weights (late joiners get them from the history).
+//! 3. Loop: when no update is due, wait in a WaitSet on the transitions wake event with a
+//!    100 ms timeout; after every return (timeouts included) drain the listener with
+//!    `try_wait` and the subscriber with `receive` (copying each transition into the replay
+//!    buffer). An update is due when the replay buffer holds `warmup_transitions` and the
+//!    credit — `updates_per_transition` per transition received since then — reaches 1.
+//!    Every `publish_every` updates: weights out and a `metrics.jsonl` line; every
+//!    `checkpoint_every`: an atomic checkpoint; every `target_update`: the target copy (inside
+//!    the trainer); about once a second: a heartbeat.
+//! 4. Stop at `total_updates` or on a termination request (SIGINT / SIGTERM, which iceoryx2
+//!    owns after the first wait), write the checkpoint, and return.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use sscnav_common::dqn::qnet::QConfig;
+use sscnav_common::dqn::replay::ReplayBuffer;
+use sscnav_common::dqn::train::{DqnConfig, DqnTrainer};
+use sscnav_common::ipc::RunPrefix;
+use sscnav_common::ipc::heartbeat::{
+    Heartbeat, ProcessKind, STATE_RUNNING, STATE_STARTING, STATE_STOPPING,
+};
+use sscnav_common::nets::ConvBackend;
+use sscnav_common::runfile::RunFile;
+
+use crate::metrics::{MetricsLine, MetricsWriter, Window};
+use crate::ports::LearnerPorts;
+
+/// What the learner needs to run.
+#[derive(Debug, Clone)]
+pub struct LearnerOptions {
+    /// The parsed run file.
+    pub run_file: RunFile,
+    /// Run directory.
+    pub run_dir: PathBuf,
+    /// iceoryx2 isolation prefix.
+    pub prefix: RunPrefix,
+    /// Compute threads in use.
+    pub threads: usize,
+}
+
+/// How a learner run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearnerSummary {
+    /// Updates done in total.
+    pub updates: u64,
+    /// Transitions received in total.
+    pub transitions: u64,
+    /// Transitions lost to sequence gaps in this process.
+    pub lost: u64,
+    /// Why it stopped.
+    pub reason: String,
+}
+
+/// Wait timeout when no update is due.
+const WAIT: Duration = Duration::from_millis(100);
+/// Heartbeat period.
+const HEARTBEAT: Duration = Duration::from_secs(1);
+
+fn meta_u64(meta: &BTreeMap<String, String>, key: &str) -> u64 {
+    meta.get(key).and_then(|s| s.parse().ok()).unwrap_or(0)
+}
+
+/// Run the learner until the budget is spent or a termination request arrives.
+pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
+    let rf = &opts.run_file;
+    let l = &rf.learner;
+    let dir = opts.run_dir.join("learner");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let ckpt_path = dir.join("checkpoint.safetensors");
+    let qcfg = QConfig {
+        preset: rf.run.preset,
+        variant: rf.run.variant,
+        cells: rf.map_cells(),
+        backend: ConvBackend::Fast,
+    };
+    let dcfg = DqnConfig {
+        gamma: l.gamma,
+        learning_rate: l.learning_rate,
+        target_update: l.target_update,
+    };
+    let mut trainer = DqnTrainer::new(&qcfg, dcfg, rf.run.seed)?;
+    let mut replay = ReplayBuffer::new(l.replay_capacity, qcfg.cells, rf.run.seed)?;
+    let mut transitions = 0u64;
+    if ckpt_path.exists() {
+        let meta = trainer
+            .load(&ckpt_path)
+            .with_context(|| "resuming from the learner checkpoint".to_string())?;
+        transitions = meta_u64(&meta, "transitions");
+        if let Some(pos) = meta.get("replay_rng_word_pos").and_then(|s| s.parse().ok()) {
+            replay.set_rng_word_pos(pos);
+        }
+        tracing::info!(
+            "resumed from {} at {} updates, {} transitions",
+            ckpt_path.display(),
+            trainer.updates(),
+            transitions
+        );
+    }
+    tracing::info!(
+        "learner: {} {} {}², replay {} ({:.0} MB when full), batch {}, {} thread(s)",
+        sscnav_common::dqn::qnet::preset_name(qcfg.preset),
+        rf.run.variant.paper_name(),
+        qcfg.cells,
+        l.replay_capacity,
+        replay.full_bytes() as f64 / 1e6,
+        l.batch_size,
+        opts.threads
+    );
+    let blob = trainer.online().to_blob(trainer.updates())?;
+    let ports = LearnerPorts::open(&opts.prefix, &rf.run.name, blob.len())?;
+    let mut hb_seq = 0u64;
+    let mut beat = |ports: &LearnerPorts,
+                    state: u8,
+                    trainer: &DqnTrainer,
+                    replay: &ReplayBuffer,
+                    transitions: u64,
+                    win: &Window,
+                    rate: f32|
+     -> anyhow::Result<()> {
+        let mut hb = Heartbeat::new(ProcessKind::Learner, 0, hb_seq, state);
+        hb_seq += 1;
+        let (loss, q, _) = win.means();
+        hb.transitions = transitions;
+        hb.updates = trainer.updates();
+        hb.lost = replay.lost();
+        hb.replay_size = replay.len() as u64;
+        hb.loss = loss;
+        hb.mean_q = q;
+        hb.rate = rate;
+        ports.heartbeat(hb)?;
+        Ok(())
+    };
+    beat(
+        &ports,
+        STATE_STARTING,
+        &trainer,
+        &replay,
+        transitions,
+        &Window::default(),
+        0.0,
+    )?;
+    ports.publish_weights(&qcfg, &blob, trainer.updates(), transitions)?;
+    let mut metrics = MetricsWriter::open(&dir.join("metrics.jsonl"))?;
+
+    let save = |trainer: &DqnTrainer, replay: &ReplayBuffer, transitions: u64| {
+        let extra = BTreeMap::from([
+            ("transitions".to_string(), transitions.to_string()),
+            (
+                "replay_rng_word_pos".to_string(),
+                replay.rng_word_pos().to_string(),
+            ),
+            ("run_seed".to_string(), rf.run.seed.to_string()),
+        ]);
+        trainer
+            .save(&ckpt_path, &extra)
+            .with_context(|| "writing the learner checkpoint".to_string())
+    };
+
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("creating the learner's WaitSet: {e:?}"))?;
+    let _guard = waitset
+        .attach_notification(&ports.wake)
+        .map_err(|e| anyhow::anyhow!("attaching the transitions wake listener: {e:?}"))?;
+
+    let start = Instant::now();
+    let mut credit = 0f64;
+    let mut rejected = 0u64;
+    let mut window = Window::default();
+    let mut hb_window = Window::default();
+    let mut window_start = Instant::now();
+    let mut last_beat = Instant::now();
+    let mut hb_updates = trainer.updates();
+    let reason;
+    loop {
+        if trainer.updates() >= l.total_updates {
+            reason = format!("total_updates {} reached", l.total_updates);
+            break;
+        }
+        let due = replay.len() >= l.warmup_transitions && credit >= 1.0;
+        let terminate = if due {
+            ports.node.wait(Duration::ZERO).is_err()
+        } else {
+            match waitset
+                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, WAIT)
+            {
+                Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => true,
+                Ok(_) => false,
+                Err(e) => anyhow::bail!("learner WaitSet: {e:?}"),
+            }
+        };
+        if terminate {
+            reason = "termination request".to_string();
+            break;
+        }
+        // Drain the wake listener (lost wake-ups: never rely on one notification per sample).
+        while let Ok(n) = ports.wake.try_wait(|_| {})
+            && n > 0
+        {}
+        while let Some(sample) = ports
+            .transitions
+            .receive()
+            .map_err(|e| anyhow::anyhow!("receiving transitions: {e:?}"))?
+        {
+            let h = *sample.user_header();
+            let res = h
+                .check(sample.payload().len(), &ports.transitions_name)
+                .map_err(anyhow::Error::from)
+                .and_then(|_| {
+                    replay
+                        .push(&h, sample.payload())
+                        .map_err(anyhow::Error::from)
+                });
+            drop(sample);
+            match res {
+                Ok(()) => {
+                    transitions += 1;
+                    if replay.len() >= l.warmup_transitions {
+                        credit += l.updates_per_transition;
+                    }
+                }
+                Err(e) => {
+                    rejected += 1;
+                    if rejected <= 10 {
+                        tracing::warn!("refused a transition from actor {}: {e}", h.actor_id);
+                    }
+                }
+            }
+        }
+        if replay.len() >= l.warmup_transitions && credit >= 1.0 {
+            credit -= 1.0;
+            let idx = replay
+                .sample(l.batch_size)
+                .ok_or_else(|| anyhow::anyhow!("replay buffer smaller than a batch"))?;
+            let batch: Vec<_> = idx.iter().map(|&i| replay.get(i)).collect();
+            let stats = trainer.update(&batch)?;
+            window.add(&stats);
+            hb_window.add(&stats);
+            let u = trainer.updates();
+            if u.is_multiple_of(l.publish_every) {
+                let blob = trainer.online().to_blob(u)?;
+                ports.publish_weights(&qcfg, &blob, u, transitions)?;
+                let (loss, mean_q, mean_target) = window.means();
+                let dt = window_start.elapsed().as_secs_f64().max(1e-9);
+                metrics.write(&MetricsLine {
+                    updates: u,
+                    transitions,
+                    lost: replay.lost(),
+                    rejected,
+                    loss,
+                    mean_q,
+                    mean_target,
+                    replay_size: replay.len() as u64,
+                    updates_per_s: (window.n as f64 / dt) as f32,
+                    wall_s: start.elapsed().as_secs_f64(),
+                    unix_ms: Heartbeat::new(ProcessKind::Learner, 0, 0, 0).unix_ms,
+                })?;
+                window = Window::default();
+                window_start = Instant::now();
+            }
+            if u.is_multiple_of(l.checkpoint_every) {
+                save(&trainer, &replay, transitions)?;
+            }
+        }
+        if last_beat.elapsed() >= HEARTBEAT {
+            let dt = last_beat.elapsed().as_secs_f32();
+            let rate = (trainer.updates() - hb_updates) as f32 / dt;
+            beat(
+                &ports,
+                STATE_RUNNING,
+                &trainer,
+                &replay,
+                transitions,
+                &hb_window,
+                rate,
+            )?;
+            ports
+                .weights
+                .update_connections()
+                .map_err(|e| anyhow::anyhow!("updating weights connections: {e:?}"))?;
+            hb_window = Window::default();
+            hb_updates = trainer.updates();
+            last_beat = Instant::now();
+        }
+    }
+    save(&trainer, &replay, transitions)?;
+    let blob = trainer.online().to_blob(trainer.updates())?;
+    ports.publish_weights(&qcfg, &blob, trainer.updates(), transitions)?;
+    beat(
+        &ports,
+        STATE_STOPPING,
+        &trainer,
+        &replay,
+        transitions,
+        &hb_window,
+        0.0,
+    )?;
+    tracing::info!(
+        "learner stopping ({reason}): checkpoint {} at {} updates",
+        ckpt_path.display(),
+        trainer.updates()
+    );
+    Ok(LearnerSummary {
+        updates: trainer.updates(),
+        transitions,
+        lost: replay.lost(),
+        reason,
+    })
+}
