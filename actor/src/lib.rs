@@ -6,12 +6,15 @@
 pub mod agents;
 pub mod cli;
 pub mod eval;
+pub mod training;
 
 pub use cli::{Cli, Command};
 
 /// Run the actor CLI.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     sscnav_common::threads::init_logging();
-    sscnav_common::threads::set_compute_threads(cli.threads);
-    cli::dispatch(cli.command)
+    if !matches!(cli.command, Command::Run(_)) {
+        sscnav_common::threads::set_compute_threads(cli.threads);
+    }
+    cli::dispatch(cli.command, cli.threads)
 }

@@ -6,6 +6,7 @@
 //! | [`random`] | a uniformly random pixel of the 6 m × 6 m spatial action map, seeded |
 //! | [`frontier`] | classical frontier exploration on its own allocentric semantic map |
 //! | [`oracle`] | shortest path to the closest target, then stop: the ceiling (privileged) |
+//! | [`dqn`] | SSCNav: map → completion + confidence → Q network → spatial action (needs weights: [`dqn::DqnSpec`]) |
 //!
 //! # What an agent may see
 //! Every agent gets a [`Percept`]: the [`Observation`] (colour, depth, instance ids, pose,
@@ -19,6 +20,7 @@
 //! says stop; an agent may also return [`Action::Stop`] itself (the oracle does on reaching
 //! its goal).
 
+pub mod dqn;
 pub mod frontier;
 pub mod oracle;
 pub mod random;

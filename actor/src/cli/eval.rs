@@ -1,16 +1,24 @@
 //! `actor eval`: run an agent on every episode of a file; per-episode results
 //! (`results.jsonl`, resumable) and the Table I summary (`table.md`, `table.csv`).
 
-use crate::eval::{EvalConfig, evaluate};
+use crate::agents::dqn::DqnSpec;
+use crate::eval::{EvalConfig, EvalError, evaluate, evaluate_with};
 use std::path::PathBuf;
 use std::time::Instant;
 
 /// Arguments of `actor eval`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Agent: random, frontier or oracle.
+    /// Agent: random, frontier, oracle, or dqn (needs --weights and --run-file).
     #[arg(long)]
     pub agent: String,
+    /// dqn: Q weights (a learner checkpoint or a Q weights file).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// dqn: the run file (preset, variant, completion weights; also the default camera size
+    /// and step limit).
+    #[arg(long)]
+    pub run_file: Option<PathBuf>,
     /// Episode file (JSON).
     #[arg(long)]
     pub episodes: PathBuf,
@@ -23,15 +31,15 @@ pub struct Args {
     /// Run seed (the agents' random choices).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Camera width (default preset 160).
-    #[arg(long, default_value_t = 160)]
-    pub width: usize,
-    /// Camera height (default preset 120).
-    #[arg(long, default_value_t = 120)]
-    pub height: usize,
-    /// Step limit.
-    #[arg(long, default_value_t = sscnav_common::task::MAX_STEPS)]
-    pub max_steps: u32,
+    /// Camera width (default: the run file's, else 160).
+    #[arg(long)]
+    pub width: Option<usize>,
+    /// Camera height (default: the run file's, else 120).
+    #[arg(long)]
+    pub height: Option<usize>,
+    /// Step limit (default: the run file's, else 500).
+    #[arg(long)]
+    pub max_steps: Option<u32>,
     /// Worker threads (one house each at a time).
     #[arg(long, default_value_t = 1)]
     pub jobs: usize,
@@ -43,19 +51,45 @@ pub struct Args {
 /// Run `actor eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let start = Instant::now();
+    let rf = match &args.run_file {
+        Some(p) => Some(sscnav_common::runfile::RunFile::load(p)?),
+        None => None,
+    };
+    let a = rf.as_ref().map(|r| &r.actors);
     let cfg = EvalConfig {
         agent: args.agent,
         episodes: args.episodes,
         out: args.out,
         limit: args.limit,
         seed: args.seed,
-        width: args.width,
-        height: args.height,
-        max_steps: args.max_steps,
+        width: args.width.or(a.map(|a| a.camera_width)).unwrap_or(160),
+        height: args.height.or(a.map(|a| a.camera_height)).unwrap_or(120),
+        max_steps: args
+            .max_steps
+            .or(a.map(|a| a.max_episode_steps))
+            .unwrap_or(sscnav_common::task::MAX_STEPS),
         jobs: args.jobs,
         progress: !args.quiet,
     };
-    let summary = evaluate(&cfg)?;
+    let summary = if cfg.agent == "dqn" {
+        let (Some(run_file), Some(weights), Some(rf)) = (args.run_file, args.weights, rf) else {
+            anyhow::bail!("--agent dqn needs --weights FILE and --run-file FILE");
+        };
+        let spec = DqnSpec {
+            run_file: rf,
+            run_file_path: run_file,
+            weights,
+        };
+        // Fail before any episode runs if the weights or completion do not load.
+        spec.greedy_agent()?;
+        evaluate_with(&cfg, &|| {
+            spec.greedy_agent()
+                .map(|a| Box::new(a) as Box<dyn crate::agents::Agent>)
+                .map_err(|e| EvalError::Config(format!("{e:#}")))
+        })?
+    } else {
+        evaluate(&cfg)?
+    };
     println!("{}", summary.table.markdown());
     println!(
         "{} episodes ({} resumed from {}), {:.1} s; results in {}",

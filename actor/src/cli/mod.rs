@@ -9,6 +9,7 @@ pub mod episode_view;
 pub mod episodes;
 pub mod eval;
 pub mod houses;
+pub mod run;
 pub mod view;
 
 /// sscnav-rs actor: houses, episodes, pictures and (later) the acting process.
@@ -41,11 +42,16 @@ pub enum Command {
     Eval(eval::Args),
     /// Pictures of one episode: the path top-down (PNG) and an animated GIF of the views.
     EpisodeView(episode_view::Args),
+    /// The acting process of a distributed run: episodes, maps, completion, ε-greedy Q
+    /// policy; publishes transitions and episode results, polls the learner's weights.
+    Run(run::Args),
 }
 
-/// Run one subcommand.
-pub fn dispatch(command: Command) -> anyhow::Result<()> {
+/// Run one subcommand (`threads` is the `--threads` flag, for commands whose default comes
+/// from elsewhere, such as `run` from the run file).
+pub fn dispatch(command: Command, threads: Option<usize>) -> anyhow::Result<()> {
     match command {
+        Command::Run(args) => run::run(args, threads),
         Command::Houses(args) => houses::run(args),
         Command::Episodes(args) => episodes::run(args),
         Command::View(args) => view::run(args),

@@ -152,9 +152,23 @@ pub fn load_and_check(
     Ok(eps)
 }
 
-/// Run an evaluation (see the [module documentation](self)).
+/// Builds one agent per worker thread.
+pub type AgentFactory<'a> =
+    dyn Fn() -> Result<Box<dyn crate::agents::Agent>, EvalError> + Sync + 'a;
+
+/// Run an evaluation (see the [module documentation](self)) of a named agent
+/// ([`make_agent`]).
 pub fn evaluate(cfg: &EvalConfig) -> Result<EvalSummary, EvalError> {
     make_agent(&cfg.agent)?;
+    evaluate_with(cfg, &|| Ok(make_agent(&cfg.agent)?))
+}
+
+/// [`evaluate`] with agents from `factory` (agents that need more than a name, such as the
+/// DQN agent with its weights); `cfg.agent` names them in the results.
+pub fn evaluate_with(
+    cfg: &EvalConfig,
+    factory: &AgentFactory<'_>,
+) -> Result<EvalSummary, EvalError> {
     if cfg.width == 0 || cfg.height == 0 {
         return Err(EvalError::Config(format!(
             "camera size {}x{} must be positive",
@@ -223,7 +237,7 @@ pub fn evaluate(cfg: &EvalConfig) -> Result<EvalSummary, EvalError> {
         for _ in 0..cfg.jobs.max(1) {
             scope.spawn(|| {
                 let work = || -> Result<(), EvalError> {
-                    let mut agent = make_agent(&cfg.agent)?;
+                    let mut agent = factory()?;
                     loop {
                         if failure.lock().map(|f| f.is_some()).unwrap_or(true) {
                             return Ok(());

@@ -1,0 +1,438 @@
+//! The SSCNav agent: egocentric semantic map → completion + confidence (through a
+//! [`Completer`]) → the variant's state ([`CompactState`]) → Q network → a pixel of the
+//! spatial action map (or one of 8 sparse actions for /SA), greedy or ε-greedy.
+//!
+//! The same agent runs greedy evaluation (`actor eval --agent dqn`, weights from a file) and
+//! training (`actor run`, weights polled from the learner's broadcast through a
+//! [`WeightsSource`], every decision handed to the caller through a channel so it can be
+//! published as a transition). An error inside [`Agent::act`] (completion or network failure)
+//! is kept ([`DqnAgent::take_error`]) and the agent returns `Stop` so the episode ends.
+
+use std::sync::mpsc::Sender;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use sscnav_common::completion::Completer;
+use sscnav_common::dqn::qnet::{QConfig, QNet, argmax};
+use sscnav_common::dqn::schedule::EpsilonSchedule;
+use sscnav_common::dqn::state::{ActionSpace, CompactState, needs_completion};
+use sscnav_common::ipc::actor_to_learner::NO_WEIGHTS;
+use sscnav_common::labels::Category;
+use sscnav_common::mapping::{EgoMapper, MapConfig, PixelLabels, TopDownMap};
+use sscnav_common::runfile::Variant;
+use sscnav_common::task::{Action, Env};
+
+use super::{Agent, EpisodeStart, Percept};
+
+/// How actions are chosen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Exploration {
+    /// Always the arg-max (evaluation).
+    Greedy,
+    /// ε-greedy with ε from the schedule at the global env step (see [`DqnAgent::global_step`]).
+    EpsilonGreedy {
+        /// The schedule.
+        schedule: EpsilonSchedule,
+        /// Actors of the run (the own-step estimate of the global step is `own × actors`).
+        actors: u64,
+    },
+}
+
+/// One decision of the agent: what the transition stream needs.
+#[derive(Debug, Clone)]
+pub struct Decision {
+    /// The state the action was chosen from.
+    pub state: CompactState,
+    /// Action index (pixel or sparse action).
+    pub action: u32,
+    /// Whether the ε branch chose it.
+    pub random: bool,
+    /// ε in effect.
+    pub epsilon: f32,
+    /// Update counter of the weights ([`NO_WEIGHTS`] if none yet).
+    pub weights_updates: u64,
+    /// Index `t` of the state in its episode.
+    pub step: u32,
+}
+
+/// New weights for the Q network, from wherever they come.
+pub trait WeightsSource {
+    /// Load the newest weights into `q` if there are any newer than those it has; return their
+    /// `(updates, transitions)` counters. A message that does not fit is an error (the old
+    /// weights stay).
+    fn poll(&mut self, q: &QNet) -> anyhow::Result<Option<(u64, u64)>>;
+}
+
+/// The SSCNav agent (all variants).
+pub struct DqnAgent {
+    variant: Variant,
+    map: MapConfig,
+    actions: ActionSpace,
+    completer: Option<Box<dyn Completer>>,
+    qnet: QNet,
+    exploration: Exploration,
+    mapper: Option<EgoMapper>,
+    observed: TopDownMap,
+    goal: Category,
+    rng: ChaCha8Rng,
+    weights_updates: u64,
+    weights_transitions: u64,
+    own_steps: u64,
+    weights: Option<Box<dyn WeightsSource>>,
+    poll_every: u32,
+    since_poll: u32,
+    decisions: Option<Sender<Decision>>,
+    stop_requested: bool,
+    stop_flag: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    error: Option<anyhow::Error>,
+    last_q: Vec<f32>,
+    last_completion: Option<(Vec<f32>, Vec<f32>)>,
+}
+
+impl std::fmt::Debug for DqnAgent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DqnAgent")
+            .field("variant", &self.variant)
+            .field("exploration", &self.exploration)
+            .field("weights_updates", &self.weights_updates)
+            .finish()
+    }
+}
+
+impl DqnAgent {
+    /// An agent of Q configuration `q` acting on maps of `map` (the map's cells must match),
+    /// with `completer` (required unless the variant is -CF) and Q network `qnet`.
+    pub fn new(
+        qnet: QNet,
+        map: MapConfig,
+        completer: Option<Box<dyn Completer>>,
+        exploration: Exploration,
+    ) -> anyhow::Result<DqnAgent> {
+        let q: QConfig = *qnet.config();
+        if map.cells != q.cells {
+            anyhow::bail!("map of {} cells for a Q network of {}", map.cells, q.cells);
+        }
+        match &completer {
+            Some(c) if c.cells() != q.cells => {
+                anyhow::bail!("completer of {} cells for maps of {}", c.cells(), q.cells)
+            }
+            None if needs_completion(q.variant) => {
+                anyhow::bail!("variant {} needs a completer", q.variant.paper_name())
+            }
+            _ => {}
+        }
+        Ok(DqnAgent {
+            variant: q.variant,
+            map,
+            actions: q.actions(),
+            completer,
+            qnet,
+            exploration,
+            mapper: None,
+            observed: TopDownMap::unknown(q.cells),
+            goal: Category::Bed,
+            rng: ChaCha8Rng::seed_from_u64(0),
+            weights_updates: NO_WEIGHTS,
+            weights_transitions: 0,
+            own_steps: 0,
+            weights: None,
+            poll_every: 1,
+            since_poll: 0,
+            decisions: None,
+            stop_requested: false,
+            stop_flag: None,
+            error: None,
+            last_q: Vec::new(),
+            last_completion: None,
+        })
+    }
+
+    /// The Q network's weights are trained ones with this update counter (loaded from a file).
+    pub fn set_weights_updates(&mut self, updates: u64) {
+        self.weights_updates = updates;
+    }
+
+    /// Poll `source` for new weights every `every` steps (and before the first step).
+    pub fn with_weights_source(mut self, source: Box<dyn WeightsSource>, every: u32) -> Self {
+        self.weights = Some(source);
+        self.poll_every = every.max(1);
+        self.since_poll = u32::MAX;
+        self
+    }
+
+    /// Send every decision to `tx`.
+    pub fn with_decisions(mut self, tx: Sender<Decision>) -> Self {
+        self.decisions = Some(tx);
+        self
+    }
+
+    /// Env steps this actor has taken before (a restarted actor continues its schedule).
+    pub fn set_own_steps(&mut self, steps: u64) {
+        self.own_steps = steps;
+    }
+
+    /// Return `Stop` from `act` once `flag` is set (shutting down from another place).
+    pub fn with_stop_flag(mut self, flag: std::sync::Arc<std::sync::atomic::AtomicBool>) -> Self {
+        self.stop_flag = Some(flag);
+        self
+    }
+
+    /// Make the next `act` return `Stop` (shutting down).
+    pub fn request_stop(&mut self) {
+        self.stop_requested = true;
+    }
+
+    /// The error that ended the last episode early, if any.
+    pub fn take_error(&mut self) -> Option<anyhow::Error> {
+        self.error.take()
+    }
+
+    /// Poll the weights source now (the caller's start-up handshake); whether weights came.
+    pub fn poll_weights(&mut self) -> anyhow::Result<bool> {
+        let Some(src) = self.weights.as_mut() else {
+            return Ok(false);
+        };
+        match src.poll(&self.qnet) {
+            Ok(Some((u, t))) => {
+                self.weights_updates = u;
+                self.weights_transitions = t;
+                Ok(true)
+            }
+            Ok(None) => Ok(false),
+            Err(e) => {
+                tracing::warn!("refused weights: {e:#}");
+                Ok(false)
+            }
+        }
+    }
+
+    /// Update counter of the weights in use ([`NO_WEIGHTS`] if none).
+    pub fn weights_updates(&self) -> u64 {
+        self.weights_updates
+    }
+
+    /// The global env step of the ε schedule: the learner's transition count from the latest
+    /// weights, or this actor's own steps × the number of actors, whichever is larger.
+    pub fn global_step(&self) -> u64 {
+        let actors = match self.exploration {
+            Exploration::EpsilonGreedy { actors, .. } => actors.max(1),
+            Exploration::Greedy => 1,
+        };
+        self.weights_transitions.max(self.own_steps * actors)
+    }
+
+    /// ε in effect now.
+    pub fn epsilon(&self) -> f64 {
+        match self.exploration {
+            Exploration::Greedy => 0.0,
+            Exploration::EpsilonGreedy { schedule, .. } => {
+                if self.weights_updates == NO_WEIGHTS {
+                    1.0
+                } else {
+                    schedule.at(self.global_step())
+                }
+            }
+        }
+    }
+
+    /// Q values of the last greedy evaluation (empty if the last action was random).
+    pub fn last_q(&self) -> &[f32] {
+        &self.last_q
+    }
+
+    fn decide(&mut self, percept: &Percept<'_>) -> anyhow::Result<Action> {
+        let obs = percept.obs;
+        let mapper = match self.mapper.as_mut() {
+            Some(m) => m,
+            None => anyhow::bail!("act() before reset()"),
+        };
+        mapper.push(
+            &obs.pose,
+            &obs.depth,
+            PixelLabels::Categories(percept.labels),
+        )?;
+        mapper.map_into(&obs.pose, &mut self.observed);
+        let cells = self.map.cells;
+        let completion = match self.completer.as_mut() {
+            Some(c) if needs_completion(self.variant) => {
+                let out = c.complete_maps(&self.observed.labels, 1)?;
+                Some((out.probs, out.confidence))
+            }
+            _ => None,
+        };
+        let state = CompactState::build(
+            self.variant,
+            self.goal,
+            cells,
+            &self.observed.labels,
+            completion
+                .as_ref()
+                .map(|(p, c)| (p.as_slice(), c.as_slice())),
+        )?;
+        self.last_completion = completion;
+        if self.weights.is_some() {
+            self.since_poll = self.since_poll.saturating_add(1);
+            if self.since_poll >= self.poll_every {
+                self.since_poll = 0;
+                self.poll_weights()?;
+            }
+        }
+        let eps = self.epsilon();
+        let (index, random) = if eps > 0.0 && self.rng.random::<f64>() < eps {
+            self.last_q.clear();
+            (self.rng.random_range(0..self.actions.len()), true)
+        } else {
+            self.last_q = self.qnet.q_of_state(&state)?;
+            (argmax(&self.last_q), false)
+        };
+        self.own_steps += 1;
+        if let Some(tx) = &self.decisions {
+            // The receiver lives as long as the run loop; a closed channel only means the
+            // caller stopped listening.
+            let _ = tx.send(Decision {
+                state,
+                action: index as u32,
+                random,
+                epsilon: eps as f32,
+                weights_updates: self.weights_updates,
+                step: obs.step,
+            });
+        }
+        Ok(self.actions.to_env_action(index, &obs.pose, &self.map)?)
+    }
+}
+
+impl Agent for DqnAgent {
+    fn name(&self) -> &'static str {
+        "dqn"
+    }
+
+    fn reset(&mut self, start: &EpisodeStart) {
+        self.goal = start.goal;
+        self.rng = ChaCha8Rng::seed_from_u64(start.seed);
+        match &mut self.mapper {
+            Some(m) if m.projector().camera() == &start.camera => m.clear(),
+            _ => match EgoMapper::new(self.map, &start.camera) {
+                Ok(m) => self.mapper = Some(m),
+                Err(e) => {
+                    self.mapper = None;
+                    self.error = Some(e.into());
+                }
+            },
+        }
+        self.last_q.clear();
+    }
+
+    fn act(&mut self, percept: &Percept<'_>, _env: Option<&mut Env>) -> Action {
+        let flagged = self
+            .stop_flag
+            .as_ref()
+            .is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed));
+        if self.stop_requested || flagged || self.error.is_some() {
+            return Action::Stop;
+        }
+        match self.decide(percept) {
+            Ok(a) => a,
+            Err(e) => {
+                self.error = Some(e);
+                Action::Stop
+            }
+        }
+    }
+
+    fn debug_images(&self) -> Vec<(String, image::RgbImage)> {
+        let mut out = Vec::new();
+        let n = self.map.cells;
+        if self.last_q.len() == n * n {
+            out.push(("q".to_string(), heat(&self.last_q, n)));
+        }
+        if let Some((_, conf)) = &self.last_completion {
+            out.push(("confidence".to_string(), heat(conf, n)));
+        }
+        out
+    }
+}
+
+/// What a greedy DQN agent is built from: the run file (preset, variant, completion weights)
+/// and the Q weights (a learner checkpoint or a Q blob file).
+#[derive(Debug, Clone)]
+pub struct DqnSpec {
+    /// The parsed run file.
+    pub run_file: sscnav_common::runfile::RunFile,
+    /// Where it was read from (relative paths in it resolve against its directory).
+    pub run_file_path: std::path::PathBuf,
+    /// Q weights.
+    pub weights: std::path::PathBuf,
+}
+
+impl DqnSpec {
+    /// The Q configuration of the run.
+    pub fn q_config(&self) -> QConfig {
+        q_config(&self.run_file)
+    }
+
+    /// A greedy agent: Q weights from the file, completion networks in-process.
+    pub fn greedy_agent(&self) -> anyhow::Result<DqnAgent> {
+        let qcfg = self.q_config();
+        let qnet = QNet::new(&qcfg, 0)?;
+        let updates = qnet.load_file(&self.weights)?;
+        let completer = local_completer(&self.run_file, &self.run_file_path)?;
+        let mut agent = DqnAgent::new(
+            qnet,
+            map_config(&self.run_file),
+            completer,
+            Exploration::Greedy,
+        )?;
+        agent.set_weights_updates(updates);
+        Ok(agent)
+    }
+}
+
+/// The Q configuration of a run file (fast CPU kernels).
+pub fn q_config(rf: &sscnav_common::runfile::RunFile) -> QConfig {
+    QConfig {
+        preset: rf.run.preset,
+        variant: rf.run.variant,
+        cells: rf.map_cells(),
+        backend: sscnav_common::nets::ConvBackend::Fast,
+    }
+}
+
+/// The egocentric map of a run file's preset (6 m, 1.55 m, 5 frames).
+pub fn map_config(rf: &sscnav_common::runfile::RunFile) -> MapConfig {
+    MapConfig {
+        cells: rf.map_cells(),
+        ..MapConfig::default_preset()
+    }
+}
+
+/// The completion + confidence networks of the run file, in-process (`None` for -CF, which
+/// needs none).
+pub fn local_completer(
+    rf: &sscnav_common::runfile::RunFile,
+    run_file_path: &std::path::Path,
+) -> anyhow::Result<Option<Box<dyn Completer>>> {
+    if !needs_completion(rf.run.variant) {
+        return Ok(None);
+    }
+    let cfg = sscnav_common::completion::CompletionConfig {
+        preset: rf.run.preset,
+        cells: rf.map_cells(),
+        backend: sscnav_common::nets::ConvBackend::Fast,
+    };
+    let path = rf.resolve(run_file_path, &rf.completion.weights);
+    let (nets, _) = sscnav_common::completion::CompletionNets::load(&cfg, &path)
+        .map_err(|e| anyhow::anyhow!("completion weights (run file completion.weights): {e}"))?;
+    Ok(Some(Box::new(nets)))
+}
+
+/// A value map as a black → white picture (min → max).
+fn heat(v: &[f32], n: usize) -> image::RgbImage {
+    let lo = v.iter().copied().fold(f32::INFINITY, f32::min);
+    let hi = v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let span = (hi - lo).max(1e-12);
+    image::RgbImage::from_fn(n as u32, n as u32, |x, y| {
+        let t = ((v[y as usize * n + x as usize] - lo) / span * 255.0) as u8;
+        image::Rgb([t, t, t])
+    })
+}
