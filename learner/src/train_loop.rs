@@ -204,40 +204,16 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
             reason = "termination request".to_string();
             break;
         }
-        // Drain the wake listener (lost wake-ups: never rely on one notification per sample).
-        while let Ok(n) = ports.wake.try_wait(|_| {})
-            && n > 0
-        {}
-        while let Some(sample) = ports
-            .transitions
-            .receive()
-            .map_err(|e| anyhow::anyhow!("receiving transitions: {e:?}"))?
-        {
-            let h = *sample.user_header();
-            let res = h
-                .check(sample.payload().len(), &ports.transitions_name)
-                .map_err(anyhow::Error::from)
-                .and_then(|_| {
-                    replay
-                        .push(&h, sample.payload())
-                        .map_err(anyhow::Error::from)
-                });
-            drop(sample);
-            match res {
-                Ok(()) => {
-                    transitions += 1;
-                    if replay.len() >= l.warmup_transitions {
-                        credit += l.updates_per_transition;
-                    }
-                }
-                Err(e) => {
-                    rejected += 1;
-                    if rejected <= 10 {
-                        tracing::warn!("refused a transition from actor {}: {e}", h.actor_id);
-                    }
-                }
-            }
-        }
+        drain(
+            &ports,
+            &mut replay,
+            &mut Counts {
+                transitions: &mut transitions,
+                rejected: &mut rejected,
+                credit: &mut credit,
+            },
+            l,
+        )?;
         if replay.len() >= l.warmup_transitions && credit >= 1.0 {
             credit -= 1.0;
             let idx = replay
@@ -294,6 +270,32 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
             last_beat = Instant::now();
         }
     }
+    // What arrived since the last drain still counts.
+    drain(
+        &ports,
+        &mut replay,
+        &mut Counts {
+            transitions: &mut transitions,
+            rejected: &mut rejected,
+            credit: &mut credit,
+        },
+        l,
+    )?;
+    let (loss, mean_q, mean_target) = window.means();
+    let dt = window_start.elapsed().as_secs_f64().max(1e-9);
+    metrics.write(&MetricsLine {
+        updates: trainer.updates(),
+        transitions,
+        lost: replay.lost(),
+        rejected,
+        loss,
+        mean_q,
+        mean_target,
+        replay_size: replay.len() as u64,
+        updates_per_s: (window.n as f64 / dt) as f32,
+        wall_s: start.elapsed().as_secs_f64(),
+        unix_ms: Heartbeat::new(ProcessKind::Learner, 0, 0, 0).unix_ms,
+    })?;
     save(&trainer, &replay, transitions)?;
     let blob = trainer.online().to_blob(trainer.updates())?;
     ports.publish_weights(&qcfg, &blob, trainer.updates(), transitions)?;
@@ -317,4 +319,55 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
         lost: replay.lost(),
         reason,
     })
+}
+
+/// Counters the drain updates.
+struct Counts<'a> {
+    transitions: &'a mut u64,
+    rejected: &'a mut u64,
+    credit: &'a mut f64,
+}
+
+/// Drain the wake listener (lost wake-ups: never rely on one notification per sample) and
+/// copy every waiting transition into the replay buffer.
+fn drain(
+    ports: &LearnerPorts,
+    replay: &mut ReplayBuffer,
+    c: &mut Counts<'_>,
+    l: &sscnav_common::runfile::LearnerSection,
+) -> anyhow::Result<()> {
+    while let Ok(n) = ports.wake.try_wait(|_| {})
+        && n > 0
+    {}
+    while let Some(sample) = ports
+        .transitions
+        .receive()
+        .map_err(|e| anyhow::anyhow!("receiving transitions: {e:?}"))?
+    {
+        let h = *sample.user_header();
+        let res = h
+            .check(sample.payload().len(), &ports.transitions_name)
+            .map_err(anyhow::Error::from)
+            .and_then(|_| {
+                replay
+                    .push(&h, sample.payload())
+                    .map_err(anyhow::Error::from)
+            });
+        drop(sample);
+        match res {
+            Ok(()) => {
+                *c.transitions += 1;
+                if replay.len() >= l.warmup_transitions {
+                    *c.credit += l.updates_per_transition;
+                }
+            }
+            Err(e) => {
+                *c.rejected += 1;
+                if *c.rejected <= 10 {
+                    tracing::warn!("refused a transition from actor {}: {e}", h.actor_id);
+                }
+            }
+        }
+    }
+    Ok(())
 }

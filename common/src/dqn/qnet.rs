@@ -88,10 +88,12 @@ impl QConfig {
         ])
     }
 
-    /// Check a file's or message's metadata against this configuration.
+    /// Check a file's or message's metadata against this configuration (preset first, then
+    /// variant, then map size).
     pub fn check_metadata(&self, ckpt: &Checkpoint, origin: &Path) -> Result<(), CheckpointError> {
-        for (k, v) in self.metadata() {
-            ckpt.expect_meta(origin, &k, &v)?;
+        let meta = self.metadata();
+        for k in ["preset", "variant", "cells"] {
+            ckpt.expect_meta(origin, k, &meta[k])?;
         }
         Ok(())
     }
