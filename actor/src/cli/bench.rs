@@ -31,6 +31,9 @@ pub enum BenchCommand {
     Env(super::bench_world::EnvArgs),
     /// Per-house set-up: house generation, navigability grid, geodesic distance fields.
     Nav(super::bench_world::NavArgs),
+    /// One actor step with the full state pipeline (env, stop checker, map, completion,
+    /// state, Q forward) and one learner double-DQN update.
+    Run(super::bench_run::RunArgs),
 }
 
 /// Arguments of `actor bench map`.
@@ -83,6 +86,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         BenchCommand::Map(a) => map(a),
         BenchCommand::Env(a) => super::bench_world::env(a),
         BenchCommand::Nav(a) => super::bench_world::nav(a),
+        BenchCommand::Run(a) => super::bench_run::run(a),
     }
 }
 

@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod bench;
+pub mod bench_run;
 pub mod bench_world;
 pub mod datagen;
 pub mod episode_view;

@@ -1,0 +1,261 @@
+//! `actor bench run`: the budget of one actor step with the full state pipeline (env step,
+//! stop checker, egocentric map, completion + confidence in-process, state, Q forward) and of
+//! one learner update, for a preset, one process, the thread count of `--threads`.
+//!
+//! Networks carry fresh (seeded) weights: their cost does not depend on the values. Actions
+//! are the Q network's arg-max, as a greedy actor's.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use sscnav_common::completion::{Completer, CompletionConfig, CompletionNets};
+use sscnav_common::dqn::qnet::{QConfig, QNet, argmax};
+use sscnav_common::dqn::replay::{SLOT_OVERHEAD_BYTES, Sampled};
+use sscnav_common::dqn::state::{CompactState, TOP_K, needs_completion, state_len};
+use sscnav_common::dqn::train::{DqnConfig, DqnTrainer};
+use sscnav_common::mapping::{EgoMapper, MapConfig, PixelLabels};
+use sscnav_common::nets::{ConvBackend, Preset};
+use sscnav_common::runfile::Variant;
+use sscnav_common::task::{Env, EnvConfig, EpisodeFile};
+
+use crate::eval::runner::ground_truth_labels;
+use crate::eval::stop_rule::StopRule;
+
+/// Arguments of `actor bench run`.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// Episodes to step (houses and starts).
+    #[arg(long, default_value = "data/episodes/test.json")]
+    pub episodes: PathBuf,
+    /// Episodes of the file to use.
+    #[arg(long, default_value_t = 3)]
+    pub count: usize,
+    /// Steps per episode at most.
+    #[arg(long, default_value_t = 40)]
+    pub steps: usize,
+    /// Preset (default: 64² maps, or paper: 128²).
+    #[arg(long, default_value = "default")]
+    pub preset: Preset,
+    /// Variant (sscnav, cf, f, bc, sa).
+    #[arg(long, default_value = "sscnav")]
+    pub variant: String,
+    /// Camera width.
+    #[arg(long, default_value_t = 160)]
+    pub width: usize,
+    /// Camera height.
+    #[arg(long, default_value_t = 120)]
+    pub height: usize,
+    /// Learner updates to time.
+    #[arg(long, default_value_t = 6)]
+    pub updates: usize,
+    /// Learner batch size.
+    #[arg(long, default_value_t = 16)]
+    pub batch: usize,
+    /// Replay capacity to size the memory line with.
+    #[arg(long, default_value_t = 4000)]
+    pub replay_capacity: usize,
+}
+
+fn parse_variant(s: &str) -> anyhow::Result<Variant> {
+    Ok(match s {
+        "sscnav" => Variant::Sscnav,
+        "cf" => Variant::Cf,
+        "f" => Variant::F,
+        "bc" => Variant::Bc,
+        "sa" => Variant::Sa,
+        other => anyhow::bail!("unknown variant {other:?} (sscnav, cf, f, bc, sa)"),
+    })
+}
+
+/// Run the benchmark and print its tables.
+pub fn run(args: RunArgs) -> anyhow::Result<()> {
+    let variant = parse_variant(&args.variant)?;
+    let cells = match args.preset {
+        Preset::Default => 64,
+        Preset::Paper => 128,
+    };
+    let file = EpisodeFile::load(&args.episodes)
+        .with_context(|| format!("bench run needs episodes from {}", args.episodes.display()))?;
+    let episodes: Vec<_> = file.episodes.into_iter().take(args.count).collect();
+    anyhow::ensure!(!episodes.is_empty(), "no episodes");
+    let map = MapConfig {
+        cells,
+        ..MapConfig::default_preset()
+    };
+    let ccfg = CompletionConfig {
+        preset: args.preset,
+        cells,
+        backend: ConvBackend::Fast,
+    };
+    let mut completer = if needs_completion(variant) {
+        Some(CompletionNets::init(&ccfg)?.0)
+    } else {
+        None
+    };
+    let qcfg = QConfig {
+        preset: args.preset,
+        variant,
+        cells,
+        backend: ConvBackend::Fast,
+    };
+    let qnet = QNet::new(&qcfg, 0)?;
+    let actions = qcfg.actions();
+    let mut env_cfg = EnvConfig::new(args.width, args.height);
+    env_cfg.render_rgb = false;
+    let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "1".into());
+    // ms per stage: env, stop, map, completion, state + Q.
+    let mut t = [0f64; 5];
+    let mut steps = 0usize;
+    let mut states: Vec<CompactState> = Vec::new();
+    let mut labels = Vec::new();
+    for ep in &episodes {
+        let seed = ep
+            .house_seed()
+            .with_context(|| format!("episode {}: not a generated house", ep.episode_id))?;
+        let mut env = Env::for_seed(seed, env_cfg.clone());
+        let mut stop = StopRule::new(&env);
+        let table = env.house().instance_categories();
+        let goal = ep.category()?;
+        let mut obs = env.reset(ep)?;
+        let mut mapper = EgoMapper::new(map, &env.config().camera)?;
+        let mut observed = sscnav_common::mapping::TopDownMap::unknown(cells);
+        for _ in 0..args.steps {
+            let c = Instant::now();
+            let verdict = stop.check(&env, &obs.pose, goal)?;
+            t[1] += c.elapsed().as_secs_f64();
+            if verdict.stop {
+                break;
+            }
+            let c = Instant::now();
+            ground_truth_labels(&obs, &table, &mut labels);
+            mapper.push(&obs.pose, &obs.depth, PixelLabels::Categories(&labels))?;
+            mapper.map_into(&obs.pose, &mut observed);
+            t[2] += c.elapsed().as_secs_f64();
+            let c = Instant::now();
+            let completion = match completer.as_mut() {
+                Some(cm) => {
+                    let o = cm.complete_maps(&observed.labels, 1)?;
+                    Some((o.probs, o.confidence))
+                }
+                None => None,
+            };
+            t[3] += c.elapsed().as_secs_f64();
+            let c = Instant::now();
+            let state = CompactState::build(
+                variant,
+                goal,
+                cells,
+                &observed.labels,
+                completion
+                    .as_ref()
+                    .map(|(p, c)| (p.as_slice(), c.as_slice())),
+            )?;
+            let q = qnet.q_of_state(&state)?;
+            let action = actions.to_env_action(argmax(&q), &obs.pose, &map)?;
+            t[4] += c.elapsed().as_secs_f64();
+            states.push(state);
+            let c = Instant::now();
+            let r = env.step(action)?;
+            t[0] += c.elapsed().as_secs_f64();
+            steps += 1;
+            if r.done {
+                break;
+            }
+            obs = r.observation;
+        }
+    }
+    anyhow::ensure!(
+        steps > 0,
+        "the stop checker ended every episode before a step"
+    );
+    let per = |x: f64| 1e3 * x / steps as f64;
+    let total: f64 = t.iter().sum();
+    println!(
+        "# One actor step, {} {}², {}×{} camera, {} thread(s), {steps} steps over {} episodes\n",
+        sscnav_common::dqn::qnet::preset_name(args.preset),
+        cells,
+        args.width,
+        args.height,
+        threads,
+        episodes.len()
+    );
+    println!("| stage | ms / step | share |");
+    println!("|---|---:|---:|");
+    for (name, x) in [
+        "env step (render, motion, reward)",
+        "stop checker",
+        "egocentric map (5 frames)",
+        "completion + confidence (batch 1)",
+        "state + Q forward (batch 1)",
+    ]
+    .iter()
+    .zip(t)
+    {
+        println!("| {name} | {:.1} | {:.0} % |", per(x), 100.0 * x / total);
+    }
+    println!(
+        "| **full step** | **{:.1}** | **{:.1} steps/s** |\n",
+        per(total),
+        steps as f64 / total
+    );
+
+    // Learner updates on the states just seen.
+    let mut trainer = DqnTrainer::new(
+        &qcfg,
+        DqnConfig {
+            gamma: 0.99,
+            learning_rate: 1e-4,
+            target_update: 500,
+        },
+        0,
+    )?;
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let n = states.len();
+    let mut times = Vec::new();
+    for _ in 0..args.updates.max(1) {
+        let batch: Vec<Sampled<'_>> = (0..args.batch)
+            .map(|_| {
+                let i = rng.random_range(0..n);
+                Sampled {
+                    state: states[i].bytes(),
+                    goal: states[i].goal(),
+                    action: rng.random_range(0..actions.len()) as u32,
+                    reward: -0.01,
+                    next: (i + 1 < n).then(|| states[i + 1].bytes()),
+                }
+            })
+            .collect();
+        let c = Instant::now();
+        trainer.update(&batch)?;
+        times.push(c.elapsed().as_secs_f64());
+    }
+    // The first update warms caches and thread-local buffers: report the rest.
+    let timed = if times.len() > 1 {
+        &times[1..]
+    } else {
+        &times[..]
+    };
+    let mean = timed.iter().sum::<f64>() / timed.len() as f64;
+    let bytes = state_len(cells, TOP_K);
+    println!("| learner | value |");
+    println!("|---|---:|");
+    println!(
+        "| double-DQN update, batch {} (ms) | {:.0} |",
+        args.batch,
+        1e3 * mean
+    );
+    println!("| updates / s | {:.2} |", 1.0 / mean);
+    println!(
+        "| bytes per transition (wire: 72-byte header + state) | {} |",
+        72 + bytes
+    );
+    println!(
+        "| replay memory at capacity {} (MB) | {:.0} |",
+        args.replay_capacity,
+        (args.replay_capacity * (bytes + SLOT_OVERHEAD_BYTES)) as f64 / 1e6
+    );
+    Ok(())
+}
