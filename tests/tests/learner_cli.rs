@@ -9,6 +9,9 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::update_connections::UpdateConnections;
+use sscnav_common::ipc::actor_to_learner::{
+    FLAG_DONE, FLAG_TERMINAL, TransitionHeader, transitions_service,
+};
 use sscnav_common::ipc::heartbeat::{Heartbeat, ProcessKind, heartbeats_service};
 use sscnav_common::ipc::{RunPrefix, create_node, remove_run_files};
 use sscnav_tests::{bin_path, run_bin, temp_dir};
@@ -152,6 +155,22 @@ fn two_actors_deliver_every_transition_and_the_learner_trains_checkpoints_and_re
         "--threads",
         "1",
     ];
+    // Watch the heartbeats like launch does, and the transition stream beside the learner
+    // (opened before any process starts, so no message comes before the probe listens).
+    let node = create_node(&prefix, "test-probe").unwrap();
+    let hb = heartbeats_service(&node, "l2a")
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    hb.update_connections().unwrap();
+    let tr = transitions_service(&node, "l2a")
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    tr.update_connections().unwrap();
+    let mut seen: Vec<Vec<TransitionHeader>> = vec![Vec::new(), Vec::new()];
     let mut procs = Procs(Vec::new());
     procs.0.push((
         "learner".into(),
@@ -168,18 +187,15 @@ fn two_actors_deliver_every_transition_and_the_learner_trains_checkpoints_and_re
             .push((log.clone(), spawn(&dir, &log, "actor", &args)));
     }
 
-    // Watch the heartbeats like launch does.
-    let node = create_node(&prefix, "test-probe").unwrap();
-    let hb = heartbeats_service(&node, "l2a")
-        .unwrap()
-        .subscriber_builder()
-        .create()
-        .unwrap();
-    hb.update_connections().unwrap();
     let start = Instant::now();
     let mut learner = Heartbeat::default();
     let mut actors = [Heartbeat::default(); 2];
     let mut watch = |until: &dyn Fn(&Heartbeat, &[Heartbeat; 2]) -> bool, what: &str| loop {
+        while let Some(sample) = tr.receive().unwrap() {
+            let h = *sample.user_header();
+            h.check(sample.payload().len(), "transitions").unwrap();
+            seen[h.actor_id as usize].push(h);
+        }
         while let Some(sample) = hb.receive().unwrap() {
             let h = *sample.payload();
             match ProcessKind::from_code(h.kind) {
@@ -223,6 +239,34 @@ fn two_actors_deliver_every_transition_and_the_learner_trains_checkpoints_and_re
     assert!(published > 4);
     let (l, _) = watch(&|l, _| l.transitions >= published, "the learner to drain");
     assert_eq!(l.transitions, published, "no transition counted twice");
+    // The stream itself: per actor, sequence numbers 0, 1, …; within an episode steps 0, 1, …
+    // and one goal; only an episode's last transition is done (and then terminal).
+    let total: usize = seen.iter().map(Vec::len).sum();
+    assert_eq!(
+        total as u64, published,
+        "the probe saw every transition too"
+    );
+    for (k, hs) in seen.iter().enumerate() {
+        for (i, h) in hs.iter().enumerate() {
+            assert_eq!(h.seq, i as u64, "actor {k}");
+            assert_eq!(h.actor_id, k as u32);
+            assert!((h.action as usize) < 64 * 64);
+            if let Some(next) = hs.get(i + 1) {
+                if h.flags & FLAG_DONE != 0 {
+                    assert_ne!(h.flags & FLAG_TERMINAL, 0);
+                    assert_eq!(
+                        (next.episode, next.step),
+                        (h.episode + 1, 0),
+                        "actor {k} #{i}"
+                    );
+                } else {
+                    assert_eq!(next.episode, h.episode, "actor {k} #{i}");
+                    assert_eq!(next.step, h.step + 1, "actor {k} #{i}");
+                    assert_eq!(next.goal, h.goal);
+                }
+            }
+        }
+    }
     let (_, mut lc) = procs.0.pop().unwrap();
     sigterm(&lc);
     let st = lc.wait().unwrap();
@@ -319,6 +363,7 @@ fn two_actors_deliver_every_transition_and_the_learner_trains_checkpoints_and_re
     assert_eq!(results.lines().count(), 2);
     assert!(String::from_utf8_lossy(&o.stdout).contains("| dqn |"));
 
+    drop(tr);
     drop(hb);
     drop(node);
     remove_run_files(&prefix).unwrap();
