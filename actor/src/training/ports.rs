@@ -22,6 +22,9 @@ use sscnav_common::ipc::{IpcError, RunPrefix, create_node, variant_code};
 
 use crate::agents::dqn::{Decision, WeightsSource};
 
+/// The weights-broadcast subscriber of an actor.
+pub type WeightsSubscriber = Subscriber<ipc::Service, [u8], WeightsHeader>;
+
 /// The actor's node and publishers (the weights subscriber goes into the agent).
 #[derive(Debug)]
 pub struct ActorPorts {
@@ -59,7 +62,7 @@ impl ActorPorts {
         run: &str,
         actor_id: u32,
         cells: usize,
-    ) -> Result<(ActorPorts, Subscriber<ipc::Service, [u8], WeightsHeader>), IpcError> {
+    ) -> Result<(ActorPorts, WeightsSubscriber), IpcError> {
         let node = create_node(prefix, &format!("actor-{actor_id}"))?;
         let transitions = transitions_service(&node, run)?
             .publisher_builder()
@@ -171,7 +174,7 @@ impl ActorPorts {
 /// header and blob against the actor's configuration, loads it.
 #[derive(Debug)]
 pub struct IpcWeights {
-    sub: Subscriber<ipc::Service, [u8], WeightsHeader>,
+    sub: WeightsSubscriber,
     cfg: QConfig,
     service: String,
     current: Option<u64>,
