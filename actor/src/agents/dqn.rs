@@ -188,22 +188,20 @@ impl DqnAgent {
     }
 
     /// Poll the weights source now (the caller's start-up handshake); whether weights came.
+    /// A message that does not fit (another layout version, preset, variant, map size) is
+    /// an error here; during episodes the agent only logs it and keeps its weights.
     pub fn poll_weights(&mut self) -> anyhow::Result<bool> {
         let Some(src) = self.weights.as_mut() else {
             return Ok(false);
         };
-        match src.poll(&self.qnet) {
-            Ok(Some((u, t))) => {
+        Ok(match src.poll(&self.qnet)? {
+            Some((u, t)) => {
                 self.weights_updates = u;
                 self.weights_transitions = t;
-                Ok(true)
+                true
             }
-            Ok(None) => Ok(false),
-            Err(e) => {
-                tracing::warn!("refused weights: {e:#}");
-                Ok(false)
-            }
-        }
+            None => false,
+        })
     }
 
     /// Update counter of the weights in use ([`NO_WEIGHTS`] if none).
@@ -274,7 +272,9 @@ impl DqnAgent {
             self.since_poll = self.since_poll.saturating_add(1);
             if self.since_poll >= self.poll_every {
                 self.since_poll = 0;
-                self.poll_weights()?;
+                if let Err(e) = self.poll_weights() {
+                    tracing::warn!("refused weights: {e:#}");
+                }
             }
         }
         let eps = self.epsilon();

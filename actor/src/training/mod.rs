@@ -20,6 +20,9 @@
 
 pub mod ports;
 
+#[cfg(test)]
+mod tests;
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
