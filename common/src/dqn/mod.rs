@@ -6,12 +6,10 @@
 //! |---|---|
 //! | [`state`] | [`state::CompactState`] (top-k completion + confidence, u8), the 83-channel network input, variants, [`state::ActionSpace`] |
 //! | [`qnet`] | [`qnet::QNet`]: the ResUNet Q network, deterministic init, weights blobs and files |
-//! | [`adam`] | [`adam::Adam`] with its moments as tensors (checkpointable) |
 //! | [`replay`] | [`replay::ReplayBuffer`]: states stored once, successor links, seeded uniform sampling |
 //! | [`train`] | [`train::DqnTrainer`]: the double-DQN update, target copies, the learner checkpoint |
 //! | [`schedule`] | the ε-greedy schedule and choice |
 
-pub mod adam;
 pub mod qnet;
 pub mod replay;
 pub mod schedule;

@@ -23,9 +23,9 @@ use std::path::Path;
 use candle_core::{D, Device, Tensor};
 
 use super::DqnError;
-use super::adam::{Adam, AdamConfig};
 use super::qnet::{QConfig, QNet};
 use super::replay::Sampled;
+use crate::nets::adam::{Adam, AdamConfig};
 use crate::nets::checkpoint::{self, CheckpointError};
 
 /// `format` metadata of a learner checkpoint.
@@ -95,7 +95,13 @@ impl DqnTrainer {
         let online = QNet::new(qcfg, seed)?;
         let target = QNet::new(qcfg, seed)?;
         target.copy_from(&online)?;
-        let adam = Adam::new(online.trainable_vars(), AdamConfig::new(cfg.learning_rate))?;
+        let adam = Adam::from_vars(
+            online.trainable_vars(),
+            AdamConfig {
+                lr: cfg.learning_rate,
+                ..Default::default()
+            },
+        )?;
         Ok(DqnTrainer {
             online,
             target,
@@ -230,7 +236,7 @@ impl DqnTrainer {
         let adam_steps = num("adam_steps")?;
         self.online.load_prefixed(&ckpt, "online.", path)?;
         self.target.load_prefixed(&ckpt, "target.", path)?;
-        self.adam.load_state(&ckpt, adam_steps, path)?;
+        self.adam.load_moments(&ckpt, adam_steps, path)?;
         self.updates = updates;
         Ok(ckpt.metadata)
     }

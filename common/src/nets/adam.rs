@@ -63,6 +63,12 @@ impl Adam {
             .map(|(k, v)| (k.clone(), v.clone()))
             .collect();
         vars.sort_by(|a, b| a.0.cmp(&b.0));
+        drop(data);
+        Adam::from_vars(vars, cfg)
+    }
+
+    /// Optimise the given named variables (names key the moments in checkpoints).
+    pub fn from_vars(vars: Vec<(String, Var)>, cfg: AdamConfig) -> Result<Adam> {
         let m = vars
             .iter()
             .map(|(_, v)| v.as_tensor().zeros_like())
@@ -85,6 +91,11 @@ impl Adam {
     /// Back-propagate `loss` and update every variable that got a gradient.
     pub fn backward_step(&mut self, loss: &Tensor) -> Result<()> {
         let grads = loss.backward()?;
+        self.step(&grads)
+    }
+
+    /// Update every variable that has a gradient in `grads`.
+    pub fn step(&mut self, grads: &candle_core::backprop::GradStore) -> Result<()> {
         self.step += 1;
         let c = self.cfg;
         let t = self.step as i32;
@@ -94,11 +105,12 @@ impl Adam {
             let Some(g) = grads.get(var.as_tensor()) else {
                 continue;
             };
+            let g = &g.detach();
             let m = ((&self.m[i] * c.beta1)? + (g * (1.0 - c.beta1))?)?;
             let v = ((&self.v[i] * c.beta2)? + (g.sqr()? * (1.0 - c.beta2))?)?;
             let denom = ((&v / bc2)?.sqrt()? + c.eps)?;
             let update = ((&m / bc1)? / denom)?;
-            let mut w = var.as_tensor().clone();
+            let mut w = var.as_tensor().detach();
             if c.weight_decay > 0.0 {
                 w = (&w * (1.0 - c.lr * c.weight_decay))?;
             }
@@ -121,9 +133,46 @@ impl Adam {
         (t, meta)
     }
 
+    /// The moment tensors alone (`adam.m.*`, `adam.v.*`), for checkpoints that keep the step
+    /// count elsewhere.
+    pub fn state_tensors(&self) -> BTreeMap<String, Tensor> {
+        self.state().0
+    }
+
+    /// Restore the moments from `ckpt` and set the step count to `steps`.
+    pub fn load_moments(
+        &mut self,
+        ckpt: &Checkpoint,
+        steps: u64,
+        path: &Path,
+    ) -> std::result::Result<(), CheckpointError> {
+        self.load_moment_tensors(ckpt, path)?;
+        self.step = steps;
+        Ok(())
+    }
+
     /// Restore the state written by [`state`](Self::state), checking that every moment is
     /// there with its variable's shape.
     pub fn load_state(
+        &mut self,
+        ckpt: &Checkpoint,
+        path: &Path,
+    ) -> std::result::Result<(), CheckpointError> {
+        self.load_moment_tensors(ckpt, path)?;
+        let found = ckpt.metadata.get("adam_step").cloned();
+        self.step = found
+            .as_deref()
+            .and_then(|s| s.parse().ok())
+            .ok_or_else(|| CheckpointError::Metadata {
+                path: path.to_path_buf(),
+                key: "adam_step".into(),
+                expected: "an integer".into(),
+                found,
+            })?;
+        Ok(())
+    }
+
+    fn load_moment_tensors(
         &mut self,
         ckpt: &Checkpoint,
         path: &Path,
@@ -156,16 +205,6 @@ impl Adam {
                     })?;
             }
         }
-        let found = ckpt.metadata.get("adam_step").cloned();
-        self.step = found
-            .as_deref()
-            .and_then(|s| s.parse().ok())
-            .ok_or_else(|| CheckpointError::Metadata {
-                path: path.to_path_buf(),
-                key: "adam_step".into(),
-                expected: "an integer".into(),
-                found,
-            })?;
         Ok(())
     }
 }
