@@ -1,20 +1,29 @@
-//! The `launch` process. Its subcommands arrive with the distributed actor-learner issue; today
-//! the binary only answers `--help` and `--version`.
+//! `launch`: one TOML run file describes a distributed run; `launch train` spawns the
+//! completion server, the learner and the actors with explicit thread counts, supervises
+//! them (restarts, resume, clean shut-down, no shared-memory files left behind), shows and
+//! records progress, and writes the run directory. `launch eval` runs greedy evaluation,
+//! `launch status` reads a run directory, `launch bench` measures the system.
+//!
+//! | module | what is inside |
+//! |---|---|
+//! | [`cli`] | the command line, one file per subcommand |
+//! | [`rundir`] | run-directory layout, the run's iceoryx2 prefix, config snapshot, launch state, directory lock |
+//! | [`child`] | one child process: command, log file, spawn, signals, how it ended |
+//! | [`supervisor`] | start order, readiness, restarts with back-off and limits, shut-down, clean-up |
+//! | [`ipc_watch`] | launch's iceoryx2 node: service readiness, dead-node clean-up |
+//! | [`signals`] | SIGINT / SIGTERM to launch as a polled termination request |
+//! | [`events`] | `launch.jsonl`, the run's event history |
+//! | [`progress`] | progress from the children's JSONL files: samples, status line |
+//! | [`plots`] | the run's curves as PNG files |
 
-use clap::Parser;
+pub mod child;
+pub mod cli;
+pub mod events;
+pub mod ipc_watch;
+pub mod plots;
+pub mod progress;
+pub mod rundir;
+pub mod signals;
+pub mod supervisor;
 
-/// Command line of `launch`.
-#[derive(Debug, Parser)]
-#[command(name = "launch", version, about, arg_required_else_help = true)]
-pub struct Cli {
-    /// Compute threads for this process (default: RAYON_NUM_THREADS if set, else 1).
-    #[arg(long)]
-    pub threads: Option<usize>,
-}
-
-/// Run the process.
-pub fn run(cli: Cli) -> anyhow::Result<()> {
-    sscnav_common::threads::init_logging();
-    let _threads = sscnav_common::threads::set_compute_threads(cli.threads);
-    Ok(())
-}
+pub use cli::{Cli, run};

@@ -1,11 +1,12 @@
 //! Pictures for people: PNG writing, frames as images (colour, colormapped depth, semantic
 //! palette), a top-down view of a house in the mpcat40 palette with room names, and a tiny
-//! bitmap [`font`] for labels.
+//! bitmap [`font`] for labels; [`plot`] draws line plots of training curves.
 
 pub mod font;
 pub mod gif;
 pub mod panels;
 pub mod path;
+pub mod plot;
 
 use crate::geom::Pose;
 use crate::labels::Category;

@@ -1,0 +1,452 @@
+//! Supervision of a run's children: start the completion server and wait until its service
+//! exists, then the learner and the actors; restart whatever crashes (with back-off and a
+//! limit on restarts per minute); end the run when the learner exits 0 (its budget is
+//! done) or when launch is asked to stop; shut everything down (SIGTERM, then SIGKILL after
+//! a grace period); clean up dead nodes and the run's shared-memory files.
+//!
+//! Every decision is an event in `launch.jsonl` ([`crate::events`]).
+
+use std::collections::VecDeque;
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::Child;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use iceoryx2_bb_posix::signal::Signal;
+use serde_json::json;
+use sscnav_common::ipc::RunPrefix;
+
+use crate::child::{Exit, ProcSpec, Role, log_tail, send_signal};
+use crate::events::EventLog;
+use crate::ipc_watch::IpcWatch;
+use crate::progress::{Progress, Sample, status_line};
+use crate::rundir::{LaunchState, RunDir};
+
+/// Restart and shut-down policy.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Policy {
+    /// Crashes of one process within a minute beyond which the run fails.
+    pub max_restarts_per_minute: usize,
+    /// First restart delay; doubled per consecutive crash.
+    pub backoff_initial: Duration,
+    /// Longest restart delay.
+    pub backoff_max: Duration,
+    /// A process that ran this long before crashing restarts with the initial delay.
+    pub stable_after: Duration,
+    /// Time between SIGTERM and SIGKILL at shut-down.
+    pub grace: Duration,
+    /// Longest wait for the completion server's service at start.
+    pub ready_timeout: Duration,
+    /// Supervision cycle.
+    pub tick: Duration,
+    /// Time between progress samples.
+    pub sample_every: Duration,
+}
+
+impl Default for Policy {
+    fn default() -> Policy {
+        Policy {
+            max_restarts_per_minute: 5,
+            backoff_initial: Duration::from_millis(500),
+            backoff_max: Duration::from_secs(10),
+            stable_after: Duration::from_secs(30),
+            grace: Duration::from_secs(10),
+            ready_timeout: Duration::from_secs(120),
+            tick: Duration::from_millis(100),
+            sample_every: Duration::from_secs(2),
+        }
+    }
+}
+
+/// How a supervised run ended (errors are `Err`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// The learner reached its budget and exited 0.
+    Finished,
+    /// SIGINT / SIGTERM to launch.
+    Interrupted,
+}
+
+#[derive(Debug)]
+enum State {
+    Running { child: Child, since: Instant },
+    Pending { at: Instant },
+    Stopped,
+}
+
+#[derive(Debug)]
+struct Slot {
+    spec: ProcSpec,
+    state: State,
+    crashes: VecDeque<Instant>,
+    backoff_level: u32,
+}
+
+/// The supervisor of one run.
+#[derive(Debug)]
+pub struct Supervisor {
+    slots: Vec<Slot>,
+    events: EventLog,
+    state: LaunchState,
+    state_path: PathBuf,
+    policy: Policy,
+    ipc: Option<IpcWatch>,
+    prefix: RunPrefix,
+    progress: Progress,
+    progress_file: File,
+    bar: indicatif::ProgressBar,
+    restarts: u64,
+    last_sample: Option<Sample>,
+}
+
+impl Supervisor {
+    /// A supervisor for `specs` (the server first, then the learner, then actors) writing
+    /// into `dir`.
+    pub fn new(
+        dir: &RunDir,
+        specs: Vec<ProcSpec>,
+        prefix: RunPrefix,
+        ipc: IpcWatch,
+        state: LaunchState,
+        policy: Policy,
+        quiet: bool,
+    ) -> anyhow::Result<Supervisor> {
+        let actors = specs
+            .iter()
+            .filter(|s| matches!(s.role, Role::Actor(_)))
+            .count();
+        let progress_file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(dir.progress())
+            .with_context(|| format!("opening {}", dir.progress().display()))?;
+        let bar = if quiet {
+            indicatif::ProgressBar::hidden()
+        } else {
+            let b = indicatif::ProgressBar::new_spinner();
+            if let Ok(style) =
+                indicatif::ProgressStyle::with_template("{spinner} [{elapsed}] {msg}")
+            {
+                b.set_style(style);
+            }
+            b.enable_steady_tick(Duration::from_millis(250));
+            b
+        };
+        Ok(Supervisor {
+            slots: specs
+                .into_iter()
+                .map(|spec| Slot {
+                    spec,
+                    state: State::Stopped,
+                    crashes: VecDeque::new(),
+                    backoff_level: 0,
+                })
+                .collect(),
+            events: EventLog::open(&dir.events())?,
+            state,
+            state_path: dir.state(),
+            policy,
+            ipc: Some(ipc),
+            prefix,
+            progress: Progress::new(dir, actors),
+            progress_file,
+            bar,
+            restarts: 0,
+            last_sample: None,
+        })
+    }
+
+    /// Run to the end: start, supervise, shut down, clean up. Every path out (finished,
+    /// interrupted, error) stops all children and removes the run's shared-memory files.
+    pub fn run(mut self) -> anyhow::Result<Outcome> {
+        let result = self.start().and_then(|()| self.supervise());
+        let reason = match &result {
+            Ok(Outcome::Finished) => "finished",
+            Ok(Outcome::Interrupted) => "interrupted",
+            Err(_) => "error",
+        };
+        self.shutdown(reason);
+        self.sample();
+        self.bar.finish_and_clear();
+        let removed = self.clean_up();
+        self.events.write(
+            "stopped",
+            json!({ "reason": reason, "removed_files": removed }),
+        );
+        if let Some(s) = &self.last_sample {
+            tracing::info!("{}", status_line(s));
+        }
+        result
+    }
+
+    fn ipc(&self) -> &IpcWatch {
+        self.ipc.as_ref().expect("the node lives until clean-up")
+    }
+
+    fn spawn(&mut self, i: usize) -> anyhow::Result<()> {
+        let name = self.slots[i].spec.role.name();
+        let index = self.state.next_spawn(&name);
+        self.state.save(&self.state_path)?;
+        let child = self.slots[i].spec.spawn(index)?;
+        self.events.write(
+            "spawn",
+            json!({ "process": name, "pid": child.id(), "spawn": index,
+                    "args": self.slots[i].spec.args }),
+        );
+        tracing::info!("started {name} (pid {}, spawn {index})", child.id());
+        self.slots[i].state = State::Running {
+            child,
+            since: Instant::now(),
+        };
+        Ok(())
+    }
+
+    fn start(&mut self) -> anyhow::Result<()> {
+        let server = self.slots.iter().position(|s| s.spec.role == Role::Server);
+        if let Some(i) = server {
+            self.spawn(i)?;
+            self.wait_ready(i)?;
+        }
+        for i in 0..self.slots.len() {
+            if Some(i) != server {
+                self.spawn(i)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Wait until the completion server's request-response service exists.
+    fn wait_ready(&mut self, i: usize) -> anyhow::Result<()> {
+        let start = Instant::now();
+        let name = self.slots[i].spec.role.name();
+        loop {
+            if self.ipc().completion_ready() {
+                let after = start.elapsed().as_secs_f64();
+                self.events
+                    .write("ready", json!({ "process": name, "after_s": after }));
+                tracing::info!("{name} is serving after {after:.1} s");
+                return Ok(());
+            }
+            if crate::signals::termination_requested() {
+                return Ok(());
+            }
+            if let State::Running { child, .. } = &mut self.slots[i].state
+                && let Some(status) = child.try_wait()?
+            {
+                let exit = Exit::from_status(status);
+                self.record_exit(i, exit, false);
+                self.slots[i].state = State::Stopped;
+                anyhow::bail!(
+                    "{name} {exit} before serving; last lines of {}:\n{}",
+                    self.slots[i].spec.log.display(),
+                    log_tail(&self.slots[i].spec.log, 15)
+                );
+            }
+            if start.elapsed() > self.policy.ready_timeout {
+                anyhow::bail!(
+                    "{name} did not create its service within {:.0} s (see {})",
+                    self.policy.ready_timeout.as_secs_f64(),
+                    self.slots[i].spec.log.display()
+                );
+            }
+            std::thread::sleep(self.policy.tick);
+        }
+    }
+
+    fn record_exit(&mut self, i: usize, exit: Exit, expected: bool) {
+        let slot = &self.slots[i];
+        let (pid, uptime) = match &slot.state {
+            State::Running { child, since } => (child.id(), since.elapsed().as_secs_f64()),
+            _ => (0, 0.0),
+        };
+        let mut fields = json!({ "process": slot.spec.role.name(), "pid": pid,
+                                 "uptime_s": uptime, "expected": expected });
+        if let (Some(f), serde_json::Value::Object(e)) = (fields.as_object_mut(), exit.json()) {
+            f.extend(e);
+        }
+        self.events.write("exit", fields);
+        if expected {
+            tracing::info!("{} {exit}", slot.spec.role.name());
+        } else {
+            tracing::warn!("{} {exit} after {uptime:.1} s", slot.spec.role.name());
+        }
+    }
+
+    fn supervise(&mut self) -> anyhow::Result<Outcome> {
+        let mut next_sample = Instant::now();
+        loop {
+            if crate::signals::termination_requested() {
+                tracing::info!("termination requested: stopping the run");
+                return Ok(Outcome::Interrupted);
+            }
+            for i in 0..self.slots.len() {
+                if let Some(outcome) = self.check(i)? {
+                    return Ok(outcome);
+                }
+            }
+            if Instant::now() >= next_sample {
+                self.sample();
+                next_sample = Instant::now() + self.policy.sample_every;
+            }
+            std::thread::sleep(self.policy.tick);
+        }
+    }
+
+    /// Reap slot `i` if it exited, restart it when due.
+    fn check(&mut self, i: usize) -> anyhow::Result<Option<Outcome>> {
+        let now = Instant::now();
+        let role = self.slots[i].spec.role;
+        let exited = match &mut self.slots[i].state {
+            State::Running { child, since } => child
+                .try_wait()
+                .with_context(|| format!("waiting for {}", role.name()))?
+                .map(|s| (Exit::from_status(s), since.elapsed())),
+            State::Pending { at } if now >= *at => {
+                self.spawn(i)?;
+                return Ok(None);
+            }
+            _ => None,
+        };
+        let Some((exit, uptime)) = exited else {
+            return Ok(None);
+        };
+        if role == Role::Learner && exit.is_success() {
+            self.record_exit(i, exit, true);
+            self.slots[i].state = State::Stopped;
+            tracing::info!("the learner finished its budget: ending the run");
+            return Ok(Some(Outcome::Finished));
+        }
+        self.record_exit(i, exit, false);
+        // A crashed process leaves its node and ports behind: remove them before anyone
+        // (its restarted copy included) blocks on them.
+        let (cleaned, failed) = self.ipc().cleanup_dead_nodes();
+        self.events.write(
+            "cleanup",
+            json!({ "dead_nodes": cleaned, "failed": failed }),
+        );
+        let slot = &mut self.slots[i];
+        slot.crashes.push_back(now);
+        while slot
+            .crashes
+            .front()
+            .is_some_and(|t| now.duration_since(*t) > Duration::from_secs(60))
+        {
+            slot.crashes.pop_front();
+        }
+        let name = role.name();
+        if slot.crashes.len() > self.policy.max_restarts_per_minute {
+            slot.state = State::Stopped;
+            anyhow::bail!(
+                "{name} crashed {} times within a minute (limit {}; last: {exit}); last lines of {}:\n{}",
+                slot.crashes.len(),
+                self.policy.max_restarts_per_minute,
+                slot.spec.log.display(),
+                log_tail(&slot.spec.log, 15)
+            );
+        }
+        if uptime >= self.policy.stable_after {
+            slot.backoff_level = 0;
+        }
+        let delay = self
+            .policy
+            .backoff_initial
+            .saturating_mul(1u32 << slot.backoff_level.min(16))
+            .min(self.policy.backoff_max);
+        slot.backoff_level += 1;
+        slot.state = State::Pending { at: now + delay };
+        self.restarts += 1;
+        let crashes = slot.crashes.len();
+        self.events.write(
+            "restart",
+            json!({ "process": name, "in_s": delay.as_secs_f64(), "crashes_last_minute": crashes }),
+        );
+        tracing::warn!("restarting {name} in {:.1} s", delay.as_secs_f64());
+        Ok(None)
+    }
+
+    fn sample(&mut self) {
+        self.progress.poll();
+        let s = self.progress.sample(self.restarts);
+        if let Ok(line) = serde_json::to_string(&s) {
+            let _ = writeln!(self.progress_file, "{line}");
+        }
+        self.bar.set_message(status_line(&s));
+        self.last_sample = Some(s);
+    }
+
+    /// SIGTERM to every running child, SIGKILL to those still alive after the grace period.
+    fn shutdown(&mut self, reason: &str) {
+        self.events.write("shutdown", json!({ "reason": reason }));
+        for slot in &mut self.slots {
+            match &slot.state {
+                State::Running { child, .. } => send_signal(child, Signal::Terminate),
+                State::Pending { .. } => slot.state = State::Stopped,
+                State::Stopped => {}
+            }
+        }
+        let deadline = Instant::now() + self.policy.grace;
+        let mut killed = false;
+        loop {
+            let mut running = 0;
+            for i in 0..self.slots.len() {
+                let status = match &mut self.slots[i].state {
+                    State::Running { child, .. } => match child.try_wait() {
+                        Ok(s) => s,
+                        Err(e) => {
+                            tracing::warn!("waiting for {}: {e}", self.slots[i].spec.role.name());
+                            None
+                        }
+                    },
+                    _ => continue,
+                };
+                match status {
+                    Some(s) => {
+                        self.record_exit(i, Exit::from_status(s), true);
+                        self.slots[i].state = State::Stopped;
+                    }
+                    None => running += 1,
+                }
+            }
+            if running == 0 {
+                break;
+            }
+            if !killed && Instant::now() >= deadline {
+                for slot in &self.slots {
+                    if let State::Running { child, .. } = &slot.state {
+                        tracing::warn!(
+                            "{} did not stop within {:.0} s: SIGKILL",
+                            slot.spec.role.name(),
+                            self.policy.grace.as_secs_f64()
+                        );
+                        send_signal(child, Signal::Kill);
+                    }
+                }
+                killed = true;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// After every child exited: dead-node clean-up, launch's node dropped, the run's files
+    /// removed. Returns how many files were removed.
+    fn clean_up(&mut self) -> usize {
+        if let Some(ipc) = self.ipc.take() {
+            let (cleaned, failed) = ipc.cleanup_dead_nodes();
+            if cleaned + failed > 0 {
+                self.events.write(
+                    "cleanup",
+                    json!({ "dead_nodes": cleaned, "failed": failed }),
+                );
+            }
+        }
+        match sscnav_common::ipc::remove_run_files(&self.prefix) {
+            Ok(n) => n,
+            Err(e) => {
+                tracing::warn!("removing the files of prefix {}: {e}", self.prefix);
+                0
+            }
+        }
+    }
+}
