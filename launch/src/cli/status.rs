@@ -59,7 +59,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Some("exit") => {
                 entry.1 = match (e.get("code"), e.get("signal_name")) {
                     (Some(c), _) => format!("exit code {c}"),
-                    (None, Some(s)) => format!("{}", s.as_str().unwrap_or("signal")),
+                    (None, Some(s)) => s.as_str().unwrap_or("signal").to_string(),
                     _ => "exited".into(),
                 }
             }

@@ -450,3 +450,6 @@ impl Supervisor {
         }
     }
 }
+
+#[cfg(test)]
+mod tests;
