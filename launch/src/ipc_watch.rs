@@ -3,17 +3,26 @@
 //! children (a SIGKILLed process leaves its node and ports behind until someone removes
 //! them; with back-pressure a dead subscriber can even block a publisher).
 //!
+//! It also subscribes to the run's heartbeats ([`crate::heartbeats`]).
+//!
 //! Launch never waits on this node, so iceoryx2 does not take over its SIGINT / SIGTERM
 //! (see [`crate::signals`]).
 
 use iceoryx2::node::NodeView;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use sscnav_common::ipc::heartbeat::{Heartbeat, HeartbeatService, heartbeats_service};
 use sscnav_common::ipc::services::Channel;
 use sscnav_common::ipc::{RunPrefix, create_node};
+
+use crate::heartbeats::HeartbeatBook;
 
 /// Launch's node in the run's prefix.
 #[derive(Debug)]
 pub struct IpcWatch {
+    // Field order is drop order: ports before the service before the node.
+    heartbeats: Subscriber<ipc::Service, Heartbeat, ()>,
+    _heartbeat_service: HeartbeatService,
     node: Node<ipc::Service>,
     config: Config,
     run: String,
@@ -25,7 +34,16 @@ impl IpcWatch {
     pub fn new(prefix: &RunPrefix, run: &str) -> anyhow::Result<IpcWatch> {
         let config = prefix.config()?;
         let node = create_node(prefix, "launch")?;
+        // Before opening anything: a crashed earlier run's dead nodes may still hold ports.
+        let _ = node.try_cleanup_dead_nodes();
+        let service = heartbeats_service(&node, run)?;
+        let heartbeats = service
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("subscribing to the heartbeats of run {run}: {e:?}"))?;
         let w = IpcWatch {
+            heartbeats,
+            _heartbeat_service: service,
             node,
             config,
             run: run.to_string(),
@@ -75,8 +93,13 @@ impl IpcWatch {
         out
     }
 
-    /// The node, for subscribers (heartbeats).
-    pub fn node(&self) -> &Node<ipc::Service> {
-        &self.node
+    /// Take every heartbeat that arrived into `book`; returns how many.
+    pub fn receive_heartbeats(&self, book: &mut HeartbeatBook) -> usize {
+        let mut n = 0;
+        while let Ok(Some(sample)) = self.heartbeats.receive() {
+            book.record(*sample.payload());
+            n += 1;
+        }
+        n
     }
 }

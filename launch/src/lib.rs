@@ -12,6 +12,7 @@
 //! | [`supervisor`] | start order, readiness, restarts with back-off and limits, shut-down, clean-up |
 //! | [`ipc_watch`] | launch's iceoryx2 node: service readiness, dead-node clean-up |
 //! | [`signals`] | SIGINT / SIGTERM to launch as a polled termination request |
+//! | [`heartbeats`] | the latest heartbeat of every process and the run's totals |
 //! | [`events`] | `launch.jsonl`, the run's event history |
 //! | [`progress`] | progress from the children's JSONL files: samples, status line |
 //! | [`plots`] | the run's curves as PNG files |
@@ -19,6 +20,7 @@
 pub mod child;
 pub mod cli;
 pub mod events;
+pub mod heartbeats;
 pub mod ipc_watch;
 pub mod plots;
 pub mod progress;

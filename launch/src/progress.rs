@@ -1,7 +1,8 @@
-//! Progress of a run from the files its children write: actors' `episodes.jsonl` (one line
-//! per finished episode) and the learner's `metrics.jsonl` (one line per logged update),
-//! read incrementally. Launch turns them into samples (`progress.jsonl`) and a one-line
-//! status (env steps/s, episodes, success rate, updates, loss).
+//! Progress of a run: from the heartbeats when processes send them ([`Totals`]), else
+//! from the files the children write (actors' `episodes.jsonl`, one line per finished
+//! episode; the learner's `metrics.jsonl`), read incrementally. Launch turns them into
+//! samples (`progress.jsonl`) and a one-line status (env steps/s, episodes, success rate,
+//! updates, loss).
 //!
 //! Field names are read tolerantly (the first of several accepted names that is present),
 //! so launch keeps working if a child adds fields.
@@ -14,6 +15,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+use crate::heartbeats::Totals;
 use crate::rundir::RunDir;
 
 /// Reads the complete lines appended to a JSONL file since the last call.
@@ -99,6 +101,18 @@ pub struct Sample {
     pub loss: Option<f64>,
     /// Transitions the learner says it received.
     pub transitions_received: u64,
+    /// Transitions the actors published (heartbeats; summed over every actor process).
+    #[serde(default)]
+    pub transitions_published: u64,
+    /// Transitions the learner counted as lost (heartbeats).
+    #[serde(default)]
+    pub transitions_lost: u64,
+    /// Requests the completion server answered (heartbeats).
+    #[serde(default)]
+    pub completion_requests: u64,
+    /// Whether the counters came from heartbeats (else from the JSONL files).
+    #[serde(default)]
+    pub from_heartbeats: bool,
     /// Restarts of children during this launch.
     pub restarts: u64,
 }
@@ -183,8 +197,9 @@ impl Progress {
         }
     }
 
-    /// A sample now (rates over the time since the previous sample).
-    pub fn sample(&mut self, restarts: u64) -> Sample {
+    /// A sample now (rates over the time since the previous sample): counters from the
+    /// heartbeat `totals` where processes sent them, else from the files.
+    pub fn sample(&mut self, restarts: u64, totals: Option<&Totals>) -> Sample {
         let t = self.start.elapsed().as_secs_f64();
         let dt = (t - self.last.t_s).max(1e-6);
         let first = self.last.unix_s == 0.0;
@@ -195,22 +210,42 @@ impl Progress {
                 now.saturating_sub(before) as f64 / dt
             }
         };
-        let s = Sample {
+        let file_rate = (!self.recent.is_empty())
+            .then(|| self.recent.iter().filter(|&&b| b).count() as f64 / self.recent.len() as f64);
+        let mut s = Sample {
             t_s: t,
             unix_s: crate::events::unix_now(),
             env_steps: self.env_steps,
-            steps_per_s: rate(self.env_steps, self.last.env_steps),
             episodes: self.episodes,
             successes: self.successes,
-            success_rate: (!self.recent.is_empty()).then(|| {
-                self.recent.iter().filter(|&&b| b).count() as f64 / self.recent.len() as f64
-            }),
+            success_rate: file_rate,
             updates: self.updates,
-            updates_per_s: rate(self.updates, self.last.updates),
             loss: self.loss,
             transitions_received: self.received,
             restarts,
+            ..Sample::default()
         };
+        if let Some(h) = totals {
+            s.from_heartbeats = true;
+            if h.actors > 0 {
+                s.env_steps = h.env_steps;
+                s.episodes = h.episodes;
+                s.successes = h.successes;
+                if file_rate.is_none() && h.episodes > 0 {
+                    s.success_rate = Some(h.successes as f64 / h.episodes as f64);
+                }
+            }
+            if h.updates > 0 || h.received > 0 {
+                s.updates = h.updates;
+                s.loss = h.loss.or(self.loss);
+                s.transitions_received = h.received;
+            }
+            s.transitions_published = h.published;
+            s.transitions_lost = h.lost;
+            s.completion_requests = h.requests;
+        }
+        s.steps_per_s = rate(s.env_steps, self.last.env_steps);
+        s.updates_per_s = rate(s.updates, self.last.updates);
         self.last = s.clone();
         s
     }
@@ -293,7 +328,7 @@ mod tests {
         .unwrap();
         let mut p = Progress::new(&dir, 2);
         p.poll();
-        let s = p.sample(1);
+        let s = p.sample(1, None);
         assert_eq!((s.episodes, s.successes, s.env_steps), (4, 3, 30));
         assert_eq!(s.success_rate, Some(0.75));
         assert_eq!(

@@ -17,9 +17,11 @@ use anyhow::Context;
 use iceoryx2_bb_posix::signal::Signal;
 use serde_json::json;
 use sscnav_common::ipc::RunPrefix;
+use sscnav_common::ipc::heartbeat::ProcessKind;
 
 use crate::child::{Exit, ProcSpec, Role, log_tail, send_signal};
 use crate::events::EventLog;
+use crate::heartbeats::HeartbeatBook;
 use crate::ipc_watch::IpcWatch;
 use crate::progress::{Progress, Sample, status_line};
 use crate::rundir::{LaunchState, RunDir};
@@ -99,6 +101,8 @@ pub struct Supervisor {
     bar: indicatif::ProgressBar,
     restarts: u64,
     last_sample: Option<Sample>,
+    book: HeartbeatBook,
+    processes_path: PathBuf,
 }
 
 impl Supervisor {
@@ -155,6 +159,8 @@ impl Supervisor {
             bar,
             restarts: 0,
             last_sample: None,
+            book: HeartbeatBook::default(),
+            processes_path: dir.processes(),
         })
     }
 
@@ -170,6 +176,7 @@ impl Supervisor {
         self.shutdown(reason);
         self.sample();
         self.bar.finish_and_clear();
+        self.write_processes();
         let removed = self.clean_up();
         self.events.write(
             "stopped",
@@ -281,6 +288,7 @@ impl Supervisor {
                 tracing::info!("termination requested: stopping the run");
                 return Ok(Outcome::Interrupted);
             }
+            self.receive_heartbeats();
             for i in 0..self.slots.len() {
                 if let Some(outcome) = self.check(i)? {
                     return Ok(outcome);
@@ -366,9 +374,43 @@ impl Supervisor {
         Ok(None)
     }
 
+    fn running_pids(&self) -> Vec<u32> {
+        self.slots
+            .iter()
+            .filter_map(|s| match &s.state {
+                State::Running { child, .. } => Some(child.id()),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn receive_heartbeats(&mut self) {
+        if let Some(ipc) = &self.ipc {
+            ipc.receive_heartbeats(&mut self.book);
+        }
+    }
+
+    /// `processes.json`: the latest heartbeat of every process this launch saw.
+    fn write_processes(&self) {
+        let reports = self.book.reports();
+        if reports.is_empty() {
+            return;
+        }
+        let text = serde_json::to_string_pretty(&reports).unwrap_or_default();
+        if let Err(e) = crate::rundir::write_atomic(&self.processes_path, &text) {
+            tracing::warn!("{e:#}");
+        }
+    }
+
     fn sample(&mut self) {
+        self.receive_heartbeats();
         self.progress.poll();
-        let s = self.progress.sample(self.restarts);
+        let pids = self.running_pids();
+        let totals = self.book.totals(&|pid| pids.contains(&pid));
+        let any = self.book.has(ProcessKind::Actor)
+            || self.book.has(ProcessKind::Learner)
+            || self.book.has(ProcessKind::CompletionServer);
+        let s = self.progress.sample(self.restarts, any.then_some(&totals));
         if let Ok(line) = serde_json::to_string(&s) {
             let _ = writeln!(self.progress_file, "{line}");
         }
@@ -376,21 +418,44 @@ impl Supervisor {
         self.last_sample = Some(s);
     }
 
-    /// SIGTERM to every running child, SIGKILL to those still alive after the grace period.
+    /// Stop every child in stages: the actors first (nothing new is produced), then the
+    /// learner (it has received everything the actors sent and can checkpoint), then the
+    /// completion server (actors may need it until their last step). Each stage gets
+    /// SIGTERM, and SIGKILL for whoever is still alive after the grace period.
     fn shutdown(&mut self, reason: &str) {
         self.events.write("shutdown", json!({ "reason": reason }));
         for slot in &mut self.slots {
-            match &slot.state {
-                State::Running { child, .. } => send_signal(child, Signal::Terminate),
-                State::Pending { .. } => slot.state = State::Stopped,
-                State::Stopped => {}
+            if matches!(slot.state, State::Pending { .. }) {
+                slot.state = State::Stopped;
+            }
+        }
+        let stages: [&dyn Fn(Role) -> bool; 3] = [
+            &|r| matches!(r, Role::Actor(_)),
+            &|r| r == Role::Learner,
+            &|r| r == Role::Server,
+        ];
+        for in_stage in stages {
+            let members: Vec<usize> = (0..self.slots.len())
+                .filter(|&i| in_stage(self.slots[i].spec.role))
+                .collect();
+            self.stop(&members);
+        }
+    }
+
+    /// SIGTERM to the running children among `members`, SIGKILL after the grace period;
+    /// returns when all of them have been reaped.
+    fn stop(&mut self, members: &[usize]) {
+        for &i in members {
+            if let State::Running { child, .. } = &self.slots[i].state {
+                send_signal(child, Signal::Terminate);
             }
         }
         let deadline = Instant::now() + self.policy.grace;
         let mut killed = false;
         loop {
+            self.receive_heartbeats();
             let mut running = 0;
-            for i in 0..self.slots.len() {
+            for &i in members {
                 let status = match &mut self.slots[i].state {
                     State::Running { child, .. } => match child.try_wait() {
                         Ok(s) => s,
@@ -410,14 +475,14 @@ impl Supervisor {
                 }
             }
             if running == 0 {
-                break;
+                return;
             }
             if !killed && Instant::now() >= deadline {
-                for slot in &self.slots {
-                    if let State::Running { child, .. } = &slot.state {
+                for &i in members {
+                    if let State::Running { child, .. } = &self.slots[i].state {
                         tracing::warn!(
                             "{} did not stop within {:.0} s: SIGKILL",
-                            slot.spec.role.name(),
+                            self.slots[i].spec.role.name(),
                             self.policy.grace.as_secs_f64()
                         );
                         send_signal(child, Signal::Kill);

@@ -168,3 +168,27 @@ fn a_crashed_learner_is_restarted_too() {
     assert_eq!(exits[1]["code"], 0);
     assert_eq!(f.events("spawn", "actor-0").len(), 1);
 }
+
+#[test]
+fn shut_down_stops_actors_before_the_learner_before_the_server() {
+    let f = Fixture::new("order");
+    let order = f.dir.root().join("order");
+    let waiter = |who: &str| {
+        format!(
+            "trap 'echo {who} >> {o}; exit 0' TERM; while true; do sleep 0.05; done",
+            o = order.display()
+        )
+    };
+    let specs = vec![
+        sh(Role::Learner, &f.dir, &waiter("learner")),
+        sh(Role::Actor(0), &f.dir, &waiter("actor")),
+        // Crashes at once: the run fails after the limit and is shut down.
+        sh(Role::Actor(1), &f.dir, "exit 1"),
+    ];
+    let policy = Policy {
+        max_restarts_per_minute: 1,
+        ..fast_policy()
+    };
+    assert!(f.run(specs, policy).is_err());
+    assert_eq!(std::fs::read_to_string(&order).unwrap(), "actor\nlearner\n");
+}
