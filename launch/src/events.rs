@@ -9,7 +9,8 @@
 //! |---|---|
 //! | `launch` | `run`, `prefix`, `run_dir`, `launches` |
 //! | `spawn` | `process`, `pid`, `spawn` (index over the run's lifetime), `args` |
-//! | `ready` | `process`, `after_s` |
+//! | `ready` | `process`, `after_s` (the completion server's service exists) |
+//! | `alive` | `process`, `pid`, `after_s`, `updates`, `env_steps`, `episodes`, `transitions` (its first running heartbeat) |
 //! | `exit` | `process`, `pid`, `code` or `signal`, `uptime_s`, `expected` |
 //! | `restart` | `process`, `in_s` (back-off), `crashes_last_minute` |
 //! | `cleanup` | `dead_nodes`, `failed` |

@@ -8,7 +8,7 @@
 //!   launch-state.json      launches so far and spawns per process (restart counters)
 //!   launch.pid             pid of the launch that owns the directory while it runs
 //!   progress.jsonl         launch's progress samples (steps/s, episodes, success, loss)
-//!   processes.json         the latest heartbeat of every process when launch stopped
+//!   processes.json         the latest heartbeat of every process (every sample, and at the end)
 //!   logs/<process>.log     stdout + stderr of each child, appended across restarts
 //!   learner/               the learner's checkpoint.safetensors and metrics.jsonl
 //!   actor-<k>/             actor k's episodes.jsonl
@@ -75,7 +75,7 @@ impl RunDir {
     pub fn progress(&self) -> PathBuf {
         self.root.join("progress.jsonl")
     }
-    /// `processes.json`: the latest heartbeat of every process when launch stopped.
+    /// `processes.json`: the latest heartbeat of every process launch saw.
     pub fn processes(&self) -> PathBuf {
         self.root.join("processes.json")
     }

@@ -103,6 +103,8 @@ pub struct Supervisor {
     last_sample: Option<Sample>,
     book: HeartbeatBook,
     processes_path: PathBuf,
+    alive_seen: std::collections::HashSet<u32>,
+    last_logged: f64,
 }
 
 impl Supervisor {
@@ -161,6 +163,8 @@ impl Supervisor {
             last_sample: None,
             book: HeartbeatBook::default(),
             processes_path: dir.processes(),
+            alive_seen: Default::default(),
+            last_logged: 0.0,
         })
     }
 
@@ -176,7 +180,6 @@ impl Supervisor {
         self.shutdown(reason);
         self.sample();
         self.bar.finish_and_clear();
-        self.write_processes();
         let removed = self.clean_up();
         self.events.write(
             "stopped",
@@ -384,13 +387,43 @@ impl Supervisor {
             .collect()
     }
 
+    /// Take the heartbeats that arrived; the first "running" heartbeat of each spawned
+    /// process becomes an `alive` event with the counters it starts from (a resumed learner
+    /// shows its checkpoint's update count there).
     fn receive_heartbeats(&mut self) {
-        if let Some(ipc) = &self.ipc {
-            ipc.receive_heartbeats(&mut self.book);
+        let Some(ipc) = &self.ipc else {
+            return;
+        };
+        if ipc.receive_heartbeats(&mut self.book) == 0 {
+            return;
+        }
+        for slot in &self.slots {
+            let State::Running { child, since } = &slot.state else {
+                continue;
+            };
+            let pid = child.id();
+            if self.alive_seen.contains(&pid) {
+                continue;
+            }
+            let Some(h) = self.book.of_pid(pid) else {
+                continue;
+            };
+            if h.state != sscnav_common::ipc::heartbeat::STATE_RUNNING {
+                continue;
+            }
+            self.alive_seen.insert(pid);
+            self.events.write(
+                "alive",
+                json!({ "process": slot.spec.role.name(), "pid": pid,
+                        "after_s": since.elapsed().as_secs_f64(),
+                        "updates": h.updates, "env_steps": h.env_steps,
+                        "episodes": h.episodes, "transitions": h.transitions }),
+            );
         }
     }
 
-    /// `processes.json`: the latest heartbeat of every process this launch saw.
+    /// `processes.json`: the latest heartbeat of every process this launch saw (rewritten at
+    /// every sample and when the run stops).
     fn write_processes(&self) {
         let reports = self.book.reports();
         if reports.is_empty() {
@@ -415,7 +448,12 @@ impl Supervisor {
             let _ = writeln!(self.progress_file, "{line}");
         }
         self.bar.set_message(status_line(&s));
+        if self.bar.is_hidden() && s.t_s - self.last_logged >= 30.0 {
+            tracing::info!("{}", status_line(&s));
+            self.last_logged = s.t_s;
+        }
         self.last_sample = Some(s);
+        self.write_processes();
     }
 
     /// Stop every child in stages: the actors first (nothing new is produced), then the

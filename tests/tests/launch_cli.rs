@@ -1,0 +1,528 @@
+//! `launch train` with the real binaries (completion server, learner, actors): every actor
+//! count delivers transitions and the learner trains; SIGKILL of an actor, of the learner
+//! and of the completion server is survived; Ctrl-C stops everything cleanly, leaves no
+//! shared-memory files and the run resumes with the same command; a bad run file is
+//! refused naming the key.
+//!
+//! Each test has its own iceoryx2 prefix (`--prefix`), one compute thread per process, a
+//! tiny run file (configs/smoke.toml with changed budgets) in its own temp directory, and a
+//! watchdog that kills the whole process tree after a generous limit (no test asserts a
+//! maximum time).
+
+use std::collections::BTreeMap;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::time::Duration;
+
+use serde_json::Value;
+use sscnav_common::completion::{CompletionConfig, CompletionNets};
+use sscnav_common::ipc::RunPrefix;
+use sscnav_common::nets::{ConvBackend, Preset};
+use sscnav_tests::{bin_path, temp_dir};
+
+/// The watchdog's limit: far above a healthy run's length on a loaded 2-core machine.
+const WATCHDOG: Duration = Duration::from_secs(1200);
+const SMOKE: &str = include_str!("../../configs/smoke.toml");
+
+fn kill(target: &str, signal: &str) {
+    let _ = Command::new("kill")
+        .args([&format!("-{signal}"), "--", target])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status();
+}
+
+/// Kills process group `pgid` (launch and every child) if not disarmed in time.
+struct Watchdog {
+    stop: Option<mpsc::Sender<()>>,
+    fired: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Watchdog {
+    fn arm(pgid: u32, limit: Duration) -> Watchdog {
+        let (tx, rx) = mpsc::channel::<()>();
+        let fired = Arc::new(AtomicBool::new(false));
+        let f = fired.clone();
+        let thread = std::thread::spawn(move || {
+            if let Err(mpsc::RecvTimeoutError::Timeout) = rx.recv_timeout(limit) {
+                f.store(true, Ordering::SeqCst);
+                kill(&format!("-{pgid}"), "KILL");
+            }
+        });
+        Watchdog {
+            stop: Some(tx),
+            fired,
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for Watchdog {
+    fn drop(&mut self) {
+        drop(self.stop.take());
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// One `launch train` run in a temp directory.
+struct Run {
+    root: PathBuf,
+    run_file: PathBuf,
+    run_dir: PathBuf,
+    prefix: RunPrefix,
+    launch: Option<Child>,
+    watchdog: Option<Watchdog>,
+    output: PathBuf,
+}
+
+fn set(text: &mut String, key_line: &str, new_line: &str) {
+    assert!(
+        text.contains(key_line),
+        "smoke.toml has no line {key_line:?}"
+    );
+    *text = text.replacen(key_line, new_line, 1);
+}
+
+impl Run {
+    /// A smoke run named `name` with `actors` actors and an update budget.
+    fn new(name: &str, actors: usize, total_updates: u64) -> Run {
+        let root = temp_dir(&format!("launch-{name}")).unwrap();
+        let weights = root.join("completion.safetensors");
+        let cfg = CompletionConfig {
+            preset: Preset::Default,
+            cells: 64,
+            backend: ConvBackend::Fast,
+        };
+        let (nets, varmap) = CompletionNets::init(&cfg).unwrap();
+        nets.save(&varmap, &weights, &BTreeMap::new()).unwrap();
+        let mut text = SMOKE.to_string();
+        set(&mut text, "name = \"smoke\"", &format!("name = \"{name}\""));
+        set(&mut text, "count = 2", &format!("count = {actors}"));
+        set(
+            &mut text,
+            "total_updates = 40",
+            &format!("total_updates = {total_updates}"),
+        );
+        set(
+            &mut text,
+            "weights = \"weights/completion-smoke.safetensors\"",
+            &format!("weights = {:?}", weights.display().to_string()),
+        );
+        let run_file = root.join("run.toml");
+        std::fs::write(&run_file, text).unwrap();
+        Run {
+            run_dir: root.join("run"),
+            output: root.join("launch-output.txt"),
+            run_file,
+            root,
+            prefix: RunPrefix::unique(name),
+            launch: None,
+            watchdog: None,
+        }
+    }
+
+    /// Start `launch train` (its own process group, so the watchdog can kill the tree).
+    fn start(&mut self) {
+        let out = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&self.output)
+            .unwrap();
+        let child = Command::new(bin_path("launch").unwrap())
+            .args(["train", self.run_file.to_str().unwrap(), "--run-dir"])
+            .arg(&self.run_dir)
+            .args([
+                "--prefix",
+                self.prefix.as_str(),
+                "--quiet",
+                "--sample-s",
+                "0.5",
+            ])
+            .env("RAYON_NUM_THREADS", "1")
+            .stdin(Stdio::null())
+            .stdout(Stdio::from(out.try_clone().unwrap()))
+            .stderr(Stdio::from(out))
+            .process_group(0)
+            .spawn()
+            .unwrap();
+        self.watchdog = Some(Watchdog::arm(child.id(), WATCHDOG));
+        self.launch = Some(child);
+    }
+
+    fn launch_output(&self) -> String {
+        let text = std::fs::read_to_string(&self.output).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        lines[lines.len().saturating_sub(40)..].join("\n")
+    }
+
+    fn fired(&self) -> bool {
+        self.watchdog
+            .as_ref()
+            .is_some_and(|w| w.fired.load(Ordering::SeqCst))
+    }
+
+    /// Poll until `cond` holds; fails if launch exits first (or the watchdog fires).
+    fn wait_until(&mut self, what: &str, mut cond: impl FnMut(&Run) -> bool) {
+        loop {
+            if cond(self) {
+                return;
+            }
+            if let Some(status) = self.launch.as_mut().unwrap().try_wait().unwrap() {
+                panic!(
+                    "launch exited ({status}) before {what}{}; its output:\n{}",
+                    if self.fired() { " (watchdog)" } else { "" },
+                    self.launch_output()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(200));
+        }
+    }
+
+    fn sigint(&self) {
+        kill(&self.launch.as_ref().unwrap().id().to_string(), "INT");
+    }
+
+    fn wait_exit(&mut self) -> ExitStatus {
+        let status = self.launch.as_mut().unwrap().wait().unwrap();
+        assert!(
+            !self.fired(),
+            "watchdog fired; output:\n{}",
+            self.launch_output()
+        );
+        self.watchdog = None;
+        self.launch = None;
+        status
+    }
+
+    fn events(&self) -> Vec<Value> {
+        jsonl(&self.run_dir.join("launch.jsonl"))
+    }
+
+    fn events_of(&self, event: &str, process: &str) -> Vec<Value> {
+        self.events()
+            .into_iter()
+            .filter(|e| e["event"] == event && e["process"] == process)
+            .collect()
+    }
+
+    fn pid_of(&self, process: &str) -> Option<u32> {
+        self.events_of("spawn", process)
+            .last()
+            .and_then(|e| e["pid"].as_u64())
+            .map(|p| p as u32)
+    }
+
+    /// The latest heartbeat of every process (launch's processes.json).
+    fn processes(&self) -> Vec<Value> {
+        std::fs::read_to_string(self.run_dir.join("processes.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<Vec<Value>>(&t).ok())
+            .unwrap_or_default()
+    }
+
+    fn of_kind(&self, kind: &str) -> Vec<Value> {
+        self.processes()
+            .into_iter()
+            .filter(|p| p["kind"] == kind)
+            .collect()
+    }
+
+    /// The learner's update counter (its newest heartbeat).
+    fn updates(&self) -> u64 {
+        self.of_kind("learner")
+            .iter()
+            .filter_map(|p| p["updates"].as_u64())
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Env steps of actor `k` (newest heartbeat; counts across restarts).
+    fn actor_steps(&self, k: u64) -> u64 {
+        self.of_kind("actor")
+            .iter()
+            .filter(|p| p["id"] == k)
+            .filter_map(|p| p["env_steps"].as_u64())
+            .max()
+            .unwrap_or(0)
+    }
+
+    fn assert_clean(&self) {
+        let left = sscnav_common::ipc::node::run_files(&self.prefix).unwrap();
+        assert!(
+            left.is_empty(),
+            "files of the run's prefix remain: {left:?}"
+        );
+        assert!(!self.run_dir.join("launch.pid").exists());
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.launch.take() {
+            kill(&format!("-{}", child.id()), "KILL");
+            let _ = child.wait();
+        }
+        self.watchdog = None;
+        let _ = sscnav_common::ipc::remove_run_files(&self.prefix);
+        let _ = std::fs::remove_dir_all(&self.root);
+    }
+}
+
+fn jsonl(path: &Path) -> Vec<Value> {
+    std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
+
+fn pid_alive(pid: u32) -> bool {
+    // A zombie is not running: read the state letter of /proc/<pid>/stat.
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|s| {
+            s.rsplit(')')
+                .next()
+                .map(|r| r.trim_start().starts_with('Z'))
+        })
+        .is_some_and(|zombie| !zombie)
+}
+
+/// Every actor delivers transitions and the learner updates; stopped with Ctrl-C (actors
+/// first, then the learner), the learner has received exactly what the actors published.
+fn actors_deliver_and_every_transition_is_counted(actors: usize) {
+    let name = format!("deliver{actors}");
+    let mut run = Run::new(&name, actors, 1_000_000);
+    run.start();
+    run.wait_until("every actor published and the learner updated", |r| {
+        let published: Vec<u64> = (0..actors as u64)
+            .map(|k| {
+                r.of_kind("actor")
+                    .iter()
+                    .filter(|p| p["id"] == k)
+                    .filter_map(|p| p["transitions"].as_u64())
+                    .sum()
+            })
+            .collect();
+        published.iter().all(|&n| n > 0) && r.updates() >= 3
+    });
+    run.sigint();
+    let status = run.wait_exit();
+    assert!(status.success(), "{status}\n{}", run.launch_output());
+    let actors_hb = run.of_kind("actor");
+    let published: u64 = actors_hb
+        .iter()
+        .map(|p| p["transitions"].as_u64().unwrap())
+        .sum();
+    let learner = run.of_kind("learner");
+    assert_eq!(learner.len(), 1, "{learner:?}");
+    let (received, lost) = (
+        learner[0]["transitions"].as_u64().unwrap(),
+        learner[0]["lost"].as_u64().unwrap(),
+    );
+    assert!(received > 0);
+    assert_eq!(lost, 0, "transitions lost: {learner:?}");
+    assert_eq!(
+        received, published,
+        "actors {actors_hb:?}, learner {learner:?}"
+    );
+    for k in 0..actors as u64 {
+        assert!(
+            actors_hb.iter().any(|p| p["id"] == k),
+            "actor {k} sent no heartbeat"
+        );
+    }
+    run.assert_clean();
+}
+
+#[test]
+fn one_actor_delivers_every_transition_and_the_learner_updates() {
+    actors_deliver_and_every_transition_is_counted(1);
+}
+
+#[test]
+fn two_actors_deliver_every_transition_and_the_learner_updates() {
+    actors_deliver_and_every_transition_is_counted(2);
+}
+
+#[test]
+fn four_actors_deliver_every_transition_and_the_learner_updates() {
+    actors_deliver_and_every_transition_is_counted(4);
+}
+
+#[test]
+fn a_killed_actor_is_restarted_and_the_learner_keeps_training() {
+    let mut run = Run::new("killactor", 2, 1_000_000);
+    run.start();
+    run.wait_until("the learner updating", |r| r.updates() >= 2);
+    let victim = run.pid_of("actor-0").unwrap();
+    kill(&victim.to_string(), "KILL");
+    run.wait_until("actor-0 restarted and alive", |r| {
+        r.events_of("alive", "actor-0")
+            .iter()
+            .any(|e| e["pid"].as_u64() != Some(u64::from(victim)))
+    });
+    let exit = &run.events_of("exit", "actor-0")[0];
+    assert_eq!(exit["signal_name"], "SIGKILL");
+    assert_eq!(exit["expected"], false);
+    assert!(!run.events_of("restart", "actor-0").is_empty());
+    let before = run.updates();
+    let steps = run.actor_steps(0);
+    run.wait_until("the learner updating after the restart", |r| {
+        r.updates() >= before + 3 && r.actor_steps(0) > steps
+    });
+    run.sigint();
+    assert!(run.wait_exit().success(), "{}", run.launch_output());
+    run.assert_clean();
+}
+
+#[test]
+fn a_killed_learner_resumes_from_its_checkpoint_and_finishes_the_budget() {
+    // checkpoint_every = 10 in the smoke file.
+    let budget = 40;
+    let mut run = Run::new("killlearner", 1, budget);
+    run.start();
+    let checkpoint = run.run_dir.join("learner").join("checkpoint.safetensors");
+    run.wait_until("a learner checkpoint", |r| {
+        checkpoint.is_file() && r.updates() >= 12
+    });
+    let victim = run.pid_of("learner").unwrap();
+    kill(&victim.to_string(), "KILL");
+    run.wait_until("the learner restarted and alive", |r| {
+        r.events_of("alive", "learner")
+            .iter()
+            .any(|e| e["pid"].as_u64() != Some(u64::from(victim)))
+    });
+    let alive = run.events_of("alive", "learner").last().cloned().unwrap();
+    let resumed_at = alive["updates"].as_u64().unwrap();
+    assert!(
+        resumed_at >= 10,
+        "the restarted learner starts from update {resumed_at}, not from its checkpoint"
+    );
+    // It trains on to its budget and its clean exit ends the run.
+    let status = run.wait_exit();
+    assert!(status.success(), "{status}\n{}", run.launch_output());
+    let exits = run.events_of("exit", "learner");
+    assert_eq!(exits.first().unwrap()["signal_name"], "SIGKILL");
+    assert_eq!(exits.last().unwrap()["code"], 0);
+    assert!(run.updates() >= budget);
+    let stopped: Vec<Value> = run
+        .events()
+        .into_iter()
+        .filter(|e| e["event"] == "stopped")
+        .collect();
+    assert_eq!(stopped[0]["reason"], "finished");
+    run.assert_clean();
+}
+
+#[test]
+fn a_killed_completion_server_is_restarted_and_the_actors_continue() {
+    let mut run = Run::new("killserver", 1, 1_000_000);
+    run.start();
+    run.wait_until("the actor stepping", |r| r.actor_steps(0) >= 5);
+    let victim = run.pid_of("completion-server").unwrap();
+    kill(&victim.to_string(), "KILL");
+    run.wait_until("the completion server respawned", |r| {
+        r.events_of("spawn", "completion-server").len() >= 2
+    });
+    let steps = run.actor_steps(0);
+    run.wait_until("the actor stepping with the new server", |r| {
+        r.actor_steps(0) >= steps + 10
+    });
+    assert_eq!(
+        run.events_of("spawn", "actor-0").len(),
+        1,
+        "the actor was not restarted"
+    );
+    run.sigint();
+    assert!(run.wait_exit().success(), "{}", run.launch_output());
+    run.assert_clean();
+}
+
+#[test]
+fn ctrl_c_stops_every_child_cleanly_and_the_run_resumes_with_the_same_command() {
+    let mut run = Run::new("ctrlc", 2, 1_000_000);
+    run.start();
+    // checkpoint_every = 10 in the smoke file: stop after the first checkpoint.
+    run.wait_until("the learner's first checkpoint", |r| r.updates() >= 12);
+    let pids: Vec<u32> = ["completion-server", "learner", "actor-0", "actor-1"]
+        .iter()
+        .map(|p| run.pid_of(p).unwrap())
+        .collect();
+    run.sigint();
+    let status = run.wait_exit();
+    assert_eq!(status.code(), Some(0), "{}", run.launch_output());
+    for p in ["completion-server", "learner", "actor-0", "actor-1"] {
+        let exits = run.events_of("exit", p);
+        assert_eq!(exits.len(), 1, "{p}: {exits:?}");
+        assert_eq!(exits[0]["expected"], true, "{p}: {exits:?}");
+    }
+    for pid in pids {
+        assert!(!pid_alive(pid), "child {pid} still runs");
+    }
+    run.assert_clean();
+    let updates_before = run.updates();
+    // The same command again: the learner resumes from its checkpoint.
+    run.start();
+    run.wait_until("the resumed learner updating", |r| {
+        r.events_of("alive", "learner").len() >= 2 && r.updates() > updates_before
+    });
+    let resumed = run.events_of("alive", "learner")[1]["updates"]
+        .as_u64()
+        .unwrap();
+    assert!(
+        resumed >= 10 && resumed <= updates_before.max(10),
+        "resumed at update {resumed}; stopped at {updates_before}"
+    );
+    run.sigint();
+    assert!(run.wait_exit().success(), "{}", run.launch_output());
+    run.assert_clean();
+    let launches = run
+        .events()
+        .into_iter()
+        .filter(|e| e["event"] == "launch")
+        .count();
+    assert_eq!(launches, 2);
+}
+
+#[test]
+fn a_run_file_with_an_unknown_key_or_an_impossible_value_is_refused_naming_the_key() {
+    let run = Run::new("badfile", 1, 10);
+    let good = std::fs::read_to_string(&run.run_file).unwrap();
+    for (from, to, key) in [
+        (
+            "max_batch = 4",
+            "max_batch = 4\nbatch_limit = 9",
+            "batch_limit",
+        ),
+        ("count = 1", "count = 0", "actors.count"),
+        ("gamma = 0.99", "gamma = 1.5", "learner.gamma"),
+        (
+            "train = \"0..4\"",
+            "train = \"20000..20010\"",
+            "houses.train",
+        ),
+    ] {
+        assert!(good.contains(from), "{from}");
+        std::fs::write(&run.run_file, good.replacen(from, to, 1)).unwrap();
+        let out = Command::new(bin_path("launch").unwrap())
+            .args(["train", run.run_file.to_str().unwrap(), "--run-dir"])
+            .arg(&run.run_dir)
+            .args(["--prefix", run.prefix.as_str(), "--quiet"])
+            .env("RAYON_NUM_THREADS", "1")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{to}: accepted");
+        assert!(err.contains(key) && err.contains("run.toml"), "{to}: {err}");
+        assert!(!run.run_dir.exists(), "{to}: a run directory was created");
+    }
+    run.assert_clean();
+}
