@@ -130,15 +130,15 @@ impl HeartbeatBook {
                         *e = h;
                     }
                 }
-                Some(ProcessKind::Learner) => {
-                    if learner.is_none_or(|l| (h.updates, h.unix_ms) > (l.updates, l.unix_ms)) {
-                        learner = Some(h);
-                    }
+                Some(ProcessKind::Learner)
+                    if learner.is_none_or(|l| (h.updates, h.unix_ms) > (l.updates, l.unix_ms)) =>
+                {
+                    learner = Some(h);
                 }
-                Some(ProcessKind::CompletionServer) => {
-                    if server.is_none_or(|s| h.unix_ms > s.unix_ms) {
-                        server = Some(h);
-                    }
+                Some(ProcessKind::CompletionServer)
+                    if server.is_none_or(|s| h.unix_ms > s.unix_ms) =>
+                {
+                    server = Some(h);
                 }
                 _ => {}
             }
