@@ -1,5 +1,6 @@
 //! Command line of `launch`: one file per subcommand.
 
+pub mod bench;
 pub mod eval;
 pub mod status;
 pub mod train;
@@ -33,6 +34,9 @@ pub enum Command {
     Eval(eval::Args),
     /// Print a run's progress from its run directory.
     Status(status::Args),
+    /// Benchmark the distributed system: env steps/s for 1, 2, 4, 8 actors, learner
+    /// updates/s, transitions/s (markdown table).
+    Bench(bench::Args),
 }
 
 /// Run the process.
@@ -43,5 +47,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(a) => train::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Status(a) => status::run(a),
+        Command::Bench(a) => bench::run(a),
     }
 }
