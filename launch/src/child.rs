@@ -157,10 +157,16 @@ impl std::fmt::Display for Exit {
     }
 }
 
-/// The last `n` lines of a log file (for error messages), empty if unreadable.
+/// The last `n` lines a log file got from its latest spawn (for error messages), empty if
+/// unreadable.
 pub fn log_tail(path: &Path, n: usize) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let lines: Vec<&str> = text.lines().collect();
+    let from = lines
+        .iter()
+        .rposition(|l| l.starts_with("==== launch: spawn"))
+        .unwrap_or(0);
+    let lines = &lines[from..];
     lines[lines.len().saturating_sub(n)..].join("\n")
 }
 
