@@ -333,10 +333,12 @@ impl Supervisor {
         // A crashed process leaves its node and ports behind: remove them before anyone
         // (its restarted copy included) blocks on them.
         let (cleaned, failed) = self.ipc().cleanup_dead_nodes();
-        self.events.write(
-            "cleanup",
-            json!({ "dead_nodes": cleaned, "failed": failed }),
-        );
+        if cleaned + failed > 0 {
+            self.events.write(
+                "cleanup",
+                json!({ "dead_nodes": cleaned, "failed": failed }),
+            );
+        }
         let slot = &mut self.slots[i];
         slot.crashes.push_back(now);
         while slot
