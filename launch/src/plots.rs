@@ -71,3 +71,52 @@ pub fn write_plots(dir: &RunDir) -> anyhow::Result<Vec<PathBuf>> {
     }
     Ok(written)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::progress::Sample;
+
+    #[test]
+    fn plots_are_written_from_the_samples_and_the_learner_metrics() {
+        let root = std::env::temp_dir().join(format!("launch-plots-{}", std::process::id()));
+        let dir = RunDir::new(&root);
+        dir.create().unwrap();
+        let mut lines = String::new();
+        for k in 0..30u64 {
+            let s = Sample {
+                unix_s: 1000.0 + 2.0 * k as f64,
+                env_steps: 50 * k,
+                steps_per_s: 25.0 + (k % 5) as f64,
+                episodes: k,
+                success_rate: (k > 0).then(|| 0.1 + 0.01 * k as f64),
+                updates: 10 * k,
+                ..Sample::default()
+            };
+            lines.push_str(&serde_json::to_string(&s).unwrap());
+            lines.push('\n');
+        }
+        std::fs::write(dir.progress(), lines).unwrap();
+        std::fs::create_dir_all(dir.learner_metrics().parent().unwrap()).unwrap();
+        let metrics: String = (1..50)
+            .map(|u| format!("{{\"updates\":{u},\"loss\":{}}}\n", 1.0 / u as f64))
+            .collect();
+        std::fs::write(dir.learner_metrics(), metrics).unwrap();
+        let files = write_plots(&dir).unwrap();
+        assert_eq!(files.len(), 3);
+        for f in &files {
+            let img = image::open(f).unwrap().to_rgb8();
+            assert_eq!(img.dimensions(), (WIDTH, HEIGHT));
+            // Something besides background, axes and text: the series' colour.
+            let blue = sscnav_common::viz::plot::SERIES_COLORS[0];
+            assert!(
+                img.pixels().filter(|p| p.0 == blue).count() > 50,
+                "{}",
+                f.display()
+            );
+        }
+        if std::env::var_os("KEEP_PLOTS").is_none() {
+            std::fs::remove_dir_all(&root).unwrap();
+        }
+    }
+}
