@@ -526,3 +526,41 @@ fn a_run_file_with_an_unknown_key_or_an_impossible_value_is_refused_naming_the_k
     }
     run.assert_clean();
 }
+
+#[test]
+fn a_prefix_in_use_or_a_changed_run_file_is_refused_before_anything_starts() {
+    let run = Run::new("refuse", 1, 10);
+    let launch = |run: &Run| {
+        Command::new(bin_path("launch").unwrap())
+            .args(["train", run.run_file.to_str().unwrap(), "--run-dir"])
+            .arg(&run.run_dir)
+            .args(["--prefix", run.prefix.as_str(), "--quiet"])
+            .env("RAYON_NUM_THREADS", "1")
+            .output()
+            .unwrap()
+    };
+    {
+        // Another live process has a node in the prefix.
+        let _other = sscnav_common::ipc::create_node(&run.prefix, "other").unwrap();
+        let out = launch(&run);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success());
+        assert!(err.contains("in use by live nodes"), "{err}");
+        assert!(!run.run_dir.join("config.toml").exists());
+        assert!(!run.run_dir.join("launch.jsonl").exists(), "no child was started");
+    }
+    sscnav_common::ipc::remove_run_files(&run.prefix).unwrap();
+    // The run directory was started with another budget.
+    let text = std::fs::read_to_string(&run.run_file).unwrap();
+    std::fs::write(
+        run.run_dir.join("config.toml"),
+        text.replacen("total_updates = 10", "total_updates = 99", 1),
+    )
+    .unwrap();
+    let out = launch(&run);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("learner.total_updates"), "{err}");
+    assert!(!run.run_dir.join("launch.jsonl").exists(), "no child was started");
+    run.assert_clean();
+}

@@ -179,7 +179,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
         }
     }
-    write_atomic(&dir.config(), &rf.to_toml())?;
     let config = absolute(&dir.config())?;
     let prefix = match &args.prefix {
         Some(p) => RunPrefix::new(p)?,
@@ -188,16 +187,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let specs = child_specs(&rf, &config, &dir, &prefix, args.bin_dir.as_deref())?;
 
     crate::signals::install();
-    let mut state = LaunchState::load(&dir.state())?;
-    state.launches += 1;
-    state.save(&dir.state())?;
     let ipc = IpcWatch::new(&prefix, &rf.run.name)?;
     let alive = ipc.alive_nodes();
     if alive.len() > 1 {
         anyhow::bail!(
-            "iceoryx2 prefix {prefix} is in use by live nodes {alive:?} (another run?): pass another --prefix"
+            "iceoryx2 prefix {prefix} is in use by live nodes {alive:?} (another run, or children of a killed launch?): stop them or pass another --prefix"
         );
     }
+    // Nothing is written into the run directory before every check passed.
+    write_atomic(&dir.config(), &rf.to_toml())?;
+    let mut state = LaunchState::load(&dir.state())?;
+    state.launches += 1;
+    state.save(&dir.state())?;
     EventLog::open(&dir.events())?.write(
         "launch",
         json!({ "run": rf.run.name, "prefix": prefix.as_str(),
