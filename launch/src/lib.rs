@@ -16,6 +16,7 @@
 //! | [`events`] | `launch.jsonl`, the run's event history |
 //! | [`progress`] | progress from the children's JSONL files: samples, status line |
 //! | [`plots`] | the run's curves as PNG files |
+//! | [`probe`] | the bench's transport probe: one-way latency of a message size between two processes |
 
 pub mod child;
 pub mod cli;
@@ -23,6 +24,7 @@ pub mod events;
 pub mod heartbeats;
 pub mod ipc_watch;
 pub mod plots;
+pub mod probe;
 pub mod progress;
 pub mod rundir;
 pub mod signals;

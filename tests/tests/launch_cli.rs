@@ -547,7 +547,10 @@ fn a_prefix_in_use_or_a_changed_run_file_is_refused_before_anything_starts() {
         assert!(!out.status.success());
         assert!(err.contains("in use by live nodes"), "{err}");
         assert!(!run.run_dir.join("config.toml").exists());
-        assert!(!run.run_dir.join("launch.jsonl").exists(), "no child was started");
+        assert!(
+            !run.run_dir.join("launch.jsonl").exists(),
+            "no child was started"
+        );
     }
     sscnav_common::ipc::remove_run_files(&run.prefix).unwrap();
     // The run directory was started with another budget.
@@ -561,6 +564,9 @@ fn a_prefix_in_use_or_a_changed_run_file_is_refused_before_anything_starts() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(err.contains("learner.total_updates"), "{err}");
-    assert!(!run.run_dir.join("launch.jsonl").exists(), "no child was started");
+    assert!(
+        !run.run_dir.join("launch.jsonl").exists(),
+        "no child was started"
+    );
     run.assert_clean();
 }

@@ -2,8 +2,13 @@
 //! count, a fixed-length `launch train` run of the smoke run file (its own prefix and
 //! temporary run directory): after a warm-up, env steps/s, learner updates/s and
 //! transitions/s are measured from the processes' heartbeats (launch's `progress.jsonl` and
-//! `processes.json`), and the per-step timings the processes report are summarised.
-//! Prints a markdown table.
+//! `processes.json`). During each measurement a transport probe ([`crate::probe`]) times
+//! one-way latencies of the run's message sizes (completion request and response,
+//! transition, weights broadcast) between two processes under the run's load; the
+//! processes' messages carry no send time stamps, so this is the transport's share, not
+//! the queueing inside a busy learner. The IPC share of a step is the probe's transport
+//! time per env step (request + response + transition) over the measured time per step.
+//! Prints markdown tables.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -14,6 +19,7 @@ use iceoryx2_bb_posix::process::{Process, ProcessId};
 use iceoryx2_bb_posix::signal::Signal;
 use sscnav_common::runfile::RunFile;
 
+use crate::probe::Latency;
 use crate::progress::{Sample, read_samples};
 use crate::rundir::{absolute, resolved_run_file, write_atomic};
 
@@ -61,6 +67,97 @@ pub struct Row {
     pub received_per_s: f64,
     /// Transitions lost during the measurement.
     pub lost: u64,
+    /// Probe latencies measured under this row's load.
+    pub latencies: Vec<(String, Latency)>,
+}
+
+impl Row {
+    /// Transport time per env step (request + response + transition, one-way p50) over the
+    /// time one actor spends per step.
+    pub fn ipc_share(&self) -> Option<f64> {
+        let get = |k: &str| {
+            self.latencies
+                .iter()
+                .find(|(n, _)| n == k)
+                .map(|(_, l)| l.p50_us)
+        };
+        let per_step_us = get(REQUEST)? + get(RESPONSE)? + get(TRANSITION)?;
+        let step_us = 1e6 * self.actors as f64 / self.steps_per_s;
+        (self.steps_per_s > 0.0).then(|| per_step_us / step_us)
+    }
+}
+
+const REQUEST: &str = "completion request";
+const RESPONSE: &str = "completion response";
+const TRANSITION: &str = "transition";
+const WEIGHTS: &str = "weights broadcast";
+
+/// Messages per probe size.
+const PROBE_MESSAGES: usize = 200;
+
+/// The run's message sizes in bytes: `(name, bytes)`; the weights size comes from the
+/// learner's latest broadcast when one arrives.
+fn message_sizes(rf: &RunFile, weights: Option<usize>) -> Vec<(String, usize)> {
+    use sscnav_common::ipc::actor_to_learner::TransitionHeader;
+    use sscnav_common::ipc::actor_to_server::CompletionRequestHeader;
+    use sscnav_common::ipc::server_to_actor::{CompletionResponseHeader, response_len};
+    let cells = rf.map_cells();
+    let mut v = vec![
+        (
+            REQUEST.to_string(),
+            size_of::<CompletionRequestHeader>() + cells * cells,
+        ),
+        (
+            RESPONSE.to_string(),
+            size_of::<CompletionResponseHeader>() + 4 * response_len(cells),
+        ),
+        (
+            TRANSITION.to_string(),
+            size_of::<TransitionHeader>()
+                + sscnav_common::dqn::state::state_len(cells, sscnav_common::dqn::state::TOP_K),
+        ),
+    ];
+    if let Some(w) = weights {
+        v.push((WEIGHTS.to_string(), w));
+    }
+    v
+}
+
+/// Bytes of the run's latest weights broadcast (header + blob), waiting up to `wait`.
+fn weights_message_bytes(prefix: &str, run: &str, wait: Duration) -> Option<usize> {
+    use sscnav_common::ipc::learner_to_actor::{WeightsHeader, weights_service};
+    let prefix = sscnav_common::ipc::RunPrefix::new(prefix).ok()?;
+    let node = sscnav_common::ipc::create_node(&prefix, "bench").ok()?;
+    let service = weights_service(&node, run).ok()?;
+    let sub = service.subscriber_builder().create().ok()?;
+    let start = Instant::now();
+    while start.elapsed() < wait {
+        if let Ok(Some(sample)) = sub.receive() {
+            return Some(size_of::<WeightsHeader>() + sample.payload().len());
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    None
+}
+
+/// One-way latency of `bytes` against a freshly spawned echo process.
+fn probe(bytes: usize, tag: &str) -> anyhow::Result<Latency> {
+    let prefix = sscnav_common::ipc::RunPrefix::new(&format!("probe{tag}-{}", std::process::id()))?;
+    let mut echo = Command::new(std::env::current_exe()?)
+        .args(["bench-probe", "--prefix", prefix.as_str(), "--bytes"])
+        .arg(bytes.to_string())
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .context("spawning the probe's echo process")?;
+    let result = crate::probe::measure(&prefix, bytes, PROBE_MESSAGES);
+    if result.is_err() {
+        let _ = echo.kill();
+    }
+    let _ = echo.wait();
+    let _ = sscnav_common::ipc::remove_run_files(&prefix);
+    result
 }
 
 fn interrupt(child: &Child) {
@@ -148,7 +245,18 @@ fn measure(args: &Args, base: &RunFile, actors: usize, scratch: &Path) -> anyhow
         }
         std::thread::sleep(Duration::try_from_secs_f64(args.warmup)?);
         let a = last_sample(&run_dir).context("no progress sample")?;
-        std::thread::sleep(Duration::try_from_secs_f64(args.seconds)?);
+        let window = Instant::now();
+        // The transport probe runs inside the measured window, under the run's load.
+        let weights = weights_message_bytes(&prefix, &rf.run.name, Duration::from_secs(10));
+        let mut latencies = Vec::new();
+        for (k, (name, bytes)) in message_sizes(&rf, weights).into_iter().enumerate() {
+            match probe(bytes, &format!("{actors}x{k}")) {
+                Ok(l) => latencies.push((name, l)),
+                Err(e) => tracing::warn!("probe of {name} ({bytes} B): {e:#}"),
+            }
+        }
+        let rest = Duration::try_from_secs_f64(args.seconds)?.saturating_sub(window.elapsed());
+        std::thread::sleep(rest);
         let b = last_sample(&run_dir).context("no progress sample")?;
         let dt = (b.unix_s - a.unix_s).max(1e-6);
         Ok(Row {
@@ -161,6 +269,7 @@ fn measure(args: &Args, base: &RunFile, actors: usize, scratch: &Path) -> anyhow
                 .saturating_sub(a.transitions_received) as f64
                 / dt,
             lost: b.transitions_lost.saturating_sub(a.transitions_lost),
+            latencies,
         })
     })();
     interrupt(&child);
@@ -171,15 +280,15 @@ fn measure(args: &Args, base: &RunFile, actors: usize, scratch: &Path) -> anyhow
     result
 }
 
-/// The markdown table of `rows`.
+/// The markdown tables of `rows`: throughput per actor count, then probe latencies.
 pub fn table(rows: &[Row]) -> String {
     let base = rows.first().map(|r| r.steps_per_s).unwrap_or(0.0);
     let mut t = String::from(
-        "| actors | env steps/s | per actor | vs 1 actor | learner updates/s | transitions received/s | lost | measured s |\n|---|---|---|---|---|---|---|---|\n",
+        "| actors | env steps/s | per actor | vs 1st row | learner updates/s | transitions received/s | lost | IPC share of a step | measured s |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         t.push_str(&format!(
-            "| {} | {:.1} | {:.2} | {:.2}× | {:.2} | {:.1} | {} | {:.0} |\n",
+            "| {} | {:.1} | {:.2} | {:.2}× | {:.2} | {:.1} | {} | {} | {:.0} |\n",
             r.actors,
             r.steps_per_s,
             r.steps_per_s / r.actors as f64,
@@ -191,8 +300,46 @@ pub fn table(rows: &[Row]) -> String {
             r.updates_per_s,
             r.received_per_s,
             r.lost,
+            r.ipc_share()
+                .map(|x| format!("{:.3} %", 100.0 * x))
+                .unwrap_or_else(|| "-".into()),
             r.seconds
         ));
+    }
+    t.push_str(
+        "\nTransport probe, one-way latency between two processes under each row's load (µs, p50 / p99):\n\n| actors |",
+    );
+    let names: Vec<String> = rows
+        .iter()
+        .flat_map(|r| {
+            r.latencies
+                .iter()
+                .map(|(n, l)| format!("{n} ({} B)", l.bytes))
+        })
+        .fold(Vec::new(), |mut v, n| {
+            if !v.contains(&n) {
+                v.push(n);
+            }
+            v
+        });
+    for n in &names {
+        t.push_str(&format!(" {n} |"));
+    }
+    t.push_str("\n|---|");
+    t.push_str(&"---|".repeat(names.len()));
+    t.push('\n');
+    for r in rows {
+        t.push_str(&format!("| {} |", r.actors));
+        for n in &names {
+            let cell = r
+                .latencies
+                .iter()
+                .find(|(name, l)| &format!("{name} ({} B)", l.bytes) == n)
+                .map(|(_, l)| format!(" {:.0} / {:.0} |", l.p50_us, l.p99_us))
+                .unwrap_or_else(|| " - |".into());
+            t.push_str(&cell);
+        }
+        t.push('\n');
     }
     t
 }

@@ -1,6 +1,7 @@
 //! Command line of `launch`: one file per subcommand.
 
 pub mod bench;
+pub mod bench_probe;
 pub mod eval;
 pub mod status;
 pub mod train;
@@ -37,6 +38,9 @@ pub enum Command {
     /// Benchmark the distributed system: env steps/s for 1, 2, 4, 8 actors, learner
     /// updates/s, transitions/s (markdown table).
     Bench(bench::Args),
+    /// The echo side of the bench's transport probe (spawned by `launch bench`).
+    #[command(hide = true)]
+    BenchProbe(bench_probe::Args),
 }
 
 /// Run the process.
@@ -48,5 +52,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(a) => eval::run(a),
         Command::Status(a) => status::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::BenchProbe(a) => bench_probe::run(a),
     }
 }
