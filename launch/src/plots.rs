@@ -89,7 +89,7 @@ mod tests {
                 env_steps: 50 * k,
                 steps_per_s: 25.0 + (k % 5) as f64,
                 episodes: k,
-                success_rate: (k > 0).then(|| 0.1 + 0.01 * k as f64),
+                success_rate: (k > 0).then_some(0.1 + 0.01 * k as f64),
                 updates: 10 * k,
                 ..Sample::default()
             };
