@@ -218,6 +218,9 @@ impl Supervisor {
         if let Some(i) = server {
             self.spawn(i)?;
             self.wait_ready(i)?;
+            if crate::signals::termination_requested() {
+                return Ok(());
+            }
         }
         for i in 0..self.slots.len() {
             if Some(i) != server {
@@ -323,6 +326,12 @@ impl Supervisor {
         let Some((exit, uptime)) = exited else {
             return Ok(None);
         };
+        if crate::signals::termination_requested() {
+            // A terminal's Ctrl-C reaches the children too: an exit now is part of stopping.
+            self.record_exit(i, exit, true);
+            self.slots[i].state = State::Stopped;
+            return Ok(Some(Outcome::Interrupted));
+        }
         if role == Role::Learner && exit.is_success() {
             self.record_exit(i, exit, true);
             self.slots[i].state = State::Stopped;
