@@ -570,3 +570,60 @@ fn a_prefix_in_use_or_a_changed_run_file_is_refused_before_anything_starts() {
     );
     run.assert_clean();
 }
+
+#[test]
+fn status_reads_a_run_directory_and_eval_needs_a_checkpoint() {
+    let run = Run::new("status", 2, 10);
+    std::fs::create_dir_all(&run.run_dir).unwrap();
+    std::fs::copy(&run.run_file, run.run_dir.join("config.toml")).unwrap();
+    std::fs::write(
+        run.run_dir.join("launch.jsonl"),
+        concat!(
+            "{\"t\":1,\"event\":\"launch\",\"run\":\"status\"}\n",
+            "{\"t\":2,\"event\":\"spawn\",\"process\":\"actor-0\",\"pid\":5,\"spawn\":0}\n",
+            "{\"t\":3,\"event\":\"exit\",\"process\":\"actor-0\",\"pid\":5,\"signal\":9,\"signal_name\":\"SIGKILL\"}\n",
+            "{\"t\":4,\"event\":\"spawn\",\"process\":\"actor-0\",\"pid\":6,\"spawn\":1}\n",
+        ),
+    )
+    .unwrap();
+    std::fs::write(
+        run.run_dir.join("progress.jsonl"),
+        "{\"t_s\":1.0,\"unix_s\":5.0,\"env_steps\":100,\"steps_per_s\":12.5,\"episodes\":4,\"successes\":1,\"success_rate\":0.25,\"updates\":5,\"updates_per_s\":1.0,\"loss\":0.5,\"transitions_received\":90,\"restarts\":1}\n",
+    )
+    .unwrap();
+    let out = sscnav_tests::run_bin("launch", &["status", run.run_dir.to_str().unwrap()]).unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("not running"), "{text}");
+    assert!(
+        text.contains("12.5 steps/s") && text.contains("25.0%"),
+        "{text}"
+    );
+    assert!(text.contains("50 %"), "5 of 10 updates: {text}");
+    assert!(
+        text.contains("actor-0") && text.contains("SIGKILL"),
+        "{text}"
+    );
+    let out = sscnav_tests::run_bin(
+        "launch",
+        &[
+            "eval",
+            run.run_file.to_str().unwrap(),
+            "--run-dir",
+            run.run_dir.to_str().unwrap(),
+            "--episodes",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/../data/episodes/test.json"),
+        ],
+    )
+    .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("checkpoint.safetensors") && err.contains("not found"),
+        "{err}"
+    );
+}
