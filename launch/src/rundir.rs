@@ -280,3 +280,26 @@ mod tests {
         assert_eq!(s.spawns["actor-0"], 2);
     }
 }
+
+#[cfg(test)]
+mod config_file_tests {
+    use super::*;
+
+    #[test]
+    fn the_example_run_files_parse_and_resolve_to_absolute_paths() {
+        for (name, text) in [
+            ("default.toml", include_str!("../../configs/default.toml")),
+            ("smoke.toml", include_str!("../../configs/smoke.toml")),
+        ] {
+            let path = Path::new("configs").join(name);
+            let rf = RunFile::parse(text, &path).unwrap();
+            let r = resolved_run_file(&rf, &path).unwrap();
+            assert!(r.completion.weights.is_absolute() && r.houses.eval_episodes.is_absolute());
+            assert!(differing_keys(&rf, &rf).is_empty());
+            assert_eq!(
+                differing_keys(&rf, &r),
+                vec!["completion.weights", "houses.eval_episodes"]
+            );
+        }
+    }
+}
