@@ -97,14 +97,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !status.success() {
         anyhow::bail!("actor eval failed ({status})");
     }
-    let table = out.join("table.md");
-    if let Ok(t) = std::fs::read_to_string(&table) {
-        println!(
-            "{} on {}:\n{t}",
-            rf.run.variant.paper_name(),
-            episodes.display()
-        );
-    }
-    println!("results in {}", out.display());
+    // The actor printed the table; say where it is and which variant it was.
+    println!(
+        "{} ({}) on {}: {}",
+        rf.run.variant.paper_name(),
+        weights.display(),
+        episodes.display(),
+        out.join("table.md").display()
+    );
     Ok(())
 }
