@@ -7,7 +7,8 @@
 //! transition, weights broadcast) between two processes under the run's load; the
 //! processes' messages carry no send time stamps, so this is the transport's share, not
 //! the queueing inside a busy learner. The IPC share of a step is the probe's transport
-//! time per env step (request + response + transition) over the measured time per step.
+//! time per env step (the transition, plus the completion request and response when the
+//! actors are served) over the measured time per step.
 //! Prints markdown tables.
 
 use std::path::{Path, PathBuf};
@@ -19,6 +20,7 @@ use iceoryx2_bb_posix::process::{Process, ProcessId};
 use iceoryx2_bb_posix::signal::Signal;
 use sscnav_common::runfile::RunFile;
 
+use crate::cli::train::ActorCompletion;
 use crate::probe::Latency;
 use crate::progress::{Sample, read_samples};
 use crate::rundir::{absolute, resolved_run_file, write_atomic};
@@ -50,6 +52,9 @@ pub struct Args {
     /// Also write the table to this file.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Where actors get completions (as `launch train --actor-completion`).
+    #[arg(long, value_enum, default_value_t = ActorCompletion::Local)]
+    pub actor_completion: ActorCompletion,
 }
 
 /// One measured row.
@@ -69,11 +74,14 @@ pub struct Row {
     pub lost: u64,
     /// Probe latencies measured under this row's load.
     pub latencies: Vec<(String, Latency)>,
+    /// Whether actors asked the completion server (its request and response are then part
+    /// of every step's IPC).
+    pub served: bool,
 }
 
 impl Row {
-    /// Transport time per env step (request + response + transition, one-way p50) over the
-    /// time one actor spends per step.
+    /// Transport time per env step (one-way p50 of the transition, plus the completion
+    /// request and response when served) over the time one actor spends per step.
     pub fn ipc_share(&self) -> Option<f64> {
         let get = |k: &str| {
             self.latencies
@@ -81,7 +89,10 @@ impl Row {
                 .find(|(n, _)| n == k)
                 .map(|(_, l)| l.p50_us)
         };
-        let per_step_us = get(REQUEST)? + get(RESPONSE)? + get(TRANSITION)?;
+        let mut per_step_us = get(TRANSITION)?;
+        if self.served {
+            per_step_us += get(REQUEST)? + get(RESPONSE)?;
+        }
         let step_us = 1e6 * self.actors as f64 / self.steps_per_s;
         (self.steps_per_s > 0.0).then(|| per_step_us / step_us)
     }
@@ -270,6 +281,7 @@ fn measure(args: &Args, base: &RunFile, actors: usize, scratch: &Path) -> anyhow
                 / dt,
             lost: b.transitions_lost.saturating_sub(a.transitions_lost),
             latencies,
+            served: args.actor_completion == ActorCompletion::Served,
         })
     })();
     interrupt(&child);
@@ -376,11 +388,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(|n| n.get())
         .unwrap_or(0);
     let text = format!(
-        "`launch bench` on {cores} cores, run file {} ({}×{} camera, preset {:?}), {:.0} s measured per row after {:.0} s warm-up:\n\n{}",
+        "`launch bench` on {cores} cores, run file {} ({}×{} camera, preset {:?}, completions {}), {:.0} s measured per row after {:.0} s warm-up:\n\n{}",
         args.run_file.display(),
         base.actors.camera_width,
         base.actors.camera_height,
         base.run.preset,
+        args.actor_completion.as_str(),
         args.seconds,
         args.warmup,
         table(&rows)

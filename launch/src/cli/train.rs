@@ -61,6 +61,29 @@ pub struct Args {
     /// Do not write PNG plots when the run stops.
     #[arg(long)]
     pub no_plots: bool,
+    /// Where actors get completions: `local` (their own copy of the networks) or `served`
+    /// (the completion server); passed to every actor as `--completion`.
+    #[arg(long, value_enum, default_value_t = ActorCompletion::Local)]
+    pub actor_completion: ActorCompletion,
+}
+
+/// Where actors get completions (`actor run --completion`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ActorCompletion {
+    /// Each actor runs the completion networks itself.
+    Local,
+    /// Actors ask the completion server.
+    Served,
+}
+
+impl ActorCompletion {
+    /// The value of `actor run --completion`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ActorCompletion::Local => "local",
+            ActorCompletion::Served => "served",
+        }
+    }
 }
 
 /// The children of a run, in start order: completion server, learner, actors.
@@ -70,6 +93,7 @@ pub fn child_specs(
     dir: &RunDir,
     prefix: &RunPrefix,
     bin_dir: Option<&Path>,
+    completion: ActorCompletion,
 ) -> anyhow::Result<Vec<ProcSpec>> {
     let (server, learner, actor) = (
         binary(bin_dir, "completion-server")?,
@@ -141,6 +165,8 @@ pub fn child_specs(
                 prefix.as_str(),
                 "--actor-id",
                 &s(&k),
+                "--completion",
+                completion.as_str(),
                 "--threads",
                 &s(&rf.actors.threads),
             ]
@@ -184,7 +210,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(p) => RunPrefix::new(p)?,
         None => default_prefix(&rf.run.name, dir.root())?,
     };
-    let specs = child_specs(&rf, &config, &dir, &prefix, args.bin_dir.as_deref())?;
+    let specs = child_specs(
+        &rf,
+        &config,
+        &dir,
+        &prefix,
+        args.bin_dir.as_deref(),
+        args.actor_completion,
+    )?;
 
     crate::signals::install();
     let ipc = IpcWatch::new(&prefix, &rf.run.name)?;
