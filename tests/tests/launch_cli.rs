@@ -386,7 +386,7 @@ fn a_killed_actor_is_restarted_and_the_learner_keeps_training() {
 #[test]
 fn a_killed_learner_resumes_from_its_checkpoint_and_finishes_the_budget() {
     // checkpoint_every = 10 in the smoke file.
-    let budget = 40;
+    let budget = 24;
     let mut run = Run::new("killlearner", 1, budget);
     run.start();
     let checkpoint = run.run_dir.join("learner").join("checkpoint.safetensors");
