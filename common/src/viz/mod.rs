@@ -1,6 +1,6 @@
 //! Pictures for people: PNG writing, frames as images (colour, colormapped depth, semantic
 //! palette), a top-down view of a house in the mpcat40 palette with room names, and a tiny
-//! bitmap [`font`] for labels.
+//! bitmap [`font`] for labels; [`plot`] draws line plots of training curves.
 
 pub mod font;
 pub mod gif;

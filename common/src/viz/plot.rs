@@ -1,176 +1,255 @@
-//! Line charts as PNG images (learning curves, throughput over time): axes with tick
-//! labels, one colour per series, a legend. No plotting dependency: drawn on an `RgbImage`
-//! with the bitmap font of [`super::font`].
+//! Line plots for training curves (steps/s, success rate, loss over time): axes with tick
+//! labels in the bitmap [`font`](super::font), one polyline per series, a legend.
 
+use super::font::{draw_text, put, text_height, text_width};
 use image::{Rgb, RgbImage};
 
-use super::font::{draw_text, text_width};
-
-/// One line of a chart.
-#[derive(Debug, Clone)]
-pub struct Series {
-    /// Legend text.
-    pub name: String,
-    /// Points `(x, y)`, drawn in order; non-finite points are skipped.
-    pub points: Vec<(f64, f64)>,
-    /// Line colour.
-    pub color: [u8; 3],
-}
-
-/// Colours for series 0, 1, 2, … (cycled).
-pub const PALETTE: [[u8; 3]; 6] = [
+/// Colours given to series in order (then repeated).
+pub const SERIES_COLORS: [[u8; 3]; 6] = [
     [31, 119, 180],
-    [255, 127, 14],
-    [44, 160, 44],
     [214, 39, 40],
+    [44, 160, 44],
+    [255, 127, 14],
     [148, 103, 189],
-    [140, 86, 75],
+    [23, 190, 207],
 ];
 
-/// Format an axis value compactly.
-fn fmt_tick(v: f64) -> String {
-    let a = v.abs();
-    if a != 0.0 && !(1e-3..1e5).contains(&a) {
-        format!("{v:.1e}")
-    } else if a >= 100.0 || v.fract() == 0.0 {
-        format!("{v:.0}")
+/// One named series of `(x, y)` points, drawn in order as a polyline. Non-finite points are
+/// skipped (they break the line).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Series {
+    /// Legend entry.
+    pub name: String,
+    /// Points in drawing order.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// A line plot: title, axis labels and series.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct LinePlot {
+    /// Title above the plot.
+    pub title: String,
+    /// Label under the x axis.
+    pub x_label: String,
+    /// Label above the y axis.
+    pub y_label: String,
+    /// The series.
+    pub series: Vec<Series>,
+}
+
+const BG: [u8; 3] = [255, 255, 255];
+const INK: [u8; 3] = [30, 30, 30];
+const GRID: [u8; 3] = [225, 225, 225];
+
+/// `lo..hi` widened to a non-empty range, with about `n` "nice" ticks (1, 2, 5 × 10^k).
+fn nice_ticks(lo: f64, hi: f64, n: usize) -> (f64, f64, Vec<f64>) {
+    let (lo, hi) = if hi > lo {
+        (lo, hi)
     } else {
-        format!("{v:.3}")
+        let pad = if lo.abs() > 0.0 { lo.abs() * 0.1 } else { 1.0 };
+        (lo - pad, hi + pad)
+    };
+    let raw = (hi - lo) / n.max(1) as f64;
+    let mag = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|m| m * mag)
+        .find(|s| *s >= raw)
+        .unwrap_or(10.0 * mag);
+    let start = (lo / step).floor() * step;
+    let end = (hi / step).ceil() * step;
+    let count = ((end - start) / step).round() as usize;
+    let ticks = (0..=count).map(|k| start + k as f64 * step).collect();
+    (start, end, ticks)
+}
+
+/// A tick label: plain for moderate magnitudes, else scientific (`1.5E-4`).
+fn tick_label(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 {
+        "0".into()
+    } else if !(1e-2..1e5).contains(&a) {
+        format!("{v:.1E}")
+    } else if a >= 100.0 || (v.fract() == 0.0) {
+        format!("{v:.0}")
+    } else if a >= 1.0 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.2}")
     }
 }
 
-/// A `width × height` chart of `series` titled `title`, x axis labelled `x_label`.
-pub fn line_chart(
-    series: &[Series],
-    title: &str,
-    x_label: &str,
-    width: u32,
-    height: u32,
-) -> RgbImage {
-    let (w, h) = (width.max(160), height.max(120));
-    let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
-    let (left, right, top, bottom) = (70i64, 12i64, 28i64, 40i64);
-    let (pw, ph) = (
-        (w as i64 - left - right).max(10),
-        (h as i64 - top - bottom).max(10),
-    );
-    let pts = series
-        .iter()
-        .flat_map(|s| s.points.iter())
-        .filter(|(x, y)| x.is_finite() && y.is_finite());
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for &(x, y) in pts {
-        x0 = x0.min(x);
-        x1 = x1.max(x);
-        y0 = y0.min(y);
-        y1 = y1.max(y);
-    }
-    if x0 > x1 {
-        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
-    }
-    if x1 - x0 < 1e-12 {
-        x1 = x0 + 1.0;
-    }
-    if y1 - y0 < 1e-12 {
-        y1 = y0 + 1.0;
-    }
-    let pad = 0.05 * (y1 - y0);
-    let (y0, y1) = (y0 - pad, y1 + pad);
-    let to_px = |x: f64, y: f64| -> (f64, f64) {
-        (
-            left as f64 + (x - x0) / (x1 - x0) * pw as f64,
-            top as f64 + (1.0 - (y - y0) / (y1 - y0)) * ph as f64,
-        )
-    };
-    let grey = Rgb([200, 200, 200]);
-    let black = [0, 0, 0];
-    for i in 0..=4 {
-        let fy = y0 + (y1 - y0) * f64::from(i) / 4.0;
-        let (_, py) = to_px(x0, fy);
-        for px in left..left + pw {
-            put(&mut img, px, py as i64, grey);
-        }
-        let t = fmt_tick(fy);
-        draw_text(
-            &mut img,
-            left - 6 - i64::from(text_width(&t, 1)),
-            py as i64 - 3,
-            &t,
-            black,
-            1,
-        );
-        let fx = x0 + (x1 - x0) * f64::from(i) / 4.0;
-        let (px, _) = to_px(fx, y0);
-        for py in top..top + ph {
-            put(&mut img, px as i64, py, grey);
-        }
-        let t = fmt_tick(fx);
-        draw_text(
-            &mut img,
-            px as i64 - i64::from(text_width(&t, 1)) / 2,
-            top + ph + 6,
-            &t,
-            black,
-            1,
-        );
-    }
-    for px in left..=left + pw {
-        put(&mut img, px, top + ph, Rgb(black));
-    }
-    for py in top..=top + ph {
-        put(&mut img, left, py, Rgb(black));
-    }
-    draw_text(&mut img, left, 8, title, black, 1);
-    draw_text(
-        &mut img,
-        left + pw / 2 - i64::from(text_width(x_label, 1)) / 2,
-        top + ph + 20,
-        x_label,
-        black,
-        1,
-    );
-    let mut legend_x = left + pw;
-    for s in series.iter().rev() {
-        legend_x -= i64::from(text_width(&s.name, 1)) + 20;
-        for dx in 0..10 {
-            for dy in 0..3 {
-                put(&mut img, legend_x + dx, 12 + dy, Rgb(s.color));
+fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), color: [u8; 3], width: i64) {
+    let len = ((b.0 - a.0).powi(2) + (b.1 - a.1).powi(2)).sqrt();
+    let steps = (len * 2.0).ceil().max(1.0) as i64;
+    let r = (width - 1) / 2;
+    for k in 0..=steps {
+        let t = k as f64 / steps as f64;
+        let (x, y) = (a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1));
+        for dy in -r..=r {
+            for dx in -r..=r {
+                put(img, x.round() as i64 + dx, y.round() as i64 + dy, color);
             }
         }
-        draw_text(&mut img, legend_x + 13, 8, &s.name, black, 1);
     }
-    for s in series {
-        let mut prev: Option<(f64, f64)> = None;
-        for &(x, y) in &s.points {
+}
+
+impl LinePlot {
+    /// A plot with a title and axis labels and no series yet.
+    pub fn new(title: &str, x_label: &str, y_label: &str) -> LinePlot {
+        LinePlot {
+            title: title.into(),
+            x_label: x_label.into(),
+            y_label: y_label.into(),
+            series: Vec::new(),
+        }
+    }
+
+    /// Add a series.
+    pub fn with_series(mut self, name: &str, points: Vec<(f64, f64)>) -> LinePlot {
+        self.series.push(Series {
+            name: name.into(),
+            points,
+        });
+        self
+    }
+
+    /// Bounds `(x_min, x_max, y_min, y_max)` of the finite points, `None` if there are none.
+    pub fn bounds(&self) -> Option<(f64, f64, f64, f64)> {
+        let mut b: Option<(f64, f64, f64, f64)> = None;
+        for &(x, y) in self.series.iter().flat_map(|s| s.points.iter()) {
             if !(x.is_finite() && y.is_finite()) {
-                prev = None;
                 continue;
             }
-            let p = to_px(x, y);
-            if let Some(q) = prev {
-                line(&mut img, q, p, Rgb(s.color));
-            } else {
-                put(&mut img, p.0 as i64, p.1 as i64, Rgb(s.color));
-            }
-            prev = Some(p);
+            b = Some(match b {
+                None => (x, x, y, y),
+                Some((x0, x1, y0, y1)) => (x0.min(x), x1.max(x), y0.min(y), y1.max(y)),
+            });
         }
+        b
     }
-    img
-}
 
-fn put(img: &mut RgbImage, x: i64, y: i64, c: Rgb<u8>) {
-    if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
-        img.put_pixel(x as u32, y as u32, c);
+    /// Draw the plot into a `width × height` image (at least 160 × 120). A plot without
+    /// finite points shows its axes and "NO DATA".
+    pub fn render(&self, width: u32, height: u32) -> RgbImage {
+        let (w, h) = (width.max(160), height.max(120));
+        let mut img = RgbImage::from_pixel(w, h, Rgb(BG));
+        let s = 1;
+        let th = text_height(s) as i64;
+        let (left, right, top, bottom) = (64i64, 12i64, 2 * th + 14, 2 * th + 16);
+        let (pw, ph) = (w as i64 - left - right, h as i64 - top - bottom);
+        draw_text(
+            &mut img,
+            (w as i64 - text_width(&self.title, 2) as i64) / 2,
+            4,
+            &self.title,
+            INK,
+            2,
+        );
+        draw_text(&mut img, 4, top - th - 4, &self.y_label, INK, s);
+        draw_text(
+            &mut img,
+            left + (pw - text_width(&self.x_label, s) as i64) / 2,
+            h as i64 - th - 3,
+            &self.x_label,
+            INK,
+            s,
+        );
+        let Some((x0, x1, y0, y1)) = self.bounds() else {
+            let msg = "NO DATA";
+            draw_text(
+                &mut img,
+                left + (pw - text_width(msg, 2) as i64) / 2,
+                top + ph / 2,
+                msg,
+                INK,
+                2,
+            );
+            self.frame(&mut img, left, top, pw, ph);
+            return img;
+        };
+        let (xa, xb, xt) = nice_ticks(x0, x1, 6);
+        let (ya, yb, yt) = nice_ticks(y0, y1, 5);
+        let px = |x: f64| left as f64 + (x - xa) / (xb - xa) * pw as f64;
+        let py = |y: f64| (top + ph) as f64 - (y - ya) / (yb - ya) * ph as f64;
+        for &t in &yt {
+            let y = py(t).round() as i64;
+            line(
+                &mut img,
+                (left as f64, y as f64),
+                ((left + pw) as f64, y as f64),
+                GRID,
+                1,
+            );
+            let label = tick_label(t);
+            draw_text(
+                &mut img,
+                left - 4 - text_width(&label, s) as i64,
+                y - th / 2,
+                &label,
+                INK,
+                s,
+            );
+        }
+        for &t in &xt {
+            let x = px(t).round() as i64;
+            line(
+                &mut img,
+                (x as f64, top as f64),
+                (x as f64, (top + ph) as f64),
+                GRID,
+                1,
+            );
+            let label = tick_label(t);
+            draw_text(
+                &mut img,
+                x - text_width(&label, s) as i64 / 2,
+                top + ph + 4,
+                &label,
+                INK,
+                s,
+            );
+        }
+        self.frame(&mut img, left, top, pw, ph);
+        for (k, series) in self.series.iter().enumerate() {
+            let color = SERIES_COLORS[k % SERIES_COLORS.len()];
+            let mut prev: Option<(f64, f64)> = None;
+            for &(x, y) in &series.points {
+                if !(x.is_finite() && y.is_finite()) {
+                    prev = None;
+                    continue;
+                }
+                let p = (px(x), py(y));
+                match prev {
+                    Some(q) => line(&mut img, q, p, color, 2),
+                    None => line(&mut img, p, p, color, 3),
+                }
+                prev = Some(p);
+            }
+            // Legend, top right inside the plot area.
+            let lx = left + pw - 8 - text_width(&series.name, s) as i64 - 16;
+            let ly = top + 6 + k as i64 * (th + 4);
+            line(
+                &mut img,
+                (lx as f64, (ly + th / 2) as f64),
+                ((lx + 12) as f64, (ly + th / 2) as f64),
+                color,
+                3,
+            );
+            draw_text(&mut img, lx + 16, ly, &series.name, INK, s);
+        }
+        img
     }
-}
 
-fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: Rgb<u8>) {
-    let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
-    for i in 0..=n {
-        let t = i as f64 / n as f64;
-        let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
-        put(img, x.round() as i64, y.round() as i64, c);
-        put(img, x.round() as i64, y.round() as i64 + 1, c);
+    fn frame(&self, img: &mut RgbImage, left: i64, top: i64, pw: i64, ph: i64) {
+        let (l, t, r, b) = (
+            left as f64,
+            top as f64,
+            (left + pw) as f64,
+            (top + ph) as f64,
+        );
+        line(img, (l, b), (r, b), INK, 1);
+        line(img, (l, t), (l, b), INK, 1);
     }
 }
 
@@ -178,31 +257,45 @@ fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: Rgb<u8>) {
 mod tests {
     use super::*;
 
+    fn count(img: &RgbImage, color: [u8; 3]) -> usize {
+        img.pixels().filter(|p| p.0 == color).count()
+    }
+
     #[test]
-    fn a_rising_series_is_drawn_from_bottom_left_to_top_right() {
-        let s = Series {
-            name: "loss".into(),
-            points: (0..=10).map(|i| (f64::from(i), f64::from(i))).collect(),
-            color: [255, 0, 0],
-        };
-        let img = line_chart(&[s], "t", "step", 400, 300);
-        let red: Vec<(u32, u32)> = img
-            .enumerate_pixels()
-            .filter(|(_, _, p)| p.0 == [255, 0, 0])
-            .map(|(x, y, _)| (x, y))
-            .filter(|&(_, y)| y > 25) // not the legend
-            .collect();
-        assert!(red.len() > 100);
-        let lowest_x = red.iter().max_by_key(|p| p.1).unwrap().0;
-        let highest_x = red.iter().min_by_key(|p| p.1).unwrap().0;
-        assert!(lowest_x < 100 && highest_x > 300, "{lowest_x} {highest_x}");
-        // Empty and degenerate inputs do not panic.
-        let _ = line_chart(&[], "empty", "x", 10, 10);
-        let flat = Series {
-            name: "f".into(),
-            points: vec![(1.0, 2.0), (1.0, f64::NAN)],
-            color: [0, 0, 255],
-        };
-        let _ = line_chart(&[flat], "flat", "x", 200, 150);
+    fn ticks_cover_the_range_with_nice_steps() {
+        let (a, b, t) = nice_ticks(0.13, 9.7, 5);
+        assert!(a <= 0.13 && b >= 9.7);
+        assert_eq!(t.first().copied(), Some(a));
+        assert!((t[1] - t[0] - 2.0).abs() < 1e-9, "{t:?}");
+        let (a, b, t) = nice_ticks(3.0, 3.0, 5);
+        assert!(a < 3.0 && b > 3.0 && t.len() >= 2);
+    }
+
+    #[test]
+    fn series_are_drawn_in_their_colours_and_non_finite_points_are_skipped() {
+        let plot = LinePlot::new("loss", "updates", "loss")
+            .with_series("a", vec![(0.0, 1.0), (10.0, 0.5), (20.0, 0.25)])
+            .with_series("b", vec![(0.0, 0.0), (5.0, f64::NAN), (20.0, 1.0)]);
+        assert_eq!(plot.bounds(), Some((0.0, 20.0, 0.0, 1.0)));
+        let img = plot.render(320, 200);
+        assert_eq!(img.dimensions(), (320, 200));
+        assert!(count(&img, SERIES_COLORS[0]) > 100);
+        assert!(count(&img, SERIES_COLORS[1]) > 10);
+    }
+
+    #[test]
+    fn an_empty_plot_still_renders_its_axes() {
+        let img = LinePlot::new("empty", "x", "y").render(10, 10);
+        assert_eq!(img.dimensions(), (160, 120));
+        assert!(count(&img, INK) > 50);
+        assert_eq!(count(&img, SERIES_COLORS[0]), 0);
+    }
+
+    #[test]
+    fn tick_labels_stay_short() {
+        assert_eq!(tick_label(0.0), "0");
+        assert_eq!(tick_label(20000.0), "20000");
+        assert_eq!(tick_label(0.25), "0.25");
+        assert_eq!(tick_label(0.0001), "1.0E-4");
     }
 }

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use anyhow::Context;
-use sscnav_common::viz::plot::{PALETTE, Series, line_chart};
+use sscnav_common::viz::plot::LinePlot;
 
 use super::MetricsLine;
 
@@ -16,40 +16,26 @@ pub fn plot_metrics(metrics: &Path, png: &Path, stage: &str) -> anyhow::Result<(
         .lines()
         .filter_map(|l| serde_json::from_str(l).ok())
         .collect();
-    let series = |split: &str, f: fn(&MetricsLine) -> f64, color| Series {
-        name: split.to_string(),
-        points: lines
+    let points = |split: &str, f: fn(&MetricsLine) -> f64| -> Vec<(f64, f64)> {
+        lines
             .iter()
             .filter(|m| m.split == split)
             .map(|m| (m.step as f64, f(m)))
-            .collect(),
-        color,
+            .collect()
     };
     let quality = if stage == "completion" {
         "masked-cell accuracy"
     } else {
         "mean |confidence - correct|"
     };
-    let loss = line_chart(
-        &[
-            series("train", |m| m.loss, PALETTE[0]),
-            series("val", |m| m.loss, PALETTE[1]),
-        ],
-        &format!("{stage}: loss"),
-        "step",
-        520,
-        300,
-    );
-    let q = line_chart(
-        &[
-            series("train", |m| m.quality, PALETTE[0]),
-            series("val", |m| m.quality, PALETTE[1]),
-        ],
-        &format!("{stage}: {quality}"),
-        "step",
-        520,
-        300,
-    );
+    let loss = LinePlot::new(&format!("{stage}: loss"), "step", "loss")
+        .with_series("train", points("train", |m| m.loss))
+        .with_series("val", points("val", |m| m.loss))
+        .render(520, 300);
+    let q = LinePlot::new(&format!("{stage}: {quality}"), "step", quality)
+        .with_series("train", points("train", |m| m.quality))
+        .with_series("val", points("val", |m| m.quality))
+        .render(520, 300);
     let mut img = image::RgbImage::new(1040, 300);
     image::imageops::replace(&mut img, &loss, 0, 0);
     image::imageops::replace(&mut img, &q, 520, 0);
