@@ -426,6 +426,71 @@ pub fn local_completer(
     Ok(Some(Box::new(nets)))
 }
 
+/// The completion server of the run as a [`Completer`]: connects with the run's prefix and
+/// name, and while the server is down or restarting (a retryable error) waits and retries
+/// for up to `patience`, so a crashed server that the launcher restarts costs the actor a
+/// pause, not a crash. Variants without completion need none (`None`).
+pub fn served_completer(
+    rf: &sscnav_common::runfile::RunFile,
+    prefix: &sscnav_common::ipc::RunPrefix,
+    patience: std::time::Duration,
+) -> anyhow::Result<Option<Box<dyn Completer>>> {
+    if !needs_completion(rf.run.variant) {
+        return Ok(None);
+    }
+    let mut client = sscnav_common::ipc::completion_client::CompletionClient::connect(
+        prefix,
+        &rf.run.name,
+        rf.map_cells(),
+        std::time::Duration::from_secs(10),
+    )?;
+    client.wait_for_server(patience).map_err(|e| {
+        anyhow::anyhow!(
+            "waiting for the completion server of run {}: {e}",
+            rf.run.name
+        )
+    })?;
+    Ok(Some(Box::new(PatientCompleter {
+        inner: client,
+        patience,
+    })))
+}
+
+/// Retries retryable completion errors for up to `patience`.
+#[derive(Debug)]
+struct PatientCompleter<C> {
+    inner: C,
+    patience: std::time::Duration,
+}
+
+impl Completer for PatientCompleter<sscnav_common::ipc::completion_client::CompletionClient> {
+    fn cells(&self) -> usize {
+        self.inner.cells()
+    }
+
+    fn complete_maps(
+        &mut self,
+        labels: &[u8],
+        batch: usize,
+    ) -> Result<
+        sscnav_common::completion::CompletionOutput,
+        sscnav_common::completion::CompleterError,
+    > {
+        let deadline = std::time::Instant::now() + self.patience;
+        loop {
+            match self.inner.complete_maps(labels, batch) {
+                Err(sscnav_common::completion::CompleterError::Ipc(e))
+                    if e.is_retryable() && std::time::Instant::now() < deadline =>
+                {
+                    tracing::warn!("completion server not answering ({e}); retrying");
+                    std::thread::sleep(std::time::Duration::from_millis(200));
+                }
+                other => return other,
+            }
+        }
+    }
+}
+
 /// A value map as a black → white picture (min → max).
 fn heat(v: &[f32], n: usize) -> image::RgbImage {
     let lo = v.iter().copied().fold(f32::INFINITY, f32::min);

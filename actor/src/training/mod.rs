@@ -54,7 +54,7 @@ use ports::{ActorPorts, IpcWeights, TransitionMeta};
 pub enum CompletionMode {
     /// The completion + confidence networks in this process (`completion.weights`).
     Local,
-    /// The completion server (its client is wired in with the completion-server issue).
+    /// The completion server of the run (`completion-server serve`), waited for when down.
     Served,
 }
 
@@ -164,9 +164,9 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
     let mut totals = resume_counters(&episodes_path)?;
     let completer = match opts.completion {
         CompletionMode::Local => dqn::local_completer(rf, &opts.run_file_path)?,
-        CompletionMode::Served => anyhow::bail!(
-            "--completion served: the completion-server client is not part of this build yet; use --completion local"
-        ),
+        CompletionMode::Served => {
+            dqn::served_completer(rf, &opts.prefix, std::time::Duration::from_secs(120))?
+        }
     };
     let qcfg = dqn::q_config(rf);
     let qnet = sscnav_common::dqn::qnet::QNet::new(&qcfg, rf.run.seed)?;

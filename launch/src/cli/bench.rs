@@ -53,7 +53,7 @@ pub struct Args {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Where actors get completions (as `launch train --actor-completion`).
-    #[arg(long, value_enum, default_value_t = ActorCompletion::Local)]
+    #[arg(long, value_enum, default_value_t = ActorCompletion::Served)]
     pub actor_completion: ActorCompletion,
 }
 

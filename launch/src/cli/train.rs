@@ -63,7 +63,7 @@ pub struct Args {
     pub no_plots: bool,
     /// Where actors get completions: `local` (their own copy of the networks) or `served`
     /// (the completion server); passed to every actor as `--completion`.
-    #[arg(long, value_enum, default_value_t = ActorCompletion::Local)]
+    #[arg(long, value_enum, default_value_t = ActorCompletion::Served)]
     pub actor_completion: ActorCompletion,
 }
 
