@@ -1,9 +1,9 @@
-//! The mapping benchmark (`actor bench map`): rendering, projection of one frame and
-//! aggregation of a 5-frame map, on the same poses and frame size, so the cost of mapping per
-//! step can be put next to the cost of rendering.
+//! The mapping benchmark (`actor bench map`): rendering, taking in one frame and making a
+//! 5-frame map, on the same poses and frame size, through [`EgoMapper`] as an agent uses it,
+//! so the cost of mapping per step can be put next to the cost of rendering.
 
-use super::cloud::{PointCloud, Projector};
-use super::ego::aggregate;
+use super::binning::Kernel;
+use super::ego::EgoMapper;
 use super::{MapConfig, MappingError, TopDownMap};
 use crate::geom::{self, Pose};
 use crate::render::{Camera, Frame, Rasterizer};
@@ -19,14 +19,18 @@ pub struct BenchRow {
     pub width: usize,
     /// Rasterizer frames per second (depth + instance ids, no colour).
     pub render_fps: f64,
-    /// Frames projected into world point clouds per second (ground-truth labels).
+    /// Frames taken in per second ([`EgoMapper::push_frame`]: projection into a world point
+    /// cloud with ground-truth labels, and its index for the fast path).
     pub project_fps: f64,
     /// Mean points kept per projected frame.
     pub points_per_frame: f64,
     /// Frames aggregated per map.
     pub history: usize,
-    /// Per map size (cells per side): `history`-frame maps aggregated per second.
+    /// Per map size (cells per side): `history`-frame maps made per second
+    /// ([`EgoMapper::map_into`]).
     pub map_fps: Vec<(usize, f64)>,
+    /// The same with the baseline x86-64 (SSE2) kernel, as on a CPU without AVX2.
+    pub map_fps_baseline: Vec<(usize, f64)>,
 }
 
 impl BenchRow {
@@ -104,6 +108,13 @@ pub fn run(
 ) -> Result<Vec<BenchRow>, MappingError> {
     let raster = Rasterizer::new(house);
     let table = house.instance_categories();
+    if cells.is_empty() {
+        return Err(MappingError::Config {
+            field: "cells",
+            found: "no map size".into(),
+            expected: "at least one map size",
+        });
+    }
     let mut rows = Vec::with_capacity(sizes.len());
     let cfgs: Vec<MapConfig> = cells
         .iter()
@@ -118,35 +129,55 @@ pub fn run(
     }
     for &(h, w) in sizes {
         let cam = Camera::habitat(w, h);
-        let projector = Projector::new(&cam);
         let mut frame = Frame::new(&cam);
-        let mut clouds: Vec<PointCloud> = (0..history).map(|_| PointCloud::new()).collect();
+        // One mapper per map size for the maps; one more, kept full, to time taking frames in
+        // (its contents do not matter, only that it is in the steady state).
+        let mut mappers: Vec<EgoMapper> = cfgs
+            .iter()
+            .map(|cfg| EgoMapper::new(*cfg, &cam))
+            .collect::<Result<_, _>>()?;
+        let mut intake = EgoMapper::new(cfgs[0], &cam)?;
         let mut map = TopDownMap::unknown(1);
         let (mut t_render, mut t_project) = (Vec::new(), Vec::new());
         let mut t_maps: Vec<Vec<f64>> = vec![Vec::new(); cfgs.len()];
+        let mut t_base: Vec<Vec<f64>> = vec![Vec::new(); cfgs.len()];
         let mut points = 0usize;
         // One untimed warm-up pose.
         for (pi, pose) in poses.first().into_iter().chain(poses).enumerate() {
             let warm = pi == 0;
-            for (k, p) in trajectory(pose, history).iter().enumerate() {
-                let (tr, ()) = time(|| raster.render(&cam, p, &mut frame, false));
-                let (tp, r) =
-                    time(|| projector.project_frame(p, &frame, &table, &cfgs[0], &mut clouds[k]));
+            for m in &mut mappers {
+                m.clear();
+            }
+            for p in trajectory(pose, history) {
+                let (tr, ()) = time(|| raster.render(&cam, &p, &mut frame, false));
+                let (tp, r) = time(|| intake.push_frame(&p, &frame, &table));
                 r?;
+                for m in &mut mappers {
+                    m.push_frame(&p, &frame, &table)?;
+                }
                 if !warm {
                     t_render.push(tr);
                     t_project.push(tp);
-                    points += clouds[k].len();
+                    points += mappers[0].clouds().last().map_or(0, |(_, c)| c.len());
                 }
             }
-            for (cfg, t) in cfgs.iter().zip(&mut t_maps) {
-                let (tm, ()) = time(|| aggregate(&clouds, pose, cfg, &mut map));
+            for ((m, t), tb) in mappers.iter().zip(&mut t_maps).zip(&mut t_base) {
+                let (tm, ()) = time(|| m.map_into(pose, &mut map));
+                let (ts, ()) = time(|| m.map_with(pose, Kernel::Baseline, &mut map));
                 if !warm {
                     t.push(tm);
+                    tb.push(ts);
                 }
             }
         }
         let frames = t_project.len().max(1) as f64;
+        let fps = |t: Vec<Vec<f64>>| -> Vec<(usize, f64)> {
+            cells
+                .iter()
+                .zip(t)
+                .map(|(&c, t)| (c, 1.0 / median(t)))
+                .collect()
+        };
         rows.push(BenchRow {
             height: h,
             width: w,
@@ -154,11 +185,8 @@ pub fn run(
             project_fps: 1.0 / median(t_project),
             points_per_frame: points as f64 / frames,
             history,
-            map_fps: cells
-                .iter()
-                .zip(t_maps)
-                .map(|(&c, t)| (c, 1.0 / median(t)))
-                .collect(),
+            map_fps: fps(t_maps),
+            map_fps_baseline: fps(t_base),
         });
     }
     Ok(rows)
@@ -178,8 +206,11 @@ pub fn table(rows: &[BenchRow]) -> String {
     for c in &cells {
         s += &format!(" mapping/render per step ({c}²) |");
     }
+    for c in &cells {
+        s += &format!(" {c}² map fps, SSE2 kernel |");
+    }
     s += "\n|---|---|---|---|";
-    for _ in 0..2 * cells.len() {
+    for _ in 0..3 * cells.len() {
         s += "---|";
     }
     s += "\n";
@@ -194,6 +225,9 @@ pub fn table(rows: &[BenchRow]) -> String {
         for c in &cells {
             let ratio = r.mapping_over_render(*c).unwrap_or(f64::NAN);
             s += &format!(" {ratio:.2} |");
+        }
+        for (_, fps) in &r.map_fps_baseline {
+            s += &format!(" {fps:.0} |");
         }
         s += "\n";
     }

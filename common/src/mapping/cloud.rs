@@ -261,8 +261,9 @@ impl Projector {
         self.project(pose, &frame.depth, labels, cfg, out)
     }
 
-    /// The projection loop: branch-free compaction into buffers sized for every pixel, then
-    /// truncated to the points kept.
+    /// The projection loop, row by row: the labels gathered, every pixel's point computed in a
+    /// vectorised pass straight into the output, then (only in rows where some pixel is not
+    /// kept) compacted in place. Output buffers are sized for every pixel, then truncated.
     #[inline]
     fn project_with(
         &self,
@@ -281,33 +282,56 @@ impl Projector {
         let view = self.camera.view(pose);
         let (fw, up, rt, eye) = (view.forward, view.up, view.right, view.eye);
         let w = self.camera.width;
+        // Points kept so far; always at most the pixels seen so far, so row `row` is written
+        // at `k..k + w` with `k ≤ row·w`.
         let mut k = 0usize;
-        let (xs, ys, zs, cs) = (
-            &mut out.x[..],
-            &mut out.y[..],
-            &mut out.z[..],
-            &mut out.channel[..],
-        );
         for (row, (&b, depth_row)) in self.b.iter().zip(depth.chunks_exact(w)).enumerate() {
             let base = [fw[0] + b * up[0], fw[1] + b * up[1], fw[2] + b * up[2]];
             let start = row * w;
-            for (col, (&a, &d)) in self.a.iter().zip(depth_row).enumerate() {
-                let ch = channel(start + col);
-                let y = eye[1] + d * base[1];
-                // `d > 0` is false for NaN; infinite depths give infinite points, dropped by
-                // the height test.
-                let keep = (d > 0.0) & (ch != SKIP) & (y >= lo) & (y <= hi);
-                // k < n always holds here: at most one point per pixel so far.
-                if let (Some(x), Some(yy), Some(z), Some(c)) =
-                    (xs.get_mut(k), ys.get_mut(k), zs.get_mut(k), cs.get_mut(k))
-                {
-                    *x = eye[0] + d * (base[0] + a * rt[0]);
-                    *yy = y;
-                    *z = eye[2] + d * (base[2] + a * rt[2]);
-                    *c = ch;
-                }
-                k += keep as usize;
+            let cs = &mut out.channel[k..k + w];
+            for (col, c) in cs.iter_mut().enumerate() {
+                *c = channel(start + col);
             }
+            let cs = &out.channel[k..k + w];
+            let (xs, ys, zs) = (
+                &mut out.x[k..k + w],
+                &mut out.y[k..k + w],
+                &mut out.z[k..k + w],
+            );
+            let mut all = true;
+            for (((((x, y), z), &a), &d), &c) in xs
+                .iter_mut()
+                .zip(ys.iter_mut())
+                .zip(zs.iter_mut())
+                .zip(&self.a)
+                .zip(depth_row)
+                .zip(cs)
+            {
+                let h = eye[1] + d * base[1];
+                *x = eye[0] + d * (base[0] + a * rt[0]);
+                *y = h;
+                *z = eye[2] + d * (base[2] + a * rt[2]);
+                // `d > 0` is false for NaN; infinite depths give infinite (or NaN) heights,
+                // dropped by the height test.
+                all &= (d > 0.0) & (c != SKIP) & (h >= lo) & (h <= hi);
+            }
+            if all {
+                k += w;
+                continue;
+            }
+            let mut m = k;
+            for (col, &d) in depth_row.iter().enumerate() {
+                let j = k + col;
+                let (x, y, z, c) = (out.x[j], out.y[j], out.z[j], out.channel[j]);
+                let keep = (d > 0.0) & (c != SKIP) & (y >= lo) & (y <= hi);
+                // m ≤ j: moves go backwards over values already read.
+                out.x[m] = x;
+                out.y[m] = y;
+                out.z[m] = z;
+                out.channel[m] = c;
+                m += keep as usize;
+            }
+            k = m;
         }
         out.x.truncate(k);
         out.y.truncate(k);

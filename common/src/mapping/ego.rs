@@ -1,5 +1,6 @@
 //! The agent's recent observations aggregated into one agent-centric map.
 
+use super::binning::{self, CloudIndex, Kernel, Source};
 use super::cloud::{PixelLabels, PointCloud, Projector};
 use super::{AgentWindow, FLOOR_TOLERANCE_M, MapConfig, MappingError, TopDownMap};
 use crate::geom::Pose;
@@ -7,14 +8,70 @@ use crate::labels::Category;
 use crate::render::{Camera, Frame};
 use std::collections::VecDeque;
 
-/// Project world-space point clouds into the map window of `pose` (`out` is reset first).
+/// Project world-space point clouds into the map window of `pose` (`out` is reset first):
+/// the result of [`aggregate_reference`] (the definition) to the bit, fast.
 ///
-/// Every point of every cloud whose height lies in
-/// `[floor − FLOOR_TOLERANCE_M, floor + cfg.max_height]` (floor = `pose.position[1]`) and whose
-/// floor-plane position falls in the window is binned into its cell
-/// (see [`AgentWindow`]); in each cell the highest point wins (on equal heights, the first
-/// one in cloud order). Heights are stored relative to the floor.
+/// Clouds are taken oldest first. Up to 16 clouds of up to 2²⁰ points each take the fast path
+/// (see [`binning`](super::binning)); more fall back to the reference.
 pub fn aggregate<'a>(
+    clouds: impl IntoIterator<Item = &'a PointCloud>,
+    pose: &Pose,
+    cfg: &MapConfig,
+    out: &mut TopDownMap,
+) {
+    let mut list: [Source<'a>; binning::MAX_CLOUDS] = [(&EMPTY, None); binning::MAX_CLOUDS];
+    let mut k = 0;
+    let mut rest = clouds.into_iter();
+    while let Some(c) = rest.next() {
+        if k == list.len() {
+            // More than the fast path takes: the reference, over everything.
+            let all = list.iter().map(|(c, _)| *c).chain([c]).chain(rest);
+            return aggregate_reference(all, pose, cfg, out);
+        }
+        list[k] = (c, None);
+        k += 1;
+    }
+    aggregate_sources(&list[..k], pose, cfg, Kernel::Best, out);
+}
+
+/// An empty cloud, to fill fixed-size lists.
+static EMPTY: PointCloud = PointCloud {
+    x: Vec::new(),
+    y: Vec::new(),
+    z: Vec::new(),
+    channel: Vec::new(),
+};
+
+/// [`aggregate`] of clouds with their indexes, with a chosen kernel.
+pub(crate) fn aggregate_sources(
+    clouds: &[Source<'_>],
+    pose: &Pose,
+    cfg: &MapConfig,
+    kernel: Kernel,
+    out: &mut TopDownMap,
+) {
+    if cfg.cells == 0 {
+        out.reset(0);
+        return;
+    }
+    if !binning::supports(clouds) {
+        return aggregate_reference(clouds.iter().map(|(c, _)| *c), pose, cfg, out);
+    }
+    let win = AgentWindow::new(pose, cfg);
+    binning::aggregate_fast(clouds, &win, cfg, kernel, out);
+}
+
+/// The definition of the observation map, point by point: every point of every cloud (oldest
+/// first) whose height `y` lies in `[floor − FLOOR_TOLERANCE_M, floor + cfg.max_height]`
+/// (floor = `pose.position[1]`) and whose cell [`AgentWindow::cell_of_world`] gives is a
+/// candidate for that cell; a candidate replaces the cell's point if it is strictly higher
+/// (`y` greater), so on equal heights the first one in cloud order stays. Each cell keeps its
+/// point's label and height above the floor (`y − floor`). `out` is reset first.
+///
+/// [`aggregate`] computes the same map (the only possible difference is the sign of a zero
+/// height, as `-0.0 == 0.0`) much faster; this one is kept as the reference it is tested
+/// against.
+pub fn aggregate_reference<'a>(
     clouds: impl IntoIterator<Item = &'a PointCloud>,
     pose: &Pose,
     cfg: &MapConfig,
@@ -26,88 +83,57 @@ pub fn aggregate<'a>(
         return;
     }
     let win = AgentWindow::new(pose, cfg);
-    let inv = 1.0 / win.cell;
-    // u = (right + half)/cell, v = (forward + half)/cell as affine functions of world (x, z).
-    let (ru, rv) = (win.right[0] * inv, win.right[1] * inv);
-    let (fu, fv) = (win.forward[0] * inv, win.forward[1] * inv);
-    let (ox, oz) = (win.origin[0], win.origin[1]);
-    let off = win.half * inv;
-    let nf = n as f32;
     let lo = win.floor - FLOOR_TOLERANCE_M;
     let hi = win.floor + cfg.max_height;
-    let (labels, heights) = (&mut out.labels[..], &mut out.heights[..]);
-    let outside = (n * n) as u32;
-    let lastf = (n - 1) as f32;
-    const CHUNK: usize = 256;
-    let mut idx = [0u32; CHUNK];
+    let mut best = vec![f32::NEG_INFINITY; n * n];
     for cloud in clouds {
-        let len = cloud.len();
-        let mut start = 0;
-        while start < len {
-            let end = (start + CHUNK).min(len);
-            let (xs, ys, zs) = (
-                &cloud.x[start..end],
-                &cloud.y[start..end],
-                &cloud.z[start..end],
-            );
-            let chs = &cloud.channel[start..end];
-            // Pass 1, vectorised: the cell of every point (`outside` when it is not kept),
-            // with float-only floor and index arithmetic (f32 → int casts do not vectorise on
-            // baseline x86-64).
-            for (((slot, &x), &y), &z) in idx.iter_mut().zip(xs).zip(ys).zip(zs) {
-                let (dx, dz) = (x - ox, z - oz);
-                let u = dx * ru + dz * rv + off;
-                let v = dx * fu + dz * fv + off;
-                let inside = (u >= 0.0) & (u < nf) & (v >= 0.0) & (v < nf) & (y >= lo) & (y <= hi);
-                let col = floor_small(u.max(0.0).min(lastf));
-                let row = lastf - floor_small(v.max(0.0).min(lastf));
-                let i = small_to_u32(row * nf + col);
-                *slot = if inside { i } else { outside };
+        for i in 0..cloud.len() {
+            let (x, y, z) = (cloud.x[i], cloud.y[i], cloud.z[i]);
+            if !(y >= lo && y <= hi) {
+                continue;
             }
-            // Pass 2: highest point per cell, branch-free (which point wins is data-dependent);
-            // `outside` indexes past the map and is skipped.
-            for ((&i, &y), &ch) in idx[..end - start].iter().zip(ys).zip(chs) {
-                let h = y - win.floor;
-                if let (Some(hc), Some(lc)) =
-                    (heights.get_mut(i as usize), labels.get_mut(i as usize))
-                {
-                    let (old_h, old_l) = (*hc, *lc);
-                    let better = h > old_h;
-                    *hc = if better { h } else { old_h };
-                    *lc = if better { ch } else { old_l };
+            if let Some((row, col)) = win.cell_of_world(x, z) {
+                let k = row * n + col;
+                if y > best[k] {
+                    best[k] = y;
+                    out.heights[k] = y - win.floor;
+                    out.labels[k] = cloud.channel[i];
                 }
             }
-            start = end;
         }
     }
-}
-
-/// 2²³: adding and subtracting it rounds an f32 in `[0, 2²²)` to an integer.
-const ROUND: f32 = 8_388_608.0;
-
-/// `⌊x⌋` for `x ∈ [0, 2²²)`, in float arithmetic only (vectorises).
-#[inline(always)]
-fn floor_small(x: f32) -> f32 {
-    let r = (x + ROUND) - ROUND;
-    if r > x { r - 1.0 } else { r }
-}
-
-/// An integral f32 in `[0, 2²²)` as `u32`, through its bits (vectorises, unlike `as`).
-#[inline(always)]
-fn small_to_u32(x: f32) -> u32 {
-    (x + ROUND).to_bits() - ROUND.to_bits()
 }
 
 /// The paper's observation map: the point clouds of the last [`MapConfig::history`] frames
 /// (world coordinates, so each is re-projected into whatever pose the map is asked for).
 ///
-/// Steady state allocates nothing: the oldest cloud's buffers are reused for the newest frame.
+/// Each frame is projected once, when it is pushed, and indexed for the fast path of
+/// [`aggregate`] then; a map re-bins the held points into the asked pose. Steady state
+/// allocates nothing: the oldest frame's buffers are reused for the newest.
 #[derive(Debug, Clone)]
 pub struct EgoMapper {
     cfg: MapConfig,
     projector: Projector,
     /// Oldest first.
-    history: VecDeque<(Pose, PointCloud)>,
+    history: VecDeque<Held>,
+}
+
+/// One held frame: its pose, its cloud and the cloud's index.
+#[derive(Debug, Clone)]
+struct Held {
+    pose: Pose,
+    cloud: PointCloud,
+    index: CloudIndex,
+}
+
+impl Default for Held {
+    fn default() -> Self {
+        Held {
+            pose: Pose::new(0.0, 0.0, 0.0),
+            cloud: PointCloud::new(),
+            index: CloudIndex::default(),
+        }
+    }
 }
 
 impl EgoMapper {
@@ -148,16 +174,23 @@ impl EgoMapper {
 
     /// The clouds held, oldest first, with the poses they were seen from.
     pub fn clouds(&self) -> impl Iterator<Item = (&Pose, &PointCloud)> {
-        self.history.iter().map(|(p, c)| (p, c))
+        self.history.iter().map(|h| (&h.pose, &h.cloud))
     }
 
-    /// A cloud to fill: the oldest one's buffers once the history is full.
-    fn take_slot(&mut self) -> PointCloud {
+    /// A frame to fill: the oldest one's buffers once the history is full.
+    fn take_slot(&mut self) -> Held {
         if self.history.len() >= self.cfg.history {
-            self.history.pop_front().map(|(_, c)| c).unwrap_or_default()
+            self.history.pop_front().unwrap_or_default()
         } else {
-            PointCloud::new()
+            Held::default()
         }
+    }
+
+    /// Hold a filled frame (indexing it).
+    fn hold(&mut self, pose: &Pose, mut held: Held) {
+        held.pose = *pose;
+        held.index.build(&held.cloud);
+        self.history.push_back(held);
     }
 
     /// Add one observation seen from `pose`: a z-depth frame and its per-pixel labels
@@ -170,10 +203,10 @@ impl EgoMapper {
     ) -> Result<(), MappingError> {
         self.projector.check_len("depth", depth.len())?;
         self.projector.check_len("labels", labels.len())?;
-        let mut cloud = self.take_slot();
+        let mut held = self.take_slot();
         self.projector
-            .project(pose, depth, labels, &self.cfg, &mut cloud)?;
-        self.history.push_back((*pose, cloud));
+            .project(pose, depth, labels, &self.cfg, &mut held.cloud)?;
+        self.hold(pose, held);
         Ok(())
     }
 
@@ -194,10 +227,9 @@ impl EgoMapper {
 
     /// Add a ready-made world-space cloud seen from `pose` (synthetic points, other sensors).
     pub fn push_cloud(&mut self, pose: &Pose, cloud: PointCloud) {
-        if self.history.len() >= self.cfg.history {
-            self.history.pop_front();
-        }
-        self.history.push_back((*pose, cloud));
+        let mut held = self.take_slot();
+        held.cloud = cloud;
+        self.hold(pose, held);
     }
 
     /// The map of the held frames in the window of `pose` (normally the latest pose).
@@ -209,6 +241,31 @@ impl EgoMapper {
 
     /// [`map`](Self::map) into a reused map.
     pub fn map_into(&self, pose: &Pose, out: &mut TopDownMap) {
-        aggregate(self.history.iter().map(|(_, c)| c), pose, &self.cfg, out);
+        self.map_with(pose, Kernel::Best, out);
+    }
+
+    /// [`map_into`](Self::map_into) with a chosen kernel (tests compare them).
+    pub(crate) fn map_with(&self, pose: &Pose, kernel: Kernel, out: &mut TopDownMap) {
+        let mut list: [Source<'_>; binning::MAX_CLOUDS] = [(&EMPTY, None); binning::MAX_CLOUDS];
+        if self.history.len() > list.len() {
+            let clouds = self.history.iter().map(|h| &h.cloud);
+            return aggregate_reference(clouds, pose, &self.cfg, out);
+        }
+        for (slot, h) in list.iter_mut().zip(&self.history) {
+            *slot = (&h.cloud, Some(&h.index));
+        }
+        aggregate_sources(&list[..self.history.len()], pose, &self.cfg, kernel, out);
+    }
+
+    /// The map of the held frames by [`aggregate_reference`] (the definition).
+    pub fn map_reference(&self, pose: &Pose) -> TopDownMap {
+        let mut out = TopDownMap::unknown(self.cfg.cells);
+        aggregate_reference(
+            self.history.iter().map(|h| &h.cloud),
+            pose,
+            &self.cfg,
+            &mut out,
+        );
+        out
     }
 }

@@ -45,13 +45,14 @@
 //! - [`mod@bench`]: the mapping benchmark behind `actor bench map`.
 
 pub mod bench;
+mod binning;
 pub mod cloud;
 pub mod ego;
 pub mod ground_truth;
 mod topdown;
 
 pub use cloud::{PixelLabels, PointCloud, Projector};
-pub use ego::EgoMapper;
+pub use ego::{EgoMapper, aggregate, aggregate_reference};
 pub use ground_truth::{CellRule, ground_truth_map, ground_truth_map_with};
 pub use topdown::TopDownMap;
 
@@ -213,11 +214,16 @@ impl AgentWindow {
     }
 
     /// Cell `(row, col)` of an agent-frame point, `None` outside the window.
+    ///
+    /// In f32: `u = (right + half) · (1 / cell)`, `v = (forward + half) · (1 / cell)`,
+    /// inside iff both lie in `[0, cells)`, then `col = ⌊u⌋`, `row = cells − 1 − ⌊v⌋`. The
+    /// aggregation kernels evaluate exactly these operations, so they agree with it to the bit.
     #[inline]
     pub fn cell_of_agent(&self, right: f32, forward: f32) -> Option<(usize, usize)> {
         let n = self.cells as f32;
-        let u = (right + self.half) / self.cell;
-        let v = (forward + self.half) / self.cell;
+        let inv = 1.0 / self.cell;
+        let u = (right + self.half) * inv;
+        let v = (forward + self.half) * inv;
         // `!(a && b)` form so NaN lands outside.
         if !(u >= 0.0 && u < n && v >= 0.0 && v < n) {
             return None;

@@ -1,7 +1,6 @@
 //! Behaviour of the mapping: exact cells of an analytic wall, height band, non-projected
 //! categories, 5-frame aggregation against the ground truth, the cell formula.
 
-use super::ego::aggregate;
 use super::*;
 use crate::geom::OrientedBox;
 use crate::labels::{Category, NUM_CHANNELS, UNKNOWN_CHANNEL};
@@ -562,28 +561,35 @@ proptest! {
     }
 }
 
-/// The plain definition of [`aggregate`]: every kept point into
-/// [`AgentWindow::cell_of_world`], strictly higher wins.
-fn naive_aggregate(clouds: &[PointCloud], pose: &Pose, cfg: &MapConfig) -> TopDownMap {
-    let win = AgentWindow::new(pose, cfg);
-    let mut out = TopDownMap::unknown(cfg.cells);
+/// Compare two maps cell by cell (labels, and heights as f32 `==`).
+fn assert_same_map(a: &TopDownMap, b: &TopDownMap, what: &str) {
+    assert_eq!(a.cells, b.cells, "{what}: cells");
+    let diff = (0..a.len())
+        .filter(|&i| a.labels[i] != b.labels[i] || a.heights[i] != b.heights[i])
+        .count();
+    assert_eq!(diff, 0, "{what}: {diff} cells differ");
+}
+
+/// The fast path (both kernels) on `clouds`, checked against the reference.
+fn check_fast_equals_reference(clouds: &[PointCloud], pose: &Pose, cfg: &MapConfig) {
+    let mut reference = TopDownMap::unknown(1);
+    aggregate_reference(clouds, pose, cfg, &mut reference);
+    let mut fast = TopDownMap::unknown(3);
+    aggregate(clouds, pose, cfg, &mut fast);
+    assert_same_map(&fast, &reference, "aggregate");
+    let mut mapper = EgoMapper::new(*cfg, &Camera::habitat(4, 3)).unwrap();
     for c in clouds {
-        for i in 0..c.len() {
-            let (p, cat) = c.point(i).unwrap();
-            let h = p[1] - pose.position[1];
-            if !(-FLOOR_TOLERANCE_M..=cfg.max_height).contains(&h) {
-                continue;
-            }
-            if let Some((r, col)) = win.cell_of_world(p[0], p[2]) {
-                let k = r * cfg.cells + col;
-                if h > out.heights[k] {
-                    out.heights[k] = h;
-                    out.labels[k] = cat as u8;
-                }
-            }
-        }
+        mapper.push_cloud(pose, c.clone());
     }
-    out
+    let held = clouds.len().min(cfg.history);
+    let mut kept = TopDownMap::unknown(1);
+    aggregate_reference(&clouds[clouds.len() - held..], pose, cfg, &mut kept);
+    for kernel in [binning::Kernel::Best, binning::Kernel::Baseline] {
+        let mut m = TopDownMap::unknown(1);
+        mapper.map_with(pose, kernel, &mut m);
+        assert_same_map(&m, &kept, &format!("{kernel:?} kernel"));
+    }
+    assert_same_map(&mapper.map_reference(pose), &kept, "map_reference");
 }
 
 proptest! {
@@ -592,28 +598,90 @@ proptest! {
         px in -5.0f32..5.0, pz in -5.0f32..5.0, heading in -3.2f32..3.2,
         cells in prop::sample::select(vec![8usize, 64, 128]),
         pts in prop::collection::vec(
-            (-40i32..40, -40i32..40, -0.4f32..0.4, -0.4f32..0.4, -0.2f32..1.8, 0usize..40),
+            (-40i32..40, -40i32..40, -0.6f32..0.6, -0.6f32..0.6, 0usize..12, 0usize..40),
             1..600,
         ),
+        chunky in prop::bool::ANY,
     ) {
         let cfg = MapConfig { cells, ..MapConfig::default_preset() };
         let pose = Pose::new(px, pz, heading);
         let s = cfg.cell_m();
-        // Points near cell centres (offsets up to 0.4 cell), some outside the window.
-        let mut clouds = vec![PointCloud::new(), PointCloud::new()];
+        // Points anywhere in and around the window, many exactly on cell edges (offset ±0.5),
+        // heights from a few values (ties between labels), some outside the height band.
+        let heights = [-0.2f32, -0.05, -0.0, 0.0, 0.3, 0.3, 0.9, 1.2, 1.55, 1.55, 1.6, 1.8];
+        let mut clouds = vec![PointCloud::new(), PointCloud::new(), PointCloud::new()];
         for (k, &(i, j, oi, oj, y, c)) in pts.iter().enumerate() {
-            let right = (i as f32 + 0.5 + oi) * s * cells as f32 / 64.0;
-            let forward = (j as f32 + 0.5 + oj) * s * cells as f32 / 64.0;
-            let right = (right / s).floor() * s + (0.5 + oi) * s;
-            let forward = (forward / s).floor() * s + (0.5 + oj) * s;
+            let scale = cells as f32 / 64.0;
+            let right = ((i as f32 * scale).floor() + 0.5 + oi.clamp(-0.5, 0.5)) * s;
+            let forward = ((j as f32 * scale).floor() + 0.5 + oj.clamp(-0.5, 0.5)) * s;
             let w = pose.agent_to_world(right, forward);
-            clouds[k % 2].push([w.x, y, w.y], Category::ALL[c]);
+            // Either spread over the clouds or in long runs (chunks wholly in the window).
+            let cloud = if chunky { k * 3 / pts.len() } else { k % 3 };
+            clouds[cloud].push([w.x, heights[y], w.y], Category::ALL[c]);
         }
-        let mut fast = TopDownMap::unknown(1);
-        aggregate(&clouds, &pose, &cfg, &mut fast);
-        let slow = naive_aggregate(&clouds, &pose, &cfg);
-        prop_assert_eq!(fast, slow);
+        check_fast_equals_reference(&clouds, &pose, &cfg);
     }
+}
+
+#[test]
+fn fast_aggregate_equals_the_definition_on_rendered_houses() {
+    let camera = Camera::habitat(160, 120);
+    for seed in [20000u64, 3] {
+        let house = crate::scene::generate(seed);
+        let table = house.instance_categories();
+        let raster = Rasterizer::new(&house);
+        let mut frame = Frame::new(&camera);
+        for cfg in [MapConfig::default_preset(), MapConfig::paper()] {
+            for end in test_scene::random_poses(&house, 3, 0.25, seed) {
+                let mut mapper = EgoMapper::new(cfg, &camera).unwrap();
+                let mut clouds = Vec::new();
+                for p in path(end, 7, 10.0) {
+                    raster.render(&camera, &p, &mut frame, false);
+                    mapper.push_frame(&p, &frame, &table).unwrap();
+                    clouds.push(mapper.clouds().last().unwrap().1.clone());
+                }
+                // The latest pose, and one beside it (other cells, other chunk classes).
+                let aside = Pose::new(end.position[0] + 0.37, end.position[2] - 0.21, 1.3);
+                for pose in [end, aside] {
+                    let reference = mapper.map_reference(&pose);
+                    assert!(reference.observed_cells() > cfg.cells * cfg.cells / 20);
+                    for kernel in [binning::Kernel::Best, binning::Kernel::Baseline] {
+                        let mut m = TopDownMap::unknown(1);
+                        mapper.map_with(&pose, kernel, &mut m);
+                        assert_same_map(&m, &reference, &format!("seed {seed} {kernel:?}"));
+                    }
+                    let mut m = TopDownMap::unknown(1);
+                    aggregate(&clouds[2..], &pose, &cfg, &mut m);
+                    assert_same_map(&m, &reference, "aggregate of the clouds");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn many_clouds_fall_back_to_the_reference() {
+    let cfg = MapConfig::default_preset();
+    let pose = Pose::new(0.5, -0.5, 0.3);
+    let clouds: Vec<PointCloud> = (0..20)
+        .map(|k| {
+            let mut c = PointCloud::new();
+            let w = pose.agent_to_world(0.01 * k as f32, 0.5);
+            // Equal heights: the first cloud must win.
+            c.push([w.x, 0.5, w.y], Category::ALL[k % 40]);
+            c
+        })
+        .collect();
+    let mut fast = TopDownMap::unknown(1);
+    aggregate(&clouds, &pose, &cfg, &mut fast);
+    let mut reference = TopDownMap::unknown(1);
+    aggregate_reference(&clouds, &pose, &cfg, &mut reference);
+    assert_same_map(&fast, &reference, "20 clouds");
+    let mut five = TopDownMap::unknown(1);
+    aggregate(&clouds[..5], &pose, &cfg, &mut five);
+    let cell = AgentWindow::new(&pose, &cfg).cell_of_world(clouds[0].x[0], clouds[0].z[0]);
+    let (r, c) = cell.unwrap();
+    assert_eq!(five.label(r, c), Some(Category::ALL[0]));
 }
 
 #[test]
