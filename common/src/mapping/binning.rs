@@ -7,11 +7,13 @@
 //!   order is the reference's order of preference, so "highest wins, earliest on ties" becomes
 //!   an integer `max` that does not depend on the order points are visited in:
 //!   bits 63..32 the height `y` as an order-preserving integer (`-0.0` counted as `+0.0`, as
-//!   f32 comparison does), bits 31..28 the complement of the cloud's rank (older clouds win
-//!   ties), bits 27..8 the complement of the point's index in its cloud (earlier points win
-//!   ties), bits 7..0 the map channel. 0 never occurs (it would be a NaN height) and marks an
-//!   empty cell. Hence at most [`MAX_CLOUDS`] clouds of at most [`MAX_POINTS`] points; the
-//!   callers fall back to the reference beyond that.
+//!   f32 comparison does), bits 31..28 the complement of the cloud's sequence number (clouds
+//!   of one map carry increasing numbers, oldest first, so older clouds win ties), bits 27..8
+//!   the complement of the point's index in its cloud (earlier points win ties), bits 7..0 the
+//!   map channel. 0 never occurs (it would be a NaN height) and marks an empty cell. Hence at
+//!   most [`MAX_CLOUDS`] clouds of at most [`MAX_POINTS`] points; the callers fall back to the
+//!   reference beyond that. [`EgoMapper`](super::EgoMapper) numbers its frames as they come
+//!   and renumbers the held ones when the numbers run out, so its keys are ready to use.
 //! - **Chunks with bounds.** Points are grouped in runs of [`CHUNK`] (in cloud order) with their
 //!   bounding box. The f32 window arithmetic (subtract, multiply, add, each rounded) is monotone
 //!   in `x` and in `z`, so the extreme cells of a box are those of its corners *as computed*:
@@ -21,7 +23,8 @@
 //! - **Branch-free, vectorised index pass** (float-only floor; with AVX2 where the CPU has it,
 //!   chosen at run time, the same arithmetic 8 points at a time), then a scatter of `max` into
 //!   the cells in four interleaved streams (neighbouring pixels often share a cell; interleaving
-//!   keeps consecutive read-modify-writes on different cells).
+//!   keeps consecutive read-modify-writes on different cells). Maps of up to 255² cells use
+//!   16-bit cell indices into a fixed 2¹⁶-cell array, so the scatter needs no bounds checks.
 
 use super::cloud::PointCloud;
 use super::{AgentWindow, FLOOR_TOLERANCE_M, MapConfig, TopDownMap};
@@ -32,14 +35,15 @@ use std::cell::RefCell;
 pub(crate) const CHUNK: usize = 256;
 /// Bits of the point index inside a key.
 const INDEX_BITS: u32 = 20;
-/// Bits of the cloud rank inside a key.
-const RANK_BITS: u32 = 4;
+/// Bits of the cloud sequence number inside a key.
+const SEQ_BITS: u32 = 4;
 /// Most points per cloud the fast path takes.
 pub(crate) const MAX_POINTS: usize = 1 << INDEX_BITS;
 /// Most clouds per map the fast path takes.
-pub(crate) const MAX_CLOUDS: usize = 1 << RANK_BITS;
+pub(crate) const MAX_CLOUDS: usize = 1 << SEQ_BITS;
 const INDEX_MASK: u32 = (1 << INDEX_BITS) - 1;
-const RANK_SHIFT: u32 = 8 + INDEX_BITS;
+const SEQ_SHIFT: u32 = 8 + INDEX_BITS;
+const SEQ_MASK: u64 = ((1 << SEQ_BITS) - 1) << SEQ_SHIFT;
 
 /// f32 → u32 preserving order (`-0.0` and `+0.0` map to the same value; NaN is never asked).
 #[inline(always)]
@@ -55,17 +59,17 @@ fn unorder(k: u32) -> f32 {
     f32::from_bits(k ^ (!m | 0x8000_0000))
 }
 
-/// Key of point `index` of a cloud, without the rank bits.
+/// Key of point `index` of a cloud, without the sequence bits.
 #[inline(always)]
 fn point_key(y: f32, index: usize, channel: u8) -> u64 {
     let low = ((!(index as u32) & INDEX_MASK) << 8) | channel as u32;
     ((order(y) as u64) << 32) | low as u64
 }
 
-/// Rank bits of the `rank`-th cloud (oldest first).
+/// Key bits of sequence number `seq` (`< MAX_CLOUDS`; higher numbers lose ties).
 #[inline(always)]
-fn rank_bits(rank: usize) -> u64 {
-    ((!(rank as u64)) & ((1 << RANK_BITS) - 1)) << RANK_SHIFT
+fn seq_bits(seq: usize) -> u64 {
+    ((!(seq as u64)) << SEQ_SHIFT) & SEQ_MASK
 }
 
 /// Bounding box of one chunk; `finite` is false if any coordinate is not finite.
@@ -77,11 +81,13 @@ struct Bounds {
     finite: bool,
 }
 
-/// What the fast path precomputes for one cloud: one key per point and one box per chunk.
+/// What the fast path precomputes for one cloud: one key per point (with the cloud's sequence
+/// number) and one box per chunk.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub(crate) struct CloudIndex {
     keys: Vec<u64>,
     chunks: Vec<Bounds>,
+    seq: usize,
 }
 
 impl CloudIndex {
@@ -90,21 +96,23 @@ impl CloudIndex {
         len <= MAX_POINTS
     }
 
-    /// Recompute for `cloud` (reusing the buffers). Empty if the cloud does not
-    /// [`fit`](Self::fits).
-    pub(crate) fn build(&mut self, cloud: &PointCloud) {
+    /// Recompute for `cloud` with sequence number `seq` (taken modulo [`MAX_CLOUDS`]),
+    /// reusing the buffers. Empty if the cloud does not [`fit`](Self::fits).
+    pub(crate) fn build(&mut self, cloud: &PointCloud, seq: usize) {
         self.keys.clear();
         self.chunks.clear();
+        self.seq = seq % MAX_CLOUDS;
         if !Self::fits(cloud.len()) {
             return;
         }
+        let sb = seq_bits(self.seq);
         self.keys.extend(
             cloud
                 .y
                 .iter()
                 .zip(&cloud.channel)
                 .enumerate()
-                .map(|(i, (&y, &c))| point_key(y, i, c)),
+                .map(|(i, (&y, &c))| point_key(y, i, c) | sb),
         );
         for ((xs, ys), zs) in cloud
             .x
@@ -112,12 +120,29 @@ impl CloudIndex {
             .zip(cloud.y.chunks(CHUNK))
             .zip(cloud.z.chunks(CHUNK))
         {
+            let (x, fx) = bounds(xs);
+            let (y, fy) = bounds(ys);
+            let (z, fz) = bounds(zs);
             self.chunks.push(Bounds {
-                x: min_max(xs),
-                y: min_max(ys),
-                z: min_max(zs),
-                finite: xs.iter().chain(ys).chain(zs).all(|v| v.is_finite()),
+                x,
+                y,
+                z,
+                finite: fx && fy && fz,
             });
+        }
+    }
+
+    /// The sequence number.
+    pub(crate) fn seq(&self) -> usize {
+        self.seq
+    }
+
+    /// Change the sequence number (modulo [`MAX_CLOUDS`]).
+    pub(crate) fn renumber(&mut self, seq: usize) {
+        self.seq = seq % MAX_CLOUDS;
+        let sb = seq_bits(self.seq);
+        for k in &mut self.keys {
+            *k = (*k & !SEQ_MASK) | sb;
         }
     }
 
@@ -127,12 +152,28 @@ impl CloudIndex {
     }
 }
 
-/// `[min, max]` of finite values (the caller checks finiteness separately).
-fn min_max(v: &[f32]) -> [f32; 2] {
-    v.iter()
-        .fold([f32::INFINITY, f32::NEG_INFINITY], |[lo, hi], &x| {
-            [lo.min(x), hi.max(x)]
-        })
+/// `([min, max], all finite)` of some values, in 8 independent lanes (vectorises).
+fn bounds(v: &[f32]) -> ([f32; 2], bool) {
+    const L: usize = 8;
+    // `x − x` is 0 for finite x and NaN otherwise, so `nan` stays 0 iff all are finite.
+    let (mut lo, mut hi, mut nan) = ([f32::INFINITY; L], [f32::NEG_INFINITY; L], [0.0f32; L]);
+    let mut step = |l: usize, x: f32| {
+        lo[l] = if x < lo[l] { x } else { lo[l] };
+        hi[l] = if x > hi[l] { x } else { hi[l] };
+        nan[l] += x - x;
+    };
+    let mut lanes = v.chunks_exact(L);
+    for c in lanes.by_ref() {
+        for (l, &x) in c.iter().enumerate() {
+            step(l, x);
+        }
+    }
+    for (l, &x) in lanes.remainder().iter().enumerate() {
+        step(l, x);
+    }
+    let min = lo.iter().fold(f32::INFINITY, |a, &b| a.min(b));
+    let max = hi.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+    ([min, max], nan.iter().all(|&s| s == 0.0))
 }
 
 /// The window arithmetic of [`AgentWindow::cell_of_world`], unpacked.
@@ -260,20 +301,20 @@ fn small_to_u32(x: f32) -> u32 {
 
 /// Cell indices of an [`Inside`](Class::Inside) chunk.
 #[inline(always)]
-fn index_inside<F: Floor>(xs: &[f32], zs: &[f32], idx: &mut [u32], p: &Params) {
+fn index_inside<F: Floor, C: CellStore>(xs: &[f32], zs: &[f32], idx: &mut [C::Idx], p: &Params) {
     for ((slot, &x), &z) in idx.iter_mut().zip(xs).zip(zs) {
         let (u, v) = p.uv(x, z);
-        *slot = small_to_u32((p.last - F::floor(v)) * p.n + F::floor(u));
+        *slot = C::idx(small_to_u32((p.last - F::floor(v)) * p.n + F::floor(u)));
     }
 }
 
 /// Cell indices of a [`Mixed`](Class::Mixed) chunk, `outside` for points not kept.
 #[inline(always)]
-fn index_mixed<F: Floor>(
+fn index_mixed<F: Floor, C: CellStore>(
     xs: &[f32],
     ys: &[f32],
     zs: &[f32],
-    idx: &mut [u32],
+    idx: &mut [C::Idx],
     p: &Params,
     outside: u32,
 ) {
@@ -284,19 +325,60 @@ fn index_mixed<F: Floor>(
         let col = F::floor(u.max(0.0).min(p.last));
         let row = p.last - F::floor(v.max(0.0).min(p.last));
         let i = small_to_u32(row * p.n + col);
-        *slot = if keep { i } else { outside };
+        *slot = C::idx(if keep { i } else { outside });
     }
 }
 
-/// `cells[i] = max(cells[i], key | rank)` for every point (indices past the cells skipped),
-/// in four interleaved streams.
-#[inline(always)]
-fn scatter(idx: &[u32], keys: &[u64], rank: u64, cells: &mut [u64]) {
-    let mut put = |i: u32, k: u64| {
-        if let Some(c) = cells.get_mut(i as usize) {
-            *c = (*c).max(k | rank);
+/// The cells of one map being binned: `max` of keys per cell, at a cell index type.
+trait CellStore {
+    /// Cell index as the index pass writes it.
+    type Idx: Copy + Default;
+    /// Index from the pass's `u32` (in range, or the "outside" value).
+    fn idx(i: u32) -> Self::Idx;
+    /// `cell = max(cell, key)`; the "outside" index is ignored or lands in a spare cell.
+    fn put(&mut self, i: Self::Idx, key: u64);
+}
+
+/// Cells of maps up to 255² (`n² + 1 ≤ 2¹⁶`): 16-bit indices, the "outside" index `n²`
+/// lands in a spare cell, no bounds checks.
+struct SmallCells<'a>(&'a mut [u64; SMALL_CELLS]);
+
+/// Size of [`SmallCells`]' array.
+const SMALL_CELLS: usize = 1 << 16;
+
+impl CellStore for SmallCells<'_> {
+    type Idx = u16;
+    #[inline(always)]
+    fn idx(i: u32) -> u16 {
+        i as u16
+    }
+    #[inline(always)]
+    fn put(&mut self, i: u16, key: u64) {
+        let c = &mut self.0[i as usize];
+        *c = (*c).max(key);
+    }
+}
+
+/// Cells of larger maps: exactly `n²`, 32-bit indices, "outside" (`n²`) skipped.
+struct LargeCells<'a>(&'a mut [u64]);
+
+impl CellStore for LargeCells<'_> {
+    type Idx = u32;
+    #[inline(always)]
+    fn idx(i: u32) -> u32 {
+        i
+    }
+    #[inline(always)]
+    fn put(&mut self, i: u32, key: u64) {
+        if let Some(c) = self.0.get_mut(i as usize) {
+            *c = (*c).max(key);
         }
-    };
+    }
+}
+
+/// `put` of every point, in four interleaved streams.
+#[inline(always)]
+fn scatter<C: CellStore>(idx: &[C::Idx], keys: &[u64], cells: &mut C) {
     let q = idx.len().min(keys.len()) / 4;
     let (i0, rest) = idx.split_at(q);
     let (i1, rest) = rest.split_at(q);
@@ -307,28 +389,26 @@ fn scatter(idx: &[u32], keys: &[u64], rank: u64, cells: &mut [u64]) {
     let (k2, rest) = rest.split_at(q);
     let (k3, k_tail) = rest.split_at(q);
     for j in 0..q {
-        put(i0[j], k0[j]);
-        put(i1[j], k1[j]);
-        put(i2[j], k2[j]);
-        put(i3[j], k3[j]);
+        cells.put(i0[j], k0[j]);
+        cells.put(i1[j], k1[j]);
+        cells.put(i2[j], k2[j]);
+        cells.put(i3[j], k3[j]);
     }
     for (&i, &k) in i_tail.iter().zip(k_tail) {
-        put(i, k);
+        cells.put(i, k);
     }
 }
 
-/// Bin one cloud into `cells` (`n²` of them).
+/// Bin one cloud; `outside` is the index of points not kept (`n²`).
 #[inline(always)]
-fn bin_cloud_with<F: Floor>(
+fn bin_cloud_with<F: Floor, C: CellStore>(
     cloud: &PointCloud,
     index: &CloudIndex,
-    rank: usize,
     p: &Params,
-    cells: &mut [u64],
-    idx: &mut [u32; CHUNK],
+    cells: &mut C,
+    idx: &mut [C::Idx; CHUNK],
+    outside: u32,
 ) {
-    let outside = cells.len() as u32;
-    let rank = rank_bits(rank);
     let len = cloud.len();
     for (c, b) in index.chunks.iter().enumerate() {
         let start = c * CHUNK;
@@ -337,25 +417,63 @@ fn bin_cloud_with<F: Floor>(
         let (xs, zs) = (&cloud.x[start..end], &cloud.z[start..end]);
         match classify(b, p) {
             Class::Outside => continue,
-            Class::Inside => index_inside::<F>(xs, zs, slots, p),
-            Class::Mixed => index_mixed::<F>(xs, &cloud.y[start..end], zs, slots, p, outside),
+            Class::Inside => index_inside::<F, C>(xs, zs, slots, p),
+            Class::Mixed => index_mixed::<F, C>(xs, &cloud.y[start..end], zs, slots, p, outside),
         }
-        scatter(slots, &index.keys[start..end], rank, cells);
+        scatter(slots, &index.keys[start..end], cells);
     }
 }
 
 /// [`bin_cloud_with`] compiled for AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn bin_cloud_avx2(
+fn bin_cloud_avx2<C: CellStore>(
     cloud: &PointCloud,
     index: &CloudIndex,
-    rank: usize,
     p: &Params,
-    cells: &mut [u64],
-    idx: &mut [u32; CHUNK],
+    cells: &mut C,
+    idx: &mut [C::Idx; CHUNK],
+    outside: u32,
 ) {
-    bin_cloud_with::<Native>(cloud, index, rank, p, cells, idx)
+    bin_cloud_with::<Native, C>(cloud, index, p, cells, idx, outside)
+}
+
+/// Bin every cloud with the chosen kernel.
+fn bin_all<C: CellStore>(
+    clouds: &[(&PointCloud, &CloudIndex)],
+    p: &Params,
+    cells: &mut C,
+    idx: &mut [C::Idx; CHUNK],
+    outside: u32,
+    avx2: bool,
+) {
+    for &(cloud, index) in clouds {
+        #[cfg(target_arch = "x86_64")]
+        if avx2 {
+            #[allow(unsafe_code)]
+            // SAFETY: `avx2` is only true where the CPU supports AVX2 (detected by the caller),
+            // the one requirement of calling a function compiled with
+            // `target_feature(enable = "avx2")`.
+            unsafe {
+                bin_cloud_avx2(cloud, index, p, cells, idx, outside)
+            };
+            continue;
+        }
+        bin_cloud_with::<RoundTrick, C>(cloud, index, p, cells, idx, outside);
+    }
+    let _ = avx2;
+}
+
+/// Whether the AVX2 kernels may run on this CPU.
+pub(crate) fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
 /// Which compiled kernel to use.
@@ -370,18 +488,26 @@ pub(crate) enum Kernel {
 /// Per-thread buffers of the fast path (no allocation once warm).
 #[derive(Debug)]
 struct Scratch {
-    cells: Vec<u64>,
-    idx: Box<[u32; CHUNK]>,
-    /// Index of a cloud passed without one ([`aggregate`](super::ego::aggregate)).
-    index: CloudIndex,
+    /// Cells of maps up to 255² (allocated on first use).
+    small: Option<Box<[u64; SMALL_CELLS]>>,
+    /// Cells of larger maps.
+    large: Vec<u64>,
+    idx16: [u16; CHUNK],
+    idx32: [u32; CHUNK],
+    /// Indexes of clouds passed without (usable) ones.
+    indexes: Vec<CloudIndex>,
 }
 
 thread_local! {
-    static SCRATCH: RefCell<Scratch> = RefCell::new(Scratch {
-        cells: Vec::new(),
-        idx: Box::new([0; CHUNK]),
-        index: CloudIndex::default(),
-    });
+    static SCRATCH: RefCell<Scratch> = const {
+        RefCell::new(Scratch {
+            small: None,
+            large: Vec::new(),
+            idx16: [0; CHUNK],
+            idx32: [0; CHUNK],
+            indexes: Vec::new(),
+        })
+    };
 }
 
 /// A cloud to bin, with its index if one was built.
@@ -393,7 +519,8 @@ pub(crate) fn supports(clouds: &[Source<'_>]) -> bool {
 }
 
 /// The fast path: the map of `clouds` (oldest first) in the window of `win` into `out`. The
-/// caller checks [`supports`]. Indexes that do not match their cloud are rebuilt.
+/// caller checks [`supports`]. The given indexes are used if they all match their clouds and
+/// their sequence numbers increase; otherwise every cloud is indexed afresh.
 pub(crate) fn aggregate_fast(
     clouds: &[Source<'_>],
     win: &AgentWindow,
@@ -404,37 +531,69 @@ pub(crate) fn aggregate_fast(
     let n = win.cells;
     let total = n * n;
     let p = Params::new(win, cfg);
-    #[cfg(target_arch = "x86_64")]
-    let avx2 = kernel == Kernel::Best && std::arch::is_x86_feature_detected!("avx2");
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = kernel;
+    let avx2 = kernel == Kernel::Best && has_avx2();
+    let usable = clouds
+        .iter()
+        .all(|(c, ix)| ix.is_some_and(|ix| ix.matches(c.len())))
+        && clouds
+            .windows(2)
+            .all(|w| w[0].1.map(CloudIndex::seq) < w[1].1.map(CloudIndex::seq));
     SCRATCH.with_borrow_mut(|s| {
-        let Scratch { cells, idx, index } = s;
-        cells.clear();
-        cells.resize(total, 0);
-        for (rank, &(cloud, given)) in clouds.iter().enumerate() {
-            let ix = match given {
-                Some(ix) if ix.matches(cloud.len()) => ix,
-                _ => {
-                    index.build(cloud);
-                    &*index
-                }
-            };
-            #[cfg(target_arch = "x86_64")]
-            if avx2 {
-                #[allow(unsafe_code)]
-                // SAFETY: the CPU supports AVX2 (detected above), the one requirement of
-                // calling a function compiled with `target_feature(enable = "avx2")`.
-                unsafe {
-                    bin_cloud_avx2(cloud, ix, rank, &p, cells, idx)
-                };
-                continue;
+        let Scratch {
+            small,
+            large,
+            idx16,
+            idx32,
+            indexes,
+        } = s;
+        let mut list: [(&PointCloud, &CloudIndex); MAX_CLOUDS] =
+            [(&EMPTY_CLOUD, &EMPTY_INDEX); MAX_CLOUDS];
+        if usable {
+            for (slot, &(c, ix)) in list.iter_mut().zip(clouds) {
+                *slot = (c, ix.unwrap_or(&EMPTY_INDEX));
             }
-            bin_cloud_with::<RoundTrick>(cloud, ix, rank, &p, cells, idx);
+        } else {
+            indexes.resize_with(clouds.len().max(indexes.len()), CloudIndex::default);
+            for (seq, (ix, &(c, _))) in indexes.iter_mut().zip(clouds).enumerate() {
+                ix.build(c, seq);
+            }
+            for ((slot, ix), &(c, _)) in list.iter_mut().zip(indexes.iter()).zip(clouds) {
+                *slot = (c, ix);
+            }
         }
-        decode(cells, win.floor, n, out);
+        let list = &list[..clouds.len()];
+        let outside = total as u32;
+        if total < SMALL_CELLS {
+            let cells = small.get_or_insert_with(|| {
+                vec![0; SMALL_CELLS]
+                    .into_boxed_slice()
+                    .try_into()
+                    .unwrap_or_else(|_| unreachable!("a boxed slice of SMALL_CELLS"))
+            });
+            cells[..=total].fill(0);
+            bin_all(list, &p, &mut SmallCells(cells), idx16, outside, avx2);
+            decode(&cells[..total], win.floor, n, out);
+        } else {
+            large.clear();
+            large.resize(total, 0);
+            bin_all(list, &p, &mut LargeCells(large), idx32, outside, avx2);
+            decode(large, win.floor, n, out);
+        }
     });
 }
+
+/// An empty cloud and index, to fill fixed-size lists.
+pub(crate) static EMPTY_CLOUD: PointCloud = PointCloud {
+    x: Vec::new(),
+    y: Vec::new(),
+    z: Vec::new(),
+    channel: Vec::new(),
+};
+static EMPTY_INDEX: CloudIndex = CloudIndex {
+    keys: Vec::new(),
+    chunks: Vec::new(),
+    seq: 0,
+};
 
 /// Cells of keys → labels and heights above `floor`.
 fn decode(cells: &[u64], floor: f32, n: usize, out: &mut TopDownMap) {
@@ -460,11 +619,18 @@ mod tests {
     proptest! {
         #[test]
         fn key_order_is_height_then_earliest(
-            a in -2.0f32..2.0, b in -2.0f32..2.0, i in 0usize..MAX_POINTS, j in 0usize..MAX_POINTS,
+            a in -2.0f32..2.0, b in -2.0f32..2.0, tie in prop::bool::ANY,
+            i in 0usize..MAX_POINTS, j in 0usize..MAX_POINTS,
             ra in 0usize..MAX_CLOUDS, rb in 0usize..MAX_CLOUDS, ca in 0u8..40, cb in 0u8..40,
         ) {
-            let ka = point_key(a, i, ca) | rank_bits(ra);
-            let kb = point_key(b, j, cb) | rank_bits(rb);
+            // Half the cases are ties: the same height, or zeros of both signs.
+            let (a, b) = match (tie, a < 0.0) {
+                (false, _) => (a, b),
+                (true, true) => (a, a),
+                (true, false) => (0.0, -0.0),
+            };
+            let ka = point_key(a, i, ca) | seq_bits(ra);
+            let kb = point_key(b, j, cb) | seq_bits(rb);
             let a_first = (ra, i) < (rb, j);
             let a_wins = a > b || (a == b && a_first);
             prop_assume!((ra, i) != (rb, j));
@@ -480,6 +646,20 @@ mod tests {
         assert_eq!(order(-0.0), order(0.0));
         assert!(order(-1e-30) < order(0.0) && order(0.0) < order(1e-30));
         assert!(order(f32::NEG_INFINITY) < order(-1.0));
+    }
+
+    #[test]
+    fn bounds_and_finiteness() {
+        let v: Vec<f32> = (0..37).map(|i| ((i * 7919) % 37) as f32 - 3.0).collect();
+        assert_eq!(bounds(&v), ([-3.0, 33.0], true));
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            for at in [0, 8, 36] {
+                let mut w = v.clone();
+                w[at] = bad;
+                assert!(!bounds(&w).1, "{bad} at {at}");
+            }
+        }
+        assert_eq!(bounds(&[2.5]), ([2.5, 2.5], true));
     }
 
     #[test]

@@ -27,6 +27,9 @@ pub enum PixelLabels<'a> {
 /// Channel value meaning "skip this pixel" inside the projection loop.
 const SKIP: u8 = u8::MAX;
 
+/// Instance tables up to this length are turned into a channel lookup table on the stack.
+const LUT_LEN: usize = 4096;
+
 impl PixelLabels<'_> {
     /// Number of pixels labelled.
     pub fn len(&self) -> usize {
@@ -236,6 +239,17 @@ impl Projector {
                     SKIP
                 }
             }),
+            PixelLabels::Instances { ids, table } if table.len() <= LUT_LEN => {
+                // The table as map channels (SKIP where not projected), on the stack.
+                let mut lut = [SKIP; LUT_LEN];
+                for (l, &c) in lut.iter_mut().zip(table) {
+                    *l = projected(c);
+                }
+                let lut = &lut[..table.len()];
+                self.project_with(pose, depth, lo, hi, out, |i| {
+                    lut.get(ids[i] as usize).copied().unwrap_or(SKIP)
+                })
+            }
             PixelLabels::Instances { ids, table } => {
                 self.project_with(pose, depth, lo, hi, out, |i| {
                     projected(table.get(ids[i] as usize).copied().flatten())

@@ -19,7 +19,8 @@ pub fn aggregate<'a>(
     cfg: &MapConfig,
     out: &mut TopDownMap,
 ) {
-    let mut list: [Source<'a>; binning::MAX_CLOUDS] = [(&EMPTY, None); binning::MAX_CLOUDS];
+    let mut list: [Source<'a>; binning::MAX_CLOUDS] =
+        [(&binning::EMPTY_CLOUD, None); binning::MAX_CLOUDS];
     let mut k = 0;
     let mut rest = clouds.into_iter();
     while let Some(c) = rest.next() {
@@ -33,14 +34,6 @@ pub fn aggregate<'a>(
     }
     aggregate_sources(&list[..k], pose, cfg, Kernel::Best, out);
 }
-
-/// An empty cloud, to fill fixed-size lists.
-static EMPTY: PointCloud = PointCloud {
-    x: Vec::new(),
-    y: Vec::new(),
-    z: Vec::new(),
-    channel: Vec::new(),
-};
 
 /// [`aggregate`] of clouds with their indexes, with a chosen kernel.
 pub(crate) fn aggregate_sources(
@@ -116,6 +109,9 @@ pub struct EgoMapper {
     projector: Projector,
     /// Oldest first.
     history: VecDeque<Held>,
+    /// Sequence number of the next frame's index (increasing, oldest first; the held frames
+    /// are renumbered from 0 when they run out).
+    next_seq: usize,
 }
 
 /// One held frame: its pose, its cloud and the cloud's index.
@@ -144,6 +140,7 @@ impl EgoMapper {
             cfg,
             projector: Projector::new(camera),
             history: VecDeque::with_capacity(cfg.history + 1),
+            next_seq: 0,
         })
     }
 
@@ -170,6 +167,7 @@ impl EgoMapper {
     /// Forget every frame (start of an episode).
     pub fn clear(&mut self) {
         self.history.clear();
+        self.next_seq = 0;
     }
 
     /// The clouds held, oldest first, with the poses they were seen from.
@@ -189,7 +187,14 @@ impl EgoMapper {
     /// Hold a filled frame (indexing it).
     fn hold(&mut self, pose: &Pose, mut held: Held) {
         held.pose = *pose;
-        held.index.build(&held.cloud);
+        if self.next_seq >= binning::MAX_CLOUDS {
+            for (seq, h) in self.history.iter_mut().enumerate() {
+                h.index.renumber(seq);
+            }
+            self.next_seq = self.history.len();
+        }
+        held.index.build(&held.cloud, self.next_seq);
+        self.next_seq += 1;
         self.history.push_back(held);
     }
 
@@ -246,7 +251,8 @@ impl EgoMapper {
 
     /// [`map_into`](Self::map_into) with a chosen kernel (tests compare them).
     pub(crate) fn map_with(&self, pose: &Pose, kernel: Kernel, out: &mut TopDownMap) {
-        let mut list: [Source<'_>; binning::MAX_CLOUDS] = [(&EMPTY, None); binning::MAX_CLOUDS];
+        let mut list: [Source<'_>; binning::MAX_CLOUDS] =
+            [(&binning::EMPTY_CLOUD, None); binning::MAX_CLOUDS];
         if self.history.len() > list.len() {
             let clouds = self.history.iter().map(|h| &h.cloud);
             return aggregate_reference(clouds, pose, &self.cfg, out);

@@ -596,7 +596,7 @@ proptest! {
     #[test]
     fn fast_aggregate_equals_the_definition(
         px in -5.0f32..5.0, pz in -5.0f32..5.0, heading in -3.2f32..3.2,
-        cells in prop::sample::select(vec![8usize, 64, 128]),
+        cells in prop::sample::select(vec![8usize, 64, 128, 255, 256, 300]),
         pts in prop::collection::vec(
             (-40i32..40, -40i32..40, -0.6f32..0.6, -0.6f32..0.6, 0usize..12, 0usize..40),
             1..600,
@@ -655,6 +655,39 @@ fn fast_aggregate_equals_the_definition_on_rendered_houses() {
                     assert_same_map(&m, &reference, "aggregate of the clouds");
                 }
             }
+        }
+    }
+}
+
+#[test]
+fn ties_across_frames_stay_with_the_oldest_frame_through_renumbering() {
+    // 40 frames, each one point per cell of a small patch at the same height, labels changing
+    // per frame: the oldest held frame must win every cell, however the frames are numbered.
+    let cfg = MapConfig::default_preset();
+    let pose = Pose::new(1.0, 2.0, 0.4);
+    let mut mapper = EgoMapper::new(cfg, &Camera::habitat(4, 3)).unwrap();
+    let labels = [
+        Category::Bed,
+        Category::Sofa,
+        Category::Table,
+        Category::Toilet,
+    ];
+    for k in 0..40 {
+        let mut cloud = PointCloud::new();
+        for i in 0..6 {
+            for j in 0..6 {
+                let w = pose.agent_to_world(0.1 * i as f32 - 0.3, 0.1 * j as f32);
+                cloud.push([w.x, 0.7, w.y], labels[k % 4]);
+            }
+        }
+        mapper.push_cloud(&pose, cloud);
+        let reference = mapper.map_reference(&pose);
+        let oldest = labels[(k + 1).saturating_sub(5) % 4];
+        assert_eq!(reference.cells_of(oldest).len(), 36, "frame {k}");
+        for kernel in [binning::Kernel::Best, binning::Kernel::Baseline] {
+            let mut m = TopDownMap::unknown(1);
+            mapper.map_with(&pose, kernel, &mut m);
+            assert_same_map(&m, &reference, &format!("frame {k}, {kernel:?}"));
         }
     }
 }
