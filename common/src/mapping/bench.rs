@@ -2,8 +2,8 @@
 //! 5-frame map, on the same poses and frame size, through [`EgoMapper`] as an agent uses it,
 //! so the cost of mapping per step can be put next to the cost of rendering.
 
-use super::binning::Kernel;
 use super::ego::EgoMapper;
+use super::simd;
 use super::{MapConfig, MappingError, TopDownMap};
 use crate::geom::{self, Pose};
 use crate::render::{Camera, Frame, Rasterizer};
@@ -29,7 +29,7 @@ pub struct BenchRow {
     /// Per map size (cells per side): `history`-frame maps made per second
     /// ([`EgoMapper::map_into`]).
     pub map_fps: Vec<(usize, f64)>,
-    /// The same with the baseline x86-64 (SSE2) kernel, as on a CPU without AVX2.
+    /// The same with the baseline x86-64 (SSE2) code, as on a CPU without AVX2.
     pub map_fps_baseline: Vec<(usize, f64)>,
 }
 
@@ -163,7 +163,7 @@ pub fn run(
             }
             for ((m, t), tb) in mappers.iter().zip(&mut t_maps).zip(&mut t_base) {
                 let (tm, ()) = time(|| m.map_into(pose, &mut map));
-                let (ts, ()) = time(|| m.map_with(pose, Kernel::Baseline, &mut map));
+                let (ts, ()) = simd::baseline(|| time(|| m.map_into(pose, &mut map)));
                 if !warm {
                     t.push(tm);
                     tb.push(ts);
@@ -207,7 +207,7 @@ pub fn table(rows: &[BenchRow]) -> String {
         s += &format!(" mapping/render per step ({c}²) |");
     }
     for c in &cells {
-        s += &format!(" {c}² map fps, SSE2 kernel |");
+        s += &format!(" {c}² map fps, SSE2 code |");
     }
     s += "\n|---|---|---|---|";
     for _ in 0..3 * cells.len() {

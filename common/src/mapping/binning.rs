@@ -27,6 +27,7 @@
 //!   16-bit cell indices into a fixed 2¹⁶-cell array, so the scatter needs no bounds checks.
 
 use super::cloud::PointCloud;
+use super::simd::{Floor, Native, RoundTrick, dispatch, small_to_u32};
 use super::{AgentWindow, FLOOR_TOLERANCE_M, MapConfig, TopDownMap};
 use crate::labels::UNKNOWN_CHANNEL;
 use std::cell::RefCell;
@@ -99,37 +100,7 @@ impl CloudIndex {
     /// Recompute for `cloud` with sequence number `seq` (taken modulo [`MAX_CLOUDS`]),
     /// reusing the buffers. Empty if the cloud does not [`fit`](Self::fits).
     pub(crate) fn build(&mut self, cloud: &PointCloud, seq: usize) {
-        self.keys.clear();
-        self.chunks.clear();
-        self.seq = seq % MAX_CLOUDS;
-        if !Self::fits(cloud.len()) {
-            return;
-        }
-        let sb = seq_bits(self.seq);
-        self.keys.extend(
-            cloud
-                .y
-                .iter()
-                .zip(&cloud.channel)
-                .enumerate()
-                .map(|(i, (&y, &c))| point_key(y, i, c) | sb),
-        );
-        for ((xs, ys), zs) in cloud
-            .x
-            .chunks(CHUNK)
-            .zip(cloud.y.chunks(CHUNK))
-            .zip(cloud.z.chunks(CHUNK))
-        {
-            let (x, fx) = bounds(xs);
-            let (y, fy) = bounds(ys);
-            let (z, fz) = bounds(zs);
-            self.chunks.push(Bounds {
-                x,
-                y,
-                z,
-                finite: fx && fy && fz,
-            });
-        }
+        dispatch!(build_avx2(self, cloud, seq), build_with(self, cloud, seq))
     }
 
     /// The sequence number.
@@ -152,24 +123,74 @@ impl CloudIndex {
     }
 }
 
-/// `([min, max], all finite)` of some values, in 8 independent lanes (vectorises).
+/// [`CloudIndex::build`].
+#[inline(always)]
+fn build_with(ix: &mut CloudIndex, cloud: &PointCloud, seq: usize) {
+    ix.keys.clear();
+    ix.chunks.clear();
+    ix.seq = seq % MAX_CLOUDS;
+    if !CloudIndex::fits(cloud.len()) {
+        return;
+    }
+    let sb = seq_bits(ix.seq);
+    ix.keys.resize(cloud.len(), 0);
+    for (i, ((k, &y), &c)) in ix
+        .keys
+        .iter_mut()
+        .zip(&cloud.y)
+        .zip(&cloud.channel)
+        .enumerate()
+    {
+        *k = point_key(y, i, c) | sb;
+    }
+    for ((xs, ys), zs) in cloud
+        .x
+        .chunks(CHUNK)
+        .zip(cloud.y.chunks(CHUNK))
+        .zip(cloud.z.chunks(CHUNK))
+    {
+        let (x, fx) = bounds(xs);
+        let (y, fy) = bounds(ys);
+        let (z, fz) = bounds(zs);
+        ix.chunks.push(Bounds {
+            x,
+            y,
+            z,
+            finite: fx && fy && fz,
+        });
+    }
+}
+
+/// [`build_with`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn build_avx2(ix: &mut CloudIndex, cloud: &PointCloud, seq: usize) {
+    build_with(ix, cloud, seq)
+}
+
+/// Lanes of [`bounds`].
+const LANES: usize = 8;
+
+/// `([min, max], all finite)` of some values, in [`LANES`] independent lanes (vectorises).
+#[inline(always)]
 fn bounds(v: &[f32]) -> ([f32; 2], bool) {
-    const L: usize = 8;
     // `x − x` is 0 for finite x and NaN otherwise, so `nan` stays 0 iff all are finite.
-    let (mut lo, mut hi, mut nan) = ([f32::INFINITY; L], [f32::NEG_INFINITY; L], [0.0f32; L]);
-    let mut step = |l: usize, x: f32| {
-        lo[l] = if x < lo[l] { x } else { lo[l] };
-        hi[l] = if x > hi[l] { x } else { hi[l] };
-        nan[l] += x - x;
-    };
-    let mut lanes = v.chunks_exact(L);
+    let mut lo = [f32::INFINITY; LANES];
+    let mut hi = [f32::NEG_INFINITY; LANES];
+    let mut nan = [0.0f32; LANES];
+    let mut lanes = v.chunks_exact(LANES);
     for c in lanes.by_ref() {
-        for (l, &x) in c.iter().enumerate() {
-            step(l, x);
+        for l in 0..LANES {
+            let x = c[l];
+            lo[l] = if x < lo[l] { x } else { lo[l] };
+            hi[l] = if x > hi[l] { x } else { hi[l] };
+            nan[l] += x - x;
         }
     }
     for (l, &x) in lanes.remainder().iter().enumerate() {
-        step(l, x);
+        lo[l] = if x < lo[l] { x } else { lo[l] };
+        hi[l] = if x > hi[l] { x } else { hi[l] };
+        nan[l] += x - x;
     }
     let min = lo.iter().fold(f32::INFINITY, |a, &b| a.min(b));
     let max = hi.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
@@ -260,43 +281,6 @@ fn classify(b: &Bounds, p: &Params) -> Class {
     } else {
         Class::Mixed
     }
-}
-
-/// `⌊x⌋` for the kernels: a float-only version for baseline x86-64 (where `floor` is a libm
-/// call), the instruction where the CPU has one. Both are exact on `[0, 2²²)`, the only
-/// range asked.
-trait Floor {
-    fn floor(x: f32) -> f32;
-}
-
-/// 2²³: adding and subtracting it rounds an f32 in `[0, 2²²)` to an integer.
-const ROUND: f32 = 8_388_608.0;
-
-/// Float-only floor.
-struct RoundTrick;
-impl Floor for RoundTrick {
-    #[inline(always)]
-    fn floor(x: f32) -> f32 {
-        let r = (x + ROUND) - ROUND;
-        if r > x { r - 1.0 } else { r }
-    }
-}
-
-/// `f32::floor` (one instruction with SSE4.1 and later).
-#[cfg(target_arch = "x86_64")]
-struct Native;
-#[cfg(target_arch = "x86_64")]
-impl Floor for Native {
-    #[inline(always)]
-    fn floor(x: f32) -> f32 {
-        x.floor()
-    }
-}
-
-/// An integral f32 in `[0, 2²²)` as `u32`, through its bits (vectorises, unlike `as`).
-#[inline(always)]
-fn small_to_u32(x: f32) -> u32 {
-    (x + ROUND).to_bits() - ROUND.to_bits()
 }
 
 /// Cell indices of an [`Inside`](Class::Inside) chunk.
@@ -424,65 +408,18 @@ fn bin_cloud_with<F: Floor, C: CellStore>(
     }
 }
 
-/// [`bin_cloud_with`] compiled for AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn bin_cloud_avx2<C: CellStore>(
-    cloud: &PointCloud,
-    index: &CloudIndex,
-    p: &Params,
-    cells: &mut C,
-    idx: &mut [C::Idx; CHUNK],
-    outside: u32,
-) {
-    bin_cloud_with::<Native, C>(cloud, index, p, cells, idx, outside)
-}
-
-/// Bin every cloud with the chosen kernel.
-fn bin_all<C: CellStore>(
+/// Bin every cloud.
+#[inline(always)]
+fn bin_all<F: Floor, C: CellStore>(
     clouds: &[(&PointCloud, &CloudIndex)],
     p: &Params,
     cells: &mut C,
     idx: &mut [C::Idx; CHUNK],
     outside: u32,
-    avx2: bool,
 ) {
     for &(cloud, index) in clouds {
-        #[cfg(target_arch = "x86_64")]
-        if avx2 {
-            #[allow(unsafe_code)]
-            // SAFETY: `avx2` is only true where the CPU supports AVX2 (detected by the caller),
-            // the one requirement of calling a function compiled with
-            // `target_feature(enable = "avx2")`.
-            unsafe {
-                bin_cloud_avx2(cloud, index, p, cells, idx, outside)
-            };
-            continue;
-        }
-        bin_cloud_with::<RoundTrick, C>(cloud, index, p, cells, idx, outside);
+        bin_cloud_with::<F, C>(cloud, index, p, cells, idx, outside);
     }
-    let _ = avx2;
-}
-
-/// Whether the AVX2 kernels may run on this CPU.
-pub(crate) fn has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
-/// Which compiled kernel to use.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum Kernel {
-    /// The fastest the CPU supports.
-    Best,
-    /// Baseline x86-64 (SSE2) / the target's baseline elsewhere.
-    Baseline,
 }
 
 /// Per-thread buffers of the fast path (no allocation once warm).
@@ -525,61 +462,87 @@ pub(crate) fn aggregate_fast(
     clouds: &[Source<'_>],
     win: &AgentWindow,
     cfg: &MapConfig,
-    kernel: Kernel,
+    out: &mut TopDownMap,
+) {
+    SCRATCH.with_borrow_mut(|s| {
+        dispatch!(
+            aggregate_avx2(s, clouds, win, cfg, out),
+            aggregate_with::<RoundTrick>(s, clouds, win, cfg, out)
+        )
+    });
+}
+
+/// [`aggregate_with`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn aggregate_avx2(
+    s: &mut Scratch,
+    clouds: &[Source<'_>],
+    win: &AgentWindow,
+    cfg: &MapConfig,
+    out: &mut TopDownMap,
+) {
+    aggregate_with::<Native>(s, clouds, win, cfg, out)
+}
+
+/// [`aggregate_fast`] with a floor.
+#[inline(always)]
+fn aggregate_with<F: Floor>(
+    s: &mut Scratch,
+    clouds: &[Source<'_>],
+    win: &AgentWindow,
+    cfg: &MapConfig,
     out: &mut TopDownMap,
 ) {
     let n = win.cells;
     let total = n * n;
     let p = Params::new(win, cfg);
-    let avx2 = kernel == Kernel::Best && has_avx2();
     let usable = clouds
         .iter()
         .all(|(c, ix)| ix.is_some_and(|ix| ix.matches(c.len())))
         && clouds
             .windows(2)
             .all(|w| w[0].1.map(CloudIndex::seq) < w[1].1.map(CloudIndex::seq));
-    SCRATCH.with_borrow_mut(|s| {
-        let Scratch {
-            small,
-            large,
-            idx16,
-            idx32,
-            indexes,
-        } = s;
-        let mut list: [(&PointCloud, &CloudIndex); MAX_CLOUDS] =
-            [(&EMPTY_CLOUD, &EMPTY_INDEX); MAX_CLOUDS];
-        if usable {
-            for (slot, &(c, ix)) in list.iter_mut().zip(clouds) {
-                *slot = (c, ix.unwrap_or(&EMPTY_INDEX));
-            }
-        } else {
-            indexes.resize_with(clouds.len().max(indexes.len()), CloudIndex::default);
-            for (seq, (ix, &(c, _))) in indexes.iter_mut().zip(clouds).enumerate() {
-                ix.build(c, seq);
-            }
-            for ((slot, ix), &(c, _)) in list.iter_mut().zip(indexes.iter()).zip(clouds) {
-                *slot = (c, ix);
-            }
+    let Scratch {
+        small,
+        large,
+        idx16,
+        idx32,
+        indexes,
+    } = s;
+    let mut list: [(&PointCloud, &CloudIndex); MAX_CLOUDS] =
+        [(&EMPTY_CLOUD, &EMPTY_INDEX); MAX_CLOUDS];
+    if usable {
+        for (slot, &(c, ix)) in list.iter_mut().zip(clouds) {
+            *slot = (c, ix.unwrap_or(&EMPTY_INDEX));
         }
-        let list = &list[..clouds.len()];
-        let outside = total as u32;
-        if total < SMALL_CELLS {
-            let cells = small.get_or_insert_with(|| {
-                vec![0; SMALL_CELLS]
-                    .into_boxed_slice()
-                    .try_into()
-                    .unwrap_or_else(|_| unreachable!("a boxed slice of SMALL_CELLS"))
-            });
-            cells[..=total].fill(0);
-            bin_all(list, &p, &mut SmallCells(cells), idx16, outside, avx2);
-            decode(&cells[..total], win.floor, n, out);
-        } else {
-            large.clear();
-            large.resize(total, 0);
-            bin_all(list, &p, &mut LargeCells(large), idx32, outside, avx2);
-            decode(large, win.floor, n, out);
+    } else {
+        indexes.resize_with(clouds.len().max(indexes.len()), CloudIndex::default);
+        for (seq, (ix, &(c, _))) in indexes.iter_mut().zip(clouds).enumerate() {
+            build_with(ix, c, seq);
         }
-    });
+        for ((slot, ix), &(c, _)) in list.iter_mut().zip(indexes.iter()).zip(clouds) {
+            *slot = (c, ix);
+        }
+    }
+    let list = &list[..clouds.len()];
+    let outside = total as u32;
+    if total < SMALL_CELLS {
+        let cells = small.get_or_insert_with(|| {
+            vec![0; SMALL_CELLS]
+                .into_boxed_slice()
+                .try_into()
+                .unwrap_or_else(|_| unreachable!("a boxed slice of SMALL_CELLS"))
+        });
+        cells[..=total].fill(0);
+        bin_all::<F, _>(list, &p, &mut SmallCells(cells), idx16, outside);
+        decode(&cells[..total], win.floor, n, out);
+    } else {
+        large.clear();
+        large.resize(total, 0);
+        bin_all::<F, _>(list, &p, &mut LargeCells(large), idx32, outside);
+        decode(large, win.floor, n, out);
+    }
 }
 
 /// An empty cloud and index, to fill fixed-size lists.
@@ -596,6 +559,7 @@ static EMPTY_INDEX: CloudIndex = CloudIndex {
 };
 
 /// Cells of keys → labels and heights above `floor`.
+#[inline(always)]
 fn decode(cells: &[u64], floor: f32, n: usize, out: &mut TopDownMap) {
     out.cells = n;
     out.labels.resize(n * n, 0);
@@ -660,23 +624,5 @@ mod tests {
             }
         }
         assert_eq!(bounds(&[2.5]), ([2.5, 2.5], true));
-    }
-
-    #[test]
-    fn float_floor_matches_floor() {
-        for x in [
-            0.0f32,
-            0.25,
-            0.999_999_9,
-            1.0,
-            1.5,
-            63.999_996,
-            64.0,
-            127.5,
-            2047.999_9,
-        ] {
-            assert_eq!(RoundTrick::floor(x), x.floor(), "{x}");
-            assert_eq!(small_to_u32(x.floor()), x.floor() as u32);
-        }
     }
 }

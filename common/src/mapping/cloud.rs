@@ -1,6 +1,7 @@
 //! World-space point clouds from z-depth frames: one point per pixel with depth, carrying the
 //! pixel's category.
 
+use super::simd::dispatch;
 use super::{FLOOR_TOLERANCE_M, MapConfig, MappingError};
 use crate::geom::Pose;
 use crate::labels::{Category, UNKNOWN_CHANNEL};
@@ -275,9 +276,7 @@ impl Projector {
         self.project(pose, &frame.depth, labels, cfg, out)
     }
 
-    /// The projection loop, row by row: the labels gathered, every pixel's point computed in a
-    /// vectorised pass straight into the output, then (only in rows where some pixel is not
-    /// kept) compacted in place. Output buffers are sized for every pixel, then truncated.
+    /// The projection loop (with AVX2 where the CPU has it, see [`simd`]).
     #[inline]
     fn project_with(
         &self,
@@ -288,68 +287,102 @@ impl Projector {
         out: &mut PointCloud,
         channel: impl Fn(usize) -> u8,
     ) {
-        let n = depth.len();
-        out.x.resize(n, 0.0);
-        out.y.resize(n, 0.0);
-        out.z.resize(n, 0.0);
-        out.channel.resize(n, 0);
-        let view = self.camera.view(pose);
-        let (fw, up, rt, eye) = (view.forward, view.up, view.right, view.eye);
-        let w = self.camera.width;
-        // Points kept so far; always at most the pixels seen so far, so row `row` is written
-        // at `k..k + w` with `k ≤ row·w`.
-        let mut k = 0usize;
-        for (row, (&b, depth_row)) in self.b.iter().zip(depth.chunks_exact(w)).enumerate() {
-            let base = [fw[0] + b * up[0], fw[1] + b * up[1], fw[2] + b * up[2]];
-            let start = row * w;
-            let cs = &mut out.channel[k..k + w];
-            for (col, c) in cs.iter_mut().enumerate() {
-                *c = channel(start + col);
-            }
-            let cs = &out.channel[k..k + w];
-            let (xs, ys, zs) = (
-                &mut out.x[k..k + w],
-                &mut out.y[k..k + w],
-                &mut out.z[k..k + w],
-            );
-            let mut all = true;
-            for (((((x, y), z), &a), &d), &c) in xs
-                .iter_mut()
-                .zip(ys.iter_mut())
-                .zip(zs.iter_mut())
-                .zip(&self.a)
-                .zip(depth_row)
-                .zip(cs)
-            {
-                let h = eye[1] + d * base[1];
-                *x = eye[0] + d * (base[0] + a * rt[0]);
-                *y = h;
-                *z = eye[2] + d * (base[2] + a * rt[2]);
-                // `d > 0` is false for NaN; infinite depths give infinite (or NaN) heights,
-                // dropped by the height test.
-                all &= (d > 0.0) & (c != SKIP) & (h >= lo) & (h <= hi);
-            }
-            if all {
-                k += w;
-                continue;
-            }
-            let mut m = k;
-            for (col, &d) in depth_row.iter().enumerate() {
-                let j = k + col;
-                let (x, y, z, c) = (out.x[j], out.y[j], out.z[j], out.channel[j]);
-                let keep = (d > 0.0) & (c != SKIP) & (y >= lo) & (y <= hi);
-                // m ≤ j: moves go backwards over values already read.
-                out.x[m] = x;
-                out.y[m] = y;
-                out.z[m] = z;
-                out.channel[m] = c;
-                m += keep as usize;
-            }
-            k = m;
-        }
-        out.x.truncate(k);
-        out.y.truncate(k);
-        out.z.truncate(k);
-        out.channel.truncate(k);
+        dispatch!(
+            project_avx2(self, pose, depth, lo, hi, out, channel),
+            project_rows(self, pose, depth, lo, hi, out, channel)
+        )
     }
+}
+
+/// [`project_rows`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn project_avx2(
+    pr: &Projector,
+    pose: &Pose,
+    depth: &[f32],
+    lo: f32,
+    hi: f32,
+    out: &mut PointCloud,
+    channel: impl Fn(usize) -> u8,
+) {
+    project_rows(pr, pose, depth, lo, hi, out, channel)
+}
+
+/// The projection loop, row by row: the labels gathered, every pixel's point computed in a
+/// vectorised pass straight into the output, then (only in rows where some pixel is not kept)
+/// compacted in place. Output buffers are sized for every pixel, then truncated.
+#[inline(always)]
+fn project_rows(
+    pr: &Projector,
+    pose: &Pose,
+    depth: &[f32],
+    lo: f32,
+    hi: f32,
+    out: &mut PointCloud,
+    channel: impl Fn(usize) -> u8,
+) {
+    let n = depth.len();
+    out.x.resize(n, 0.0);
+    out.y.resize(n, 0.0);
+    out.z.resize(n, 0.0);
+    out.channel.resize(n, 0);
+    let view = pr.camera.view(pose);
+    let (fw, up, rt, eye) = (view.forward, view.up, view.right, view.eye);
+    let w = pr.camera.width;
+    // Points kept so far; always at most the pixels seen so far, so row `row` is written
+    // at `k..k + w` with `k ≤ row·w`.
+    let mut k = 0usize;
+    for (row, (&b, depth_row)) in pr.b.iter().zip(depth.chunks_exact(w)).enumerate() {
+        let base = [fw[0] + b * up[0], fw[1] + b * up[1], fw[2] + b * up[2]];
+        let start = row * w;
+        let cs = &mut out.channel[k..k + w];
+        for (col, c) in cs.iter_mut().enumerate() {
+            *c = channel(start + col);
+        }
+        let cs = &out.channel[k..k + w];
+        let (xs, ys, zs) = (
+            &mut out.x[k..k + w],
+            &mut out.y[k..k + w],
+            &mut out.z[k..k + w],
+        );
+        let mut all = true;
+        for (((((x, y), z), &a), &d), &c) in xs
+            .iter_mut()
+            .zip(ys.iter_mut())
+            .zip(zs.iter_mut())
+            .zip(&pr.a)
+            .zip(depth_row)
+            .zip(cs)
+        {
+            let h = eye[1] + d * base[1];
+            *x = eye[0] + d * (base[0] + a * rt[0]);
+            *y = h;
+            *z = eye[2] + d * (base[2] + a * rt[2]);
+            // `d > 0` is false for NaN; infinite depths give infinite (or NaN) heights,
+            // dropped by the height test.
+            all &= (d > 0.0) & (c != SKIP) & (h >= lo) & (h <= hi);
+        }
+        if all {
+            k += w;
+            continue;
+        }
+        let mut m = k;
+        for (col, &d) in depth_row.iter().enumerate() {
+            let j = k + col;
+            let (x, y, z, c) = (out.x[j], out.y[j], out.z[j], out.channel[j]);
+            let keep = (d > 0.0) & (c != SKIP) & (y >= lo) & (y <= hi);
+            // m ≤ j: moves go backwards over values already read.
+            out.x[m] = x;
+            out.y[m] = y;
+            out.z[m] = z;
+            out.channel[m] = c;
+            m += keep as usize;
+        }
+        k = m;
+    }
+    out.x.truncate(k);
+    out.y.truncate(k);
+    out.z.truncate(k);
+    out.channel.truncate(k);
 }

@@ -1,6 +1,6 @@
 //! The agent's recent observations aggregated into one agent-centric map.
 
-use super::binning::{self, CloudIndex, Kernel, Source};
+use super::binning::{self, CloudIndex, Source};
 use super::cloud::{PixelLabels, PointCloud, Projector};
 use super::{AgentWindow, FLOOR_TOLERANCE_M, MapConfig, MappingError, TopDownMap};
 use crate::geom::Pose;
@@ -32,15 +32,14 @@ pub fn aggregate<'a>(
         list[k] = (c, None);
         k += 1;
     }
-    aggregate_sources(&list[..k], pose, cfg, Kernel::Best, out);
+    aggregate_sources(&list[..k], pose, cfg, out);
 }
 
-/// [`aggregate`] of clouds with their indexes, with a chosen kernel.
+/// [`aggregate`] of clouds with their indexes.
 pub(crate) fn aggregate_sources(
     clouds: &[Source<'_>],
     pose: &Pose,
     cfg: &MapConfig,
-    kernel: Kernel,
     out: &mut TopDownMap,
 ) {
     if cfg.cells == 0 {
@@ -51,7 +50,7 @@ pub(crate) fn aggregate_sources(
         return aggregate_reference(clouds.iter().map(|(c, _)| *c), pose, cfg, out);
     }
     let win = AgentWindow::new(pose, cfg);
-    binning::aggregate_fast(clouds, &win, cfg, kernel, out);
+    binning::aggregate_fast(clouds, &win, cfg, out);
 }
 
 /// The definition of the observation map, point by point: every point of every cloud (oldest
@@ -246,11 +245,6 @@ impl EgoMapper {
 
     /// [`map`](Self::map) into a reused map.
     pub fn map_into(&self, pose: &Pose, out: &mut TopDownMap) {
-        self.map_with(pose, Kernel::Best, out);
-    }
-
-    /// [`map_into`](Self::map_into) with a chosen kernel (tests compare them).
-    pub(crate) fn map_with(&self, pose: &Pose, kernel: Kernel, out: &mut TopDownMap) {
         let mut list: [Source<'_>; binning::MAX_CLOUDS] =
             [(&binning::EMPTY_CLOUD, None); binning::MAX_CLOUDS];
         if self.history.len() > list.len() {
@@ -260,7 +254,7 @@ impl EgoMapper {
         for (slot, h) in list.iter_mut().zip(&self.history) {
             *slot = (&h.cloud, Some(&h.index));
         }
-        aggregate_sources(&list[..self.history.len()], pose, &self.cfg, kernel, out);
+        aggregate_sources(&list[..self.history.len()], pose, &self.cfg, out);
     }
 
     /// The map of the held frames by [`aggregate_reference`] (the definition).

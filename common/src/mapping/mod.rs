@@ -49,6 +49,7 @@ mod binning;
 pub mod cloud;
 pub mod ego;
 pub mod ground_truth;
+mod simd;
 mod topdown;
 
 pub use cloud::{PixelLabels, PointCloud, Projector};
