@@ -168,33 +168,30 @@ fn build_avx2(ix: &mut CloudIndex, cloud: &PointCloud, seq: usize) {
     build_with(ix, cloud, seq)
 }
 
-/// Lanes of [`bounds`].
-const LANES: usize = 8;
+/// f32 → i32 preserving order (for non-NaN; `-0.0 < +0.0`, numerically equal anyway); NaNs
+/// land beyond the infinities.
+#[inline(always)]
+fn ordered_i32(x: f32) -> i32 {
+    let b = x.to_bits() as i32;
+    b ^ ((b >> 31) & i32::MAX)
+}
 
-/// `([min, max], all finite)` of some values, in [`LANES`] independent lanes (vectorises).
+/// Inverse of [`ordered_i32`].
+#[inline(always)]
+fn from_ordered_i32(k: i32) -> f32 {
+    f32::from_bits((k ^ ((k >> 31) & i32::MAX)) as u32)
+}
+
+/// `([min, max], all finite)` of some values, as integer reductions (they vectorise, float
+/// ones do not without reassociation).
 #[inline(always)]
 fn bounds(v: &[f32]) -> ([f32; 2], bool) {
-    // `x − x` is 0 for finite x and NaN otherwise, so `nan` stays 0 iff all are finite.
-    let mut lo = [f32::INFINITY; LANES];
-    let mut hi = [f32::NEG_INFINITY; LANES];
-    let mut nan = [0.0f32; LANES];
-    let mut lanes = v.chunks_exact(LANES);
-    for c in lanes.by_ref() {
-        for l in 0..LANES {
-            let x = c[l];
-            lo[l] = if x < lo[l] { x } else { lo[l] };
-            hi[l] = if x > hi[l] { x } else { hi[l] };
-            nan[l] += x - x;
-        }
-    }
-    for (l, &x) in lanes.remainder().iter().enumerate() {
-        lo[l] = if x < lo[l] { x } else { lo[l] };
-        hi[l] = if x > hi[l] { x } else { hi[l] };
-        nan[l] += x - x;
-    }
-    let min = lo.iter().fold(f32::INFINITY, |a, &b| a.min(b));
-    let max = hi.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-    ([min, max], nan.iter().all(|&s| s == 0.0))
+    let (lo, hi) = v.iter().fold((i32::MAX, i32::MIN), |(lo, hi), &x| {
+        let k = ordered_i32(x);
+        (lo.min(k), hi.max(k))
+    });
+    let finite = lo > ordered_i32(f32::NEG_INFINITY) && hi < ordered_i32(f32::INFINITY);
+    ([from_ordered_i32(lo), from_ordered_i32(hi)], finite)
 }
 
 /// The window arithmetic of [`AgentWindow::cell_of_world`], unpacked.
@@ -624,5 +621,12 @@ mod tests {
             }
         }
         assert_eq!(bounds(&[2.5]), ([2.5, 2.5], true));
+        assert_eq!(bounds(&[-0.0, 1e-40, -7.5]), ([-7.5, 1e-40], true));
+        for x in [-3.5f32, -0.0, 0.0, 1e-40, 7.25, f32::MAX, f32::INFINITY] {
+            assert_eq!(from_ordered_i32(ordered_i32(x)).to_bits(), x.to_bits());
+            assert!(ordered_i32(x) >= ordered_i32(-x.abs()));
+        }
+        let nans = [f32::NAN, -f32::NAN];
+        assert!(nans.iter().all(|&n| !bounds(&[1.0, n]).1));
     }
 }

@@ -240,15 +240,15 @@ impl Projector {
                     SKIP
                 }
             }),
-            PixelLabels::Instances { ids, table } if table.len() <= LUT_LEN => {
+            PixelLabels::Instances { ids, table } if table.len() < LUT_LEN => {
                 // The table as map channels (SKIP where not projected), on the stack.
+                // Ids past the table (and the last entry, `table.len() < LUT_LEN`) are SKIP.
                 let mut lut = [SKIP; LUT_LEN];
                 for (l, &c) in lut.iter_mut().zip(table) {
                     *l = projected(c);
                 }
-                let lut = &lut[..table.len()];
                 self.project_with(pose, depth, lo, hi, out, |i| {
-                    lut.get(ids[i] as usize).copied().unwrap_or(SKIP)
+                    lut[(ids[i] as usize).min(LUT_LEN - 1)]
                 })
             }
             PixelLabels::Instances { ids, table } => {
@@ -346,7 +346,7 @@ fn project_rows(
             &mut out.y[k..k + w],
             &mut out.z[k..k + w],
         );
-        let mut all = true;
+        let mut kept = 0u32;
         for (((((x, y), z), &a), &d), &c) in xs
             .iter_mut()
             .zip(ys.iter_mut())
@@ -361,14 +361,21 @@ fn project_rows(
             *z = eye[2] + d * (base[2] + a * rt[2]);
             // `d > 0` is false for NaN; infinite depths give infinite (or NaN) heights,
             // dropped by the height test.
-            all &= (d > 0.0) & (c != SKIP) & (h >= lo) & (h <= hi);
+            kept += ((d > 0.0) & (c != SKIP) & (h >= lo) & (h <= hi)) as u32;
         }
-        if all {
+        if kept as usize == w {
             k += w;
             continue;
         }
-        let mut m = k;
-        for (col, &d) in depth_row.iter().enumerate() {
+        // Compact from the first pixel not kept (the ones before stay where they are).
+        let first = depth_row
+            .iter()
+            .zip(&out.y[k..k + w])
+            .zip(&out.channel[k..k + w])
+            .position(|((&d, &y), &c)| !((d > 0.0) & (c != SKIP) & (y >= lo) & (y <= hi)))
+            .unwrap_or(w);
+        let mut m = k + first;
+        for (col, &d) in depth_row.iter().enumerate().skip(first) {
             let j = k + col;
             let (x, y, z, c) = (out.x[j], out.y[j], out.z[j], out.channel[j]);
             let keep = (d > 0.0) & (c != SKIP) & (y >= lo) & (y <= hi);
