@@ -245,7 +245,9 @@ enum Class {
     Inside,
     /// No point is.
     Outside,
-    /// Per-point tests needed.
+    /// Every point is in the height band; per-point window tests needed.
+    Straddles,
+    /// Per-point window and height tests needed.
     Mixed,
 }
 
@@ -273,10 +275,10 @@ fn classify(b: &Bounds, p: &Params) -> Class {
         return Class::Outside;
     }
     let inside = u0 >= 0.0 && v0 >= 0.0 && u1 < p.n && v1 < p.n;
-    if inside && b.y[0] >= p.lo && b.y[1] <= p.hi {
-        Class::Inside
-    } else {
-        Class::Mixed
+    match (inside, b.y[0] >= p.lo && b.y[1] <= p.hi) {
+        (true, true) => Class::Inside,
+        (false, true) => Class::Straddles,
+        _ => Class::Mixed,
     }
 }
 
@@ -289,9 +291,11 @@ fn index_inside<F: Floor, C: CellStore>(xs: &[f32], zs: &[f32], idx: &mut [C::Id
     }
 }
 
-/// Cell indices of a [`Mixed`](Class::Mixed) chunk, `outside` for points not kept.
+/// Cell indices of a [`Mixed`](Class::Mixed) chunk (or, without height tests, of one that
+/// [`Straddles`](Class::Straddles)), `outside` for points not kept. Out of the window `u`, `v`
+/// may be anything, so is the index computed from them; the test replaces it.
 #[inline(always)]
-fn index_mixed<F: Floor, C: CellStore>(
+fn index_tested<F: Floor, C: CellStore, const HEIGHTS: bool>(
     xs: &[f32],
     ys: &[f32],
     zs: &[f32],
@@ -302,10 +306,11 @@ fn index_mixed<F: Floor, C: CellStore>(
     for (((slot, &x), &y), &z) in idx.iter_mut().zip(xs).zip(ys).zip(zs) {
         let (u, v) = p.uv(x, z);
         // `&` of comparisons: NaN fails every one.
-        let keep = (u >= 0.0) & (u < p.n) & (v >= 0.0) & (v < p.n) & (y >= p.lo) & (y <= p.hi);
-        let col = F::floor(u.max(0.0).min(p.last));
-        let row = p.last - F::floor(v.max(0.0).min(p.last));
-        let i = small_to_u32(row * p.n + col);
+        let mut keep = (u >= 0.0) & (u < p.n) & (v >= 0.0) & (v < p.n);
+        if HEIGHTS {
+            keep &= (y >= p.lo) & (y <= p.hi);
+        }
+        let i = small_to_u32((p.last - F::floor(v)) * p.n + F::floor(u));
         *slot = C::idx(if keep { i } else { outside });
     }
 }
@@ -399,7 +404,12 @@ fn bin_cloud_with<F: Floor, C: CellStore>(
         match classify(b, p) {
             Class::Outside => continue,
             Class::Inside => index_inside::<F, C>(xs, zs, slots, p),
-            Class::Mixed => index_mixed::<F, C>(xs, &cloud.y[start..end], zs, slots, p, outside),
+            Class::Straddles => {
+                index_tested::<F, C, false>(xs, &cloud.y[start..end], zs, slots, p, outside)
+            }
+            Class::Mixed => {
+                index_tested::<F, C, true>(xs, &cloud.y[start..end], zs, slots, p, outside)
+            }
         }
         scatter(slots, &index.keys[start..end], cells);
     }

@@ -228,18 +228,26 @@ impl Projector {
         out.clear();
         let lo = pose.position[1] - FLOOR_TOLERANCE_M;
         let hi = pose.position[1] + cfg.max_height;
+        // Each closure fills the channels of the `row.len()` pixels from pixel `start`.
         match labels {
             PixelLabels::Categories(c) => {
-                self.project_with(pose, depth, lo, hi, out, |i| projected(c[i]))
+                self.project_with(pose, depth, lo, hi, out, |start, row| {
+                    for (o, &x) in row.iter_mut().zip(&c[start..]) {
+                        *o = projected(x);
+                    }
+                })
             }
-            PixelLabels::Channels(c) => self.project_with(pose, depth, lo, hi, out, |i| {
-                let ch = c[i];
-                if (ch as usize) < UNKNOWN_CHANNEL {
-                    projected(Category::from_channel(ch as usize))
-                } else {
-                    SKIP
-                }
-            }),
+            PixelLabels::Channels(c) => {
+                self.project_with(pose, depth, lo, hi, out, |start, row| {
+                    for (o, &ch) in row.iter_mut().zip(&c[start..]) {
+                        *o = if (ch as usize) < UNKNOWN_CHANNEL {
+                            projected(Category::from_channel(ch as usize))
+                        } else {
+                            SKIP
+                        };
+                    }
+                })
+            }
             PixelLabels::Instances { ids, table } if table.len() < LUT_LEN => {
                 // The table as map channels (SKIP where not projected), on the stack.
                 // Ids past the table (and the last entry, `table.len() < LUT_LEN`) are SKIP.
@@ -247,13 +255,17 @@ impl Projector {
                 for (l, &c) in lut.iter_mut().zip(table) {
                     *l = projected(c);
                 }
-                self.project_with(pose, depth, lo, hi, out, |i| {
-                    lut[(ids[i] as usize).min(LUT_LEN - 1)]
+                self.project_with(pose, depth, lo, hi, out, |start, row| {
+                    for (o, &id) in row.iter_mut().zip(&ids[start..]) {
+                        *o = lut[(id as usize).min(LUT_LEN - 1)];
+                    }
                 })
             }
             PixelLabels::Instances { ids, table } => {
-                self.project_with(pose, depth, lo, hi, out, |i| {
-                    projected(table.get(ids[i] as usize).copied().flatten())
+                self.project_with(pose, depth, lo, hi, out, |start, row| {
+                    for (o, &id) in row.iter_mut().zip(&ids[start..]) {
+                        *o = projected(table.get(id as usize).copied().flatten());
+                    }
                 })
             }
         }
@@ -285,7 +297,7 @@ impl Projector {
         lo: f32,
         hi: f32,
         out: &mut PointCloud,
-        channel: impl Fn(usize) -> u8,
+        channel: impl Fn(usize, &mut [u8]),
     ) {
         dispatch!(
             project_avx2(self, pose, depth, lo, hi, out, channel),
@@ -304,7 +316,7 @@ fn project_avx2(
     lo: f32,
     hi: f32,
     out: &mut PointCloud,
-    channel: impl Fn(usize) -> u8,
+    channel: impl Fn(usize, &mut [u8]),
 ) {
     project_rows(pr, pose, depth, lo, hi, out, channel)
 }
@@ -320,7 +332,7 @@ fn project_rows(
     lo: f32,
     hi: f32,
     out: &mut PointCloud,
-    channel: impl Fn(usize) -> u8,
+    channel: impl Fn(usize, &mut [u8]),
 ) {
     let n = depth.len();
     out.x.resize(n, 0.0);
@@ -336,10 +348,7 @@ fn project_rows(
     for (row, (&b, depth_row)) in pr.b.iter().zip(depth.chunks_exact(w)).enumerate() {
         let base = [fw[0] + b * up[0], fw[1] + b * up[1], fw[2] + b * up[2]];
         let start = row * w;
-        let cs = &mut out.channel[k..k + w];
-        for (col, c) in cs.iter_mut().enumerate() {
-            *c = channel(start + col);
-        }
+        channel(start, &mut out.channel[k..k + w]);
         let cs = &out.channel[k..k + w];
         let (xs, ys, zs) = (
             &mut out.x[k..k + w],

@@ -63,8 +63,9 @@ macro_rules! dispatch {
 }
 pub(crate) use dispatch;
 
-/// `⌊x⌋` for the kernels, exact on `[0, 2²²)` (the only range asked): a float-only version for
-/// the baseline (where `f32::floor` is a libm call) and the instruction with AVX2.
+/// `⌊x⌋` for the kernels, exact on `[0, 2²²)` (the only range whose results are used; other
+/// values give some float): a float-only version for the baseline (where `f32::floor` is a
+/// libm call) and the instruction with AVX2.
 pub(crate) trait Floor {
     /// `⌊x⌋`.
     fn floor(x: f32) -> f32;
@@ -96,10 +97,11 @@ impl Floor for Native {
     }
 }
 
-/// An integral f32 in `[0, 2²²)` as `u32`, through its bits (vectorises, unlike `as`).
+/// An integral f32 in `[0, 2²²)` as `u32`, through its bits (vectorises, unlike `as`); any
+/// other value gives some `u32` (callers replace those).
 #[inline(always)]
 pub(crate) fn small_to_u32(x: f32) -> u32 {
-    (x + ROUND).to_bits() - ROUND.to_bits()
+    (x + ROUND).to_bits().wrapping_sub(ROUND.to_bits())
 }
 
 #[cfg(test)]
