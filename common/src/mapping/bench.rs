@@ -163,7 +163,9 @@ pub fn run(
             }
             for ((m, t), tb) in mappers.iter().zip(&mut t_maps).zip(&mut t_base) {
                 let (tm, ()) = time(|| m.map_into(pose, &mut map));
-                let (ts, ()) = simd::baseline(|| time(|| m.map_into(pose, &mut map)));
+                let (ts, ()) = simd::capped(simd::Level::Baseline, || {
+                    time(|| m.map_into(pose, &mut map))
+                });
                 if !warm {
                     t.push(tm);
                     tb.push(ts);

@@ -20,8 +20,8 @@
 //!   a chunk whose corners all fall inside the window (and whose heights all lie in the band)
 //!   is binned without per-point tests, a chunk whose corners are all beyond one edge is
 //!   skipped, the others take the per-point tests.
-//! - **Branch-free, vectorised index pass** (float-only floor; with AVX2 where the CPU has it,
-//!   chosen at run time, the same arithmetic 8 points at a time), then a scatter of `max` into
+//! - **Branch-free, vectorised index pass** (float-only floor; with AVX-512 or AVX2 where the
+//!   CPU has it, chosen at run time, the same arithmetic 16 or 8 points at a time), then a scatter of `max` into
 //!   the cells in four interleaved streams (neighbouring pixels often share a cell; interleaving
 //!   keeps consecutive read-modify-writes on different cells). Maps of up to 255² cells use
 //!   16-bit cell indices into a fixed 2¹⁶-cell array, so the scatter needs no bounds checks.
@@ -100,7 +100,11 @@ impl CloudIndex {
     /// Recompute for `cloud` with sequence number `seq` (taken modulo [`MAX_CLOUDS`]),
     /// reusing the buffers. Empty if the cloud does not [`fit`](Self::fits).
     pub(crate) fn build(&mut self, cloud: &PointCloud, seq: usize) {
-        dispatch!(build_avx2(self, cloud, seq), build_with(self, cloud, seq))
+        dispatch!(
+            build_avx512(self, cloud, seq),
+            build_avx2(self, cloud, seq),
+            build_with(self, cloud, seq)
+        )
     }
 
     /// The sequence number.
@@ -165,6 +169,13 @@ fn build_with(ix: &mut CloudIndex, cloud: &PointCloud, seq: usize) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn build_avx2(ix: &mut CloudIndex, cloud: &PointCloud, seq: usize) {
+    build_with(ix, cloud, seq)
+}
+
+/// [`build_with`] compiled for AVX-512.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl,avx512dq")]
+fn build_avx512(ix: &mut CloudIndex, cloud: &PointCloud, seq: usize) {
     build_with(ix, cloud, seq)
 }
 
@@ -473,6 +484,7 @@ pub(crate) fn aggregate_fast(
 ) {
     SCRATCH.with_borrow_mut(|s| {
         dispatch!(
+            aggregate_avx512(s, clouds, win, cfg, out),
             aggregate_avx2(s, clouds, win, cfg, out),
             aggregate_with::<RoundTrick>(s, clouds, win, cfg, out)
         )
@@ -483,6 +495,19 @@ pub(crate) fn aggregate_fast(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn aggregate_avx2(
+    s: &mut Scratch,
+    clouds: &[Source<'_>],
+    win: &AgentWindow,
+    cfg: &MapConfig,
+    out: &mut TopDownMap,
+) {
+    aggregate_with::<Native>(s, clouds, win, cfg, out)
+}
+
+/// [`aggregate_with`] compiled for AVX-512.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl,avx512dq")]
+fn aggregate_avx512(
     s: &mut Scratch,
     clouds: &[Source<'_>],
     win: &AgentWindow,

@@ -288,7 +288,7 @@ impl Projector {
         self.project(pose, &frame.depth, labels, cfg, out)
     }
 
-    /// The projection loop (with AVX2 where the CPU has it, see [`simd`]).
+    /// The projection loop (with AVX-512 or AVX2 where the CPU has it, see [`simd`]).
     #[inline]
     fn project_with(
         &self,
@@ -300,6 +300,7 @@ impl Projector {
         channel: impl Fn(usize, &mut [u8]),
     ) {
         dispatch!(
+            project_avx512(self, pose, depth, lo, hi, out, channel),
             project_avx2(self, pose, depth, lo, hi, out, channel),
             project_rows(self, pose, depth, lo, hi, out, channel)
         )
@@ -310,6 +311,21 @@ impl Projector {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn project_avx2(
+    pr: &Projector,
+    pose: &Pose,
+    depth: &[f32],
+    lo: f32,
+    hi: f32,
+    out: &mut PointCloud,
+    channel: impl Fn(usize, &mut [u8]),
+) {
+    project_rows(pr, pose, depth, lo, hi, out, channel)
+}
+
+/// [`project_rows`] compiled for AVX-512.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl,avx512dq")]
+fn project_avx512(
     pr: &Projector,
     pose: &Pose,
     depth: &[f32],

@@ -1,58 +1,89 @@
-//! Run-time choice of compiled code for the mapping loops: the same Rust compiled twice, for
-//! AVX2 (8 floats at a time, a floor instruction) where the CPU has it and for the target's
-//! baseline otherwise (SSE2 on x86-64). Both do the same f32 operations in the same order
-//! (Rust never fuses or reorders float arithmetic), so they give the same bits; tests compare
-//! them by running code inside [`baseline`].
+//! Run-time choice of compiled code for the mapping loops: the same Rust compiled three times,
+//! for AVX-512 (16 floats at a time), AVX2 (8) and the target's baseline (SSE2 on x86-64: 4,
+//! and no floor instruction), the best the CPU has chosen when called. All do the same f32
+//! operations in the same order (Rust never fuses or reorders float arithmetic), so they give
+//! the same bits; tests compare them by running code under [`capped`].
 
 use std::cell::Cell;
 
-thread_local! {
-    /// Whether [`baseline`] is in force on this thread.
-    static FORCE_BASELINE: Cell<bool> = const { Cell::new(false) };
+/// A compiled version, in increasing order of what it needs from the CPU.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub(crate) enum Level {
+    /// The target's baseline.
+    Baseline,
+    /// `avx2`.
+    Avx2,
+    /// `avx2`, `avx512f`, `avx512bw`, `avx512vl`, `avx512dq`.
+    Avx512,
 }
 
-/// Whether the AVX2 versions run now: the CPU has AVX2 and no [`baseline`] is in force.
-#[inline]
-pub(crate) fn use_avx2() -> bool {
+thread_local! {
+    /// The highest level allowed on this thread ([`capped`]).
+    static CAP: Cell<Level> = const { Cell::new(Level::Avx512) };
+}
+
+/// The best level this CPU supports.
+pub(crate) fn supported() -> Level {
     #[cfg(target_arch = "x86_64")]
     {
-        !FORCE_BASELINE.get() && std::arch::is_x86_feature_detected!("avx2")
+        use std::arch::is_x86_feature_detected as has;
+        if has!("avx2")
+            && has!("avx512f")
+            && has!("avx512bw")
+            && has!("avx512vl")
+            && has!("avx512dq")
+        {
+            Level::Avx512
+        } else if has!("avx2") {
+            Level::Avx2
+        } else {
+            Level::Baseline
+        }
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        false
+        Level::Baseline
     }
 }
 
-/// Run `f` with the baseline versions only (on this thread), as on a CPU without AVX2.
-pub(crate) fn baseline<R>(f: impl FnOnce() -> R) -> R {
-    /// Restores the previous setting, also on unwind.
-    struct Restore(bool);
+/// The level to run now: the best the CPU supports, at most the [`capped`] one.
+#[inline]
+pub(crate) fn level() -> Level {
+    supported().min(CAP.get())
+}
+
+/// Run `f` with at most `cap` (on this thread), e.g. as on a CPU without AVX2.
+pub(crate) fn capped<R>(cap: Level, f: impl FnOnce() -> R) -> R {
+    /// Restores the previous cap, also on unwind.
+    struct Restore(Level);
     impl Drop for Restore {
         fn drop(&mut self) {
-            FORCE_BASELINE.set(self.0);
+            CAP.set(self.0);
         }
     }
-    let _restore = Restore(FORCE_BASELINE.replace(true));
+    let _restore = Restore(CAP.replace(cap.min(CAP.get())));
     f()
 }
 
-/// `dispatch!(avx2_call, baseline_call)`: the first (a call of a function compiled with
-/// `#[target_feature(enable = "avx2")]`) where [`use_avx2`] says so, else the second.
+/// `dispatch!(avx512_call, avx2_call, baseline_call)`: the call for [`level`]; the first two
+/// call functions compiled with `#[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl,avx512dq")]` and
+/// `#[target_feature(enable = "avx2")]`.
 macro_rules! dispatch {
-    ($avx2:expr, $baseline:expr) => {{
+    ($avx512:expr, $avx2:expr, $baseline:expr) => {{
         #[cfg(target_arch = "x86_64")]
         {
-            if $crate::mapping::simd::use_avx2() {
+            use $crate::mapping::simd::Level;
+            match $crate::mapping::simd::level() {
                 #[allow(unsafe_code)]
-                // SAFETY: `use_avx2` is true only where the CPU supports AVX2 (detected at run
-                // time), the one requirement of calling a function compiled with
-                // `target_feature(enable = "avx2")`.
-                unsafe {
-                    $avx2
-                }
-            } else {
-                $baseline
+                // SAFETY: `level` returns `Avx512` only where the CPU supports avx2, avx512f,
+                // avx512bw, avx512vl and avx512dq (detected at run time), the one requirement
+                // of calling a function compiled with them.
+                Level::Avx512 => unsafe { $avx512 },
+                #[allow(unsafe_code)]
+                // SAFETY: `level` returns `Avx2` only where the CPU supports AVX2 (detected at
+                // run time), the one requirement of calling a function compiled with it.
+                Level::Avx2 => unsafe { $avx2 },
+                Level::Baseline => $baseline,
             }
         }
         #[cfg(not(target_arch = "x86_64"))]
@@ -86,7 +117,7 @@ impl Floor for RoundTrick {
     }
 }
 
-/// `f32::floor` (one instruction with SSE4.1 and later, so with AVX2).
+/// `f32::floor` (one instruction with SSE4.1 and later, so with AVX2 and AVX-512).
 #[derive(Debug)]
 pub(crate) struct Native;
 
@@ -128,13 +159,14 @@ mod tests {
     }
 
     #[test]
-    fn baseline_is_scoped() {
-        let before = use_avx2();
-        baseline(|| {
-            assert!(!use_avx2());
-            baseline(|| assert!(!use_avx2()));
-            assert!(!use_avx2());
+    fn cap_is_scoped() {
+        let before = level();
+        capped(Level::Baseline, || {
+            assert_eq!(level(), Level::Baseline);
+            capped(Level::Avx512, || assert_eq!(level(), Level::Baseline));
         });
-        assert_eq!(use_avx2(), before);
+        capped(Level::Avx2, || assert!(level() <= Level::Avx2));
+        assert_eq!(level(), before);
+        assert_eq!(before, supported());
     }
 }

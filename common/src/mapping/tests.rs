@@ -561,9 +561,16 @@ proptest! {
     }
 }
 
-/// Run `f` with the baseline code only (`base`) or with the fastest the CPU has.
-fn with_code<R>(base: bool, f: impl FnOnce() -> R) -> R {
-    if base { simd::baseline(f) } else { f() }
+/// Every compiled version this CPU can run (see [`simd`]).
+fn levels() -> Vec<simd::Level> {
+    [
+        simd::Level::Baseline,
+        simd::Level::Avx2,
+        simd::Level::Avx512,
+    ]
+    .into_iter()
+    .filter(|&l| l <= simd::supported())
+    .collect()
 }
 
 /// Compare two maps cell by cell (labels, and heights as f32 `==`).
@@ -589,9 +596,9 @@ fn check_fast_equals_reference(clouds: &[PointCloud], pose: &Pose, cfg: &MapConf
     let held = clouds.len().min(cfg.history);
     let mut kept = TopDownMap::unknown(1);
     aggregate_reference(&clouds[clouds.len() - held..], pose, cfg, &mut kept);
-    for base in [false, true] {
-        let m = with_code(base, || mapper.map(pose));
-        assert_same_map(&m, &kept, &format!("baseline code {base}"));
+    for level in levels() {
+        let m = simd::capped(level, || mapper.map(pose));
+        assert_same_map(&m, &kept, &format!("{level:?}"));
     }
     assert_same_map(&mapper.map_reference(pose), &kept, "map_reference");
 }
@@ -638,27 +645,33 @@ fn fast_aggregate_equals_the_definition_on_rendered_houses() {
         for cfg in [MapConfig::default_preset(), MapConfig::paper()] {
             for end in test_scene::random_poses(&house, 3, 0.25, seed) {
                 let mut mapper = EgoMapper::new(cfg, &camera).unwrap();
-                let mut base = EgoMapper::new(cfg, &camera).unwrap();
+                // One mapper per compiled version, each run with that version only.
+                let mut others: Vec<(simd::Level, EgoMapper)> = levels()
+                    .into_iter()
+                    .map(|l| (l, EgoMapper::new(cfg, &camera).unwrap()))
+                    .collect();
                 let mut clouds = Vec::new();
                 for p in path(end, 7, 10.0) {
                     raster.render(&camera, &p, &mut frame, false);
                     mapper.push_frame(&p, &frame, &table).unwrap();
-                    simd::baseline(|| base.push_frame(&p, &frame, &table)).unwrap();
                     clouds.push(mapper.clouds().last().unwrap().1.clone());
-                    // Both compiled versions of the projection give the same points.
-                    assert_eq!(base.clouds().last().unwrap().1, clouds.last().unwrap());
+                    for (level, m) in &mut others {
+                        simd::capped(*level, || m.push_frame(&p, &frame, &table)).unwrap();
+                        // Every compiled version of the projection gives the same points.
+                        assert_eq!(m.clouds().last().unwrap().1, clouds.last().unwrap());
+                    }
                 }
                 // The latest pose, and one beside it (other cells, other chunk classes).
                 let aside = Pose::new(end.position[0] + 0.37, end.position[2] - 0.21, 1.3);
                 for pose in [end, aside] {
                     let reference = mapper.map_reference(&pose);
                     assert!(reference.observed_cells() > cfg.cells * cfg.cells / 20);
-                    for b in [false, true] {
-                        let m = with_code(b, || mapper.map(&pose));
-                        assert_same_map(&m, &reference, &format!("seed {seed}, baseline {b}"));
+                    for (level, other) in &others {
+                        let m = simd::capped(*level, || mapper.map(&pose));
+                        assert_same_map(&m, &reference, &format!("seed {seed}, {level:?}"));
+                        let m = simd::capped(*level, || other.map(&pose));
+                        assert_same_map(&m, &reference, &format!("all {level:?}"));
                     }
-                    let m = simd::baseline(|| base.map(&pose));
-                    assert_same_map(&m, &reference, "all baseline");
                     let mut m = TopDownMap::unknown(1);
                     aggregate(&clouds[2..], &pose, &cfg, &mut m);
                     assert_same_map(&m, &reference, "aggregate of the clouds");
@@ -693,9 +706,9 @@ fn ties_across_frames_stay_with_the_oldest_frame_through_renumbering() {
         let reference = mapper.map_reference(&pose);
         let oldest = labels[(k + 1).saturating_sub(5) % 4];
         assert_eq!(reference.cells_of(oldest).len(), 36, "frame {k}");
-        for base in [false, true] {
-            let m = with_code(base, || mapper.map(&pose));
-            assert_same_map(&m, &reference, &format!("frame {k}, baseline {base}"));
+        for level in levels() {
+            let m = simd::capped(level, || mapper.map(&pose));
+            assert_same_map(&m, &reference, &format!("frame {k}, {level:?}"));
         }
     }
 }
