@@ -23,8 +23,9 @@ pub enum BenchCommand {
     /// First-person rendering: rasterizer (depth+semantic, and with colour) vs the reference
     /// ray caster, frames per second (median per-frame time over the poses).
     Render(RenderArgs),
-    /// Top-down mapping: frames projected into point clouds per second and 5-frame maps
-    /// aggregated per second, beside the rasterizer's frames per second on the same poses.
+    /// Top-down mapping: frames taken in (projected into point clouds and indexed) per second
+    /// and 5-frame maps made per second, beside the rasterizer's frames per second on the same
+    /// poses; mapping/render per step; the map rate with the SSE2-only code.
     Map(MapArgs),
     /// Environment steps per second (render + motion + reward) with random spatial actions,
     /// next to the rasterizer alone on the same poses.
@@ -208,9 +209,10 @@ fn map(args: MapArgs) -> anyhow::Result<()> {
     }
     let rows = mapping::bench::run(&house, &poses, &sizes, &args.cells, args.history)?;
     println!(
-        "{desc}: {} poses × {} frames, 1 thread; per operation the fastest of 3 repeats, median over operations\n",
+        "{desc}: {} poses × {} frames, 1 thread, mapping code for {}; per operation the fastest of 3 repeats, median over operations\n",
         poses.len(),
-        args.history
+        args.history,
+        mapping::bench::compiled_for()
     );
     print!("{}", mapping::bench::table(&rows));
     Ok(())

@@ -194,6 +194,16 @@ pub fn run(
     Ok(rows)
 }
 
+/// Which compiled version of the mapping loops this CPU runs ("AVX-512", "AVX2" or
+/// "baseline"; the table's SSE2 column always runs the baseline).
+pub fn compiled_for() -> &'static str {
+    match simd::supported() {
+        simd::Level::Avx512 => "AVX-512",
+        simd::Level::Avx2 => "AVX2",
+        simd::Level::Baseline => "baseline",
+    }
+}
+
 /// The rows as a markdown table.
 pub fn table(rows: &[BenchRow]) -> String {
     let history = rows.first().map_or(0, |r| r.history);

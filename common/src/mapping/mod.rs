@@ -34,13 +34,23 @@
 //! checks (and completion targets, if taken from geometry) should use it.
 //!
 //! # Speed
-//! Projection is one branch-free pass over the pixels with per-column / per-row ray
-//! coefficients precomputed; aggregation bins with float-only arithmetic in a vectorised pass
-//! and a branch-free scatter, no allocation once warm. `actor bench map` measures both.
+//! [`aggregate_reference`] is the definition, point by point. What agents use,
+//! [`EgoMapper::map_into`] (and [`aggregate`]), gives the same map to the bit in a fraction of
+//! the time: every point gets one `u64` key when its frame is pushed (height, then frame and
+//! pixel order for ties, then label), so "highest wins" becomes an order-free integer `max`;
+//! chunks of points carry bounding boxes that let whole chunks skip the per-point window tests
+//! or be skipped; the cell index pass is vectorised and the scatter runs in four interleaved
+//! streams with 16-bit indices (no bounds checks) up to 255² cells. Projection is a row-wise
+//! vectorised pass with per-column / per-row ray coefficients precomputed. The loops are
+//! compiled for AVX-512, AVX2 and the baseline and chosen at run time (`simd`); all give the
+//! same bits. No allocation once warm. `actor bench map` measures it beside rendering.
 //!
 //! # Modules
 //! - [`cloud`]: [`PointCloud`] from a depth frame and per-pixel labels;
 //! - [`ego`]: [`EgoMapper`], the last `history` frames re-projected into the current pose;
+//!   [`aggregate`] and [`aggregate_reference`];
+//! - `binning` (private): the fast path of [`aggregate`]; `simd` (private): run-time choice
+//!   of compiled code;
 //! - [`ground_truth`]: [`ground_truth_map`] from the house boxes;
 //! - [`mod@bench`]: the mapping benchmark behind `actor bench map`.
 

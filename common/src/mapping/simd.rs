@@ -150,7 +150,7 @@ mod tests {
             63.999_996,
             64.0,
             127.5,
-            2047.999_9,
+            2_047.999_9,
         ] {
             assert_eq!(RoundTrick::floor(x), x.floor(), "{x}");
             assert_eq!(Native::floor(x), x.floor(), "{x}");
