@@ -338,12 +338,16 @@ trait CellStore {
 
 /// Cells of maps up to 255² (`n² + 1 ≤ 2¹⁶`): 16-bit indices, the "outside" index `n²`
 /// lands in a spare cell, no bounds checks.
-struct SmallCells<'a>(&'a mut [u64; SMALL_CELLS]);
+/// `DENSE`: many points per cell, update by a branch (see [`aggregate_with`]).
+struct SmallCells<'a, const DENSE: bool>(&'a mut [u64; SMALL_CELLS]);
+
+/// Points per cell from which [`SmallCells`] update by a branch.
+const DENSE_POINTS_PER_CELL: usize = 12;
 
 /// Size of [`SmallCells`]' array.
 const SMALL_CELLS: usize = 1 << 16;
 
-impl CellStore for SmallCells<'_> {
+impl<const DENSE: bool> CellStore for SmallCells<'_, DENSE> {
     type Idx = u16;
     #[inline(always)]
     fn idx(i: u32) -> u16 {
@@ -352,7 +356,13 @@ impl CellStore for SmallCells<'_> {
     #[inline(always)]
     fn put(&mut self, i: u16, key: u64) {
         let c = &mut self.0[i as usize];
-        *c = (*c).max(key);
+        if DENSE {
+            if key > *c {
+                *c = key;
+            }
+        } else {
+            *c = (*c).max(key);
+        }
     }
 }
 
@@ -567,7 +577,15 @@ fn aggregate_with<F: Floor>(
                 .unwrap_or_else(|_| unreachable!("a boxed slice of SMALL_CELLS"))
         });
         cells[..=total].fill(0);
-        bin_all::<F, _>(list, &p, &mut SmallCells(cells), idx16, outside);
+        // Many points per cell: a new point rarely beats its cell, so a (well predicted)
+        // branch that skips the store beats an unconditional `max` (measured: 15 % at 64² on
+        // 5 frames of 120×160; 10 % slower at 128², hence the threshold).
+        let points: usize = list.iter().map(|(c, _)| c.len()).sum();
+        if points >= DENSE_POINTS_PER_CELL * total {
+            bin_all::<F, _>(list, &p, &mut SmallCells::<true>(cells), idx16, outside);
+        } else {
+            bin_all::<F, _>(list, &p, &mut SmallCells::<false>(cells), idx16, outside);
+        }
         decode(&cells[..total], win.floor, n, out);
     } else {
         large.clear();
