@@ -137,16 +137,15 @@ fn build_with(ix: &mut CloudIndex, cloud: &PointCloud, seq: usize) {
         return;
     }
     let sb = seq_bits(ix.seq);
-    ix.keys.resize(cloud.len(), 0);
-    for (i, ((k, &y), &c)) in ix
-        .keys
-        .iter_mut()
-        .zip(&cloud.y)
-        .zip(&cloud.channel)
-        .enumerate()
-    {
-        *k = point_key(y, i, c) | sb;
-    }
+    // `extend` from a trusted-length iterator writes each key once (no zero fill first).
+    ix.keys.extend(
+        cloud
+            .y
+            .iter()
+            .zip(&cloud.channel)
+            .enumerate()
+            .map(|(i, (&y, &c))| point_key(y, i, c) | sb),
+    );
     for ((xs, ys), zs) in cloud
         .x
         .chunks(CHUNK)

@@ -225,7 +225,8 @@ impl Projector {
     ) -> Result<(), MappingError> {
         self.check_len("depth", depth.len())?;
         self.check_len("labels", labels.len())?;
-        out.clear();
+        // No `clear`: the loop overwrites every position it keeps and truncates, and growing
+        // from the last frame's length fills only the few pixels it lacked.
         let lo = pose.position[1] - FLOOR_TOLERANCE_M;
         let hi = pose.position[1] + cfg.max_height;
         // Each closure fills the channels of the `row.len()` pixels from pixel `start`.
