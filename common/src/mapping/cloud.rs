@@ -1,6 +1,7 @@
 //! World-space point clouds from z-depth frames: one point per pixel with depth, carrying the
 //! pixel's category.
 
+use super::simd::dispatch;
 use super::{FLOOR_TOLERANCE_M, MapConfig, MappingError};
 use crate::geom::Pose;
 use crate::labels::{Category, UNKNOWN_CHANNEL};
@@ -26,6 +27,9 @@ pub enum PixelLabels<'a> {
 
 /// Channel value meaning "skip this pixel" inside the projection loop.
 const SKIP: u8 = u8::MAX;
+
+/// Instance tables up to this length are turned into a channel lookup table on the stack.
+const LUT_LEN: usize = 4096;
 
 impl PixelLabels<'_> {
     /// Number of pixels labelled.
@@ -221,24 +225,48 @@ impl Projector {
     ) -> Result<(), MappingError> {
         self.check_len("depth", depth.len())?;
         self.check_len("labels", labels.len())?;
-        out.clear();
+        // No `clear`: the loop overwrites every position it keeps and truncates, and growing
+        // from the last frame's length fills only the few pixels it lacked.
         let lo = pose.position[1] - FLOOR_TOLERANCE_M;
         let hi = pose.position[1] + cfg.max_height;
+        // Each closure fills the channels of the `row.len()` pixels from pixel `start`.
         match labels {
             PixelLabels::Categories(c) => {
-                self.project_with(pose, depth, lo, hi, out, |i| projected(c[i]))
+                self.project_with(pose, depth, lo, hi, out, |start, row| {
+                    for (o, &x) in row.iter_mut().zip(&c[start..]) {
+                        *o = projected(x);
+                    }
+                })
             }
-            PixelLabels::Channels(c) => self.project_with(pose, depth, lo, hi, out, |i| {
-                let ch = c[i];
-                if (ch as usize) < UNKNOWN_CHANNEL {
-                    projected(Category::from_channel(ch as usize))
-                } else {
-                    SKIP
+            PixelLabels::Channels(c) => {
+                self.project_with(pose, depth, lo, hi, out, |start, row| {
+                    for (o, &ch) in row.iter_mut().zip(&c[start..]) {
+                        *o = if (ch as usize) < UNKNOWN_CHANNEL {
+                            projected(Category::from_channel(ch as usize))
+                        } else {
+                            SKIP
+                        };
+                    }
+                })
+            }
+            PixelLabels::Instances { ids, table } if table.len() < LUT_LEN => {
+                // The table as map channels (SKIP where not projected), on the stack.
+                // Ids past the table (and the last entry, `table.len() < LUT_LEN`) are SKIP.
+                let mut lut = [SKIP; LUT_LEN];
+                for (l, &c) in lut.iter_mut().zip(table) {
+                    *l = projected(c);
                 }
-            }),
+                self.project_with(pose, depth, lo, hi, out, |start, row| {
+                    for (o, &id) in row.iter_mut().zip(&ids[start..]) {
+                        *o = lut[(id as usize).min(LUT_LEN - 1)];
+                    }
+                })
+            }
             PixelLabels::Instances { ids, table } => {
-                self.project_with(pose, depth, lo, hi, out, |i| {
-                    projected(table.get(ids[i] as usize).copied().flatten())
+                self.project_with(pose, depth, lo, hi, out, |start, row| {
+                    for (o, &id) in row.iter_mut().zip(&ids[start..]) {
+                        *o = projected(table.get(id as usize).copied().flatten());
+                    }
                 })
             }
         }
@@ -261,8 +289,7 @@ impl Projector {
         self.project(pose, &frame.depth, labels, cfg, out)
     }
 
-    /// The projection loop: branch-free compaction into buffers sized for every pixel, then
-    /// truncated to the points kept.
+    /// The projection loop (with AVX-512 or AVX2 where the CPU has it, see [`simd`]).
     #[inline]
     fn project_with(
         &self,
@@ -271,47 +298,124 @@ impl Projector {
         lo: f32,
         hi: f32,
         out: &mut PointCloud,
-        channel: impl Fn(usize) -> u8,
+        channel: impl Fn(usize, &mut [u8]),
     ) {
-        let n = depth.len();
-        out.x.resize(n, 0.0);
-        out.y.resize(n, 0.0);
-        out.z.resize(n, 0.0);
-        out.channel.resize(n, 0);
-        let view = self.camera.view(pose);
-        let (fw, up, rt, eye) = (view.forward, view.up, view.right, view.eye);
-        let w = self.camera.width;
-        let mut k = 0usize;
-        let (xs, ys, zs, cs) = (
-            &mut out.x[..],
-            &mut out.y[..],
-            &mut out.z[..],
-            &mut out.channel[..],
-        );
-        for (row, (&b, depth_row)) in self.b.iter().zip(depth.chunks_exact(w)).enumerate() {
-            let base = [fw[0] + b * up[0], fw[1] + b * up[1], fw[2] + b * up[2]];
-            let start = row * w;
-            for (col, (&a, &d)) in self.a.iter().zip(depth_row).enumerate() {
-                let ch = channel(start + col);
-                let y = eye[1] + d * base[1];
-                // `d > 0` is false for NaN; infinite depths give infinite points, dropped by
-                // the height test.
-                let keep = (d > 0.0) & (ch != SKIP) & (y >= lo) & (y <= hi);
-                // k < n always holds here: at most one point per pixel so far.
-                if let (Some(x), Some(yy), Some(z), Some(c)) =
-                    (xs.get_mut(k), ys.get_mut(k), zs.get_mut(k), cs.get_mut(k))
-                {
-                    *x = eye[0] + d * (base[0] + a * rt[0]);
-                    *yy = y;
-                    *z = eye[2] + d * (base[2] + a * rt[2]);
-                    *c = ch;
-                }
-                k += keep as usize;
-            }
-        }
-        out.x.truncate(k);
-        out.y.truncate(k);
-        out.z.truncate(k);
-        out.channel.truncate(k);
+        dispatch!(
+            project_avx512(self, pose, depth, lo, hi, out, channel),
+            project_avx2(self, pose, depth, lo, hi, out, channel),
+            project_rows(self, pose, depth, lo, hi, out, channel)
+        )
     }
+}
+
+/// [`project_rows`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn project_avx2(
+    pr: &Projector,
+    pose: &Pose,
+    depth: &[f32],
+    lo: f32,
+    hi: f32,
+    out: &mut PointCloud,
+    channel: impl Fn(usize, &mut [u8]),
+) {
+    project_rows(pr, pose, depth, lo, hi, out, channel)
+}
+
+/// [`project_rows`] compiled for AVX-512.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl,avx512dq")]
+fn project_avx512(
+    pr: &Projector,
+    pose: &Pose,
+    depth: &[f32],
+    lo: f32,
+    hi: f32,
+    out: &mut PointCloud,
+    channel: impl Fn(usize, &mut [u8]),
+) {
+    project_rows(pr, pose, depth, lo, hi, out, channel)
+}
+
+/// The projection loop, row by row: the labels gathered, every pixel's point computed in a
+/// vectorised pass straight into the output, then (only in rows where some pixel is not kept)
+/// compacted in place. Output buffers are sized for every pixel, then truncated.
+#[inline(always)]
+fn project_rows(
+    pr: &Projector,
+    pose: &Pose,
+    depth: &[f32],
+    lo: f32,
+    hi: f32,
+    out: &mut PointCloud,
+    channel: impl Fn(usize, &mut [u8]),
+) {
+    let n = depth.len();
+    out.x.resize(n, 0.0);
+    out.y.resize(n, 0.0);
+    out.z.resize(n, 0.0);
+    out.channel.resize(n, 0);
+    let view = pr.camera.view(pose);
+    let (fw, up, rt, eye) = (view.forward, view.up, view.right, view.eye);
+    let w = pr.camera.width;
+    // Points kept so far; always at most the pixels seen so far, so row `row` is written
+    // at `k..k + w` with `k ≤ row·w`.
+    let mut k = 0usize;
+    for (row, (&b, depth_row)) in pr.b.iter().zip(depth.chunks_exact(w)).enumerate() {
+        let base = [fw[0] + b * up[0], fw[1] + b * up[1], fw[2] + b * up[2]];
+        let start = row * w;
+        channel(start, &mut out.channel[k..k + w]);
+        let cs = &out.channel[k..k + w];
+        let (xs, ys, zs) = (
+            &mut out.x[k..k + w],
+            &mut out.y[k..k + w],
+            &mut out.z[k..k + w],
+        );
+        let mut kept = 0u32;
+        for (((((x, y), z), &a), &d), &c) in xs
+            .iter_mut()
+            .zip(ys.iter_mut())
+            .zip(zs.iter_mut())
+            .zip(&pr.a)
+            .zip(depth_row)
+            .zip(cs)
+        {
+            let h = eye[1] + d * base[1];
+            *x = eye[0] + d * (base[0] + a * rt[0]);
+            *y = h;
+            *z = eye[2] + d * (base[2] + a * rt[2]);
+            // `d > 0` is false for NaN; infinite depths give infinite (or NaN) heights,
+            // dropped by the height test.
+            kept += ((d > 0.0) & (c != SKIP) & (h >= lo) & (h <= hi)) as u32;
+        }
+        if kept as usize == w {
+            k += w;
+            continue;
+        }
+        // Compact from the first pixel not kept (the ones before stay where they are).
+        let first = depth_row
+            .iter()
+            .zip(&out.y[k..k + w])
+            .zip(&out.channel[k..k + w])
+            .position(|((&d, &y), &c)| !((d > 0.0) & (c != SKIP) & (y >= lo) & (y <= hi)))
+            .unwrap_or(w);
+        let mut m = k + first;
+        for (col, &d) in depth_row.iter().enumerate().skip(first) {
+            let j = k + col;
+            let (x, y, z, c) = (out.x[j], out.y[j], out.z[j], out.channel[j]);
+            let keep = (d > 0.0) & (c != SKIP) & (y >= lo) & (y <= hi);
+            // m ≤ j: moves go backwards over values already read.
+            out.x[m] = x;
+            out.y[m] = y;
+            out.z[m] = z;
+            out.channel[m] = c;
+            m += keep as usize;
+        }
+        k = m;
+    }
+    out.x.truncate(k);
+    out.y.truncate(k);
+    out.z.truncate(k);
+    out.channel.truncate(k);
 }
