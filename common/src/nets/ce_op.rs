@@ -253,13 +253,13 @@ pub fn pixel_cross_entropy_weighted(
     class_weights: Option<&[f64]>,
 ) -> Result<Tensor> {
     let (_, c, _) = dims(logits.dims(), target.dims())?;
-    if let Some(w) = class_weights {
-        if w.len() != c || w.iter().any(|&v| !(v.is_finite() && v >= 0.0)) {
-            candle_core::bail!(
-                "nets-pixel-ce: need {c} finite non-negative class weights, got {} ({w:?})",
-                w.len()
-            );
-        }
+    if let Some(w) = class_weights
+        && (w.len() != c || w.iter().any(|&v| !(v.is_finite() && v >= 0.0)))
+    {
+        candle_core::bail!(
+            "nets-pixel-ce: need {c} finite non-negative class weights, got {} ({w:?})",
+            w.len()
+        );
     }
     let op = PixelCeOp {
         class_weights: class_weights.map(<[f64]>::to_vec),
