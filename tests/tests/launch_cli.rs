@@ -112,7 +112,7 @@ impl Run {
         );
         set(
             &mut text,
-            "weights = \"weights/completion-smoke.safetensors\"",
+            "weights = \"weights/completion-default.safetensors\"",
             &format!("weights = {:?}", weights.display().to_string()),
         );
         let run_file = root.join("run.toml");
