@@ -235,6 +235,13 @@ impl Run {
     }
 
     /// The learner's update counter (its newest heartbeat).
+    /// The update count stored in the learner's checkpoint (metadata `updates`).
+    fn checkpoint_updates(&self) -> u64 {
+        let path = self.run_dir.join("learner").join("checkpoint.safetensors");
+        let ckpt = sscnav_common::nets::checkpoint::read(&path).unwrap();
+        ckpt.metadata["updates"].parse().unwrap()
+    }
+
     fn updates(&self) -> u64 {
         self.of_kind("learner")
             .iter()
@@ -468,7 +475,13 @@ fn ctrl_c_stops_every_child_cleanly_and_the_run_resumes_with_the_same_command() 
         assert!(!pid_alive(pid), "child {pid} still runs");
     }
     run.assert_clean();
-    let updates_before = run.updates();
+    // The learner checkpoints at shut-down, after its last heartbeat: the checkpoint has the
+    // count it resumes from.
+    let updates_before = run.checkpoint_updates();
+    assert!(
+        updates_before >= run.updates(),
+        "checkpoint behind the heartbeats"
+    );
     // The same command again: the learner resumes from its checkpoint.
     run.start();
     run.wait_until("the resumed learner updating", |r| {
@@ -477,9 +490,11 @@ fn ctrl_c_stops_every_child_cleanly_and_the_run_resumes_with_the_same_command() 
     let resumed = run.events_of("alive", "learner")[1]["updates"]
         .as_u64()
         .unwrap();
+    // Its first heartbeat after resuming: from the checkpoint (not 0), plus at most the
+    // updates it did before that heartbeat went out.
     assert!(
-        resumed >= 10 && resumed <= updates_before.max(10),
-        "resumed at update {resumed}; stopped at {updates_before}"
+        resumed >= updates_before.max(10),
+        "resumed at update {resumed}; the checkpoint had {updates_before}"
     );
     run.sigint();
     assert!(run.wait_exit().success(), "{}", run.launch_output());
