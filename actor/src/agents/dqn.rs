@@ -456,14 +456,14 @@ pub fn served_completer(
     })))
 }
 
-/// Retries retryable completion errors for up to `patience`.
+/// The server's client, retrying retryable completion errors for up to `patience`.
 #[derive(Debug)]
-struct PatientCompleter<C> {
-    inner: C,
+struct PatientCompleter {
+    inner: sscnav_common::ipc::completion_client::CompletionClient,
     patience: std::time::Duration,
 }
 
-impl Completer for PatientCompleter<sscnav_common::ipc::completion_client::CompletionClient> {
+impl Completer for PatientCompleter {
     fn cells(&self) -> usize {
         self.inner.cells()
     }

@@ -10,7 +10,7 @@ use sscnav_common::dataset::{Dataset, INPUTS_PER_SAMPLE};
 use sscnav_common::labels::UNKNOWN_CHANNEL;
 use sscnav_common::nets::ce_op::IGNORE_INDEX;
 
-/// One batch: encoded inputs, raw input labels and ground truth, and the loss mask.
+/// One batch: encoded inputs, ground truth and the loss mask.
 #[derive(Debug)]
 pub struct Batch {
     /// Maps in the batch.
@@ -19,8 +19,6 @@ pub struct Batch {
     pub cells: usize,
     /// Completion-network input (b, 42, cells, cells).
     pub x: Tensor,
-    /// Input labels, `b × cells²`.
-    pub inputs: Vec<u8>,
     /// Ground-truth labels, `b × cells²`.
     pub gt: Vec<u8>,
     /// Loss mask, `b × cells²`: unobserved in the input, observed in the ground truth.
@@ -88,7 +86,6 @@ pub fn load_batch(ds: &Dataset, pairs: &[(usize, usize)]) -> anyhow::Result<Batc
         size: pairs.len(),
         cells,
         x,
-        inputs,
         gt,
         mask,
     })
