@@ -80,7 +80,13 @@ impl ProcSpec {
             .stdin(Stdio::null())
             .stdout(Stdio::from(log))
             .stderr(Stdio::from(err))
-            .env("SSCNAV_SPAWN_INDEX", spawn_index.to_string());
+            .env("SSCNAV_SPAWN_INDEX", spawn_index.to_string())
+            // A child whose parent is no longer this process stops by itself (launch was
+            // SIGKILLed): see `sscnav_common::ipc::supervisor_gone`.
+            .env(
+                sscnav_common::ipc::SUPERVISOR_PID_ENV,
+                std::process::id().to_string(),
+            );
         for (k, v) in &self.env {
             cmd.env(k, v);
         }

@@ -204,6 +204,10 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
             reason = "termination request".to_string();
             break;
         }
+        if sscnav_common::ipc::supervisor_gone() {
+            reason = "the supervisor (launch) died".to_string();
+            break;
+        }
         drain(
             &ports,
             &mut replay,

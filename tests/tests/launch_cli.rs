@@ -507,6 +507,40 @@ fn ctrl_c_stops_every_child_cleanly_and_the_run_resumes_with_the_same_command() 
     assert_eq!(launches, 2);
 }
 
+/// SIGKILL of launch itself: its children notice they lost their supervisor and stop (no
+/// orphans keep the prefix busy), and the same command then resumes the run.
+#[test]
+fn a_sigkilled_launch_leaves_no_children_and_the_run_resumes() {
+    let mut run = Run::new("killlaunch", 1, 1_000_000);
+    run.start();
+    run.wait_until("the learner's first checkpoint", |r| r.updates() >= 12);
+    let pids: Vec<u32> = ["completion-server", "learner", "actor-0"]
+        .iter()
+        .map(|p| run.pid_of(p).unwrap())
+        .collect();
+    let launch_pid = run.launch.as_ref().unwrap().id();
+    kill(&launch_pid.to_string(), "KILL");
+    let status = run.wait_exit();
+    assert_eq!(status.code(), None, "launch must have died by SIGKILL");
+    // Only the watchdog bounds this wait: every child must go away by itself (they are
+    // still in launch's process group, which the watchdog would kill).
+    let watchdog = Watchdog::arm(launch_pid, WATCHDOG);
+    while pids.iter().any(|&p| pid_alive(p)) {
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    assert!(!watchdog.fired.load(Ordering::SeqCst));
+    drop(watchdog);
+    let updates_before = run.checkpoint_updates();
+    // The same command: the stale launch.pid and launch's dead node do not block it.
+    run.start();
+    run.wait_until("the resumed learner's next checkpoint", |r| {
+        r.checkpoint_updates() > updates_before
+    });
+    run.sigint();
+    assert!(run.wait_exit().success(), "{}", run.launch_output());
+    run.assert_clean();
+}
+
 #[test]
 fn a_run_file_with_an_unknown_key_or_an_impossible_value_is_refused_naming_the_key() {
     let run = Run::new("badfile", 1, 10);

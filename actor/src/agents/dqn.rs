@@ -17,7 +17,7 @@ use sscnav_common::dqn::qnet::{QConfig, QNet, argmax};
 use sscnav_common::dqn::schedule::EpsilonSchedule;
 use sscnav_common::dqn::state::{ActionSpace, CompactState, needs_completion};
 use sscnav_common::ipc::actor_to_learner::NO_WEIGHTS;
-use sscnav_common::labels::Category;
+use sscnav_common::labels::{Category, NUM_CHANNELS, UNKNOWN_CHANNEL};
 use sscnav_common::mapping::{EgoMapper, MapConfig, PixelLabels, TopDownMap};
 use sscnav_common::runfile::Variant;
 use sscnav_common::task::{Action, Env};
@@ -340,14 +340,32 @@ impl Agent for DqnAgent {
         }
     }
 
+    /// The agent's observed map (its own segmentation), the completion's arg-max (mpcat40
+    /// palette), the confidence (turbo, 0 blue → 1 red) and the last greedy Q values
+    /// (turbo, min → max; absent after a random action), each 4 pixels per cell.
     fn debug_images(&self) -> Vec<(String, image::RgbImage)> {
         let mut out = Vec::new();
         let n = self.map.cells;
-        if self.last_q.len() == n * n {
-            out.push(("q".to_string(), heat(&self.last_q, n)));
+        if self.observed.len() == n * n {
+            out.push(("observed".to_string(), self.observed.to_image(4)));
         }
-        if let Some((_, conf)) = &self.last_completion {
-            out.push(("confidence".to_string(), heat(conf, n)));
+        if let Some((probs, conf)) = &self.last_completion {
+            if probs.len() == NUM_CHANNELS * n * n {
+                let mut done = TopDownMap::unknown(n);
+                for (i, l) in done.labels.iter_mut().enumerate() {
+                    let best = (0..NUM_CHANNELS)
+                        .max_by(|&a, &b| probs[a * n * n + i].total_cmp(&probs[b * n * n + i]))
+                        .unwrap_or(UNKNOWN_CHANNEL);
+                    *l = best as u8;
+                }
+                out.push(("completion".to_string(), done.to_image(4)));
+            }
+            if conf.len() == n * n {
+                out.push(("confidence".to_string(), heat_fixed(conf, n, 0.0, 1.0)));
+            }
+        }
+        if self.last_q.len() == n * n {
+            out.push(("Q".to_string(), heat(&self.last_q, n)));
         }
         out
     }
@@ -491,13 +509,21 @@ impl Completer for PatientCompleter {
     }
 }
 
-/// A value map as a black → white picture (min → max).
+/// A value map in the turbo palette, its minimum blue, its maximum red, 4 pixels per cell.
 fn heat(v: &[f32], n: usize) -> image::RgbImage {
     let lo = v.iter().copied().fold(f32::INFINITY, f32::min);
     let hi = v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    heat_fixed(v, n, lo, hi)
+}
+
+/// A value map in the turbo palette over `[lo, hi]`, 4 pixels per cell.
+fn heat_fixed(v: &[f32], n: usize, lo: f32, hi: f32) -> image::RgbImage {
     let span = (hi - lo).max(1e-12);
-    image::RgbImage::from_fn(n as u32, n as u32, |x, y| {
-        let t = ((v[y as usize * n + x as usize] - lo) / span * 255.0) as u8;
-        image::Rgb([t, t, t])
+    let px = 4u32;
+    image::RgbImage::from_fn(n as u32 * px, n as u32 * px, |x, y| {
+        let i = (y / px) as usize * n + (x / px) as usize;
+        image::Rgb(sscnav_common::viz::turbo(
+            ((v[i] - lo) / span).clamp(0.0, 1.0),
+        ))
     })
 }

@@ -3,8 +3,8 @@
 //! animated GIF (`episode.gif`) of the first-person colour view beside the depth and semantic
 //! views, the egocentric 6 m × 6 m semantic map of the last 5 frames
 //! ([`EgoMapper`], ground-truth labels) and the agent's own pictures (the frontier agent's
-//! allocentric map), and `result.json`. The frame is a row of [`Panel`]s, so completion,
-//! confidence and Q-value maps are one more panel each.
+//! allocentric map; the DQN agent's observed map, completion, confidence and Q values), and
+//! `result.json`. The frame is a row of [`Panel`]s.
 
 use crate::agents::make_agent;
 use crate::eval::runner::run_episode;
@@ -24,9 +24,16 @@ use std::path::PathBuf;
 /// Arguments of `actor episode-view`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Agent: random, frontier or oracle.
+    /// Agent: random, frontier, oracle, or dqn (greedy; needs --weights and --run-file; its
+    /// panels: observed map, completion, confidence, Q values).
     #[arg(long)]
     pub agent: String,
+    /// dqn: Q weights (a learner checkpoint or a Q weights file).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// dqn: the run file (preset, variant, completion weights).
+    #[arg(long)]
+    pub run_file: Option<PathBuf>,
     /// Episode file (JSON).
     #[arg(long)]
     pub episodes: PathBuf,
@@ -79,7 +86,19 @@ fn action_text(a: Option<Action>) -> String {
 
 /// Run `actor episode-view`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut agent = make_agent(&args.agent)?;
+    let mut agent: Box<dyn crate::agents::Agent> = if args.agent == "dqn" {
+        let (Some(run_file), Some(weights)) = (args.run_file.clone(), args.weights.clone()) else {
+            anyhow::bail!("--agent dqn needs --weights FILE and --run-file FILE");
+        };
+        let spec = crate::agents::dqn::DqnSpec {
+            run_file: sscnav_common::runfile::RunFile::load(&run_file)?,
+            run_file_path: run_file,
+            weights,
+        };
+        Box::new(spec.greedy_agent()?)
+    } else {
+        make_agent(&args.agent)?
+    };
     let file = EpisodeFile::load(&args.episodes)?;
     let name = args.episodes.display().to_string();
     let (index, episode) = match (&args.index, &args.episode_id) {

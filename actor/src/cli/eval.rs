@@ -48,6 +48,20 @@ pub struct Args {
     pub quiet: bool,
 }
 
+/// The DQN agent's results depend on its weights and run file: their contents'
+/// fingerprints; empty for the other agents.
+fn dqn_identity(args: &Args) -> anyhow::Result<String> {
+    if args.agent != "dqn" {
+        return Ok(String::new());
+    }
+    let mut parts = Vec::new();
+    for path in [&args.weights, &args.run_file].into_iter().flatten() {
+        let bytes = std::fs::read(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        parts.push(crate::eval::fingerprint(&bytes));
+    }
+    Ok(parts.join("+"))
+}
+
 /// Run `actor eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let start = Instant::now();
@@ -56,6 +70,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None => None,
     };
     let a = rf.as_ref().map(|r| &r.actors);
+    let identity = dqn_identity(&args)?;
     let cfg = EvalConfig {
         agent: args.agent,
         episodes: args.episodes,
@@ -70,6 +85,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .unwrap_or(sscnav_common::task::MAX_STEPS),
         jobs: args.jobs,
         progress: !args.quiet,
+        identity,
     };
     let summary = if cfg.agent == "dqn" {
         let (Some(run_file), Some(weights), Some(rf)) = (args.run_file, args.weights, rf) else {

@@ -50,6 +50,103 @@ pub struct EvalConfig {
     pub jobs: usize,
     /// Show a progress bar.
     pub progress: bool,
+    /// What else decides the results (the DQN agent: its weights and run file, by content);
+    /// recorded in `eval.json` with the settings above, so a resumed run never mixes in
+    /// results of another evaluation.
+    pub identity: String,
+}
+
+/// FNV-1a 64 of some bytes, as 16 hex digits (a content fingerprint for `eval.json`).
+pub fn fingerprint(bytes: &[u8]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+/// Everything but the episode limit that decides an evaluation's results; stored as
+/// `eval.json` in the output directory and compared when a run resumes there.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EvalIdentity {
+    agent: String,
+    episodes_fingerprint: String,
+    seed: u64,
+    width: usize,
+    height: usize,
+    max_steps: u32,
+    identity: String,
+}
+
+impl EvalIdentity {
+    fn of(cfg: &EvalConfig) -> Result<Self, EvalError> {
+        let bytes = std::fs::read(&cfg.episodes).map_err(|e| {
+            EvalError::Config(format!("episode file {}: {e}", cfg.episodes.display()))
+        })?;
+        Ok(EvalIdentity {
+            agent: cfg.agent.clone(),
+            episodes_fingerprint: fingerprint(&bytes),
+            seed: cfg.seed,
+            width: cfg.width,
+            height: cfg.height,
+            max_steps: cfg.max_steps,
+            identity: cfg.identity.clone(),
+        })
+    }
+
+    /// Write `out/eval.json`, or check the one there: a different agent, episode file,
+    /// seed, camera, step limit or identity is refused, naming the field.
+    fn record_or_check(&self, out: &Path) -> Result<(), EvalError> {
+        let path = out.join("eval.json");
+        let results = out.join("results.jsonl");
+        if !path.exists() {
+            if results.exists()
+                && std::fs::metadata(&results)
+                    .map(|m| m.len() > 0)
+                    .unwrap_or(false)
+            {
+                return Err(EvalError::Config(format!(
+                    "{} holds results but no eval.json says which evaluation they belong to: use another --out",
+                    results.display()
+                )));
+            }
+            let text = serde_json::to_string_pretty(self)
+                .map_err(|e| EvalError::Config(format!("eval.json: {e}")))?;
+            return Ok(write_atomic(&path, &text)?);
+        }
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| EvalError::Config(format!("{}: {e}", path.display())))?;
+        let old: EvalIdentity = serde_json::from_str(&text)
+            .map_err(|e| EvalError::Config(format!("{}: {e}", path.display())))?;
+        let fields = [
+            ("agent", old.agent.clone(), self.agent.clone()),
+            (
+                "episodes_fingerprint (the episode file's content)",
+                old.episodes_fingerprint.clone(),
+                self.episodes_fingerprint.clone(),
+            ),
+            ("seed", old.seed.to_string(), self.seed.to_string()),
+            ("width", old.width.to_string(), self.width.to_string()),
+            ("height", old.height.to_string(), self.height.to_string()),
+            (
+                "max_steps",
+                old.max_steps.to_string(),
+                self.max_steps.to_string(),
+            ),
+            ("identity", old.identity.clone(), self.identity.clone()),
+        ];
+        for (name, was, now) in fields {
+            if was != now {
+                return Err(EvalError::Config(format!(
+                    "{} holds results of another evaluation: {name} was '{was}', this run has '{now}': use another --out",
+                    path.display()
+                )));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Errors of an evaluation.
@@ -183,6 +280,7 @@ pub fn evaluate_with(
         path: cfg.out.display().to_string(),
         source,
     })?;
+    EvalIdentity::of(cfg)?.record_or_check(&cfg.out)?;
     let results_path = cfg.out.join("results.jsonl");
     let mut done = load_results(&results_path)?;
     if let Some(other) = done.values().find(|r| r.agent != cfg.agent) {

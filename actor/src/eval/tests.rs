@@ -39,6 +39,7 @@ fn config(agent: &str, n: usize, out: PathBuf) -> EvalConfig {
         max_steps: 500,
         jobs: 1,
         progress: false,
+        identity: String::new(),
     }
 }
 
@@ -107,6 +108,24 @@ fn runs_resume_from_the_results_file_and_agree_with_a_fresh_run() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("frontier") && err.contains("random"), "{err}");
+    // So is the same agent under another step limit, camera or identity.
+    let mut other = config("frontier", 3, out.clone());
+    other.max_steps = 150;
+    let err = evaluate(&other).unwrap_err().to_string();
+    assert!(
+        err.contains("max_steps was '500', this run has '150'"),
+        "{err}"
+    );
+    let mut other = config("frontier", 3, out.clone());
+    other.identity = "weights-b".into();
+    let err = evaluate(&other).unwrap_err().to_string();
+    assert!(err.contains("identity"), "{err}");
+    // Results without the eval.json that says whose they are are refused too.
+    std::fs::remove_file(out.join("eval.json")).unwrap();
+    let err = evaluate(&config("frontier", 3, out.clone()))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("no eval.json"), "{err}");
     std::fs::remove_dir_all(&out).ok();
 }
 

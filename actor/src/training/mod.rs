@@ -224,6 +224,10 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
             reason = "termination request before the first weights".into();
             break;
         }
+        if sscnav_common::ipc::supervisor_gone() {
+            reason = "the supervisor died before the first weights".into();
+            break;
+        }
         if last_beat.elapsed() >= Duration::from_secs(1) {
             heartbeat(&ports, &totals, STATE_STARTING, 1.0, NO_WEIGHTS, 0.0)?;
             last_beat = Instant::now();
@@ -322,7 +326,8 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
                         }
                     }
                 }
-                if ports.node.wait(Duration::ZERO).is_err() {
+                if ports.node.wait(Duration::ZERO).is_err() || sscnav_common::ipc::supervisor_gone()
+                {
                     stop_flag.store(true, Ordering::Relaxed);
                 }
                 if last_beat.elapsed() >= Duration::from_secs(1) {

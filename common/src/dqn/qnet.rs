@@ -23,7 +23,7 @@ use rand_chacha::ChaCha8Rng;
 use super::DqnError;
 use super::state::{ActionSpace, CompactState, Q_IN_CHANNELS, SPARSE_ACTIONS, write_q_input};
 use crate::nets::checkpoint::{self, Checkpoint, CheckpointError};
-use crate::nets::{ConvBackend, Preset, ResUNet, ResUNetConfig};
+use crate::nets::{ConvBackend, NormMode, Preset, ResUNet, ResUNetConfig};
 use crate::runfile::Variant;
 
 /// `format` metadata of a Q-weights blob or file.
@@ -191,22 +191,32 @@ impl QNet {
 
     /// Q values (b, actions) of a batch of inputs (b, 83, cells, cells).
     ///
-    /// Batch norm normalises **each sample by its own statistics** (every sample is run as a
-    /// batch of one in training mode), so a state's Q values are the same whether the actor
-    /// evaluates it alone, the learner in a training batch, or the target network: no
-    /// train / inference mismatch (running statistics are never used; with them, Q values of
-    /// inference drifted far from the trained ones).
+    /// Batch norm normalises **each sample by its own statistics** ([`NormMode::PerSample`]:
+    /// what a batch of one gives in training mode, computed for the whole batch at once), so
+    /// a state's Q values are the same whether the actor evaluates it alone, the learner in a
+    /// training batch, or the target network: no train / inference mismatch (running
+    /// statistics are never used; with them, Q values of inference drifted far from the
+    /// trained ones).
     pub fn q_values(&self, x: &Tensor) -> Result<Tensor, DqnError> {
+        let out = self.net.forward_mode(x, NormMode::PerSample)?;
+        self.head_values(out)
+    }
+
+    /// [`QNet::q_values`] the slow way: each sample run alone as a batch of one in training
+    /// mode (the definition the batched path must equal; tests and benchmarks).
+    pub fn q_values_one_by_one(&self, x: &Tensor) -> Result<Tensor, DqnError> {
         let b = x.dim(0)?;
         let mut outs = Vec::with_capacity(b);
         for i in 0..b {
-            outs.push(candle_core::ModuleT::forward_t(
-                &self.net,
-                &x.narrow(0, i, 1)?,
-                true,
-            )?);
+            outs.push(
+                self.net
+                    .forward_mode(&x.narrow(0, i, 1)?, NormMode::Batch)?,
+            );
         }
-        let out = Tensor::cat(&outs, 0)?;
+        self.head_values(Tensor::cat(&outs, 0)?)
+    }
+
+    fn head_values(&self, out: Tensor) -> Result<Tensor, DqnError> {
         let (b, c, h, w) = out.dims4()?;
         Ok(if self.cfg.variant == Variant::Sa {
             out.reshape((b, c, h * w))?.mean(2)?

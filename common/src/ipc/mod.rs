@@ -28,7 +28,9 @@ pub mod node;
 pub mod server_to_actor;
 pub mod services;
 
-pub use node::{IpcError, RunPrefix, create_node, remove_run_files};
+pub use node::{
+    IpcError, RunPrefix, SUPERVISOR_PID_ENV, create_node, remove_run_files, supervisor_gone,
+};
 
 /// Byte code of a network preset in message headers: 0 default, 1 paper.
 pub fn preset_code(p: crate::nets::Preset) -> u8 {

@@ -126,6 +126,70 @@ fn res_unet_trains_identically_on_both_backends() {
     );
 }
 
+/// Per-sample normalisation of a batch is each sample run alone in training mode: the same
+/// values and the same gradients (summed over the samples), on both backends, and the
+/// running statistics stay as they were.
+#[test]
+fn per_sample_norm_equals_each_sample_alone() {
+    for (net, vm) in twin_nets(5, 2) {
+        let x = rand(&[3, 5, 32, 32], 7);
+        let r = rand(&[3, 2, 32, 32], 8);
+        let running = |vm: &VarMap| -> Vec<Vec<f32>> {
+            let d = vm.data().lock().unwrap();
+            let mut keys: Vec<_> = d.keys().filter(|k| k.contains("running")).collect();
+            keys.sort();
+            keys.iter()
+                .map(|k| d[*k].as_tensor().to_vec1::<f32>().unwrap())
+                .collect()
+        };
+        let before = running(&vm);
+        let batched = net.forward_mode(&x, NormMode::PerSample).unwrap();
+        assert_eq!(
+            running(&vm),
+            before,
+            "per-sample mode must not touch running statistics"
+        );
+        let alone: Vec<Tensor> = (0..3)
+            .map(|i| {
+                net.forward_mode(&x.narrow(0, i, 1).unwrap(), NormMode::Batch)
+                    .unwrap()
+            })
+            .collect();
+        let alone = Tensor::cat(&alone, 0).unwrap();
+        assert!(max_rel_diff(&batched, &alone) < 1e-4, "forward differs");
+        // A batch norm over the batch would differ: the test can tell the modes apart.
+        let whole = net.forward_mode(&x, NormMode::Batch).unwrap();
+        assert!(max_rel_diff(&whole, &alone) > 1e-3);
+        let gb = (&batched * &r)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let ga = (&alone * &r)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let d = vm.data().lock().unwrap();
+        let mut checked = 0;
+        for (name, var) in d.iter().filter(|(k, _)| !k.contains("running")) {
+            let (a, b) = (
+                gb.get(var.as_tensor()).unwrap(),
+                ga.get(var.as_tensor()).unwrap(),
+            );
+            assert!(
+                max_rel_diff(a, b) < 2e-3,
+                "gradient of {name}: {}",
+                max_rel_diff(a, b)
+            );
+            checked += 1;
+        }
+        assert!(checked > 40);
+    }
+}
+
 #[test]
 fn res_unet_rejects_bad_inputs_and_configs() {
     let [(fast, _), _] = twin_nets(5, 3);

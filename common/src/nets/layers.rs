@@ -35,6 +35,30 @@ impl std::str::FromStr for ConvBackend {
     }
 }
 
+/// How the batch-norm layers normalise.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NormMode {
+    /// Training: statistics of the whole batch, running averages updated.
+    Batch,
+    /// Inference: the running statistics.
+    Running,
+    /// Each sample by its own per-channel statistics over its spatial positions (what a batch
+    /// of one gives in training mode, run for the whole batch at once); running averages
+    /// untouched. The Q network's mode (see [`crate::dqn::qnet`]).
+    PerSample,
+}
+
+impl NormMode {
+    /// `Batch` when `train`, `Running` otherwise (candle's `ModuleT` flag).
+    pub fn from_train(train: bool) -> Self {
+        if train {
+            NormMode::Batch
+        } else {
+            NormMode::Running
+        }
+    }
+}
+
 /// Shape of one convolution layer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ConvConfig {
@@ -166,6 +190,15 @@ impl BatchNorm {
     /// Normalise `x` (b, c, h, w): batch statistics (and a running-average update) when
     /// `train`, running statistics otherwise; then ReLU when `relu`.
     pub fn forward_t(&self, x: &Tensor, train: bool, relu: bool) -> Result<Tensor> {
+        self.forward_mode(x, NormMode::from_train(train), relu)
+    }
+
+    /// Normalise `x` (b, c, h, w) as `mode` says; then ReLU when `relu`.
+    pub fn forward_mode(&self, x: &Tensor, mode: NormMode, relu: bool) -> Result<Tensor> {
+        if mode == NormMode::PerSample {
+            return self.forward_per_sample(x, relu);
+        }
+        let train = mode == NormMode::Batch;
         match self.backend {
             ConvBackend::Candle => {
                 let bn = candle_nn::BatchNorm::new(
@@ -197,6 +230,32 @@ impl BatchNorm {
                     self.update_running(&st)?;
                 }
                 Ok(y)
+            }
+        }
+    }
+
+    /// Per-sample statistics: the batch seen as one sample of `b · c` channels, with the
+    /// per-channel weight and bias repeated for each sample (their gradients sum over the
+    /// batch through the repeat).
+    fn forward_per_sample(&self, x: &Tensor, relu: bool) -> Result<Tensor> {
+        let (b, c, h, w) = x.dims4()?;
+        match self.backend {
+            ConvBackend::Fast => {
+                let xs = x.reshape((1, b * c, h, w))?;
+                let g = self.weight.repeat(b)?;
+                let beta = self.bias.repeat(b)?;
+                let (y, _) = batch_norm(&xs, &g, &beta, None, BN_EPS, relu)?;
+                y.reshape((b, c, h, w))
+            }
+            ConvBackend::Candle => {
+                let mean = x.mean_keepdim(3)?.mean_keepdim(2)?;
+                let d = x.broadcast_sub(&mean)?;
+                let var = d.sqr()?.mean_keepdim(3)?.mean_keepdim(2)?;
+                let y = d.broadcast_div(&(var + BN_EPS)?.sqrt()?)?;
+                let y = y
+                    .broadcast_mul(&self.weight.reshape((1, c, 1, 1))?)?
+                    .broadcast_add(&self.bias.reshape((1, c, 1, 1))?)?;
+                if relu { y.relu() } else { Ok(y) }
             }
         }
     }
@@ -270,9 +329,16 @@ impl ConvBnRelu {
     }
 }
 
+impl ConvBnRelu {
+    /// Convolution, then batch norm in `mode` with the ReLU.
+    pub fn forward_mode(&self, x: &Tensor, mode: NormMode) -> Result<Tensor> {
+        self.bn.forward_mode(&self.conv.forward(x)?, mode, true)
+    }
+}
+
 impl ModuleT for ConvBnRelu {
     fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        self.bn.forward_t(&self.conv.forward(x)?, train, true)
+        self.forward_mode(x, NormMode::from_train(train))
     }
 }
 
@@ -330,15 +396,24 @@ impl ResBlock {
     }
 }
 
-impl ModuleT for ResBlock {
-    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let y = self.conv1.forward_t(x, train)?;
-        let y = self.bn2.forward_t(&self.conv2.forward(&y)?, train, false)?;
+impl ResBlock {
+    /// The block with its batch norms in `mode`.
+    pub fn forward_mode(&self, x: &Tensor, mode: NormMode) -> Result<Tensor> {
+        let y = self.conv1.forward_mode(x, mode)?;
+        let y = self
+            .bn2
+            .forward_mode(&self.conv2.forward(&y)?, mode, false)?;
         let skip = match &self.shortcut {
-            Some((c, bn)) => bn.forward_t(&c.forward(x)?, train, false)?,
+            Some((c, bn)) => bn.forward_mode(&c.forward(x)?, mode, false)?,
             None => x.clone(),
         };
         add_relu(&y, &skip, self.backend)
+    }
+}
+
+impl ModuleT for ResBlock {
+    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        self.forward_mode(x, NormMode::from_train(train))
     }
 }
 
@@ -376,9 +451,14 @@ impl UpBlock {
     /// weight, and the half whose input needs no gradient (the network input at the last
     /// up block) then computes none.
     pub fn forward_t(&self, x: &Tensor, skip: &Tensor, train: bool) -> Result<Tensor> {
+        self.forward_mode(x, skip, NormMode::from_train(train))
+    }
+
+    /// [`UpBlock::forward_t`] with the batch norm in `mode`.
+    pub fn forward_mode(&self, x: &Tensor, skip: &Tensor, mode: NormMode) -> Result<Tensor> {
         let up = upsample2x(x, self.backend)?;
         match self.backend {
-            ConvBackend::Candle => self.conv.forward_t(&Tensor::cat(&[&up, skip], 1)?, train),
+            ConvBackend::Candle => self.conv.forward_mode(&Tensor::cat(&[&up, skip], 1)?, mode),
             ConvBackend::Fast => {
                 let conv = &self.conv.conv;
                 let (cu, cs) = (up.dim(1)?, skip.dim(1)?);
@@ -394,7 +474,7 @@ impl UpBlock {
                 let ws = w.narrow(1, cu, cs)?.contiguous()?;
                 let y =
                     (conv2d(&up, &wu, conv.bias.as_ref(), s, p)? + conv2d(skip, &ws, None, s, p)?)?;
-                self.conv.bn.forward_t(&y, train, true)
+                self.conv.bn.forward_mode(&y, mode, true)
             }
         }
     }

@@ -46,7 +46,9 @@ mod op_tests;
 
 pub use conv_op::conv2d;
 pub use im2col::ConvGeom;
-pub use layers::{BatchNorm, Conv, ConvBackend, ConvBnRelu, ConvConfig, ResBlock, UpBlock};
+pub use layers::{
+    BatchNorm, Conv, ConvBackend, ConvBnRelu, ConvConfig, NormMode, ResBlock, UpBlock,
+};
 pub use norm_op::{BnStats, batch_norm};
 pub use pool_op::{add_relu, max_pool2x2, relu, upsample_nearest2x};
 pub use unet::{Preset, ResUNet, ResUNetConfig};

@@ -11,7 +11,9 @@
 use candle_core::{Module, ModuleT, Result, Tensor};
 use candle_nn::VarBuilder;
 
-use super::layers::{Conv, ConvBackend, ConvBnRelu, ConvConfig, ResBlock, UpBlock, max_pool};
+use super::layers::{
+    Conv, ConvBackend, ConvBnRelu, ConvConfig, NormMode, ResBlock, UpBlock, max_pool,
+};
 
 /// Network width presets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -160,6 +162,13 @@ impl ResUNet {
 impl ModuleT for ResUNet {
     /// `x` (b, in_channels, H, W), H and W multiples of 32 → (b, out_channels, H, W).
     fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        self.forward_mode(x, NormMode::from_train(train))
+    }
+}
+
+impl ResUNet {
+    /// [`ModuleT::forward_t`] with every batch norm in `mode`.
+    pub fn forward_mode(&self, x: &Tensor, mode: NormMode) -> Result<Tensor> {
         let (_, c, h, w) = x.dims4()?;
         let m = ResUNetConfig::SIZE_MULTIPLE;
         if c != self.cfg.in_channels || h % m != 0 || w % m != 0 || h == 0 || w == 0 {
@@ -169,16 +178,16 @@ impl ModuleT for ResUNet {
                 x.dims()
             );
         }
-        let s1 = self.stem.forward_t(x, train)?;
-        let d1 = self.down[0].forward_t(&max_pool(&s1, self.cfg.backend)?, train)?;
-        let d2 = self.down[1].forward_t(&d1, train)?;
-        let d3 = self.down[2].forward_t(&d2, train)?;
-        let d4 = self.down[3].forward_t(&d3, train)?;
-        let u = self.up[0].forward_t(&d4, &d3, train)?;
-        let u = self.up[1].forward_t(&u, &d2, train)?;
-        let u = self.up[2].forward_t(&u, &d1, train)?;
-        let u = self.up[3].forward_t(&u, &s1, train)?;
-        let u = self.up[4].forward_t(&u, x, train)?;
+        let s1 = self.stem.forward_mode(x, mode)?;
+        let d1 = self.down[0].forward_mode(&max_pool(&s1, self.cfg.backend)?, mode)?;
+        let d2 = self.down[1].forward_mode(&d1, mode)?;
+        let d3 = self.down[2].forward_mode(&d2, mode)?;
+        let d4 = self.down[3].forward_mode(&d3, mode)?;
+        let u = self.up[0].forward_mode(&d4, &d3, mode)?;
+        let u = self.up[1].forward_mode(&u, &d2, mode)?;
+        let u = self.up[2].forward_mode(&u, &d1, mode)?;
+        let u = self.up[3].forward_mode(&u, &s1, mode)?;
+        let u = self.up[4].forward_mode(&u, x, mode)?;
         self.head.forward(&u)
     }
 }

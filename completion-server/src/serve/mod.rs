@@ -44,6 +44,8 @@ pub enum StopReason {
     Terminated,
     /// A signal interrupted the wait (SIGINT or SIGTERM arriving while waiting).
     Interrupted,
+    /// The supervisor that started the server died ([`sscnav_common::ipc::supervisor_gone`]).
+    SupervisorGone,
 }
 
 /// Counters since the server started.
@@ -186,6 +188,9 @@ impl Server {
                 WaitSetRunResult::TerminationRequest => return Ok(StopReason::Terminated),
                 WaitSetRunResult::Interrupt => return Ok(StopReason::Interrupted),
                 WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => {}
+            }
+            if sscnav_common::ipc::supervisor_gone() {
+                return Ok(StopReason::SupervisorGone);
             }
             if last_cleanup.elapsed() >= CLEANUP_EVERY {
                 let c = self.node.try_cleanup_dead_nodes();

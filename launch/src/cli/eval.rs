@@ -23,7 +23,9 @@ pub struct Args {
     /// Q-network weights (default: the run directory's learner checkpoint).
     #[arg(long)]
     pub weights: Option<PathBuf>,
-    /// Output directory (default: <run dir>/eval-<episode file name>).
+    /// Output directory (default: <run dir>/eval-<episode file name>-u<updates of the
+    /// weights> for a learner checkpoint, else eval-<episode file name>-<weights file name>;
+    /// a rerun on the same weights resumes there).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Run directory of the trained run (default: runs/<run.name>).
@@ -38,6 +40,22 @@ pub struct Args {
     /// Directory of the actor binary (default: launch's own).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
+}
+
+/// `u<updates>` of a learner checkpoint (its metadata), else the weights file's stem: the
+/// default output directory differs per weights, so evaluating a later checkpoint never
+/// meets the earlier one's results (the actor would refuse to mix them).
+fn weights_tag(weights: &std::path::Path) -> anyhow::Result<String> {
+    let ck = sscnav_common::nets::checkpoint::read(weights)?;
+    Ok(match ck.metadata.get("updates") {
+        Some(u) if ck.metadata.get("format").map(String::as_str) == Some("sscnav-learner-v1") => {
+            format!("u{u}")
+        }
+        _ => weights
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "weights".into()),
+    })
 }
 
 /// Run `launch eval`.
@@ -68,7 +86,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .unwrap_or_else(|| "episodes".into());
     let out = match &args.out {
         Some(o) => o.clone(),
-        None => dir.root().join(format!("eval-{stem}")),
+        None => dir
+            .root()
+            .join(format!("eval-{stem}-{}", weights_tag(&weights)?)),
     };
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     // The actor reads the run file as launch resolved it (absolute paths).

@@ -318,6 +318,9 @@ impl Supervisor {
                 .with_context(|| format!("waiting for {}", role.name()))?
                 .map(|s| (Exit::from_status(s), since.elapsed())),
             State::Pending { at } if now >= *at => {
+                if crate::signals::termination_requested() {
+                    return Ok(Some(Outcome::Interrupted));
+                }
                 self.spawn(i)?;
                 return Ok(None);
             }
@@ -377,6 +380,14 @@ impl Supervisor {
             .saturating_mul(1u32 << slot.backoff_level.min(16))
             .min(self.policy.backoff_max);
         slot.backoff_level += 1;
+        // Exit code 0 from anything but the learner means someone asked it to stop
+        // (SIGTERM / SIGINT): when that someone is stopping the whole run (a terminal's
+        // Ctrl-C, `timeout`), launch's own signal may arrive a moment later; wait for it.
+        let delay = if exit.is_success() {
+            delay.max(Duration::from_secs(2))
+        } else {
+            delay
+        };
         slot.state = State::Pending { at: now + delay };
         self.restarts += 1;
         let crashes = slot.crashes.len();
