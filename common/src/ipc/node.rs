@@ -236,6 +236,24 @@ pub fn remove_run_files(prefix: &RunPrefix) -> Result<usize, IpcError> {
     Ok(files.len())
 }
 
+/// Environment variable through which `launch` tells each child its own pid.
+pub const SUPERVISOR_PID_ENV: &str = "SSCNAV_SUPERVISOR_PID";
+
+/// Whether the process was started by a supervisor (`SSCNAV_SUPERVISOR_PID` set) that is no
+/// longer its parent: the supervisor died without stopping it (SIGKILL), so the child was
+/// re-parented. The process loops treat this as a termination request, so a killed
+/// `launch` leaves no orphaned actors, learner or server behind. Without the variable (a
+/// process started by hand) it is always false.
+pub fn supervisor_gone() -> bool {
+    static SUPERVISOR: std::sync::OnceLock<Option<u32>> = std::sync::OnceLock::new();
+    let sup = SUPERVISOR.get_or_init(|| {
+        std::env::var(SUPERVISOR_PID_ENV)
+            .ok()
+            .and_then(|v| v.trim().parse::<u32>().ok())
+    });
+    sup.is_some_and(|pid| std::os::unix::process::parent_id() != pid)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -269,20 +287,3 @@ mod tests {
     }
 }
 
-/// Environment variable through which `launch` tells each child its own pid.
-pub const SUPERVISOR_PID_ENV: &str = "SSCNAV_SUPERVISOR_PID";
-
-/// Whether the process was started by a supervisor (`SSCNAV_SUPERVISOR_PID` set) that is no
-/// longer its parent: the supervisor died without stopping it (SIGKILL), so the child was
-/// re-parented. The process loops treat this as a termination request, so a killed
-/// `launch` leaves no orphaned actors, learner or server behind. Without the variable (a
-/// process started by hand) it is always false.
-pub fn supervisor_gone() -> bool {
-    static SUPERVISOR: std::sync::OnceLock<Option<u32>> = std::sync::OnceLock::new();
-    let sup = SUPERVISOR.get_or_init(|| {
-        std::env::var(SUPERVISOR_PID_ENV)
-            .ok()
-            .and_then(|v| v.trim().parse::<u32>().ok())
-    });
-    sup.is_some_and(|pid| std::os::unix::process::parent_id() != pid)
-}
