@@ -253,8 +253,10 @@ fn a_killed_client_does_not_take_the_server_down() {
     let mut run = Run::new("serve-killed");
     let server = run.spawn_server(4);
     // Kill client processes until one died with a request the server received but had not
-    // answered: the victim saw 2 answers (its start-up probe and request 0), so a third
-    // request served in its round was in flight when it died. At most 8 tries.
+    // answered: a victim that printed n answers had n + 1 answered (its start-up probe too),
+    // so one more request served in its round was in flight when it died. Killed a few
+    // milliseconds after its first answer (longer each round), when it is most likely
+    // waiting for the next. At most 8 tries.
     let mut in_flight = false;
     for round in 0..8 {
         let before = served(&run.server_log(1));
@@ -278,12 +280,15 @@ fn a_killed_client_does_not_take_the_server_down() {
         let mut lines = BufReader::new(victim.stdout.take().unwrap()).lines();
         let first = lines.next().expect("the client printed nothing").unwrap();
         assert!(first.starts_with("answered 0"), "{first}");
+        std::thread::sleep(Duration::from_millis(3 + 5 * round));
         victim.kill().unwrap();
         victim.wait().unwrap();
         run.watchdog.check();
+        // Every answer the victim printed before it died (stdout is line-buffered).
+        let printed = 1 + lines.map_while(Result::ok).filter(|l| l.starts_with("answered")).count();
         // Give the server time to finish the batch it may be computing.
         std::thread::sleep(Duration::from_millis(500));
-        if served(&run.server_log(1)) - before >= 3 {
+        if served(&run.server_log(1)) - before > printed + 1 {
             in_flight = true;
             break;
         }
