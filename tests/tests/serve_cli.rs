@@ -285,7 +285,10 @@ fn a_killed_client_does_not_take_the_server_down() {
         victim.wait().unwrap();
         run.watchdog.check();
         // Every answer the victim printed before it died (stdout is line-buffered).
-        let printed = 1 + lines.map_while(Result::ok).filter(|l| l.starts_with("answered")).count();
+        let printed = 1 + lines
+            .map_while(Result::ok)
+            .filter(|l| l.starts_with("answered"))
+            .count();
         // Give the server time to finish the batch it may be computing.
         std::thread::sleep(Duration::from_millis(500));
         if served(&run.server_log(1)) - before > printed + 1 {

@@ -286,4 +286,3 @@ mod tests {
         assert_eq!(run_files(&prefix).unwrap(), Vec::<PathBuf>::new());
     }
 }
-
