@@ -290,6 +290,8 @@ mod config_file_tests {
         for (name, text) in [
             ("default.toml", include_str!("../../configs/default.toml")),
             ("smoke.toml", include_str!("../../configs/smoke.toml")),
+            ("learn.toml", include_str!("../../configs/learn.toml")),
+            ("learn-sa.toml", include_str!("../../configs/learn-sa.toml")),
         ] {
             let path = Path::new("configs").join(name);
             let rf = RunFile::parse(text, &path).unwrap();
