@@ -231,21 +231,15 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
             if u.is_multiple_of(l.publish_every) {
                 let blob = trainer.online().to_blob(u)?;
                 ports.publish_weights(&qcfg, &blob, u, transitions)?;
-                let (loss, mean_q, mean_target) = window.means();
-                let dt = window_start.elapsed().as_secs_f64().max(1e-9);
-                metrics.write(&MetricsLine {
-                    updates: u,
+                metrics.write(&metrics_line(
+                    u,
                     transitions,
-                    lost: replay.lost(),
                     rejected,
-                    loss,
-                    mean_q,
-                    mean_target,
-                    replay_size: replay.len() as u64,
-                    updates_per_s: (window.n as f64 / dt) as f32,
-                    wall_s: start.elapsed().as_secs_f64(),
-                    unix_ms: Heartbeat::new(ProcessKind::Learner, 0, 0, 0).unix_ms,
-                })?;
+                    &replay,
+                    &window,
+                    window_start,
+                    start,
+                ))?;
                 window = Window::default();
                 window_start = Instant::now();
             }
@@ -285,21 +279,15 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
         },
         l,
     )?;
-    let (loss, mean_q, mean_target) = window.means();
-    let dt = window_start.elapsed().as_secs_f64().max(1e-9);
-    metrics.write(&MetricsLine {
-        updates: trainer.updates(),
+    metrics.write(&metrics_line(
+        trainer.updates(),
         transitions,
-        lost: replay.lost(),
         rejected,
-        loss,
-        mean_q,
-        mean_target,
-        replay_size: replay.len() as u64,
-        updates_per_s: (window.n as f64 / dt) as f32,
-        wall_s: start.elapsed().as_secs_f64(),
-        unix_ms: Heartbeat::new(ProcessKind::Learner, 0, 0, 0).unix_ms,
-    })?;
+        &replay,
+        &window,
+        window_start,
+        start,
+    ))?;
     save(&trainer, &replay, transitions)?;
     let blob = trainer.online().to_blob(trainer.updates())?;
     ports.publish_weights(&qcfg, &blob, trainer.updates(), transitions)?;
@@ -374,4 +362,31 @@ fn drain(
         }
     }
     Ok(())
+}
+
+/// The metrics line of the window that began at `window_start` (the process began at `start`).
+fn metrics_line(
+    updates: u64,
+    transitions: u64,
+    rejected: u64,
+    replay: &ReplayBuffer,
+    window: &Window,
+    window_start: Instant,
+    start: Instant,
+) -> MetricsLine {
+    let (loss, mean_q, mean_target) = window.means();
+    let dt = window_start.elapsed().as_secs_f64().max(1e-9);
+    MetricsLine {
+        updates,
+        transitions,
+        lost: replay.lost(),
+        rejected,
+        loss,
+        mean_q,
+        mean_target,
+        replay_size: replay.len() as u64,
+        updates_per_s: (window.n as f64 / dt) as f32,
+        wall_s: start.elapsed().as_secs_f64(),
+        unix_ms: sscnav_common::ipc::heartbeat::unix_ms_now(),
+    }
 }

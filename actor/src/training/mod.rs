@@ -150,10 +150,6 @@ pub fn episode_sampler_seed(run_seed: u64, actor: u32, n: u64) -> u64 {
     run_seed ^ (u64::from(actor) << 40) ^ n
 }
 
-fn now_ms() -> u64 {
-    Heartbeat::new(ProcessKind::Actor, 0, 0, 0).unix_ms
-}
-
 /// Run the actor until a termination request.
 pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
     let rf = &opts.run_file;
@@ -407,7 +403,7 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
             weights_updates: (updates != NO_WEIGHTS).then_some(updates),
             stop_reason: result.stop_reason,
             env_steps: totals.env_steps,
-            unix_ms: now_ms(),
+            unix_ms: sscnav_common::ipc::heartbeat::unix_ms_now(),
         };
         let mut s = serde_json::to_string(&line)?;
         s.push('\n');

@@ -202,20 +202,6 @@ impl QNet {
         self.head_values(out)
     }
 
-    /// [`QNet::q_values`] the slow way: each sample run alone as a batch of one in training
-    /// mode (the definition the batched path must equal; tests and benchmarks).
-    pub fn q_values_one_by_one(&self, x: &Tensor) -> Result<Tensor, DqnError> {
-        let b = x.dim(0)?;
-        let mut outs = Vec::with_capacity(b);
-        for i in 0..b {
-            outs.push(
-                self.net
-                    .forward_mode(&x.narrow(0, i, 1)?, NormMode::Batch)?,
-            );
-        }
-        self.head_values(Tensor::cat(&outs, 0)?)
-    }
-
     fn head_values(&self, out: Tensor) -> Result<Tensor, DqnError> {
         let (b, c, h, w) = out.dims4()?;
         Ok(if self.cfg.variant == Variant::Sa {

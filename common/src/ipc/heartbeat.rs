@@ -121,13 +121,19 @@ pub fn heartbeats_service(
         .map_err(|e| IpcError::iceoryx(format!("opening {name}"), e))
 }
 
+/// Milliseconds since the Unix epoch (0 if the clock is before it): the time stamp of
+/// heartbeats and of the processes' JSONL lines.
+pub fn unix_ms_now() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_millis() as u64)
+        .unwrap_or(0)
+}
+
 impl Heartbeat {
     /// A heartbeat of `kind` / `id` from this process, stamped now, counters zero.
     pub fn new(kind: ProcessKind, id: u32, seq: u64, state: u8) -> Heartbeat {
-        let unix_ms = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_millis() as u64)
-            .unwrap_or(0);
+        let unix_ms = unix_ms_now();
         Heartbeat {
             layout_version: HEARTBEAT_LAYOUT_VERSION,
             kind: kind as u8,
