@@ -1,4 +1,4 @@
-//! The Q network: the reference ResNet U-Net ([`ResUNet`]) on the 83-channel state
+//! The Q network: the reference ResNet U-Net ([`ResUNet`]) on the 86-channel state
 //! ([`super::state`]), a Q value per action.
 //!
 //! - Spatial variants: one output channel, read as `cells²` Q values (pixel `row · cells + col`).
@@ -9,7 +9,7 @@
 //! Initialisation is deterministic from a seed (Kaiming-normal convolution weights, uniform
 //! head bias, batch norm 1 / 0, as the layers' own initialisers but from a ChaCha8 stream), so
 //! a fresh run is reproducible. Weights travel as a safetensors blob ([`QNet::to_blob`]) with
-//! metadata `format = "sscnav-q-v1"`, `preset`, `variant`, `cells`, `updates`, and every reader
+//! metadata `format = "sscnav-q-v2"`, `preset`, `variant`, `cells`, `updates`, and every reader
 //! checks them.
 
 use std::collections::BTreeMap;
@@ -27,7 +27,7 @@ use crate::nets::{ConvBackend, NormMode, Preset, ResUNet, ResUNetConfig};
 use crate::runfile::Variant;
 
 /// `format` metadata of a Q-weights blob or file.
-pub const Q_FORMAT: &str = "sscnav-q-v1";
+pub const Q_FORMAT: &str = "sscnav-q-v2";
 
 /// Shape of a Q network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -189,7 +189,7 @@ impl QNet {
         &self.cfg
     }
 
-    /// Q values (b, actions) of a batch of inputs (b, 83, cells, cells).
+    /// Q values (b, actions) of a batch of inputs (b, 86, cells, cells).
     ///
     /// Batch norm normalises **each sample by its own statistics** ([`NormMode::PerSample`]:
     /// what a batch of one gives in training mode, computed for the whole batch at once), so
@@ -211,7 +211,7 @@ impl QNet {
         })
     }
 
-    /// The network input of a batch of compact states (b, 83, cells, cells).
+    /// The network input of a batch of compact states (b, 86, cells, cells).
     pub fn input(&self, states: &[(&[u8], u8)]) -> Result<Tensor, DqnError> {
         let cells = self.cfg.cells;
         let per = Q_IN_CHANNELS * cells * cells;

@@ -9,16 +9,25 @@
 //! - `conf[2k·n + i]`: the cell's confidence quantised as `round(c · 255)`.
 //!
 //! With `k` = [`TOP_K`] = 4 that is 9 bytes a cell: 36,864 bytes at 64² (the f32 state
-//! would be 83 × 4 × 4096 = 1.36 MB; the f32 softmax + confidence alone 672 KB), 147,456 at
+//! would be 86 × 4 × 4096 = 1.36 MB; the f32 softmax + confidence alone 672 KB), 147,456 at
 //! 128². The mass outside the top 4 is dropped (not renormalised).
 //!
 //! **The actor acts on exactly what the learner trains on**: it builds the compact state, then
 //! expands it with [`CompactState::write_q_input`], the same function the learner uses.
 //!
-//! # Network input (83 channels)
+//! # Network input (86 channels)
 //! Channels 0..41: the completion (Σ of the top-k probabilities into their channels);
 //! channel 41: confidence; channels 42..83: the target's one-hot over the 41 map channels,
-//! tiled (the paper's N + 1 = 41 goal channels).
+//! tiled (the paper's N + 1 = 41 goal channels); channels 83..86: the **agent geometry** of
+//! each cell, its centre's agent-frame right offset, forward offset and distance from the
+//! agent, divided by half the map side (so right, forward ∈ (−1, 1), distance ∈ [0, √2)).
+//!
+//! The geometry channels are not in the paper. A spatial action moves the agent one step
+//! toward the chosen cell, so a cell's Q value depends on the cell's direction from the agent,
+//! the map centre; a fully convolutional network is translation-equivariant and can only learn
+//! where the centre is from its padding. The channels hand it the direction (CoordConv, Liu et
+//! al. 2018; the spatial-action-map agents of Wu et al. 2020 likewise get agent-position and
+//! distance channels). They are the same for every state, so they are not stored.
 //!
 //! # Variants
 //! | variant | channels 0..41 | confidence channel |
@@ -187,7 +196,7 @@ impl CompactState {
         })
     }
 
-    /// Expand into the network input, `83 · cells²` f32 (channel-major) written into `out`.
+    /// Expand into the network input, `86 · cells²` f32 (channel-major) written into `out`.
     pub fn write_q_input(&self, out: &mut [f32]) -> Result<(), DqnError> {
         write_q_input(&self.bytes, self.cells, self.goal, out)
     }
@@ -195,7 +204,7 @@ impl CompactState {
 
 /// Expand compact-state `bytes` (checked by [`CompactState::from_bytes`] or built by
 /// [`CompactState::build`]) of `cells²` cells and target channel `goal` into the network
-/// input, `83 · cells²` f32 (channel-major) written into `out`.
+/// input, `86 · cells²` f32 (channel-major) written into `out`.
 pub fn write_q_input(
     bytes: &[u8],
     cells: usize,
@@ -232,10 +241,30 @@ pub fn write_q_input(
     for (o, &c) in c_out.iter_mut().zip(conf) {
         *o = f32::from(c) / 255.0;
     }
-    let g = &mut out[(NUM_CHANNELS + 1) * n..];
+    let (g, geometry) = out[(NUM_CHANNELS + 1) * n..].split_at_mut(NUM_CHANNELS * n);
     g.fill(0.0);
     g[goal * n..(goal + 1) * n].fill(1.0);
+    write_geometry(cells, geometry);
     Ok(())
+}
+
+/// The agent-geometry channels (module docs) of a `cells²` map: right, forward, distance,
+/// each `cells²` values, into `out` (`3 · cells²`).
+fn write_geometry(cells: usize, out: &mut [f32]) {
+    let n = cells * cells;
+    let (right, rest) = out.split_at_mut(n);
+    let (forward, dist) = rest.split_at_mut(n);
+    let step = 2.0 / cells as f32;
+    for row in 0..cells {
+        let f = 1.0 - (row as f32 + 0.5) * step;
+        for col in 0..cells {
+            let r = -1.0 + (col as f32 + 0.5) * step;
+            let i = row * cells + col;
+            right[i] = r;
+            forward[i] = f;
+            dist[i] = (r * r + f * f).sqrt();
+        }
+    }
 }
 
 /// The action set of a variant.

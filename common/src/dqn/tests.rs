@@ -106,6 +106,49 @@ fn the_compact_state_keeps_the_top_classes_and_expands_per_variant() {
     assert!(CompactState::build(Variant::Cf, goal, CELLS, &obs[1..], None).is_err());
 }
 
+#[test]
+fn the_geometry_channels_hold_each_cells_offset_from_the_agent() {
+    // Channels 83..86 of every state: the agent-frame (right, forward) offset of the point the
+    // cell's spatial action moves toward, and its distance, in half map sides.
+    let s = state(3);
+    let mut x = vec![0f32; Q_IN_CHANNELS * N];
+    s.write_q_input(&mut x).unwrap();
+    let map = crate::mapping::MapConfig {
+        cells: CELLS,
+        ..crate::mapping::MapConfig::default()
+    };
+    let pose = crate::geom::Pose::new(1.5, -2.0, 0.9);
+    let win = crate::mapping::AgentWindow::new(&pose, &map);
+    let actions = ActionSpace::of(Variant::Sscnav, CELLS);
+    let half = map.size_m / 2.0;
+    for i in [0, 31, 32 * 16 + 16, 32 * 15 + 15, 777, N - 1] {
+        let crate::task::Action::MoveToward { x: wx, z: wz } =
+            actions.to_env_action(i, &pose, &map).unwrap()
+        else {
+            panic!("cell {i}: not a spatial action")
+        };
+        let (right, forward) = win.to_agent(wx, wz);
+        let (r, f, d) = (x[83 * N + i], x[84 * N + i], x[85 * N + i]);
+        assert!(
+            (r * half - right).abs() < 1e-4,
+            "cell {i}: right {r} vs {right}"
+        );
+        assert!(
+            (f * half - forward).abs() < 1e-4,
+            "cell {i}: forward {f} vs {forward}"
+        );
+        assert!((d - (r * r + f * f).sqrt()).abs() < 1e-6);
+    }
+    // Row 0 is ahead, column 0 to the left; the four cells around the centre are the nearest.
+    assert!(x[84 * N] > 0.9 && x[83 * N] < -0.9);
+    let nearest = argmax(&x[85 * N..86 * N].iter().map(|d| -d).collect::<Vec<_>>());
+    assert_eq!(nearest, 15 * CELLS + 15);
+    // The same for every state: not part of what is stored.
+    let mut y = vec![0f32; Q_IN_CHANNELS * N];
+    state(9).write_q_input(&mut y).unwrap();
+    assert_eq!(x[83 * N..], y[83 * N..]);
+}
+
 proptest! {
     #[test]
     fn compact_states_round_trip_through_their_bytes(labels in proptest::collection::vec(0u8..=40, N), goal in 0u8..41) {

@@ -11,7 +11,7 @@
 //!   update, on `s'` and in the actors alike; `s'` is evaluated without gradients;
 //! - every `target_update` updates the target network is set to the online one.
 //!
-//! The checkpoint (`format = "sscnav-learner-v1"`) holds the online and target networks
+//! The checkpoint (`format = "sscnav-learner-v2"`) holds the online and target networks
 //! (`online.*`, `target.*`), Adam's moments (`adam.m.*`, `adam.v.*`), and in its metadata the
 //! configuration (preset, variant, cells: a file of another one is refused) and the counters
 //! the caller adds (updates, transitions, the sampling generator's position). The replay
@@ -29,7 +29,7 @@ use crate::nets::adam::{Adam, AdamConfig};
 use crate::nets::checkpoint::{self, CheckpointError};
 
 /// `format` metadata of a learner checkpoint.
-pub const CHECKPOINT_FORMAT: &str = "sscnav-learner-v1";
+pub const CHECKPOINT_FORMAT: &str = "sscnav-learner-v2";
 
 /// Huber δ of the loss.
 pub const HUBER_DELTA: f64 = 1.0;

@@ -4,7 +4,7 @@
 //! user header, history [`WEIGHTS_HISTORY`](super::services::WEIGHTS_HISTORY) so a late
 //! joiner gets the latest weights. The slice is a safetensors blob of the online Q network
 //! (every variable, batch-norm running statistics included, under its ResUNet name; metadata
-//! `format = "sscnav-q-v1"`, `preset`, `variant`, `cells`, `updates`; see
+//! `format = "sscnav-q-v2"`, `preset`, `variant`, `cells`, `updates`; see
 //! [`crate::dqn::qnet`]). Actors poll it every `actors.weights_poll_steps` steps and never
 //! wait on it.
 

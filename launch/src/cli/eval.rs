@@ -48,7 +48,10 @@ pub struct Args {
 fn weights_tag(weights: &std::path::Path) -> anyhow::Result<String> {
     let ck = sscnav_common::nets::checkpoint::read(weights)?;
     Ok(match ck.metadata.get("updates") {
-        Some(u) if ck.metadata.get("format").map(String::as_str) == Some("sscnav-learner-v1") => {
+        Some(u)
+            if ck.metadata.get("format").map(String::as_str)
+                == Some(sscnav_common::dqn::train::CHECKPOINT_FORMAT) =>
+        {
             format!("u{u}")
         }
         _ => weights
