@@ -119,6 +119,20 @@ impl IouCounts {
         (self.union[c] > 0).then(|| self.inter[c] as f64 / self.union[c] as f64)
     }
 
+    /// Per class, the larger of the two unions: the reference class set of a comparison
+    /// between two methods (a class counts when either method's union is non-empty).
+    pub fn union_with(&self, other: &IouCounts) -> IouCounts {
+        IouCounts {
+            inter: vec![0; NUM_CATEGORIES],
+            union: self
+                .union
+                .iter()
+                .zip(&other.union)
+                .map(|(&a, &b)| a.max(b))
+                .collect(),
+        }
+    }
+
     /// Mean IoU over `classes` whose union (in `reference`, so every method is averaged
     /// over the same classes) is non-empty.
     pub fn mean_over(&self, classes: &[usize], reference: &IouCounts) -> f64 {
@@ -298,10 +312,7 @@ pub fn evaluate(opts: &EvalOptions) -> anyhow::Result<EvalReport> {
         }
     }
     // Every method is averaged over the classes present in the ground truth of the cells.
-    let mut reference = IouCounts::default();
-    for c in 0..NUM_CATEGORIES {
-        reference.union[c] = comp.union[c].max(fill.union[c]);
-    }
+    let reference = comp.union_with(&fill);
     let mean = |x: &IouCounts, cl: &[usize]| x.mean_over(cl, &reference);
     let unobserved_b = vec![0.0f32; c_un.len()];
     let report = EvalReport {

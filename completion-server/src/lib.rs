@@ -9,12 +9,14 @@
 //! | [`cli`] | command line, one file per subcommand |
 //! | [`evaluation`] | IoU vs nearest fill / no completion, ECE and AUROC vs binary confidence, Fig. 4 |
 //! | [`training`] | completion / confidence training: batches, masked losses, checkpoints, curves |
+//! | [`prior`] | logit adjustment of a trained completion for the class-mean IoU (`tune-prior`) |
 //! | [`netbench`] | timing of the reference networks (stock candle vs fast path) |
 //! | [`serve`] | the serving core: batching requests, answering, waking clients, the WaitSet loop |
 
 pub mod cli;
 pub mod evaluation;
 pub mod netbench;
+pub mod prior;
 pub mod serve;
 pub mod training;
 

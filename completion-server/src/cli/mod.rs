@@ -9,6 +9,7 @@ pub mod eval;
 pub mod request;
 pub mod serve;
 pub mod train;
+pub mod tune_prior;
 
 /// sscnav-rs completion server: map completion / confidence networks and their tools.
 #[derive(Debug, Parser)]
@@ -34,6 +35,8 @@ pub enum Command {
     TrainCompletion(train::Args),
     /// Train the confidence network with the completion frozen (stage 2; resumable).
     TrainConfidence(train::Args),
+    /// Choose the logit adjustment τ on training houses; write the adjusted weights.
+    TunePrior(tune_prior::Args),
     /// Evaluate completion (IoU vs baselines) and confidence (ECE, AUROC vs binary).
     Eval(eval::Args),
     /// Serve completions of one run over iceoryx2 until SIGINT / SIGTERM.
@@ -51,6 +54,7 @@ pub fn dispatch(command: Command) -> anyhow::Result<()> {
         Command::BenchConv(args) => bench_conv::run(args),
         Command::TrainCompletion(args) => train::run(crate::training::Stage::Completion, args),
         Command::TrainConfidence(args) => train::run(crate::training::Stage::Confidence, args),
+        Command::TunePrior(args) => tune_prior::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Serve(args) => serve::run(args),
         Command::Request(args) => request::run(args),

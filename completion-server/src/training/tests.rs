@@ -173,3 +173,85 @@ fn bad_checkpoints_and_datasets_are_refused_naming_the_file() {
     );
     assert!(err.contains("shard-00000.bin"), "{err}");
 }
+
+#[test]
+fn tune_prior_folds_the_adjustment_into_the_head_bias_and_refuses_held_out_or_adjusted_input() {
+    use crate::prior::{HEAD_BIAS, TuneOptions, adjustment, tune};
+    use sscnav_common::nets::checkpoint;
+    let tmp = TempDir::new("prior");
+    let (data, out) = (tmp.0.join("data"), tmp.0.join("c"));
+    tiny_dataset(&data, 3);
+    let w = train(&opts(&data, &out, 20)).unwrap();
+    let adjusted = tmp.0.join("adjusted.safetensors");
+    let topts = |weights: &Path, taus: Vec<f64>, out: Option<PathBuf>| TuneOptions {
+        weights: weights.to_path_buf(),
+        data: data.clone(),
+        preset: Preset::Default,
+        samples: 3,
+        taus,
+        batch: 4,
+        out,
+    };
+    let r = tune(&topts(&w, vec![0.0, 0.5, 2.0], Some(adjusted.clone()))).unwrap();
+    assert_eq!(r.rows.len(), 3);
+    let best = r
+        .rows
+        .iter()
+        .find(|row| row.tau == r.best_tau)
+        .unwrap()
+        .clone();
+    assert!(r.rows.iter().all(|row| row.mean_iou <= best.mean_iou));
+    // The file: only the head bias moved, by exactly the adjustment of the best τ.
+    let (a, b) = (
+        checkpoint::read(&w).unwrap(),
+        checkpoint::read(&adjusted).unwrap(),
+    );
+    let want = adjustment(&r.prior, r.best_tau);
+    for (name, t) in &a.tensors {
+        let (x, y) = (
+            t.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+            b.tensors[name]
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap(),
+        );
+        for (i, (x, y)) in x.iter().zip(&y).enumerate() {
+            let d = if name == HEAD_BIAS { want[i] } else { 0.0 };
+            assert!((y - x - d).abs() < 1e-5, "{name}[{i}]: {x} → {y}");
+        }
+    }
+    assert_eq!(
+        b.metadata["logit_adjustment_tau"],
+        format!("{}", r.best_tau)
+    );
+    // Behaviour: the adjusted network at τ = 0 predicts what the sweep measured for the best τ.
+    let again = tune(&topts(&adjusted, vec![0.0], None)).unwrap();
+    assert!((again.rows[0].mean_iou - best.mean_iou).abs() < 1e-9);
+    // Adjusting twice, or choosing τ on held-out houses, is refused with the reason.
+    let err = format!(
+        "{:#}",
+        tune(&topts(
+            &adjusted,
+            vec![0.0],
+            Some(tmp.0.join("x.safetensors"))
+        ))
+        .unwrap_err()
+    );
+    assert!(err.contains("already logit-adjusted"), "{err}");
+    let val = tmp.0.join("val");
+    let mut cfg = DatagenConfig::new("default", 1, 1).unwrap();
+    cfg.camera_width = 48;
+    cfg.camera_height = 36;
+    cfg.steps_per_episode = 10;
+    cfg.samples_per_episode = 1;
+    cfg.split = "val".into();
+    write_dataset(&val, &cfg, &mut |_| {}).unwrap();
+    let mut o = topts(&w, vec![0.0], None);
+    o.data = val.clone();
+    let err = format!("{:#}", tune(&o).unwrap_err());
+    assert!(
+        err.contains("training split") && err.contains("val"),
+        "{err}"
+    );
+}

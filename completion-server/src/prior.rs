@@ -1,0 +1,335 @@
+//! Logit adjustment of a trained completion network for the class-mean IoU (`completion-server
+//! tune-prior`).
+//!
+//! The completion is trained with per-pixel cross-entropy, so its arg-max favours frequent
+//! classes (floor, wall) on uncertain cells: rare classes are almost never predicted and score
+//! an IoU near 0, which the mean over classes counts as much as the floor. Subtracting
+//! `τ · ln π_c` from the logits, `π_c` the frequency of class `c` among the cells the loss sees,
+//! is the logit adjustment of Menon et al. (ICLR 2021, "Long-tail learning via logit
+//! adjustment"): `τ = 1` turns the arg-max of `p(c | x)` into the arg-max of `p(x | c)` (the
+//! balanced-error rule), `τ = 0` leaves the network as is.
+//!
+//! The adjustment is a constant per class, so it is folded into the bias of the completion's
+//! 1 × 1 head: the adjusted file is an ordinary completion checkpoint that every consumer (the
+//! confidence network's training, the server, the Q network's state) reads as is. Per class,
+//! `adj_c = −τ · (ln π_c − ln π_max)` (≥ 0: the most frequent class keeps its bias); classes the
+//! tuning data never shows (ceiling, misc, and "unknown" — never a target) get `adj_c = 0`, and
+//! `π_c` is floored at [`MIN_PRIOR`] so a class seen a handful of times is not pushed
+//! everywhere.
+//!
+//! `τ` is chosen on **training houses** (a dataset of the training split) as the one of the
+//! candidates with the highest class-mean IoU on unobserved-but-ground-truth-observed cells;
+//! the held-out evaluation (`eval` on validation or test houses) never sees the choice.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use candle_core::{Device, Tensor};
+use sscnav_common::completion::{CompletionConfig, CompletionNets, encode_observed};
+use sscnav_common::dataset::{Dataset, INPUTS_PER_SAMPLE};
+use sscnav_common::labels::{NUM_CATEGORIES, NUM_CHANNELS, TARGETS, UNKNOWN_CHANNEL};
+use sscnav_common::nets::{Preset, checkpoint};
+
+use crate::evaluation::{IouCounts, nearest_fill};
+use crate::training::batch::loss_mask;
+
+/// Smallest class frequency the adjustment uses (a rarer class is treated as this frequent).
+pub const MIN_PRIOR: f64 = 1e-4;
+
+/// Name of the completion head's bias in a checkpoint.
+pub const HEAD_BIAS: &str = "completion.head.bias";
+
+/// Options of `tune-prior`.
+#[derive(Debug, Clone)]
+pub struct TuneOptions {
+    /// Trained completion (+ confidence) weights.
+    pub weights: PathBuf,
+    /// A dataset of training houses.
+    pub data: PathBuf,
+    /// Network preset.
+    pub preset: Preset,
+    /// Samples used (spread evenly over the dataset), each with its 4 inputs.
+    pub samples: usize,
+    /// Candidate values of τ.
+    pub taus: Vec<f64>,
+    /// Maps per inference batch.
+    pub batch: usize,
+    /// Where to write the adjusted weights (the best τ), if anywhere.
+    pub out: Option<PathBuf>,
+}
+
+/// One row of the sweep.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct TauRow {
+    /// τ.
+    pub tau: f64,
+    /// Mean IoU over classes (the evaluation's convention).
+    pub mean_iou: f64,
+    /// Mean IoU over the 7 targets.
+    pub target_iou: f64,
+    /// Nearest-neighbour fill on the same cells and class set: mean, targets.
+    pub nearest_fill: [f64; 2],
+}
+
+/// Result of a sweep.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct TuneReport {
+    /// Class frequencies among the evaluated cells, channels 0..41.
+    pub prior: Vec<f64>,
+    /// Per candidate τ.
+    pub rows: Vec<TauRow>,
+    /// The chosen τ (highest mean IoU).
+    pub best_tau: f64,
+}
+
+/// The per-channel logit adjustment of `prior` (module docs).
+pub fn adjustment(prior: &[f64], tau: f64) -> Vec<f32> {
+    let seen = |c: usize| c < UNKNOWN_CHANNEL && prior[c] > 0.0;
+    let max = (0..prior.len())
+        .filter(|&c| seen(c))
+        .map(|c| prior[c])
+        .fold(MIN_PRIOR, f64::max);
+    (0..prior.len())
+        .map(|c| {
+            if seen(c) {
+                (-tau * (prior[c].max(MIN_PRIOR).ln() - max.ln())) as f32
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
+/// Arg-max over channels of `logits + adj` for every cell of one map (`41 × n`, channel-major).
+fn adjusted_argmax(logits: &[f32], adj: &[f32], n: usize) -> Vec<u8> {
+    (0..n)
+        .map(|i| {
+            let mut best = (0usize, f32::NEG_INFINITY);
+            for (c, &a) in adj.iter().enumerate() {
+                let v = logits[c * n + i] + a;
+                if v > best.1 {
+                    best = (c, v);
+                }
+            }
+            best.0 as u8
+        })
+        .collect()
+}
+
+/// Sweep τ on `opts.data` and, with `opts.out`, write the weights adjusted with the best one.
+pub fn tune(opts: &TuneOptions) -> anyhow::Result<TuneReport> {
+    if opts.taus.is_empty() {
+        anyhow::bail!("tune-prior: --taus is empty (expected at least one value of τ)");
+    }
+    if let Some(t) = opts.taus.iter().find(|t| !t.is_finite()) {
+        anyhow::bail!("tune-prior: τ = {t} (expected a finite number)");
+    }
+    let map = crate::training::map_config(opts.preset);
+    let ds = Dataset::open_expecting(&opts.data, &map)
+        .with_context(|| format!("opening {}", opts.data.display()))?;
+    if ds.config().split != "train" {
+        anyhow::bail!(
+            "tune-prior: {} holds {:?} houses (expected a dataset of the training split: τ must not be chosen on held-out houses)",
+            opts.data.display(),
+            ds.config().split
+        );
+    }
+    let cells = ds.cells();
+    let n = cells * cells;
+    let cfg = CompletionConfig {
+        preset: opts.preset,
+        cells,
+        backend: sscnav_common::nets::ConvBackend::Fast,
+    };
+    let (nets, _) = CompletionNets::load(&cfg, &opts.weights)?;
+    if opts.out.is_some() {
+        refuse_adjusted(&checkpoint::read(&opts.weights)?, &opts.weights)?;
+    }
+    let count = opts.samples.clamp(1, ds.len());
+    let picks: Vec<usize> = (0..count).map(|j| j * ds.len() / count).collect();
+    let pairs: Vec<(usize, usize)> = picks
+        .iter()
+        .flat_map(|&i| (0..INPUTS_PER_SAMPLE).map(move |k| (i, k)))
+        .collect();
+
+    // Pass 1: class frequencies on the loss cells.
+    let mut freq = vec![0u64; NUM_CHANNELS];
+    for &i in &picks {
+        let s = ds.get(i)?;
+        for inp in &s.inputs {
+            for (m, &g) in loss_mask(inp, &s.gt).iter().zip(&s.gt) {
+                if *m {
+                    freq[usize::from(g)] += 1;
+                }
+            }
+        }
+    }
+    let total = freq.iter().sum::<u64>().max(1) as f64;
+    let prior: Vec<f64> = freq.iter().map(|&f| f as f64 / total).collect();
+    let adjs: Vec<Vec<f32>> = opts.taus.iter().map(|&t| adjustment(&prior, t)).collect();
+
+    // Pass 2: the network once per map, every τ from the same logits.
+    let mut counts = vec![IouCounts::default(); opts.taus.len()];
+    let mut fill = IouCounts::default();
+    let bar = indicatif::ProgressBar::new(pairs.len() as u64);
+    for chunk in pairs.chunks(opts.batch.max(1)) {
+        let mut inputs = Vec::with_capacity(chunk.len() * n);
+        let mut gts = Vec::with_capacity(chunk.len() * n);
+        for &(i, k) in chunk {
+            let s = ds.get(i)?;
+            inputs.extend_from_slice(&s.inputs[k]);
+            gts.extend_from_slice(&s.gt);
+        }
+        let x = encode_observed(&inputs, chunk.len(), cells, &Device::Cpu)?;
+        let logits = nets
+            .completion_logits(&x, false)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        for j in 0..chunk.len() {
+            let (inp, gt) = (&inputs[j * n..(j + 1) * n], &gts[j * n..(j + 1) * n]);
+            let lg = &logits[j * NUM_CHANNELS * n..(j + 1) * NUM_CHANNELS * n];
+            let mask = loss_mask(inp, gt);
+            for (c, adj) in counts.iter_mut().zip(&adjs) {
+                c.add(&adjusted_argmax(lg, adj, n), gt, &mask);
+            }
+            fill.add(&nearest_fill(inp, cells), gt, &mask);
+        }
+        bar.inc(chunk.len() as u64);
+    }
+    bar.finish_and_clear();
+
+    // The evaluation's convention: each τ is averaged over the classes with a non-empty
+    // union in its own prediction or the nearest fill's.
+    let classes: Vec<usize> = (0..NUM_CATEGORIES).collect();
+    let targets: Vec<usize> = TARGETS.iter().map(|t| t.channel()).collect();
+    let rows: Vec<TauRow> = opts
+        .taus
+        .iter()
+        .zip(&counts)
+        .map(|(&tau, c)| {
+            let reference = c.union_with(&fill);
+            TauRow {
+                tau,
+                mean_iou: c.mean_over(&classes, &reference),
+                target_iou: c.mean_over(&targets, &reference),
+                nearest_fill: [
+                    fill.mean_over(&classes, &reference),
+                    fill.mean_over(&targets, &reference),
+                ],
+            }
+        })
+        .collect();
+    let best = rows
+        .iter()
+        .max_by(|a, b| a.mean_iou.total_cmp(&b.mean_iou))
+        .map_or(0.0, |r| r.tau);
+    let report = TuneReport {
+        prior,
+        rows,
+        best_tau: best,
+    };
+    if let Some(out) = &opts.out {
+        write_adjusted(&opts.weights, out, &report, &opts.data)?;
+    }
+    Ok(report)
+}
+
+/// An error when `ck` (read from `path`) is already logit-adjusted: adjusting twice would
+/// stack two priors.
+fn refuse_adjusted(ck: &checkpoint::Checkpoint, path: &Path) -> anyhow::Result<()> {
+    if let Some(t) = ck.metadata.get("logit_adjustment_tau") {
+        anyhow::bail!(
+            "tune-prior: {} is already logit-adjusted (metadata logit_adjustment_tau = {t}); start from the unadjusted weights",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// Copy `weights` to `out` with the head bias shifted by the adjustment of the best τ, and
+/// metadata `logit_adjustment_tau`, `logit_adjustment_data` (written atomically).
+pub fn write_adjusted(
+    weights: &Path,
+    out: &Path,
+    report: &TuneReport,
+    data: &Path,
+) -> anyhow::Result<()> {
+    let ck = checkpoint::read(weights)?;
+    refuse_adjusted(&ck, weights)?;
+    let bias = ck.tensors.get(HEAD_BIAS).with_context(|| {
+        format!(
+            "{}: no tensor {HEAD_BIAS} (expected a completion checkpoint)",
+            weights.display()
+        )
+    })?;
+    let adj = adjustment(&report.prior, report.best_tau);
+    if bias.dims() != [adj.len()] {
+        anyhow::bail!(
+            "{}: {HEAD_BIAS} has shape {:?} (expected [{}])",
+            weights.display(),
+            bias.dims(),
+            adj.len()
+        );
+    }
+    let shifted = (bias + Tensor::from_vec(adj, NUM_CHANNELS, bias.device())?)?;
+    let mut tensors: BTreeMap<String, Tensor> = ck.tensors.clone().into_iter().collect();
+    tensors.insert(HEAD_BIAS.to_string(), shifted);
+    let mut meta = ck.metadata.clone();
+    meta.insert(
+        "logit_adjustment_tau".into(),
+        format!("{}", report.best_tau),
+    );
+    meta.insert("logit_adjustment_data".into(), data.display().to_string());
+    checkpoint::save(out, &tensors, &meta)?;
+    Ok(())
+}
+
+/// The sweep as a markdown table.
+pub fn markdown(r: &TuneReport) -> String {
+    let mut s = String::from(
+        "| τ | mean IoU | targets IoU | nearest fill mean | nearest fill targets | mean / fill | targets / fill |\n|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    for row in &r.rows {
+        s += &format!(
+            "| {:.2} | {:.4} | {:.4} | {:.4} | {:.4} | {:.2}× | {:.2}× |\n",
+            row.tau,
+            row.mean_iou,
+            row.target_iou,
+            row.nearest_fill[0],
+            row.nearest_fill[1],
+            row.mean_iou / row.nearest_fill[0].max(1e-12),
+            row.target_iou / row.nearest_fill[1].max(1e-12)
+        );
+    }
+    s += &format!("\nbest τ (highest mean IoU): {}\n", r.best_tau);
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_adjustment_favours_rare_seen_classes_and_leaves_unseen_ones() {
+        let mut prior = vec![0.0; NUM_CHANNELS];
+        prior[1] = 0.5; // floor: the most frequent, unchanged
+        prior[0] = 0.25;
+        prior[5] = 1e-7; // seen a handful of times: floored at MIN_PRIOR
+        let adj = adjustment(&prior, 1.0);
+        assert_eq!(adj[1], 0.0);
+        assert!((f64::from(adj[0]) - 2f64.ln()).abs() < 1e-6);
+        assert!((f64::from(adj[5]) - (0.5 / MIN_PRIOR).ln()).abs() < 1e-4);
+        assert_eq!(adj[7], 0.0, "a class never seen");
+        assert_eq!(adj[UNKNOWN_CHANNEL], 0.0);
+        assert!(adjustment(&prior, 0.0).iter().all(|&a| a == 0.0));
+        // On one cell: logits favour floor by 0.5; τ = 1 flips it to the rarer wall.
+        let n = 1;
+        let mut logits = vec![-5.0f32; NUM_CHANNELS * n];
+        logits[1] = 1.0;
+        logits[0] = 0.5;
+        logits[5] = -20.0;
+        assert_eq!(adjusted_argmax(&logits, &adjustment(&prior, 0.0), n), [1]);
+        assert_eq!(adjusted_argmax(&logits, &adj, n), [0]);
+    }
+}
