@@ -17,7 +17,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 WIDTHS = {"default": [16, 32, 64, 64], "paper": [32, 64, 128, 128]}
-IN_CHANNELS = {"completion": 42, "q": 86}
+IN_CHANNELS = {"completion": 42, "q": 87}
 OUT_CHANNELS = {"completion": 41, "q": 1}
 
 

@@ -23,7 +23,7 @@ use sscnav_common::nets::{ConvBackend, Preset, ResUNet, ResUNetConfig};
 pub enum Net {
     /// 42 → 41 channels, per-pixel cross-entropy.
     Completion,
-    /// 86 → 1 channel, squared TD-style error on one pixel action per sample.
+    /// 87 → 1 channel, squared TD-style error on one pixel action per sample.
     Q,
 }
 

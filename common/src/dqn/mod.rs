@@ -4,7 +4,7 @@
 //!
 //! | file | what is inside |
 //! |---|---|
-//! | [`state`] | [`state::CompactState`] (top-k completion + confidence, u8), the 86-channel network input, variants, [`state::ActionSpace`] |
+//! | [`state`] | [`state::CompactState`] (top-k completion + confidence, u8), the 87-channel network input, variants, [`state::ActionSpace`] |
 //! | [`qnet`] | [`qnet::QNet`]: the ResUNet Q network, deterministic init, weights blobs and files |
 //! | [`replay`] | [`replay::ReplayBuffer`]: states stored once, successor links, seeded uniform sampling |
 //! | [`train`] | [`train::DqnTrainer`]: the double-DQN update, target copies, the learner checkpoint |

@@ -1,4 +1,4 @@
-//! The Q network: the reference ResNet U-Net ([`ResUNet`]) on the 86-channel state
+//! The Q network: the reference ResNet U-Net ([`ResUNet`]) on the 87-channel state
 //! ([`super::state`]), a Q value per action.
 //!
 //! - Spatial variants: one output channel, read as `cells²` Q values (pixel `row · cells + col`).
@@ -189,7 +189,7 @@ impl QNet {
         &self.cfg
     }
 
-    /// Q values (b, actions) of a batch of inputs (b, 86, cells, cells).
+    /// Q values (b, actions) of a batch of inputs (b, 87, cells, cells).
     ///
     /// Batch norm normalises **each sample by its own statistics** ([`NormMode::PerSample`]:
     /// what a batch of one gives in training mode, computed for the whole batch at once), so
@@ -211,7 +211,7 @@ impl QNet {
         })
     }
 
-    /// The network input of a batch of compact states (b, 86, cells, cells).
+    /// The network input of a batch of compact states (b, 87, cells, cells).
     pub fn input(&self, states: &[(&[u8], u8)]) -> Result<Tensor, DqnError> {
         let cells = self.cfg.cells;
         let per = Q_IN_CHANNELS * cells * cells;

@@ -9,25 +9,31 @@
 //! - `conf[2k·n + i]`: the cell's confidence quantised as `round(c · 255)`.
 //!
 //! With `k` = [`TOP_K`] = 4 that is 9 bytes a cell: 36,864 bytes at 64² (the f32 state
-//! would be 86 × 4 × 4096 = 1.36 MB; the f32 softmax + confidence alone 672 KB), 147,456 at
+//! would be 87 × 4 × 4096 = 1.36 MB; the f32 softmax + confidence alone 672 KB), 147,456 at
 //! 128². The mass outside the top 4 is dropped (not renormalised).
 //!
 //! **The actor acts on exactly what the learner trains on**: it builds the compact state, then
 //! expands it with [`CompactState::write_q_input`], the same function the learner uses.
 //!
-//! # Network input (86 channels)
+//! # Network input (87 channels)
 //! Channels 0..41: the completion (Σ of the top-k probabilities into their channels);
 //! channel 41: confidence; channels 42..83: the target's one-hot over the 41 map channels,
 //! tiled (the paper's N + 1 = 41 goal channels); channels 83..86: the **agent geometry** of
 //! each cell, its centre's agent-frame right offset, forward offset and distance from the
-//! agent, divided by half the map side (so right, forward ∈ (−1, 1), distance ∈ [0, √2)).
+//! agent, divided by half the map side (so right, forward ∈ (−1, 1), distance ∈ [0, √2));
+//! channel 86: the **target map**, a copy of channel `goal` of 0..41 (the completion's
+//! probability of the target category in each cell; for -CF, the observed target cells).
 //!
 //! The geometry channels are not in the paper. A spatial action moves the agent one step
 //! toward the chosen cell, so a cell's Q value depends on the cell's direction from the agent,
 //! the map centre; a fully convolutional network is translation-equivariant and can only learn
 //! where the centre is from its padding. The channels hand it the direction (CoordConv, Liu et
 //! al. 2018; the spatial-action-map agents of Wu et al. 2020 likewise get agent-position and
-//! distance channels). They are the same for every state, so they are not stored.
+//! distance channels). They are the same for every state, so they are not stored. The target
+//! map is not new information either (the one-hot selects the same channel), but with it
+//! "where might the target be" is one input channel instead of a product of two inputs that
+//! the network has to learn first; the one-hot stays for the target's identity (scene priors
+//! differ per category).
 //!
 //! # Variants
 //! | variant | channels 0..41 | confidence channel |
@@ -196,7 +202,7 @@ impl CompactState {
         })
     }
 
-    /// Expand into the network input, `86 · cells²` f32 (channel-major) written into `out`.
+    /// Expand into the network input, `87 · cells²` f32 (channel-major) written into `out`.
     pub fn write_q_input(&self, out: &mut [f32]) -> Result<(), DqnError> {
         write_q_input(&self.bytes, self.cells, self.goal, out)
     }
@@ -204,7 +210,7 @@ impl CompactState {
 
 /// Expand compact-state `bytes` (checked by [`CompactState::from_bytes`] or built by
 /// [`CompactState::build`]) of `cells²` cells and target channel `goal` into the network
-/// input, `86 · cells²` f32 (channel-major) written into `out`.
+/// input, `87 · cells²` f32 (channel-major) written into `out`.
 pub fn write_q_input(
     bytes: &[u8],
     cells: usize,
@@ -241,10 +247,13 @@ pub fn write_q_input(
     for (o, &c) in c_out.iter_mut().zip(conf) {
         *o = f32::from(c) / 255.0;
     }
-    let (g, geometry) = out[(NUM_CHANNELS + 1) * n..].split_at_mut(NUM_CHANNELS * n);
+    let (head, tail) = out.split_at_mut((2 * NUM_CHANNELS + 1) * n);
+    let g = &mut head[(NUM_CHANNELS + 1) * n..];
     g.fill(0.0);
     g[goal * n..(goal + 1) * n].fill(1.0);
+    let (geometry, target) = tail.split_at_mut(3 * n);
     write_geometry(cells, geometry);
+    target.copy_from_slice(&head[goal * n..(goal + 1) * n]);
     Ok(())
 }
 

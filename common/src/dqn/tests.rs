@@ -88,6 +88,8 @@ fn the_compact_state_keeps_the_top_classes_and_expands_per_variant() {
             assert!((at(&x, 41, i) - want_conf).abs() < 0.003, "{variant:?}");
             assert_eq!(at(&x, 42 + goal.channel(), i), 1.0);
             assert_eq!(at(&x, 42, i), 0.0);
+            // The target map: the completion's target channel.
+            assert_eq!(at(&x, 86, i), at(&x, goal.channel(), i));
         }
         // Mass kept: the top two (0.9) plus two of the 0.1/39 tails.
         let kept: f32 = (0..41).map(|ch| at(&x, ch, 5)).sum();
@@ -100,6 +102,13 @@ fn the_compact_state_keeps_the_top_classes_and_expands_per_variant() {
     assert_eq!(at(&x, 7, 1), 0.0);
     assert_eq!(at(&x, 41, 0), 0.0);
     assert_eq!((0..41).map(|ch| at(&x, ch, 2)).sum::<f32>(), 1.0);
+    for i in 0..N {
+        assert_eq!(
+            at(&x, 86, i),
+            at(&x, goal.channel(), i),
+            "-CF target map, cell {i}"
+        );
+    }
     // Errors name what is wrong.
     let err = CompactState::build(Variant::Sscnav, goal, CELLS, &obs, None).unwrap_err();
     assert!(err.to_string().contains("needs the completion"), "{err}");
@@ -387,7 +396,7 @@ fn a_tiny_q_net_learns_the_rewarded_pixel_of_a_one_step_problem() {
     let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(2);
     // Batches of 16: 4 × the rewarded pixel, 6 of its neighbours (the hard negatives of a
     // smooth network), 6 anywhere; all terminal (a one-step problem).
-    for _ in 0..60 {
+    for _ in 0..150 {
         let batch: Vec<Sampled<'_>> = (0..16)
             .map(|k| {
                 let a = match k {

@@ -221,7 +221,7 @@ fn presets_and_reference_configs() {
     let q = ResUNetConfig::q(Preset::Paper, ConvBackend::Candle);
     assert_eq!(
         (q.in_channels, q.out_channels, q.widths),
-        (86, 1, [32, 64, 128, 128])
+        (87, 1, [32, 64, 128, 128])
     );
     // The paper preset has the 1.15 M parameters of the measured reference network.
     let vm = VarMap::new();

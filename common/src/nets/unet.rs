@@ -61,12 +61,13 @@ impl std::str::FromStr for Preset {
 pub const COMPLETION_IN_CHANNELS: usize = 42;
 /// Output channels of the completion network: one logit per map channel.
 pub const COMPLETION_OUT_CHANNELS: usize = crate::labels::NUM_CHANNELS;
-/// Agent-geometry input channels of the Q network: each cell's agent-frame right and forward
-/// offsets and its distance from the agent, in half map sides (see [`crate::dqn::state`]).
-pub const Q_GEOMETRY_CHANNELS: usize = 3;
+/// Input channels of the Q network beyond the paper's: each cell's agent-frame right and
+/// forward offsets and its distance from the agent (3), and the target's own completion
+/// channel (1) (see [`crate::dqn::state`]).
+pub const Q_EXTRA_CHANNELS: usize = 4;
 /// Input channels of the Q network: completion softmax (41) + confidence (1) + goal one-hot
-/// tiled (41) + agent geometry (3) = 86 (see [`crate::dqn::state`]).
-pub const Q_IN_CHANNELS: usize = 2 * crate::labels::NUM_CHANNELS + 1 + Q_GEOMETRY_CHANNELS;
+/// tiled (41) + agent geometry (3) + target map (1) = 87 (see [`crate::dqn::state`]).
+pub const Q_IN_CHANNELS: usize = 2 * crate::labels::NUM_CHANNELS + 1 + Q_EXTRA_CHANNELS;
 
 /// Configuration of a [`ResUNet`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
