@@ -255,13 +255,7 @@ pub fn evaluate(opts: &EvalOptions) -> anyhow::Result<EvalReport> {
     let mut figure = Vec::new();
     let mut total_cells = 0u64;
     for chunk in pairs.chunks(opts.batch.max(1)) {
-        let mut inputs = Vec::with_capacity(chunk.len() * n);
-        let mut gts = Vec::with_capacity(chunk.len() * n);
-        for &(i, k) in chunk {
-            let s = ds.get(i)?;
-            inputs.extend_from_slice(&s.inputs[k]);
-            gts.extend_from_slice(&s.gt);
-        }
+        let (inputs, gts) = crate::training::batch::gather(&ds, chunk)?;
         let out = nets.complete(&inputs, chunk.len())?;
         let pred = out.labels();
         for (j, &(i, k)) in chunk.iter().enumerate() {

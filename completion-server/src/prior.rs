@@ -174,13 +174,7 @@ pub fn tune(opts: &TuneOptions) -> anyhow::Result<TuneReport> {
     let mut fill = IouCounts::default();
     let bar = indicatif::ProgressBar::new(pairs.len() as u64);
     for chunk in pairs.chunks(opts.batch.max(1)) {
-        let mut inputs = Vec::with_capacity(chunk.len() * n);
-        let mut gts = Vec::with_capacity(chunk.len() * n);
-        for &(i, k) in chunk {
-            let s = ds.get(i)?;
-            inputs.extend_from_slice(&s.inputs[k]);
-            gts.extend_from_slice(&s.gt);
-        }
+        let (inputs, gts) = crate::training::batch::gather(&ds, chunk)?;
         let x = encode_observed(&inputs, chunk.len(), cells, &Device::Cpu)?;
         let logits = nets
             .completion_logits(&x, false)?

@@ -69,10 +69,10 @@ pub fn step_pairs(seed: u64, step: u64, batch: usize, len: usize) -> Vec<(usize,
         .collect()
 }
 
-/// Load and encode the given (sample, input) pairs.
-pub fn load_batch(ds: &Dataset, pairs: &[(usize, usize)]) -> anyhow::Result<Batch> {
-    let cells = ds.cells();
-    let n = cells * cells;
+/// The observed inputs and ground truths of the given (sample, input) pairs, each
+/// `pairs.len() × cells²` bytes, in pair order.
+pub fn gather(ds: &Dataset, pairs: &[(usize, usize)]) -> anyhow::Result<(Vec<u8>, Vec<u8>)> {
+    let n = ds.cells() * ds.cells();
     let mut inputs = Vec::with_capacity(pairs.len() * n);
     let mut gt = Vec::with_capacity(pairs.len() * n);
     for &(i, k) in pairs {
@@ -80,6 +80,13 @@ pub fn load_batch(ds: &Dataset, pairs: &[(usize, usize)]) -> anyhow::Result<Batc
         inputs.extend_from_slice(&s.inputs[k]);
         gt.extend_from_slice(&s.gt);
     }
+    Ok((inputs, gt))
+}
+
+/// Load and encode the given (sample, input) pairs.
+pub fn load_batch(ds: &Dataset, pairs: &[(usize, usize)]) -> anyhow::Result<Batch> {
+    let cells = ds.cells();
+    let (inputs, gt) = gather(ds, pairs)?;
     let mask = loss_mask(&inputs, &gt);
     let x = encode_observed(&inputs, pairs.len(), cells, &Device::Cpu)?;
     Ok(Batch {

@@ -19,15 +19,20 @@ impl Drop for TempDir {
     }
 }
 
-/// A handful of real samples (64² maps from a small camera).
-fn tiny_dataset(dir: &Path, samples: usize) {
+/// The configuration of a handful of real samples (64² maps from a small camera).
+fn tiny_config(samples: usize) -> DatagenConfig {
     let mut cfg = DatagenConfig::new("default", samples, samples).unwrap();
     cfg.camera_width = 48;
     cfg.camera_height = 36;
     cfg.steps_per_episode = 10;
     cfg.samples_per_episode = 4;
     cfg.seed = 3;
-    write_dataset(dir, &cfg, &mut |_| {}).unwrap();
+    cfg
+}
+
+/// A handful of real samples of the training split.
+fn tiny_dataset(dir: &Path, samples: usize) {
+    write_dataset(dir, &tiny_config(samples), &mut |_| {}).unwrap();
 }
 
 fn opts(data: &Path, out: &Path, steps: u64) -> TrainOptions {
@@ -240,11 +245,7 @@ fn tune_prior_folds_the_adjustment_into_the_head_bias_and_refuses_held_out_or_ad
     );
     assert!(err.contains("already logit-adjusted"), "{err}");
     let val = tmp.0.join("val");
-    let mut cfg = DatagenConfig::new("default", 1, 1).unwrap();
-    cfg.camera_width = 48;
-    cfg.camera_height = 36;
-    cfg.steps_per_episode = 10;
-    cfg.samples_per_episode = 1;
+    let mut cfg = tiny_config(1);
     cfg.split = "val".into();
     write_dataset(&val, &cfg, &mut |_| {}).unwrap();
     let mut o = topts(&w, vec![0.0], None);
