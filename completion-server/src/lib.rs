@@ -10,9 +10,11 @@
 //! | [`evaluation`] | IoU vs nearest fill / no completion, ECE and AUROC vs binary confidence, Fig. 4 |
 //! | [`training`] | completion / confidence training: batches, masked losses, checkpoints, curves |
 //! | [`prior`] | logit adjustment of a trained completion for the class-mean IoU (`tune-prior`) |
+//! | [`class_bias`] | per-class refinement of that adjustment by coordinate ascent (`tune-prior --per-class-rounds`) |
 //! | [`netbench`] | timing of the reference networks (stock candle vs fast path) |
 //! | [`serve`] | the serving core: batching requests, answering, waking clients, the WaitSet loop |
 
+pub mod class_bias;
 pub mod cli;
 pub mod evaluation;
 pub mod netbench;

@@ -31,6 +31,7 @@ use sscnav_common::dataset::{Dataset, INPUTS_PER_SAMPLE};
 use sscnav_common::labels::{NUM_CATEGORIES, NUM_CHANNELS, TARGETS, UNKNOWN_CHANNEL};
 use sscnav_common::nets::{Preset, checkpoint};
 
+use crate::class_bias::{TuningCells, refine};
 use crate::evaluation::{IouCounts, nearest_fill};
 use crate::training::batch::loss_mask;
 
@@ -57,6 +58,10 @@ pub struct TuneOptions {
     pub batch: usize,
     /// Where to write the adjusted weights (the best τ), if anywhere.
     pub out: Option<PathBuf>,
+    /// Rounds of per-class refinement after the τ sweep (0: none; [`crate::class_bias`]).
+    pub per_class_rounds: usize,
+    /// Keep every `cell_stride`-th loss cell for the refinement (memory: 41 f32 per cell).
+    pub cell_stride: usize,
 }
 
 /// One row of the sweep.
@@ -81,6 +86,32 @@ pub struct TuneReport {
     pub rows: Vec<TauRow>,
     /// The chosen τ (highest mean IoU).
     pub best_tau: f64,
+    /// The per-class refinement from the best τ, when asked for.
+    pub per_class: Option<PerClass>,
+}
+
+/// The per-class refinement's result.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct PerClass {
+    /// Cells it was tuned on.
+    pub cells: usize,
+    /// The ascent: final per-channel adjustment, objective per round, moves per round.
+    pub refinement: crate::class_bias::Refinement,
+    /// Class-mean IoU and target-mean IoU of the refined adjustment on all tuning maps.
+    pub mean_iou: f64,
+    /// Mean IoU over the 7 targets.
+    pub target_iou: f64,
+}
+
+impl TuneReport {
+    /// The adjustment the written weights carry: the refined one when there is one, else
+    /// the best τ's.
+    pub fn final_adjustment(&self) -> Vec<f32> {
+        self.per_class.as_ref().map_or_else(
+            || adjustment(&self.prior, self.best_tau),
+            |p| p.refinement.adjustment.clone(),
+        )
+    }
 }
 
 /// The per-channel logit adjustment of `prior` (module docs).
@@ -172,6 +203,9 @@ pub fn tune(opts: &TuneOptions) -> anyhow::Result<TuneReport> {
     // Pass 2: the network once per map, every τ from the same logits.
     let mut counts = vec![IouCounts::default(); opts.taus.len()];
     let mut fill = IouCounts::default();
+    let mut cells_kept = TuningCells::default();
+    let (keep, stride) = (opts.per_class_rounds > 0, opts.cell_stride.max(1));
+    let mut seen_cells = 0usize;
     let bar = indicatif::ProgressBar::new(pairs.len() as u64);
     for chunk in pairs.chunks(opts.batch.max(1)) {
         let (inputs, gts) = crate::training::batch::gather(&ds, chunk)?;
@@ -187,7 +221,16 @@ pub fn tune(opts: &TuneOptions) -> anyhow::Result<TuneReport> {
             for (c, adj) in counts.iter_mut().zip(&adjs) {
                 c.add(&adjusted_argmax(lg, adj, n), gt, &mask);
             }
-            fill.add(&nearest_fill(inp, cells), gt, &mask);
+            let filled = nearest_fill(inp, cells);
+            fill.add(&filled, gt, &mask);
+            if keep {
+                for i in (0..n).filter(|&i| mask[i]) {
+                    if seen_cells.is_multiple_of(stride) {
+                        cells_kept.push((0..NUM_CHANNELS).map(|c| lg[c * n + i]), gt[i], filled[i]);
+                    }
+                    seen_cells += 1;
+                }
+            }
         }
         bar.inc(chunk.len() as u64);
     }
@@ -218,15 +261,59 @@ pub fn tune(opts: &TuneOptions) -> anyhow::Result<TuneReport> {
         .iter()
         .max_by(|a, b| a.mean_iou.total_cmp(&b.mean_iou))
         .map_or(0.0, |r| r.tau);
+    let per_class = if keep {
+        let start = adjustment(&prior, best);
+        let seen: Vec<usize> = (0..NUM_CATEGORIES).filter(|&c| prior[c] > 0.0).collect();
+        let refinement = refine(&cells_kept, &start, &seen, opts.per_class_rounds, 0.5);
+        // Scored on every loss cell of the tuning maps, as the τ rows are.
+        let c = score(&nets, &ds, &pairs, opts.batch, &refinement.adjustment)?;
+        let reference = c.union_with(&fill);
+        Some(PerClass {
+            cells: cells_kept.len(),
+            mean_iou: c.mean_over(&classes, &reference),
+            target_iou: c.mean_over(&targets, &reference),
+            refinement,
+        })
+    } else {
+        None
+    };
     let report = TuneReport {
         prior,
         rows,
         best_tau: best,
+        per_class,
     };
     if let Some(out) = &opts.out {
         write_adjusted(&opts.weights, out, &report, &opts.data)?;
     }
     Ok(report)
+}
+
+/// IoU counts of the network with `adj` added to its logits on the loss cells of `pairs`.
+fn score(
+    nets: &CompletionNets,
+    ds: &Dataset,
+    pairs: &[(usize, usize)],
+    batch: usize,
+    adj: &[f32],
+) -> anyhow::Result<IouCounts> {
+    let cells = ds.cells();
+    let n = cells * cells;
+    let mut counts = IouCounts::default();
+    for chunk in pairs.chunks(batch.max(1)) {
+        let (inputs, gts) = crate::training::batch::gather(ds, chunk)?;
+        let x = encode_observed(&inputs, chunk.len(), cells, &Device::Cpu)?;
+        let logits = nets
+            .completion_logits(&x, false)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        for j in 0..chunk.len() {
+            let (inp, gt) = (&inputs[j * n..(j + 1) * n], &gts[j * n..(j + 1) * n]);
+            let lg = &logits[j * NUM_CHANNELS * n..(j + 1) * NUM_CHANNELS * n];
+            counts.add(&adjusted_argmax(lg, adj, n), gt, &loss_mask(inp, gt));
+        }
+    }
+    Ok(counts)
 }
 
 /// An error when `ck` (read from `path`) is already logit-adjusted: adjusting twice would
@@ -257,7 +344,7 @@ pub fn write_adjusted(
             weights.display()
         )
     })?;
-    let adj = adjustment(&report.prior, report.best_tau);
+    let adj = report.final_adjustment();
     if bias.dims() != [adj.len()] {
         anyhow::bail!(
             "{}: {HEAD_BIAS} has shape {:?} (expected [{}])",
@@ -275,6 +362,12 @@ pub fn write_adjusted(
         format!("{}", report.best_tau),
     );
     meta.insert("logit_adjustment_data".into(), data.display().to_string());
+    if let Some(p) = &report.per_class {
+        meta.insert(
+            "logit_adjustment_per_class_rounds".into(),
+            p.refinement.moves.len().to_string(),
+        );
+    }
     checkpoint::save(out, &tensors, &meta)?;
     Ok(())
 }
@@ -297,6 +390,33 @@ pub fn markdown(r: &TuneReport) -> String {
         );
     }
     s += &format!("\nbest τ (highest mean IoU): {}\n", r.best_tau);
+    if let Some(p) = &r.per_class {
+        let fill = r.rows.first().map_or(0.0, |row| row.nearest_fill[0]);
+        let fill_t = r.rows.first().map_or(0.0, |row| row.nearest_fill[1]);
+        s += &format!(
+            "\nper-class refinement from τ = {} on {} cells ({} rounds, moves {:?}; class-mean IoU on those cells {}):\nmean IoU {:.4} ({:.2}× fill), targets {:.4} ({:.2}× fill)\n\nadjustment per channel (added to the head bias):\n{}\n",
+            r.best_tau,
+            p.cells,
+            p.refinement.moves.len(),
+            p.refinement.moves,
+            p.refinement
+                .objective
+                .iter()
+                .map(|v| format!("{v:.4}"))
+                .collect::<Vec<_>>()
+                .join(" → "),
+            p.mean_iou,
+            p.mean_iou / fill.max(1e-12),
+            p.target_iou,
+            p.target_iou / fill_t.max(1e-12),
+            p.refinement
+                .adjustment
+                .iter()
+                .map(|a| format!("{a:.2}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
+    }
     s
 }
 

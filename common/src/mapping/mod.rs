@@ -59,7 +59,7 @@ mod binning;
 pub mod cloud;
 pub mod ego;
 pub mod ground_truth;
-mod simd;
+pub(crate) mod simd;
 mod topdown;
 
 pub use cloud::{PixelLabels, PointCloud, Projector};

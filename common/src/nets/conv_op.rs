@@ -14,6 +14,7 @@ use rayon::prelude::*;
 use std::cell::RefCell;
 use std::thread::LocalKey;
 
+use super::direct_conv;
 use super::gemm::{Mat, matmul};
 use super::im2col::{ConvGeom, Phased, col2im, col2im_rows, im2col, im2col_rows};
 
@@ -26,7 +27,7 @@ const FWD_TILE: usize = 256;
 /// Layers with fewer output channels than this take the row-tiled path (see
 /// [`tiled_rows`]): their gemm does only 2·c_out FLOP per column element, so a column
 /// matrix larger than the cache makes them memory-bound.
-const FEW_CHANNELS: usize = 32;
+pub(crate) const FEW_CHANNELS: usize = 32;
 
 /// Elements of one column tile of the row-tiled path (1 MiB of f32: stays in L2).
 const TILE_ELEMS: usize = 1 << 18;
@@ -308,6 +309,39 @@ where
 pub(crate) trait Elem: WithDType {
     /// This thread's scratch buffers (column matrix, gradient rows, temporary product).
     fn scratch() -> &'static LocalKey<[RefCell<Vec<Self>>; 3]>;
+
+    /// The direct path's forward where it applies to this type and geometry
+    /// ([`direct_conv`]), else `None`.
+    fn direct_forward(
+        _g: &ConvGeom,
+        _x: &[Self],
+        _w: &[Self],
+        _bias: Option<&[Self]>,
+        _threads: usize,
+    ) -> Option<Result<Vec<Self>>> {
+        None
+    }
+
+    /// The direct path's input gradient where it applies, else `None`.
+    fn direct_input_grad(
+        _g: &ConvGeom,
+        _dy: &[Self],
+        _w: &[Self],
+        _threads: usize,
+    ) -> Option<Result<Vec<Self>>> {
+        None
+    }
+
+    /// The direct path's weight (+ bias) gradient where it applies, else `None`.
+    fn direct_weight_grad(
+        _g: &ConvGeom,
+        _x: &[Self],
+        _dy: &[Self],
+        _with_bias: bool,
+        _threads: usize,
+    ) -> Option<Result<Vec<Self>>> {
+        None
+    }
 }
 
 thread_local! {
@@ -318,6 +352,35 @@ thread_local! {
 impl Elem for f32 {
     fn scratch() -> &'static LocalKey<[RefCell<Vec<f32>>; 3]> {
         &SCRATCH_F32
+    }
+
+    fn direct_forward(
+        g: &ConvGeom,
+        x: &[f32],
+        w: &[f32],
+        bias: Option<&[f32]>,
+        threads: usize,
+    ) -> Option<Result<Vec<f32>>> {
+        direct_conv::applies(g).then(|| direct_conv::forward(g, x, w, bias, threads))
+    }
+
+    fn direct_input_grad(
+        g: &ConvGeom,
+        dy: &[f32],
+        w: &[f32],
+        threads: usize,
+    ) -> Option<Result<Vec<f32>>> {
+        direct_conv::applies_to_input_grad(g).then(|| direct_conv::input_grad(g, dy, w, threads))
+    }
+
+    fn direct_weight_grad(
+        g: &ConvGeom,
+        x: &[f32],
+        dy: &[f32],
+        with_bias: bool,
+        threads: usize,
+    ) -> Option<Result<Vec<f32>>> {
+        direct_conv::applies(g).then(|| direct_conv::weight_grad(g, x, dy, with_bias, threads))
     }
 }
 
@@ -396,6 +459,9 @@ pub(crate) fn conv_forward<T: Elem>(
     bias: Option<&[T]>,
     threads: usize,
 ) -> Result<Vec<T>> {
+    if let Some(r) = T::direct_forward(g, x, w, bias, threads) {
+        return r;
+    }
     if let Some(rows) = tiled_rows(g) {
         return conv_forward_tiled(g, x, w, bias, rows, threads);
     }
@@ -474,6 +540,9 @@ pub(crate) fn conv_input_grad<T: Elem>(
     w: &[T],
     threads: usize,
 ) -> Result<Vec<T>> {
+    if let Some(r) = T::direct_input_grad(g, dy, w, threads) {
+        return r;
+    }
     if let Some(rows) = tiled_rows(g) {
         return conv_input_grad_tiled(g, dy, w, rows, threads);
     }
@@ -513,6 +582,9 @@ pub(crate) fn conv_weight_grad<T: Elem>(
     with_bias: bool,
     threads: usize,
 ) -> Result<Vec<T>> {
+    if let Some(r) = T::direct_weight_grad(g, x, dy, with_bias, threads) {
+        return r;
+    }
     if let Some(rows) = tiled_rows(g) {
         return conv_weight_grad_tiled(g, x, dy, with_bias, rows, threads);
     }

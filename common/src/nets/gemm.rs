@@ -2,7 +2,8 @@
 //!
 //! `gemm::gemm` takes raw pointers and strides; [`matmul`] takes slices, checks that every
 //! element the strides can reach lies inside its slice, and only then calls it. This is the
-//! only `unsafe` in [`crate::nets`].
+//! only `unsafe` in [`crate::nets`] besides the SIMD kernels of [`super::direct_conv`], which
+//! check their bounds the same way before each register tile.
 
 use candle_core::{Result, WithDType};
 

@@ -15,6 +15,7 @@
 //! | module | what is inside |
 //! |---|---|
 //! | [`conv_op`] | conv2d forward / input-gradient / weight-gradient custom ops |
+//! | [`direct_conv`] | direct f32 convolution (no column matrix) for layers with few output channels |
 //! | [`layers`] | conv, batch norm, residual block, up block with a [`ConvBackend`] switch |
 //! | [`unet`] | the reference ResNet U-Net (completion and Q networks), width presets |
 //! | [`loss`] | per-pixel cross-entropy, Q value of a pixel action |
@@ -30,6 +31,7 @@ pub mod adam;
 pub mod ce_op;
 pub mod checkpoint;
 pub mod conv_op;
+pub mod direct_conv;
 mod gemm;
 pub mod im2col;
 pub mod init;

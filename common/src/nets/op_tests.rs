@@ -587,3 +587,45 @@ fn batch_norm_returns_the_batch_statistics() {
         assert!((st.mean[c] - mean[c]).abs() < 1e-6 && (st.var[c] - var[c]).abs() < 1e-6);
     }
 }
+
+#[test]
+fn conv2d_direct_kernels_equal_the_im2col_path_at_every_simd_level() {
+    use crate::mapping::simd::{Level, capped};
+    use direct_conv::without_direct;
+    // (batch, c_in, c_out, h, w, kernel, stride, padding): the 7×7/2 stem shape, channel
+    // counts that leave partial register tiles (9, 5), non-square maps, 5×5 and strided 3×3.
+    let cases = [
+        (2, 5, 16, 20, 20, 7, 2, 3),
+        (2, 6, 9, 13, 11, 3, 1, 1),
+        (1, 3, 5, 9, 12, 5, 1, 2),
+        (3, 4, 20, 10, 9, 3, 2, 1),
+        (1, 2, 31, 7, 7, 3, 1, 0),
+    ];
+    for (i, &(batch, c_in, c_out, h, w, k, stride, padding)) in cases.iter().enumerate() {
+        let seed = 100 + 10 * i as u64;
+        let x = rand_tensor(&[batch, c_in, h, w], seed, DType::F32);
+        let wt = rand_tensor(&[c_out, c_in, k, k], seed + 1, DType::F32);
+        let b = rand_tensor(&[c_out], seed + 2, DType::F32);
+        let f = move |t: &[Tensor]| conv2d(&t[0], &t[1], Some(&t[2]), stride, padding);
+        let inputs = [x, wt, b];
+        let reference = without_direct(|| {
+            let (_, g) = loss_and_grads(&f, &inputs, 9);
+            (f(&inputs).unwrap(), g)
+        });
+        for level in [Level::Baseline, Level::Avx2, Level::Avx512] {
+            capped(level, || {
+                let y = f(&inputs).unwrap();
+                assert_close(
+                    &y,
+                    &reference.0,
+                    1e-5,
+                    &format!("case {i} {level:?} forward"),
+                );
+                let (_, g) = loss_and_grads(&f, &inputs, 9);
+                for (j, (a, r)) in g.iter().zip(&reference.1).enumerate() {
+                    assert_close(a, r, 1e-5, &format!("case {i} {level:?} gradient {j}"));
+                }
+            });
+        }
+    }
+}

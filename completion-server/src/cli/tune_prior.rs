@@ -34,9 +34,17 @@ pub struct Args {
     /// Directory for tune.md / tune.json, and (with --write) adjusted.safetensors.
     #[arg(long)]
     pub out: PathBuf,
-    /// Write the weights adjusted with the best τ to OUT/adjusted.safetensors.
+    /// Write the weights adjusted with the best τ (refined per class, with
+    /// --per-class-rounds) to OUT/adjusted.safetensors.
     #[arg(long)]
     pub write: bool,
+    /// After the τ sweep, refine the adjustment class by class by coordinate ascent on the
+    /// class-mean IoU, in this many rounds of halving step (0.5, 0.25, …); 0: τ only.
+    #[arg(long, default_value_t = 0)]
+    pub per_class_rounds: usize,
+    /// Refinement memory: keep every N-th loss cell (41 f32 each) of the tuning maps.
+    #[arg(long, default_value_t = 2)]
+    pub cell_stride: usize,
 }
 
 /// Run `tune-prior`.
@@ -50,6 +58,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         taus: a.taus.clone(),
         batch: a.batch,
         out: a.write.then(|| a.out.join("adjusted.safetensors")),
+        per_class_rounds: a.per_class_rounds,
+        cell_stride: a.cell_stride,
     })?;
     let md = format!(
         "## Logit adjustment on training houses\n\nweights `{}`, data `{}`, {} samples × 4 inputs\n\n{}",

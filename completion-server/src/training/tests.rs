@@ -196,6 +196,8 @@ fn tune_prior_folds_the_adjustment_into_the_head_bias_and_refuses_held_out_or_ad
         taus,
         batch: 4,
         out,
+        per_class_rounds: 0,
+        cell_stride: 1,
     };
     let r = tune(&topts(&w, vec![0.0, 0.5, 2.0], Some(adjusted.clone()))).unwrap();
     assert_eq!(r.rows.len(), 3);
@@ -233,6 +235,33 @@ fn tune_prior_folds_the_adjustment_into_the_head_bias_and_refuses_held_out_or_ad
     // Behaviour: the adjusted network at τ = 0 predicts what the sweep measured for the best τ.
     let again = tune(&topts(&adjusted, vec![0.0], None)).unwrap();
     assert!((again.rows[0].mean_iou - best.mean_iou).abs() < 1e-9);
+    // Per-class refinement: never below the best τ on the tuning maps (with every loss cell
+    // kept, its objective is exactly the score of the written biases), and the file carries
+    // the refined adjustment.
+    let refined = tmp.0.join("refined.safetensors");
+    let mut o = topts(&w, vec![0.0, 0.5], Some(refined.clone()));
+    o.per_class_rounds = 2;
+    let rp = tune(&o).unwrap();
+    let pc = rp.per_class.as_ref().unwrap();
+    let best_row = rp.rows.iter().map(|row| row.mean_iou).fold(0.0, f64::max);
+    assert!(
+        pc.mean_iou >= best_row - 1e-12,
+        "{} < {best_row}",
+        pc.mean_iou
+    );
+    assert!((pc.mean_iou - pc.refinement.objective.last().unwrap()).abs() < 1e-9);
+    let bias = |p: &Path| {
+        checkpoint::read(p).unwrap().tensors[HEAD_BIAS]
+            .to_vec1::<f32>()
+            .unwrap()
+    };
+    for ((x, y), d) in bias(&w)
+        .iter()
+        .zip(bias(&refined))
+        .zip(rp.final_adjustment())
+    {
+        assert!((y - x - d).abs() < 1e-5);
+    }
     // Adjusting twice, or choosing τ on held-out houses, is refused with the reason.
     let err = format!(
         "{:#}",
