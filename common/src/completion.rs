@@ -242,6 +242,11 @@ impl CompletionNets {
     /// the observed label and their confidence 1 (both networks are trained on unobserved
     /// cells only, as in the paper, so their raw outputs on observed cells mean nothing).
     pub fn complete(&self, labels: &[u8], batch: usize) -> Result<CompletionOutput> {
+        crate::threads::on_compute_pool(|| self.complete_here(labels, batch))
+    }
+
+    /// [`Self::complete`] on the calling thread.
+    fn complete_here(&self, labels: &[u8], batch: usize) -> Result<CompletionOutput> {
         let cells = self.cfg.cells;
         let x = encode_observed(labels, batch, cells, &Device::Cpu)?;
         let logits = self.completion_logits(&x, false)?;

@@ -22,6 +22,10 @@ pub fn init_logging() {
 /// before any numeric work. An explicit `threads` (a `--threads` flag) wins; otherwise a
 /// value already in the environment is kept; otherwise one thread.
 pub fn set_compute_threads(threads: Option<usize>) -> usize {
+    keep_freed_buffers();
+    if std::env::var_os(CANDLE_SPIN).is_none() {
+        set_env(CANDLE_SPIN, CANDLE_SPIN_LIMIT);
+    }
     if let Some(n) = threads {
         let n = n.max(1);
         set_env("RAYON_NUM_THREADS", &n.to_string());
@@ -39,9 +43,54 @@ pub fn set_compute_threads(threads: Option<usize>) -> usize {
     }
 }
 
+/// candle 0.11's own thread pool (its element-wise ops) spins this many times before parking.
+const CANDLE_SPIN: &str = "CANDLE_BARRIER_POOL_SPIN_LIMIT";
+
+/// The spin limit set unless the environment has one: candle's default (25,000) keeps its
+/// worker spinning between operations, taking a core from the convolution workers on a
+/// 2-core machine (measured with `bench-nets --thread-counts 2`: a training step of the
+/// completion network at 128², batch 8, 248 → 231 ms with this alone).
+const CANDLE_SPIN_LIMIT: &str = "100";
+
+/// Keep freed buffers of up to 32 MiB in the process's heap for reuse (glibc only).
+///
+/// By default glibc serves such allocations with `mmap` and returns them with `munmap` on
+/// free: every feature map and gradient of every step is then page-faulted and zeroed by the
+/// kernel again, and each `munmap` interrupts the other threads to flush their TLBs. With the
+/// threshold fixed at 32 MiB and no trimming the heap keeps them (peak memory is kept, not
+/// returned). Measured (`bench-nets`, completion 128², batch 8): 248 → 220 ms on 2 threads,
+/// 321 → 304 ms on 1.
+#[allow(unsafe_code)]
+fn keep_freed_buffers() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: `mallopt` only changes allocator parameters; it is called at process start-up,
+    // and glibc serialises it with the allocator's own locks.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+    }
+}
+
 #[allow(unsafe_code)]
 fn set_env(key: &str, value: &str) {
     // SAFETY: only called from `set_compute_threads` during process start-up, before any
     // thread that reads the environment has been spawned.
     unsafe { std::env::set_var(key, value) }
+}
+
+/// Run `f` on a worker thread of the global rayon pool (the pool candle and the custom ops
+/// split their loops over) when this process computes on more than one thread, else on the
+/// calling thread.
+///
+/// Called from a thread outside the pool, every parallel loop inside `f` hands its pieces to
+/// the pool's workers and sleeps until they are done: two futex hand-offs per operation,
+/// which on a 2-core machine cost more than the work of the small operations of a batch-1
+/// forward. From inside the pool the calling worker takes a share itself and the other
+/// worker steals the rest.
+pub fn on_compute_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    if candle_core::utils::get_num_threads() > 1 && rayon::current_thread_index().is_none() {
+        rayon::scope(|_| f())
+    } else {
+        f()
+    }
 }

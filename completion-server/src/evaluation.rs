@@ -283,7 +283,7 @@ pub fn evaluate(opts: &EvalOptions) -> anyhow::Result<EvalReport> {
                 }
             }
             if k == 0 && figure.len() < opts.figure_samples && i % 7 == 0 {
-                figure.push(figure_row(inp, p, gt, conf, cells, i));
+                figure.push(figure_row(inp, p, gt, conf, cells, (&ds.config().split, i)));
             }
         }
         bar.inc(chunk.len() as u64);
@@ -388,7 +388,7 @@ fn figure_row(
     gt: &[u8],
     conf: &[f32],
     cells: usize,
-    sample: usize,
+    (split, sample): (&str, usize),
 ) -> RgbImage {
     let unknown = UNKNOWN_CHANNEL as u8;
     let px = 3u32;
@@ -428,7 +428,7 @@ fn figure_row(
     compose_row(
         &panels,
         side,
-        &[format!("validation sample {sample}, input 0")],
+        &[format!("{split} sample {sample}, input 0")],
     )
 }
 

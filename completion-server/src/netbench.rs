@@ -83,6 +83,10 @@ pub struct Spec {
     pub warmup: usize,
     /// Timed iterations.
     pub iters: usize,
+    /// Run each step on the calling thread rather than on a worker of the compute pool
+    /// ([`sscnav_common::threads::on_compute_pool`], what the processes do): to measure what
+    /// running inside the pool gains with several threads.
+    pub caller_thread: bool,
 }
 
 /// The step kind a batch size is timed as.
@@ -195,8 +199,12 @@ pub fn measure(spec: &Spec, backends: &[ConvBackend], threads: usize) -> Result<
     for it in 0..spec.warmup + spec.iters {
         for (b, r, samples) in runners.iter_mut() {
             let t = Instant::now();
-            r.step(&d)
-                .with_context(|| format!("{} {:?} step", spec.net, b))?;
+            if spec.caller_thread {
+                r.step(&d)
+            } else {
+                sscnav_common::threads::on_compute_pool(|| r.step(&d))
+            }
+            .with_context(|| format!("{} {:?} step", spec.net, b))?;
             if it >= spec.warmup {
                 samples.push(t.elapsed().as_secs_f64() * 1e3);
             }
@@ -279,6 +287,7 @@ mod tests {
             batch: 2,
             warmup: 0,
             iters: 1,
+            caller_thread: false,
         };
         let t = measure(&spec, &[ConvBackend::Candle, ConvBackend::Fast], 1).unwrap();
         assert_eq!(t.len(), 2);

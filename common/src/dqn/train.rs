@@ -157,6 +157,11 @@ impl DqnTrainer {
     /// One update on a sampled batch: targets, loss, gradient, Adam step, and the target copy
     /// when due.
     pub fn update(&mut self, batch: &[Sampled<'_>]) -> Result<UpdateStats, DqnError> {
+        crate::threads::on_compute_pool(|| self.update_here(batch))
+    }
+
+    /// [`Self::update`] on the calling thread.
+    fn update_here(&mut self, batch: &[Sampled<'_>]) -> Result<UpdateStats, DqnError> {
         if batch.is_empty() {
             return Err(DqnError::Config("update on an empty batch".into()));
         }

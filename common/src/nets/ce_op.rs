@@ -6,6 +6,8 @@
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, DType, Layout, Result, Shape, Tensor};
 
+use rayon::prelude::*;
+
 use super::conv_op::{Elem, contiguous_slice, dispatch};
 
 /// Target value of a pixel the loss ignores: `u32::MAX` in u32 targets, any negative value
@@ -45,9 +47,33 @@ pub(crate) trait CeElem: Elem {
 }
 
 impl CeElem for f32 {
+    #[inline(always)]
     fn exp_(self) -> Self {
-        self.exp()
+        exp_f32(self)
     }
+}
+
+/// `e^x` for f32 without a libm call, so the loops over pixels vectorise: `x = n·ln 2 + r`,
+/// `|r| ≤ ln 2 / 2`, `e^r` by a degree-6 polynomial (Taylor, relative error < 2·10⁻⁷ on that
+/// interval), times `2^n` through the exponent bits. Inputs are clamped to `[−87, 88]`
+/// (results below `e^−87` ≈ 1.6·10⁻³⁸ become that value; the loss only takes `e^(x − max) ≤ 1`).
+#[inline(always)]
+pub(crate) fn exp_f32(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    // ln 2 split in two so that n · LN2_HI is exact for |n| < 2⁹.
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    // 1.5 · 2²³: adding and subtracting it rounds to the nearest integer.
+    const ROUND: f32 = 12_582_912.0;
+    let x = x.clamp(-87.0, 88.0);
+    let n = (x * LOG2E + ROUND) - ROUND;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    p * scale
 }
 
 impl CeElem for f64 {
@@ -61,9 +87,9 @@ fn channel_max<T: Elem>(x: &[T], c: usize, hw: usize) -> Vec<T> {
     let mut m = x[..hw].to_vec();
     for ch in 1..c {
         for (a, &v) in m.iter_mut().zip(&x[ch * hw..(ch + 1) * hw]) {
-            if v > *a {
-                *a = v;
-            }
+            // A select rather than a branch, so the loop vectorises (NaNs propagate from `v`
+            // only where `a` is not larger, as before).
+            *a = if v > *a { v } else { *a };
         }
     }
     m
@@ -102,20 +128,33 @@ fn pixel_weights(t: &[usize], class_weights: Option<&[f64]>) -> Vec<f64> {
         .collect()
 }
 
+/// Whether the per-image loops run in parallel (several images and compute threads).
+fn parallel(b: usize) -> bool {
+    b > 1 && super::conv_op::compute_threads() > 1
+}
+
 fn ce_forward<T: CeElem>(x: &[T], t: &[usize], pw: &[f64], b: usize, c: usize, hw: usize) -> T {
     let wsum: f64 = pw.iter().sum();
-    let mut total = 0.0f64;
-    for img in 0..b {
+    let image = |img: usize| -> f64 {
         let xi = &x[img * c * hw..(img + 1) * c * hw];
         let ti = &t[img * hw..(img + 1) * hw];
         let (m, s) = max_and_sum(xi, c, hw);
+        let mut total = 0.0f64;
         for p in 0..hw {
             if ti[p] != usize::MAX {
                 let nll = s[p].to_f64().ln() + m[p].to_f64() - xi[ti[p] * hw + p].to_f64();
                 total += pw[img * hw + p] * nll;
             }
         }
-    }
+        total
+    };
+    // Per-image sums added in image order either way, so the result has the same bits.
+    let per_image: Vec<f64> = if parallel(b) {
+        (0..b).into_par_iter().map(image).collect()
+    } else {
+        (0..b).map(image).collect()
+    };
+    let total: f64 = per_image.iter().sum();
     T::from_f64(if wsum > 0.0 { total / wsum } else { 0.0 })
 }
 
@@ -123,9 +162,8 @@ fn ce_grad<T: CeElem>(x: &[T], t: &[usize], pw: &[f64], b: usize, c: usize, hw: 
     let wsum: f64 = pw.iter().sum();
     let inv_w = if wsum > 0.0 { 1.0 / wsum } else { 0.0 };
     let mut d = vec![T::from_f64(0.0); x.len()];
-    for img in 0..b {
+    let image = |(img, di): (usize, &mut [T])| {
         let xi = &x[img * c * hw..(img + 1) * c * hw];
-        let di = &mut d[img * c * hw..(img + 1) * c * hw];
         let ti = &t[img * hw..(img + 1) * hw];
         let wi = &pw[img * hw..(img + 1) * hw];
         let m = channel_max(xi, c, hw);
@@ -133,10 +171,10 @@ fn ce_grad<T: CeElem>(x: &[T], t: &[usize], pw: &[f64], b: usize, c: usize, hw: 
         let mut s = vec![T::from_f64(0.0); hw];
         for ch in 0..c {
             let (dr, xr) = (&mut di[ch * hw..(ch + 1) * hw], &xi[ch * hw..(ch + 1) * hw]);
-            for p in 0..hw {
-                let e = (xr[p] - m[p]).exp_();
-                dr[p] = e;
-                s[p] += e;
+            for (((o, &v), &mx), acc) in dr.iter_mut().zip(xr).zip(&m).zip(s.iter_mut()) {
+                let e = (v - mx).exp_();
+                *o = e;
+                *acc += e;
             }
         }
         let inv: Vec<T> = s
@@ -154,6 +192,13 @@ fn ce_grad<T: CeElem>(x: &[T], t: &[usize], pw: &[f64], b: usize, c: usize, hw: 
                 let v = &mut di[ti[p] * hw + p];
                 *v = T::from_f64(v.to_f64() - wi[p] * inv_w);
             }
+        }
+    };
+    if c * hw > 0 {
+        if parallel(b) {
+            d.par_chunks_mut(c * hw).enumerate().for_each(image);
+        } else {
+            d.chunks_mut(c * hw).enumerate().for_each(image);
         }
     }
     d
@@ -265,4 +310,20 @@ pub fn pixel_cross_entropy_weighted(
         class_weights: class_weights.map(<[f64]>::to_vec),
     };
     logits.contiguous()?.apply_op2(&target.contiguous()?, op)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::exp_f32;
+
+    #[test]
+    fn the_polynomial_exp_is_within_a_few_ulps_of_libm() {
+        for i in -86_990..=87_990 {
+            let x = i as f32 * 1e-3;
+            let (a, b) = (exp_f32(x), x.exp());
+            assert!((a - b).abs() <= 4e-7 * b, "exp({x}) = {a}, libm {b}");
+        }
+        assert_eq!(exp_f32(0.0), 1.0);
+        assert!(exp_f32(-1e9) > 0.0 && exp_f32(-1e9) < 1e-37);
+    }
 }

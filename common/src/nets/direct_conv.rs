@@ -265,30 +265,26 @@ fn forward_block(kern: Kernel, pl: &Planes, planes: &[f32], wb: &[f32], dst: &mu
     let (c, m) = kern.fwd_tile();
     let cnt = dst.len() / n;
     let mut tile = [0.0f32; 8 * 32];
-    let mut m0 = 0;
-    while m0 < pl.mpad {
+    // The block's outputs on the wide grid, then its valid columns row by row.
+    let mut wide = vec![0.0f32; cnt * pl.mpad];
+    for m0 in (0..pl.mpad).step_by(m) {
         kernels::fwd_tile(kern, planes, &pl.taps, wb, m0, &mut tile[..c * m]);
-        // Scatter the tile's valid outputs.
-        let (mut y, mut xx) = (m0 / pl.wq, m0 % pl.wq);
-        for i in 0..m {
-            if y >= pl.ho {
-                break;
-            }
-            if xx < pl.wo {
-                let at = y * pl.wo + xx;
-                for j in 0..cnt {
-                    dst[j * n + at] = tile[j * m + i];
-                }
-            }
-            xx += 1;
-            if xx == pl.wq {
-                xx = 0;
-                y += 1;
-            }
+        for j in 0..cnt {
+            wide[j * pl.mpad + m0..][..m].copy_from_slice(&tile[j * m..(j + 1) * m]);
         }
-        m0 += m;
+    }
+    for j in 0..cnt {
+        for y in 0..pl.ho {
+            dst[j * n + y * pl.wo..][..pl.wo]
+                .copy_from_slice(&wide[j * pl.mpad + y * pl.wq..][..pl.wo]);
+        }
     }
 }
+
+/// Wide outputs per chunk of the weight gradient (a multiple of 32): one block's 4 rows of
+/// `dy` (32 KiB) stay in L1 across all taps (measured 5–15 % faster than whole rows on the
+/// 3×3 up-block shape, `bench-conv --no-input-grad`).
+const WGRAD_CHUNK: usize = 2048;
 
 /// Weight gradient of the direct path: `dW` (`c_out × K`, flat), then the bias gradient
 /// (`c_out` sums of `dy`) when `with_bias`.
@@ -320,20 +316,26 @@ pub(crate) fn weight_grad(
                     .copy_from_slice(&dyb[o * n + y * pl.wo..][..pl.wo]);
             }
         }
+        // Chunks of the wide grid, so one block's rows of dy stay in L1 across all taps.
         let mut out = [0.0f32; 16];
         for o0 in (0..rows).step_by(co_t) {
-            for t0 in (0..taps.len()).step_by(tb) {
-                kernels::wgrad_tile(
-                    kern,
-                    &planes,
-                    &taps[t0..t0 + tb],
-                    &wide[o0 * pl.mpad..(o0 + co_t) * pl.mpad],
-                    pl.mpad,
-                    &mut out[..co_t * tb],
-                );
-                for j in 0..co_t.min(co.saturating_sub(o0)) {
-                    for t in 0..tb.min(k - t0) {
-                        acc[(o0 + j) * k + t0 + t] += out[j * tb + t];
+            let dyr = &wide[o0 * pl.mpad..(o0 + co_t) * pl.mpad];
+            for i0 in (0..pl.mpad).step_by(WGRAD_CHUNK) {
+                let i1 = (i0 + WGRAD_CHUNK).min(pl.mpad);
+                for t0 in (0..taps.len()).step_by(tb) {
+                    kernels::wgrad_tile(
+                        kern,
+                        &planes,
+                        &taps[t0..t0 + tb],
+                        dyr,
+                        pl.mpad,
+                        i0..i1,
+                        &mut out[..co_t * tb],
+                    );
+                    for j in 0..co_t.min(co.saturating_sub(o0)) {
+                        for t in 0..tb.min(k - t0) {
+                            acc[(o0 + j) * k + t0 + t] += out[j * tb + t];
+                        }
                     }
                 }
             }
@@ -450,7 +452,7 @@ mod kernels {
         }
     }
 
-    /// `out[j·tb + t] = Σ_{i < mpad} dy[j·mpad + i] · planes[taps[t] + i]` for the kernel's
+    /// `out[j·tb + t] = Σ_{i ∈ range} dy[j·mpad + i] · planes[taps[t] + i]` for the kernel's
     /// tile of `co` channels × `tb` taps.
     pub(super) fn wgrad_tile(
         kern: Kernel,
@@ -458,26 +460,32 @@ mod kernels {
         taps: &[usize],
         dy: &[f32],
         mpad: usize,
+        range: std::ops::Range<usize>,
         out: &mut [f32],
     ) {
         let (co, tb) = kern.wgrad_tile();
+        let (i0, i1) = (range.start, range.end);
         assert!(
             taps.len() == tb
-                && taps.iter().all(|&t| t + mpad <= planes.len())
+                && taps.iter().all(|&t| t + i1 <= planes.len())
                 && dy.len() == co * mpad
-                && mpad.is_multiple_of(16)
+                && i0 <= i1
+                && i1 <= mpad
+                && i0.is_multiple_of(16)
+                && i1.is_multiple_of(16)
                 && out.len() == co * tb,
             "direct_conv: weight-gradient tile out of bounds"
         );
         match kern {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: AVX-512F present (detect); every read `taps[t] + i`, `j·mpad + i` with
-            // `i < mpad` is inside the slices by the assert, `mpad` is a multiple of 16.
-            Kernel::Avx512 => unsafe { x86::wgrad_avx512(planes, taps, dy, mpad, out) },
+            // `i0 <= i < i1 <= mpad` is inside the slices by the assert, and `i1 − i0` is a
+            // multiple of 16.
+            Kernel::Avx512 => unsafe { x86::wgrad_avx512(planes, taps, dy, mpad, i0, i1, out) },
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: AVX2 + FMA present (detect); bounds as above, `mpad` a multiple of 8.
-            Kernel::Avx2 => unsafe { x86::wgrad_avx2(planes, taps, dy, mpad, out) },
-            _ => wgrad_scalar::<4, 2>(planes, taps, dy, mpad, out),
+            // SAFETY: AVX2 + FMA present (detect); bounds as above, a multiple of 8.
+            Kernel::Avx2 => unsafe { x86::wgrad_avx2(planes, taps, dy, mpad, i0, i1, out) },
+            _ => wgrad_scalar::<4, 2>(planes, taps, dy, mpad, i0..i1, out),
         }
     }
 
@@ -508,13 +516,14 @@ mod kernels {
         taps: &[usize],
         dy: &[f32],
         mpad: usize,
+        range: std::ops::Range<usize>,
         out: &mut [f32],
     ) {
         for j in 0..CO {
             for (t, &off) in taps.iter().enumerate().take(TB) {
-                out[j * TB + t] = dy[j * mpad..(j + 1) * mpad]
+                out[j * TB + t] = dy[j * mpad + range.start..j * mpad + range.end]
                     .iter()
-                    .zip(&planes[off..off + mpad])
+                    .zip(&planes[off + range.start..off + range.end])
                     .map(|(a, b)| a * b)
                     .sum();
             }
@@ -610,25 +619,27 @@ mod kernels {
             }
         }
 
-        /// Weight-gradient tile 4 channels × 4 taps (16 zmm accumulators).
+        /// Weight-gradient tile 4 channels × 4 taps (16 zmm accumulators) over `i0..i1`.
         ///
         /// # Safety
-        /// AVX-512F; `taps.len() == 4`, `taps[t] + mpad <= planes.len()`,
-        /// `dy.len() == 4·mpad`, `mpad % 16 == 0`, `out.len() == 16`.
+        /// AVX-512F; `taps.len() == 4`, `taps[t] + i1 <= planes.len()`, `dy.len() == 4·mpad`,
+        /// `i0 <= i1 <= mpad`, `i1 − i0` a multiple of 16, `out.len() == 16`.
         #[target_feature(enable = "avx512f")]
         pub(super) unsafe fn wgrad_avx512(
             planes: &[f32],
             taps: &[usize],
             dy: &[f32],
             mpad: usize,
+            i0: usize,
+            i1: usize,
             out: &mut [f32],
         ) {
             let mut acc = [[_mm512_setzero_ps(); 4]; 4];
             let (p, d) = (planes.as_ptr(), dy.as_ptr());
             let offs = [taps[0], taps[1], taps[2], taps[3]];
-            let mut i = 0;
-            while i < mpad {
-                // SAFETY: `i + 16 <= mpad`, so every read is in bounds by the contract.
+            let mut i = i0;
+            while i < i1 {
+                // SAFETY: `i + 16 <= i1`, so every read is in bounds by the contract.
                 let xs = unsafe {
                     [
                         _mm512_loadu_ps(p.add(offs[0] + i)),
@@ -653,25 +664,27 @@ mod kernels {
             }
         }
 
-        /// Weight-gradient tile 4 channels × 3 taps (12 ymm accumulators).
+        /// Weight-gradient tile 4 channels × 3 taps (12 ymm accumulators) over `i0..i1`.
         ///
         /// # Safety
-        /// AVX2 + FMA; `taps.len() == 3`, `taps[t] + mpad <= planes.len()`,
-        /// `dy.len() == 4·mpad`, `mpad % 8 == 0`, `out.len() == 12`.
+        /// AVX2 + FMA; `taps.len() == 3`, `taps[t] + i1 <= planes.len()`, `dy.len() == 4·mpad`,
+        /// `i0 <= i1 <= mpad`, `i1 − i0` a multiple of 8, `out.len() == 12`.
         #[target_feature(enable = "avx2,fma")]
         pub(super) unsafe fn wgrad_avx2(
             planes: &[f32],
             taps: &[usize],
             dy: &[f32],
             mpad: usize,
+            i0: usize,
+            i1: usize,
             out: &mut [f32],
         ) {
             let mut acc = [[_mm256_setzero_ps(); 3]; 4];
             let (p, d) = (planes.as_ptr(), dy.as_ptr());
             let offs = [taps[0], taps[1], taps[2]];
-            let mut i = 0;
-            while i < mpad {
-                // SAFETY: `i + 8 <= mpad`, so every read is in bounds by the contract.
+            let mut i = i0;
+            while i < i1 {
+                // SAFETY: `i + 8 <= i1`, so every read is in bounds by the contract.
                 let xs = unsafe {
                     [
                         _mm256_loadu_ps(p.add(offs[0] + i)),

@@ -2,15 +2,20 @@
 //!
 //! candle 0.11's own CPU convolution kernels reach ~10 GFLOP/s and its input gradient is a
 //! direct-loop transposed convolution; this module adds custom ops (im2col/col2im + gemm
-//! convolution, 2×2 max-pool with a correct gradient, nearest ×2 up-sampling, fused batch
-//! norm (+ ReLU), fused add + ReLU) with their own backward, so models stay ordinary candle
-//! modules and autograd keeps working. f32 and f64, CPU only.
+//! convolution, and for f32 layers with fewer than 32 output channels a direct SIMD
+//! convolution without a column matrix ([`direct_conv`]); 2×2 max-pool with a correct
+//! gradient, nearest ×2 up-sampling, fused batch norm (+ ReLU), fused add + ReLU) with their
+//! own backward, so models stay ordinary candle modules and autograd keeps working. f32 and
+//! f64, CPU only.
 //!
 //! Threads: the ops use candle's thread count (`RAYON_NUM_THREADS`, read once; see
 //! [`crate::threads::set_compute_threads`]) on the global rayon pool: with at least as many
 //! gemm chunks as threads the chunks run in parallel with single-threaded gemms, otherwise
 //! each gemm gets `gemm::Parallelism::Rayon(threads)`; never more threads than that count.
-//! Each thread keeps its largest column matrix as a scratch buffer between calls.
+//! Each thread keeps its largest column matrix as a scratch buffer between calls. Callers with
+//! more than one thread run a whole forward / backward on a pool worker
+//! ([`crate::threads::on_compute_pool`]), so the parallel loops inside don't hand every piece
+//! of work from an outside thread to the pool and back.
 //!
 //! | module | what is inside |
 //! |---|---|

@@ -220,17 +220,30 @@ impl BatchNormGradOp {
         let relu = self.relu;
         // Pass 1: Σ dy and Σ dy·x̂ per channel.
         let sums = |ch: usize| -> (f64, f64) {
-            let (mut sdy, mut sdyx) = (0.0, 0.0);
+            // Eight independent partial sums per quantity, so the loop vectorises.
+            let (mut sdy, mut sdyx) = ([0.0f64; 8], [0.0f64; 8]);
             let mean = st.mean[ch];
+            let mut add = |l: usize, xv: T, dv: T, yv: T| {
+                let d = if relu && yv <= zero { 0.0 } else { dv.to_f64() };
+                sdy[l] += d;
+                sdyx[l] += d * (xv.to_f64() - mean);
+            };
             for p in (ch..planes).step_by(c) {
                 let r = p * hw..(p + 1) * hw;
-                for ((&xv, &dv), &yv) in x[r.clone()].iter().zip(&dy[r.clone()]).zip(&y[r]) {
-                    let d = if relu && yv <= zero { 0.0 } else { dv.to_f64() };
-                    sdy += d;
-                    sdyx += d * (xv.to_f64() - mean);
+                let (xs, ds, ys) = (&x[r.clone()], &dy[r.clone()], &y[r]);
+                let (xc, dc, yc) = (xs.chunks_exact(8), ds.chunks_exact(8), ys.chunks_exact(8));
+                let tail = xc.remainder().len();
+                for ((xa, da), ya) in xc.zip(dc).zip(yc) {
+                    for l in 0..8 {
+                        add(l, xa[l], da[l], ya[l]);
+                    }
+                }
+                let t0 = hw - tail;
+                for j in t0..hw {
+                    add(0, xs[j], ds[j], ys[j]);
                 }
             }
-            (sdy, sdyx * invstd[ch])
+            (sdy.iter().sum(), sdyx.iter().sum::<f64>() * invstd[ch])
         };
         let s: Vec<(f64, f64)> = if par {
             (0..c).into_par_iter().map(sums).collect()
@@ -256,11 +269,15 @@ impl BatchNormGradOp {
         let (dx, rest) = out.split_at_mut(x.len());
         let plane = |(p, dxp): (usize, &mut [T])| {
             let (k, a, b) = coef[p % c];
-            let base = p * hw;
-            for (j, o) in dxp.iter_mut().enumerate() {
-                let i = base + j;
-                let d = if relu && y[i] <= zero { zero } else { dy[i] };
-                *o = k * d + a * x[i] + b;
+            let r = p * hw..(p + 1) * hw;
+            for (((o, &xv), &dv), &yv) in dxp
+                .iter_mut()
+                .zip(&x[r.clone()])
+                .zip(&dy[r.clone()])
+                .zip(&y[r])
+            {
+                let d = if relu && yv <= zero { zero } else { dv };
+                *o = k * d + a * xv + b;
             }
         };
         if hw > 0 {

@@ -50,6 +50,11 @@ pub struct Args {
     /// Also write every timing here as JSON lines.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Run the timed steps on the calling thread instead of a worker of the compute pool
+    /// (how every step ran before the processes moved their compute into the pool; compare
+    /// with 2 threads).
+    #[arg(long)]
+    pub caller_thread: bool,
     /// Internal: time in this process and print JSON lines.
     #[arg(long, hide = true)]
     pub child: bool,
@@ -108,6 +113,7 @@ fn run_child(args: &Args) -> Result<()> {
                     batch,
                     warmup: args.warmup,
                     iters: args.iters,
+                    caller_thread: args.caller_thread,
                 };
                 tracing::info!("timing {net} {size}² batch {batch} on {threads} thread(s)");
                 for t in measure(&spec, &args.backends, threads)? {
@@ -161,6 +167,7 @@ fn spawn_child(args: &Args, threads: usize) -> Result<Vec<Timing>> {
             "--iters",
             &args.iters.to_string(),
         ])
+        .args(args.caller_thread.then_some("--caller-thread"))
         .stderr(std::process::Stdio::inherit())
         .output()
         .context("running the bench-nets child process")?;

@@ -402,8 +402,11 @@ pub fn train(opts: &TrainOptions) -> anyhow::Result<PathBuf> {
         let lr = lr_at(opts.lr, step, opts.steps);
         adam.cfg.lr = lr;
         let b = load_batch(&ds, &step_pairs(opts.seed, step, opts.batch, ds.len()))?;
-        let l = step_loss(opts.stage, &nets, &b, true, weights.as_deref())?;
-        adam.backward_step(&l.loss)?;
+        let l = sscnav_common::threads::on_compute_pool(|| -> anyhow::Result<_> {
+            let l = step_loss(opts.stage, &nets, &b, true, weights.as_deref())?;
+            adam.backward_step(&l.loss)?;
+            Ok(l)
+        })?;
         let lv = f64::from(l.loss.to_scalar::<f32>()?);
         if !lv.is_finite() {
             bail!("loss became {lv} at step {step}; lower --lr");
