@@ -297,7 +297,7 @@ pub(crate) fn weight_grad(
 ) -> Result<Vec<f32>> {
     let kern = Kernel::detect();
     let (co_t, tb) = kern.wgrad_tile();
-    // The tile widths of every kernel divide 96, and the vector width divides them.
+    // A wide grid of whole 32-float runs: whole vectors for every kernel (16 and 8 lanes).
     let pl = Planes::new(g, 32);
     let (k, n, ol, il, co) = (g.k(), g.n(), g.out_len(), g.in_len(), g.c_out);
     let rows = co.div_ceil(co_t) * co_t;
