@@ -20,7 +20,9 @@ pub fn init_logging() {
 ///
 /// candle and rayon read `RAYON_NUM_THREADS` once, at their first use, so this must run
 /// before any numeric work. An explicit `threads` (a `--threads` flag) wins; otherwise a
-/// value already in the environment is kept; otherwise one thread.
+/// value already in the environment is kept; otherwise one thread. It also sets candle's
+/// pool spin limit (`CANDLE_BARRIER_POOL_SPIN_LIMIT`, unless set) and makes glibc keep freed
+/// buffers for reuse (see `keep_freed_buffers`), both measured in `bench/RESULTS.md` round 4.
 pub fn set_compute_threads(threads: Option<usize>) -> usize {
     keep_freed_buffers();
     if std::env::var_os(CANDLE_SPIN).is_none() {

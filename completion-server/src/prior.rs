@@ -207,33 +207,23 @@ pub fn tune(opts: &TuneOptions) -> anyhow::Result<TuneReport> {
     let (keep, stride) = (opts.per_class_rounds > 0, opts.cell_stride.max(1));
     let mut seen_cells = 0usize;
     let bar = indicatif::ProgressBar::new(pairs.len() as u64);
-    for chunk in pairs.chunks(opts.batch.max(1)) {
-        let (inputs, gts) = crate::training::batch::gather(&ds, chunk)?;
-        let x = encode_observed(&inputs, chunk.len(), cells, &Device::Cpu)?;
-        let logits = nets
-            .completion_logits(&x, false)?
-            .flatten_all()?
-            .to_vec1::<f32>()?;
-        for j in 0..chunk.len() {
-            let (inp, gt) = (&inputs[j * n..(j + 1) * n], &gts[j * n..(j + 1) * n]);
-            let lg = &logits[j * NUM_CHANNELS * n..(j + 1) * NUM_CHANNELS * n];
-            let mask = loss_mask(inp, gt);
-            for (c, adj) in counts.iter_mut().zip(&adjs) {
-                c.add(&adjusted_argmax(lg, adj, n), gt, &mask);
-            }
-            let filled = nearest_fill(inp, cells);
-            fill.add(&filled, gt, &mask);
-            if keep {
-                for i in (0..n).filter(|&i| mask[i]) {
-                    if seen_cells.is_multiple_of(stride) {
-                        cells_kept.push((0..NUM_CHANNELS).map(|c| lg[c * n + i]), gt[i], filled[i]);
-                    }
-                    seen_cells += 1;
+    for_each_map(&nets, &ds, &pairs, opts.batch, |inp, gt, lg| {
+        let mask = loss_mask(inp, gt);
+        for (c, adj) in counts.iter_mut().zip(&adjs) {
+            c.add(&adjusted_argmax(lg, adj, n), gt, &mask);
+        }
+        let filled = nearest_fill(inp, cells);
+        fill.add(&filled, gt, &mask);
+        if keep {
+            for i in (0..n).filter(|&i| mask[i]) {
+                if seen_cells.is_multiple_of(stride) {
+                    cells_kept.push((0..NUM_CHANNELS).map(|c| lg[c * n + i]), gt[i], filled[i]);
                 }
+                seen_cells += 1;
             }
         }
-        bar.inc(chunk.len() as u64);
-    }
+        bar.inc(1);
+    })?;
     bar.finish_and_clear();
 
     // The evaluation's convention: each τ is averaged over the classes with a non-empty
@@ -289,17 +279,17 @@ pub fn tune(opts: &TuneOptions) -> anyhow::Result<TuneReport> {
     Ok(report)
 }
 
-/// IoU counts of the network with `adj` added to its logits on the loss cells of `pairs`.
-fn score(
+/// Run the completion on the inputs of `pairs`, `batch` maps at a time, and call
+/// `f(input, ground truth, logits)` for each map (logits `41 × n`, channel-major).
+fn for_each_map(
     nets: &CompletionNets,
     ds: &Dataset,
     pairs: &[(usize, usize)],
     batch: usize,
-    adj: &[f32],
-) -> anyhow::Result<IouCounts> {
+    mut f: impl FnMut(&[u8], &[u8], &[f32]),
+) -> anyhow::Result<()> {
     let cells = ds.cells();
     let n = cells * cells;
-    let mut counts = IouCounts::default();
     for chunk in pairs.chunks(batch.max(1)) {
         let (inputs, gts) = crate::training::batch::gather(ds, chunk)?;
         let x = encode_observed(&inputs, chunk.len(), cells, &Device::Cpu)?;
@@ -308,11 +298,29 @@ fn score(
             .flatten_all()?
             .to_vec1::<f32>()?;
         for j in 0..chunk.len() {
-            let (inp, gt) = (&inputs[j * n..(j + 1) * n], &gts[j * n..(j + 1) * n]);
-            let lg = &logits[j * NUM_CHANNELS * n..(j + 1) * NUM_CHANNELS * n];
-            counts.add(&adjusted_argmax(lg, adj, n), gt, &loss_mask(inp, gt));
+            f(
+                &inputs[j * n..(j + 1) * n],
+                &gts[j * n..(j + 1) * n],
+                &logits[j * NUM_CHANNELS * n..(j + 1) * NUM_CHANNELS * n],
+            );
         }
     }
+    Ok(())
+}
+
+/// IoU counts of the network with `adj` added to its logits on the loss cells of `pairs`.
+fn score(
+    nets: &CompletionNets,
+    ds: &Dataset,
+    pairs: &[(usize, usize)],
+    batch: usize,
+    adj: &[f32],
+) -> anyhow::Result<IouCounts> {
+    let n = ds.cells() * ds.cells();
+    let mut counts = IouCounts::default();
+    for_each_map(nets, ds, pairs, batch, |inp, gt, lg| {
+        counts.add(&adjusted_argmax(lg, adj, n), gt, &loss_mask(inp, gt));
+    })?;
     Ok(counts)
 }
 
