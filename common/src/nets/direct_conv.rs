@@ -89,10 +89,11 @@ pub(crate) fn applies(g: &ConvGeom) -> bool {
     ENABLED.get() && g.c_out < super::conv_op::FEW_CHANNELS && !g.is_pointwise()
 }
 
-/// Whether the input gradient of `g` takes the direct path (stride 1, padding below the
-/// kernel size: then it is a forward convolution of `dy`).
+/// Whether the input gradient of `g` takes the direct path (stride 1, a square kernel and
+/// padding below its size: then it is a forward convolution of `dy` with padding `k − 1 − p`
+/// on both axes).
 pub(crate) fn applies_to_input_grad(g: &ConvGeom) -> bool {
-    applies(g) && g.stride == 1 && g.padding < g.kh && g.padding < g.kw
+    applies(g) && g.stride == 1 && g.kh == g.kw && g.padding < g.kh
 }
 
 /// The planes and wide grid of one layer.

@@ -629,3 +629,18 @@ fn conv2d_direct_kernels_equal_the_im2col_path_at_every_simd_level() {
         }
     }
 }
+
+#[test]
+fn conv2d_non_square_kernels_equal_the_im2col_path() {
+    // A 3×5 kernel with padding 1 on f32 with few output channels: the direct forward and
+    // weight gradient, and the im2col input gradient (the direct one needs a square kernel).
+    let x = rand_tensor(&[2, 3, 9, 11], 40, DType::F32);
+    let w = rand_tensor(&[4, 3, 3, 5], 41, DType::F32);
+    let f = |t: &[Tensor]| conv2d(&t[0], &t[1], None, 1, 1);
+    let inputs = [x, w];
+    let (_, want) = direct_conv::without_direct(|| loss_and_grads(&f, &inputs, 3));
+    let (_, got) = loss_and_grads(&f, &inputs, 3);
+    for (i, (a, b)) in got.iter().zip(&want).enumerate() {
+        assert_close(a, b, 1e-5, &format!("gradient of input {i}"));
+    }
+}
