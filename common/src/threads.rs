@@ -50,8 +50,10 @@ const CANDLE_SPIN: &str = "CANDLE_BARRIER_POOL_SPIN_LIMIT";
 
 /// The spin limit set unless the environment has one: candle's default (25,000) keeps its
 /// worker spinning between operations, taking a core from the convolution workers on a
-/// 2-core machine (measured with `bench-nets --thread-counts 2`: a training step of the
-/// completion network at 128², batch 8, 248 → 231 ms with this alone).
+/// 2-core machine. Measured before this was built in, by setting the variable by hand
+/// (`completion-server --threads 2 bench-nets --child --nets completion --sizes 128
+/// --batches 8 --backends fast --iters 4`): a training step 248 → 231 ms with this alone.
+/// The same command with `CANDLE_BARRIER_POOL_SPIN_LIMIT=25000` times candle's default.
 const CANDLE_SPIN_LIMIT: &str = "100";
 
 /// Keep freed buffers of up to 32 MiB in the process's heap for reuse (glibc only).
@@ -60,8 +62,9 @@ const CANDLE_SPIN_LIMIT: &str = "100";
 /// free: every feature map and gradient of every step is then page-faulted and zeroed by the
 /// kernel again, and each `munmap` interrupts the other threads to flush their TLBs. With the
 /// threshold fixed at 32 MiB and no trimming the heap keeps them (peak memory is kept, not
-/// returned). Measured (`bench-nets`, completion 128², batch 8): 248 → 220 ms on 2 threads,
-/// 321 → 304 ms on 1.
+/// returned). Measured before this was built in, with the same settings as
+/// `GLIBC_TUNABLES=glibc.malloc.mmap_threshold=33554432:glibc.malloc.trim_threshold=4294967295`
+/// and the command of [`CANDLE_SPIN_LIMIT`]: 248 → 220 ms on 2 threads, 321 → 304 ms on 1.
 #[allow(unsafe_code)]
 fn keep_freed_buffers() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
@@ -85,10 +88,11 @@ fn set_env(key: &str, value: &str) {
 /// calling thread.
 ///
 /// Called from a thread outside the pool, every parallel loop inside `f` hands its pieces to
-/// the pool's workers and sleeps until they are done: two futex hand-offs per operation,
-/// which on a 2-core machine cost more than the work of the small operations of a batch-1
-/// forward. From inside the pool the calling worker takes a share itself and the other
-/// worker steals the rest.
+/// the pool's workers and sleeps until they are done: two futex hand-offs per operation.
+/// From inside the pool the calling worker takes a share itself and the other worker steals
+/// the rest. Measured on 2 threads (`completion-server bench-nets --thread-counts 2
+/// --backends fast --sizes 64,128 --batches 1,8`, with and without `--caller-thread`):
+/// batch-8 training steps 12–25 % faster in 7 of 8 paired runs, batch-1 inference unchanged.
 pub fn on_compute_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     if candle_core::utils::get_num_threads() > 1 && rayon::current_thread_index().is_none() {
         rayon::scope(|_| f())

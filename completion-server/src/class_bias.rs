@@ -67,7 +67,7 @@ impl TuningCells {
     /// IoU counts of a prediction over all cells.
     pub fn counts(&self, pred: &[u8]) -> IouCounts {
         let mut c = IouCounts::default();
-        c.add(pred, &self.gt, &vec![true; pred.len()]);
+        c.add_all(pred, &self.gt);
         c
     }
 }
@@ -102,8 +102,7 @@ pub fn refine(
 ) -> Refinement {
     let fill = cells.counts(&cells.fill);
     let mut adj = start.to_vec();
-    let mut pred = cells.predict(&adj);
-    let mut best = objective(&cells.counts(&pred), &fill);
+    let mut best = objective(&cells.counts(&cells.predict(&adj)), &fill);
     let mut objectives = vec![best];
     let mut moves = Vec::new();
     let n = cells.len();
@@ -146,8 +145,8 @@ pub fn refine(
                 accepted += 1;
             }
         }
-        pred = cells.predict(&adj);
-        best = objective(&cells.counts(&pred), &fill);
+        // Re-scored from the biases themselves, so the reported value is theirs.
+        best = objective(&cells.counts(&cells.predict(&adj)), &fill);
         objectives.push(best);
         moves.push(accepted);
         tracing::info!(

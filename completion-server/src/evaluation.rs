@@ -96,20 +96,31 @@ impl IouCounts {
     /// Add the cells where `mask` is set.
     pub fn add(&mut self, pred: &[u8], gt: &[u8], mask: &[bool]) {
         for ((&p, &g), &m) in pred.iter().zip(gt).zip(mask) {
-            if !m {
-                continue;
+            if m {
+                self.add_cell(p, g);
             }
-            let (p, g) = (usize::from(p), usize::from(g));
-            if p == g && p < NUM_CATEGORIES {
-                self.inter[p] += 1;
+        }
+    }
+
+    /// Add every cell.
+    pub fn add_all(&mut self, pred: &[u8], gt: &[u8]) {
+        for (&p, &g) in pred.iter().zip(gt) {
+            self.add_cell(p, g);
+        }
+    }
+
+    /// Add one cell predicted `p` with ground truth `g`.
+    fn add_cell(&mut self, p: u8, g: u8) {
+        let (p, g) = (usize::from(p), usize::from(g));
+        if p == g && p < NUM_CATEGORIES {
+            self.inter[p] += 1;
+            self.union[p] += 1;
+        } else {
+            if p < NUM_CATEGORIES {
                 self.union[p] += 1;
-            } else {
-                if p < NUM_CATEGORIES {
-                    self.union[p] += 1;
-                }
-                if g < NUM_CATEGORIES {
-                    self.union[g] += 1;
-                }
+            }
+            if g < NUM_CATEGORIES {
+                self.union[g] += 1;
             }
         }
     }

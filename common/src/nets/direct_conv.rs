@@ -142,14 +142,10 @@ impl Planes {
         }
     }
 
-    fn len(&self, g: &ConvGeom) -> usize {
-        g.c_in * self.s * self.s * self.stride
-    }
-
-    /// Fill `buf` (`self.len(g)`) with the planes of one image `x` (`c_in × h × w`).
-    fn fill(&self, g: &ConvGeom, x: &[f32], buf: &mut [f32]) {
+    /// The planes of one image `x` (`c_in × h × w`): zero where they read padding.
+    fn of_image(&self, g: &ConvGeom, x: &[f32]) -> Vec<f32> {
+        let mut buf = vec![0.0f32; g.c_in * self.s * self.s * self.stride];
         let (s, p, h, w) = (self.s, g.padding, g.h, g.w);
-        buf.fill(0.0);
         for c in 0..g.c_in {
             let xc = &x[c * h * w..(c + 1) * h * w];
             for py in 0..s {
@@ -182,6 +178,7 @@ impl Planes {
                 }
             }
         }
+        buf
     }
 }
 
@@ -218,14 +215,14 @@ pub(crate) fn forward(
     let wp = pack_weights(w, g.c_out, k, c);
     let blocks = g.c_out.div_ceil(c);
     let image = |b: usize, ob: &mut [f32], par: bool| {
-        let mut planes = vec![0.0f32; pl.len(g)];
-        pl.fill(g, &x[b * il..(b + 1) * il], &mut planes);
+        let planes = pl.of_image(g, &x[b * il..(b + 1) * il]);
         let block = |blk: usize, dst: &mut [f32]| {
             forward_block(
                 kern,
                 &pl,
                 &planes,
                 &wp[blk * k * c..(blk + 1) * k * c],
+                bias.map(|bv| &bv[blk * c..]),
                 dst,
                 n,
             );
@@ -250,23 +247,23 @@ pub(crate) fn forward(
             image(b, ob, par);
         }
     }
-    if let Some(bv) = bias {
-        for ob in out.chunks_mut(ol) {
-            for (row, &v) in ob.chunks_mut(n).zip(bv) {
-                row.iter_mut().for_each(|y| *y += v);
-            }
-        }
-    }
     Ok(out)
 }
 
-/// One block of output channels of one image: every tile of the wide grid, stored into
-/// `dst` (`cnt × n`, `cnt ≤ c` channels of the output).
-fn forward_block(kern: Kernel, pl: &Planes, planes: &[f32], wb: &[f32], dst: &mut [f32], n: usize) {
+/// One block of output channels of one image: every tile of the wide grid, then its valid
+/// columns into `dst` (`cnt × n`, `cnt ≤ c` channels of the output) plus the block's `bias`.
+fn forward_block(
+    kern: Kernel,
+    pl: &Planes,
+    planes: &[f32],
+    wb: &[f32],
+    bias: Option<&[f32]>,
+    dst: &mut [f32],
+    n: usize,
+) {
     let (c, m) = kern.fwd_tile();
     let cnt = dst.len() / n;
     let mut tile = [0.0f32; 8 * 32];
-    // The block's outputs on the wide grid, then its valid columns row by row.
     let mut wide = vec![0.0f32; cnt * pl.mpad];
     for m0 in (0..pl.mpad).step_by(m) {
         kernels::fwd_tile(kern, planes, &pl.taps, wb, m0, &mut tile[..c * m]);
@@ -275,9 +272,12 @@ fn forward_block(kern: Kernel, pl: &Planes, planes: &[f32], wb: &[f32], dst: &mu
         }
     }
     for j in 0..cnt {
+        let b = bias.map_or(0.0, |bv| bv[j]);
         for y in 0..pl.ho {
-            dst[j * n + y * pl.wo..][..pl.wo]
-                .copy_from_slice(&wide[j * pl.mpad + y * pl.wq..][..pl.wo]);
+            let src = &wide[j * pl.mpad + y * pl.wq..][..pl.wo];
+            for (d, &v) in dst[j * n + y * pl.wo..][..pl.wo].iter_mut().zip(src) {
+                *d = v + b;
+            }
         }
     }
 }
@@ -307,8 +307,7 @@ pub(crate) fn weight_grad(
     let mut taps = pl.taps.offsets().to_vec();
     taps.resize(k.div_ceil(tb) * tb, 0);
     let step = |mut acc: Vec<f32>, b: usize| -> Vec<f32> {
-        let mut planes = vec![0.0f32; pl.len(g)];
-        pl.fill(g, &x[b * il..(b + 1) * il], &mut planes);
+        let planes = pl.of_image(g, &x[b * il..(b + 1) * il]);
         let dyb = &dy[b * ol..(b + 1) * ol];
         let mut wide = vec![0.0f32; rows * pl.mpad];
         for o in 0..co {
