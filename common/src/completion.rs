@@ -22,10 +22,15 @@ use candle_nn::{VarBuilder, VarMap};
 
 use crate::labels::{NUM_CHANNELS, UNKNOWN_CHANNEL};
 use crate::nets::checkpoint::{self, CheckpointError};
-use crate::nets::{ConvBackend, Preset, ResUNet, ResUNetConfig};
+use crate::nets::{
+    ConvBackend, InputPath, NetInput, NormMode, Preset, ResUNet, ResUNetConfig, SparseInput,
+};
 
 /// Input channels of the confidence network: the completion input + the completion softmax.
 pub const CONFIDENCE_IN_CHANNELS: usize = crate::nets::unet::COMPLETION_IN_CHANNELS + NUM_CHANNELS;
+
+/// Input channels of the completion network.
+const COMPLETION_IN: usize = crate::nets::unet::COMPLETION_IN_CHANNELS;
 
 /// `format` metadata value of a completion checkpoint.
 pub const CHECKPOINT_FORMAT: &str = "sscnav-completion-v1";
@@ -107,6 +112,42 @@ pub fn encode_observed(
     Tensor::from_vec(x, (batch, c_in, cells, cells), device)
 }
 
+/// [`encode_observed`] as a [`SparseInput`] for the exact input layers: per cell the label's
+/// channel (value 1) and, where observed, the mask channel 41 (value 1); `channels` channels
+/// in all (42 for the completion network, [`CONFIDENCE_IN_CHANNELS`] for the confidence
+/// network, whose further channels come as a dense block).
+pub fn encode_observed_sparse(
+    labels: &[u8],
+    batch: usize,
+    cells: usize,
+    channels: usize,
+) -> Result<SparseInput> {
+    let n = cells * cells;
+    if labels.len() != batch * n {
+        candle_core::bail!(
+            "encode_observed: {} bytes for {batch} maps of {cells}×{cells} (expected {})",
+            labels.len(),
+            batch * n
+        );
+    }
+    let mut x = SparseInput::new(batch, channels, cells, cells, 2)?;
+    for b in 0..batch {
+        for (i, &l) in labels[b * n..(b + 1) * n].iter().enumerate() {
+            let l = usize::from(l);
+            if l > UNKNOWN_CHANNEL {
+                candle_core::bail!(
+                    "encode_observed: map {b} cell {i} has label {l} (expected 0..=40)"
+                );
+            }
+            x.push(b, i, l, 1.0)?;
+            if l != UNKNOWN_CHANNEL {
+                x.push(b, i, NUM_CHANNELS, 1.0)?;
+            }
+        }
+    }
+    Ok(x)
+}
+
 /// Output of [`CompletionNets::complete`] for a batch.
 #[derive(Debug, Clone)]
 pub struct CompletionOutput {
@@ -149,6 +190,7 @@ pub struct CompletionNets {
     /// Confidence network (83 → 1 logit).
     pub confidence: ResUNet,
     cfg: CompletionConfig,
+    input_path: InputPath,
 }
 
 impl CompletionNets {
@@ -165,6 +207,7 @@ impl CompletionNets {
             completion: ResUNet::new(&cfg.completion_net(), vb.pp("completion"))?,
             confidence: ResUNet::new(&cfg.confidence_net(), vb.pp("confidence"))?,
             cfg: *cfg,
+            input_path: InputPath::default(),
         })
     }
 
@@ -226,6 +269,12 @@ impl CompletionNets {
         &self.cfg
     }
 
+    /// Which input path [`Self::complete`] takes: the exact sparse input layers (default) or
+    /// the dense reference.
+    pub fn set_input_path(&mut self, path: InputPath) {
+        self.input_path = path;
+    }
+
     /// Completion logits (b, 41, H, W) of an encoded input (b, 42, H, W).
     pub fn completion_logits(&self, x: &Tensor, train: bool) -> Result<Tensor> {
         candle_core::ModuleT::forward_t(&self.completion, x, train)
@@ -248,10 +297,45 @@ impl CompletionNets {
     /// [`Self::complete`] on the calling thread.
     fn complete_here(&self, labels: &[u8], batch: usize) -> Result<CompletionOutput> {
         let cells = self.cfg.cells;
-        let x = encode_observed(labels, batch, cells, &Device::Cpu)?;
-        let logits = self.completion_logits(&x, false)?;
-        let probs = candle_nn::ops::softmax(&logits, 1)?;
-        let conf = candle_nn::ops::sigmoid(&self.confidence_logits(&x, &probs, false)?)?;
+        let (probs, conf) = match self.input_path {
+            InputPath::Dense => {
+                let x = encode_observed(labels, batch, cells, &Device::Cpu)?;
+                let logits = self.completion_logits(&x, false)?;
+                let probs = candle_nn::ops::softmax(&logits, 1)?;
+                let conf = candle_nn::ops::sigmoid(&self.confidence_logits(&x, &probs, false)?)?;
+                (probs, conf)
+            }
+            InputPath::Sparse => {
+                let x = encode_observed_sparse(labels, batch, cells, COMPLETION_IN)?;
+                let xc = NetInput::Structured {
+                    sparse: std::sync::Arc::new(x.clone().with_channels(CONFIDENCE_IN_CHANNELS)?),
+                    dense: None,
+                };
+                let x = NetInput::Structured {
+                    sparse: std::sync::Arc::new(x),
+                    dense: None,
+                };
+                let logits = self.completion.forward_input(&x, NormMode::Running)?;
+                let (_, c, h, w) = logits.dims4()?;
+                let flat = logits.flatten_all()?.to_vec1::<f32>()?;
+                let probs = Tensor::from_vec(
+                    crate::nets::ce_op::softmax_channels(&flat, batch, c, h * w),
+                    (batch, c, h, w),
+                    &Device::Cpu,
+                )?;
+                let NetInput::Structured { sparse, .. } = xc else {
+                    unreachable!("built structured above")
+                };
+                let xc = NetInput::Structured {
+                    sparse,
+                    dense: Some((COMPLETION_IN, probs.clone())),
+                };
+                let conf = candle_nn::ops::sigmoid(
+                    &self.confidence.forward_input(&xc, NormMode::Running)?,
+                )?;
+                (probs, conf)
+            }
+        };
         let mut out = CompletionOutput {
             batch,
             cells,
@@ -353,12 +437,69 @@ mod tests {
         assert_eq!(at(0, 41, 6), 0.0);
         assert_eq!(at(1, 0, 7), 1.0);
         assert_eq!(f.iter().sum::<f32>(), (2 * n + 2) as f32);
+        // The structured encoding stands for the same tensor, bit for bit.
+        let sparse = encode_observed_sparse(&labels, 2, 32, 42).unwrap();
+        assert_eq!(sparse.to_dense(), f);
         labels[9] = 41;
+        let err = encode_observed_sparse(&labels, 2, 32, 42)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("label 41"), "{err}");
         let err = encode_observed(&labels, 2, 32, &Device::Cpu)
             .unwrap_err()
             .to_string();
         assert!(err.contains("label 41"), "{err}");
         assert!(encode_observed(&labels[..100], 2, 32, &Device::Cpu).is_err());
+    }
+
+    /// The committed weights give the same completions and confidences on the exact sparse
+    /// input path as on the dense reference, on real partial maps (the training data's
+    /// inputs of test-split houses).
+    #[test]
+    fn the_committed_weights_give_the_same_maps_on_both_input_paths() {
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../weights/completion-default.safetensors");
+        let ccfg = CompletionConfig {
+            preset: Preset::Default,
+            cells: 64,
+            backend: ConvBackend::Fast,
+        };
+        let (mut nets, _) = CompletionNets::load(&ccfg, &path).unwrap();
+        let mut dcfg = crate::dataset::generate::DatagenConfig::new("default", 2, 2).unwrap();
+        dcfg.split = "test".into();
+        dcfg.seed = 11;
+        let samples = crate::dataset::generate::shard_samples(&dcfg, 0).unwrap();
+        let labels: Vec<u8> = samples
+            .iter()
+            .flat_map(|s| [s.inputs[0].clone(), s.inputs[3].clone()])
+            .flatten()
+            .collect();
+        let batch = labels.len() / (64 * 64);
+        let fast = nets.complete(&labels, batch).unwrap();
+        nets.set_input_path(InputPath::Dense);
+        let dense = nets.complete(&labels, batch).unwrap();
+        let worst = |a: &[f32], b: &[f32]| {
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0f32, f32::max)
+        };
+        assert!(
+            worst(&fast.probs, &dense.probs) < 1e-4,
+            "{}",
+            worst(&fast.probs, &dense.probs)
+        );
+        assert!(worst(&fast.confidence, &dense.confidence) < 1e-4);
+        // The arg-max map is the same wherever the top two classes are not within 1e-4.
+        let (lf, ld) = (fast.labels(), dense.labels());
+        let n = 64 * 64;
+        for (i, (a, b)) in lf.iter().zip(&ld).enumerate() {
+            if a != b {
+                let (bi, ci) = (i / n, i % n);
+                let p = |l: u8| dense.probs[bi * NUM_CHANNELS * n + usize::from(l) * n + ci];
+                assert!((p(*a) - p(*b)).abs() < 1e-4, "cell {i}: {a} vs {b}");
+            }
+        }
     }
 
     #[test]

@@ -21,9 +21,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::DqnError;
-use super::state::{ActionSpace, CompactState, Q_IN_CHANNELS, SPARSE_ACTIONS, write_q_input};
+use super::state::{
+    ActionSpace, CompactState, Q_IN_CHANNELS, SPARSE_ACTIONS, q_input_sparse, write_q_input,
+};
 use crate::nets::checkpoint::{self, Checkpoint, CheckpointError};
-use crate::nets::{ConvBackend, NormMode, Preset, ResUNet, ResUNetConfig};
+use crate::nets::{ConvBackend, InputPath, NetInput, NormMode, Preset, ResUNet, ResUNetConfig};
 use crate::runfile::Variant;
 
 /// `format` metadata of a Q-weights blob or file.
@@ -104,6 +106,7 @@ pub struct QNet {
     net: ResUNet,
     varmap: VarMap,
     cfg: QConfig,
+    input_path: InputPath,
 }
 
 impl std::fmt::Debug for QNet {
@@ -139,6 +142,7 @@ impl QNet {
             net,
             varmap,
             cfg: *cfg,
+            input_path: InputPath::default(),
         };
         q.reinit(seed)?;
         Ok(q)
@@ -189,6 +193,35 @@ impl QNet {
         &self.cfg
     }
 
+    /// Which input path [`Self::net_input`] builds: the exact sparse layers (default) or the
+    /// dense reference.
+    pub fn set_input_path(&mut self, path: InputPath) {
+        self.input_path = path;
+    }
+
+    /// The input path in use.
+    pub fn input_path(&self) -> InputPath {
+        self.input_path
+    }
+
+    /// The network input of a batch of compact states, on this network's input path:
+    /// structured ([`q_input_sparse`]) or the dense expansion ([`Self::input`]).
+    pub fn net_input(&self, states: &[(&[u8], u8)]) -> Result<NetInput, DqnError> {
+        Ok(match self.input_path {
+            InputPath::Sparse => NetInput::Structured {
+                sparse: std::sync::Arc::new(q_input_sparse(states, self.cfg.cells)?),
+                dense: None,
+            },
+            InputPath::Dense => NetInput::Dense(self.input(states)?),
+        })
+    }
+
+    /// [`Self::q_values`] of any network input (the same function on either path).
+    pub fn q_values_of(&self, x: &NetInput) -> Result<Tensor, DqnError> {
+        let out = self.net.forward_input(x, NormMode::PerSample)?;
+        self.head_values(out)
+    }
+
     /// Q values (b, actions) of a batch of inputs (b, 87, cells, cells).
     ///
     /// Batch norm normalises **each sample by its own statistics** ([`NormMode::PerSample`]:
@@ -235,8 +268,8 @@ impl QNet {
                 self.cfg.cells
             )));
         }
-        let x = self.input(&[(state.bytes(), state.goal())])?;
-        Ok(self.q_values(&x)?.flatten_all()?.to_vec1::<f32>()?)
+        let x = self.net_input(&[(state.bytes(), state.goal())])?;
+        Ok(self.q_values_of(&x)?.flatten_all()?.to_vec1::<f32>()?)
     }
 
     /// Every variable as name → tensor.

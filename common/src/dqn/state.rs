@@ -46,6 +46,7 @@
 use super::DqnError;
 use crate::labels::{Category, NUM_CHANNELS, UNKNOWN_CHANNEL};
 use crate::mapping::{AgentWindow, MapConfig};
+use crate::nets::SparseInput;
 use crate::runfile::Variant;
 use crate::task::Action;
 
@@ -255,6 +256,59 @@ pub fn write_q_input(
     write_geometry(cells, geometry);
     target.copy_from_slice(&head[goal * n..(goal + 1) * n]);
     Ok(())
+}
+
+/// Entry slots per pixel of [`q_input_sparse`]: the top-k classes, confidence, target map.
+pub const Q_SPARSE_ENTRIES: usize = TOP_K + 2;
+
+/// The same network input as [`write_q_input`] for a batch of compact states `(bytes, goal)`,
+/// held as a [`SparseInput`] for the exact input layers: per pixel the top-k probabilities
+/// in their channels, the confidence (channel 41) and the target map (channel 86), each only
+/// where non-zero; the goal one-hot as a constant channel; the geometry as shared planes.
+/// Every value is computed as [`write_q_input`] computes it (same f32 operations, same order).
+pub fn q_input_sparse(states: &[(&[u8], u8)], cells: usize) -> Result<SparseInput, DqnError> {
+    let n = cells * cells;
+    let mut x = SparseInput::new(states.len(), Q_IN_CHANNELS, cells, cells, Q_SPARSE_ENTRIES)?;
+    for (b, (bytes, goal)) in states.iter().enumerate() {
+        if bytes.len() != state_len(cells, TOP_K) {
+            return Err(DqnError::State(format!(
+                "state of {} bytes (expected {} for {cells}×{cells} cells)",
+                bytes.len(),
+                state_len(cells, TOP_K)
+            )));
+        }
+        let goal = usize::from(*goal);
+        if goal >= NUM_CHANNELS {
+            return Err(DqnError::State(format!(
+                "goal channel {goal} (expected 0..41)"
+            )));
+        }
+        let (labels, rest) = bytes.split_at(TOP_K * n);
+        let (probs, conf) = rest.split_at(TOP_K * n);
+        for i in 0..n {
+            let mut target = 0f32;
+            for j in 0..TOP_K {
+                let ch = usize::from(labels[j * n + i]).min(UNKNOWN_CHANNEL);
+                let p = f32::from(probs[j * n + i]) / 255.0;
+                x.push(b, i, ch, p)?;
+                if ch == goal {
+                    target += p;
+                }
+            }
+            x.push(b, i, NUM_CHANNELS, f32::from(conf[i]) / 255.0)?;
+            x.push(b, i, Q_IN_CHANNELS - 1, target)?;
+        }
+        x.push_constant(b, NUM_CHANNELS + 1 + goal, 1.0)?;
+    }
+    let mut geometry = vec![0f32; 3 * n];
+    write_geometry(cells, &mut geometry);
+    let first = 2 * NUM_CHANNELS + 1;
+    x.set_shared(&[
+        (first, &geometry[..n]),
+        (first + 1, &geometry[n..2 * n]),
+        (first + 2, &geometry[2 * n..]),
+    ])?;
+    Ok(x)
 }
 
 /// The agent-geometry channels (module docs) of a `cells²` map: right, forward, distance,

@@ -6,7 +6,9 @@ use proptest::prelude::*;
 
 use super::qnet::{QConfig, QNet, argmax};
 use super::replay::{ReplayBuffer, Sampled};
-use super::state::{ActionSpace, CompactState, Q_IN_CHANNELS, TOP_K, state_len};
+use super::state::{
+    ActionSpace, CompactState, Q_IN_CHANNELS, TOP_K, q_input_sparse, state_len, write_q_input,
+};
 use super::train::{DqnConfig, DqnTrainer, dqn_loss};
 use crate::ipc::actor_to_learner::{FLAG_DONE, FLAG_TERMINAL, TransitionHeader};
 use crate::labels::{Category, NUM_CHANNELS, UNKNOWN_CHANNEL};
@@ -156,6 +158,66 @@ fn the_geometry_channels_hold_each_cells_offset_from_the_agent() {
     let mut y = vec![0f32; Q_IN_CHANNELS * N];
     state(9).write_q_input(&mut y).unwrap();
     assert_eq!(x[83 * N..], y[83 * N..]);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 32, ..ProptestConfig::default() })]
+    /// The structured Q input stands for exactly the dense expansion (bit for bit), for any
+    /// bytes a state may hold (repeated labels and zero probabilities included).
+    #[test]
+    fn the_structured_q_input_is_the_dense_expansion(
+        labels in proptest::collection::vec(0u8..=40, TOP_K * N),
+        probs in proptest::collection::vec(any::<u8>(), TOP_K * N),
+        conf in proptest::collection::vec(any::<u8>(), N),
+        goals in proptest::collection::vec(0u8..41, 1..3),
+    ) {
+        let mut bytes = labels.clone();
+        bytes.extend(&probs);
+        bytes.extend(&conf);
+        let states: Vec<(&[u8], u8)> = goals.iter().map(|&g| (bytes.as_slice(), g)).collect();
+        let sparse = q_input_sparse(&states, CELLS).unwrap().to_dense();
+        let per = Q_IN_CHANNELS * N;
+        for (b, &(st, g)) in states.iter().enumerate() {
+            let mut x = vec![0f32; per];
+            write_q_input(st, CELLS, g, &mut x).unwrap();
+            prop_assert!(x == sparse[b * per..(b + 1) * per], "sample {} differs", b);
+        }
+    }
+}
+
+#[test]
+fn the_q_network_gives_the_same_values_on_both_input_paths() {
+    for variant in [Variant::Sscnav, Variant::Cf, Variant::Sa] {
+        let mut q = QNet::new(&qcfg(variant), 3).unwrap();
+        let (s0, s1) = (state(1), state(2));
+        let states = [(s0.bytes(), s0.goal()), (s1.bytes(), 5u8)];
+        let sparse = q.q_values_of(&q.net_input(&states).unwrap()).unwrap();
+        q.set_input_path(crate::nets::InputPath::Dense);
+        let dense = q.q_values(&q.input(&states).unwrap()).unwrap();
+        let (a, b): (Vec<f32>, Vec<f32>) = (
+            sparse.flatten_all().unwrap().to_vec1().unwrap(),
+            dense.flatten_all().unwrap().to_vec1().unwrap(),
+        );
+        let scale = b.iter().fold(1f32, |m, x| m.max(x.abs()));
+        let worst = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0f32, f32::max);
+        assert!(
+            worst <= 1e-4 * scale,
+            "{variant:?}: Q values differ by {worst}"
+        );
+    }
+    let e = q_input_sparse(&[(&[0u8; 10], 0)], CELLS)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("10 bytes"), "{e}");
+    let st = state(1);
+    let e = q_input_sparse(&[(st.bytes(), 41)], CELLS)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("goal channel 41"), "{e}");
 }
 
 proptest! {

@@ -140,11 +140,11 @@ impl DqnTrainer {
             .iter()
             .filter_map(|&i| batch[i].next.map(|n| (n, batch[i].goal)))
             .collect();
-        let x = self.online.input(&next)?;
-        let a_star = self.online.q_values(&x)?.argmax_keepdim(D::Minus1)?;
+        let x = self.online.net_input(&next)?;
+        let a_star = self.online.q_values_of(&x)?.argmax_keepdim(D::Minus1)?;
         let q_t = self
             .target
-            .q_values(&x)?
+            .q_values_of(&x)?
             .gather(&a_star, D::Minus1)?
             .flatten_all()?
             .to_vec1::<f32>()?;
@@ -167,7 +167,7 @@ impl DqnTrainer {
         }
         let y = self.targets(batch)?;
         let states: Vec<(&[u8], u8)> = batch.iter().map(|s| (s.state, s.goal)).collect();
-        let x = self.online.input(&states)?;
+        let x = self.online.net_input(&states)?;
         let actions: Vec<u32> = batch.iter().map(|s| s.action).collect();
         let n_actions = self.online.config().actions().len();
         if let Some(a) = actions.iter().find(|&&a| a as usize >= n_actions) {
@@ -175,7 +175,7 @@ impl DqnTrainer {
                 "action {a} outside 0..{n_actions}"
             )));
         }
-        let q = self.online.q_values(&x)?;
+        let q = self.online.q_values_of(&x)?;
         let a = Tensor::from_vec(actions, (batch.len(), 1), &Device::Cpu)?;
         let y_t = Tensor::from_vec(y.clone(), batch.len(), &Device::Cpu)?;
         let loss = dqn_loss(&q, &a, &y_t)?;

@@ -76,6 +76,35 @@ pub(crate) fn exp_f32(x: f32) -> f32 {
     p * scale
 }
 
+/// Softmax over the channels of `batch` images of `c × hw` logits (channel-major), each pixel
+/// on its own: `e^(x − max) / Σ e^(x − max)` with [`exp_f32`], loops over pixels so they
+/// vectorise (one pass for the maximum, one for the exponentials and sums, one to divide).
+pub fn softmax_channels(logits: &[f32], batch: usize, c: usize, hw: usize) -> Vec<f32> {
+    let mut out = vec![0f32; batch * c * hw];
+    for b in 0..batch {
+        let x = &logits[b * c * hw..(b + 1) * c * hw];
+        let o = &mut out[b * c * hw..(b + 1) * c * hw];
+        let m = channel_max(x, c, hw);
+        let mut sum = vec![0f32; hw];
+        for ch in 0..c {
+            let (xs, os) = (&x[ch * hw..(ch + 1) * hw], &mut o[ch * hw..(ch + 1) * hw]);
+            for (((e, &v), &mx), s) in os.iter_mut().zip(xs).zip(&m).zip(sum.iter_mut()) {
+                *e = exp_f32(v - mx);
+                *s += *e;
+            }
+        }
+        for s in &mut sum {
+            *s = 1.0 / *s;
+        }
+        for ch in 0..c {
+            for (e, &r) in o[ch * hw..(ch + 1) * hw].iter_mut().zip(&sum) {
+                *e *= r;
+            }
+        }
+    }
+    out
+}
+
 impl CeElem for f64 {
     fn exp_(self) -> Self {
         self.exp()

@@ -8,6 +8,7 @@
 use candle_core::{DType, Module, ModuleT, Result, Tensor, Var};
 use candle_nn::{Init, VarBuilder};
 
+use super::sparse_input::{NetInput, sparse_conv2d};
 use super::{BnStats, batch_norm, conv2d, max_pool2x2, pool_op, upsample_nearest2x};
 
 /// Which kernels the layers run on.
@@ -129,6 +130,49 @@ impl Conv {
     /// The layer's shape.
     pub fn config(&self) -> &ConvConfig {
         &self.cfg
+    }
+
+    /// The layer on a network input: a structured input takes the exact sparse path
+    /// ([`conv_input`]) on the fast backend; the stock backend convolves its dense expansion.
+    pub fn forward_input(&self, x: &NetInput) -> Result<Tensor> {
+        match (x, self.backend) {
+            (NetInput::Dense(t), _) => self.forward(t),
+            (_, ConvBackend::Candle) => self.forward(&x.to_dense()?),
+            (_, ConvBackend::Fast) => conv_input(
+                x,
+                &self.weight,
+                self.bias.as_ref(),
+                self.cfg.stride,
+                self.cfg.padding,
+            ),
+        }
+    }
+}
+
+/// Fast convolution of a network input with `w` (o, c, k, k) (+ `bias`): the dense
+/// convolution for a dense input; for a structured one the sparse op
+/// ([`sparse_conv2d`]) plus the ordinary convolution of its dense block with the matching
+/// slice of the weight. Gradients reach the weight and bias (a structured input needs none).
+pub fn conv_input(
+    x: &NetInput,
+    w: &Tensor,
+    bias: Option<&Tensor>,
+    stride: usize,
+    padding: usize,
+) -> Result<Tensor> {
+    match x {
+        NetInput::Dense(t) => conv2d(t, w, bias, stride, padding),
+        NetInput::Structured { sparse, dense } => {
+            let mut y = sparse_conv2d(sparse, w, stride, padding)?;
+            if let Some((start, d)) = dense {
+                let wd = w.narrow(1, *start, d.dim(1)?)?.contiguous()?;
+                y = (y + conv2d(d, &wd, None, stride, padding)?)?;
+            }
+            match bias {
+                Some(b) => y.broadcast_add(&b.reshape((1, (), 1, 1))?),
+                None => Ok(y),
+            }
+        }
     }
 }
 
@@ -334,6 +378,12 @@ impl ConvBnRelu {
     pub fn forward_mode(&self, x: &Tensor, mode: NormMode) -> Result<Tensor> {
         self.bn.forward_mode(&self.conv.forward(x)?, mode, true)
     }
+
+    /// [`Self::forward_mode`] on a network input ([`Conv::forward_input`]).
+    pub fn forward_input_mode(&self, x: &NetInput, mode: NormMode) -> Result<Tensor> {
+        self.bn
+            .forward_mode(&self.conv.forward_input(x)?, mode, true)
+    }
 }
 
 impl ModuleT for ConvBnRelu {
@@ -456,12 +506,27 @@ impl UpBlock {
 
     /// [`UpBlock::forward_t`] with the batch norm in `mode`.
     pub fn forward_mode(&self, x: &Tensor, skip: &Tensor, mode: NormMode) -> Result<Tensor> {
+        self.forward_input_mode(x, &NetInput::Dense(skip.clone()), mode)
+    }
+
+    /// [`Self::forward_mode`] with a network input as the skip connection (the last up block
+    /// reads the network's input): a structured one takes the exact sparse path.
+    pub fn forward_input_mode(
+        &self,
+        x: &Tensor,
+        skip: &NetInput,
+        mode: NormMode,
+    ) -> Result<Tensor> {
         let up = upsample2x(x, self.backend)?;
         match self.backend {
-            ConvBackend::Candle => self.conv.forward_mode(&Tensor::cat(&[&up, skip], 1)?, mode),
+            ConvBackend::Candle => {
+                let skip = skip.to_dense()?;
+                self.conv
+                    .forward_mode(&Tensor::cat(&[&up, &skip], 1)?, mode)
+            }
             ConvBackend::Fast => {
                 let conv = &self.conv.conv;
-                let (cu, cs) = (up.dim(1)?, skip.dim(1)?);
+                let (cu, cs) = (up.dim(1)?, skip.dims4()?.1);
                 let w = &conv.weight;
                 if w.dim(1)? != cu + cs {
                     candle_core::bail!(
@@ -472,8 +537,8 @@ impl UpBlock {
                 let (s, p) = (conv.cfg.stride, conv.cfg.padding);
                 let wu = w.narrow(1, 0, cu)?.contiguous()?;
                 let ws = w.narrow(1, cu, cs)?.contiguous()?;
-                let y =
-                    (conv2d(&up, &wu, conv.bias.as_ref(), s, p)? + conv2d(skip, &ws, None, s, p)?)?;
+                let y = (conv2d(&up, &wu, conv.bias.as_ref(), s, p)?
+                    + conv_input(skip, &ws, None, s, p)?)?;
                 self.conv.bn.forward_mode(&y, mode, true)
             }
         }

@@ -30,6 +30,7 @@
 //! | [`checkpoint`] | atomic safetensors checkpoints with metadata, shape-checked loading |
 //! | [`im2col`] | convolution geometry, im2col and col2im |
 //! | [`norm_op`] | fused batch norm (+ ReLU) custom op |
+//! | [`sparse_input`] | exact input layers over sparse / constant / shared inputs ([`NetInput`]) |
 //! | [`pool_op`] | 2×2 max-pool, nearest ×2 up-sampling, ReLU, add + ReLU custom ops |
 
 pub mod adam;
@@ -44,12 +45,15 @@ pub mod layers;
 pub mod loss;
 pub mod norm_op;
 pub mod pool_op;
+pub mod sparse_input;
 pub mod unet;
 
 #[cfg(test)]
 mod layer_tests;
 #[cfg(test)]
 mod op_tests;
+#[cfg(test)]
+mod sparse_tests;
 
 pub use conv_op::conv2d;
 pub use im2col::ConvGeom;
@@ -58,4 +62,5 @@ pub use layers::{
 };
 pub use norm_op::{BnStats, batch_norm};
 pub use pool_op::{add_relu, max_pool2x2, relu, upsample_nearest2x};
+pub use sparse_input::{InputPath, NetInput, SparseInput, sparse_conv2d};
 pub use unet::{Preset, ResUNet, ResUNetConfig};

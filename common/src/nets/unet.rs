@@ -14,6 +14,7 @@ use candle_nn::VarBuilder;
 use super::layers::{
     Conv, ConvBackend, ConvBnRelu, ConvConfig, NormMode, ResBlock, UpBlock, max_pool,
 };
+use super::sparse_input::NetInput;
 
 /// Network width presets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -173,16 +174,23 @@ impl ModuleT for ResUNet {
 impl ResUNet {
     /// [`ModuleT::forward_t`] with every batch norm in `mode`.
     pub fn forward_mode(&self, x: &Tensor, mode: NormMode) -> Result<Tensor> {
+        self.forward_input(&NetInput::Dense(x.clone()), mode)
+    }
+
+    /// [`Self::forward_mode`] on a network input: a structured one ([`NetInput::Structured`])
+    /// runs the two layers that read the input (stem and the last up block) on the exact
+    /// sparse path, the same function as on its dense expansion.
+    pub fn forward_input(&self, x: &NetInput, mode: NormMode) -> Result<Tensor> {
         let (_, c, h, w) = x.dims4()?;
         let m = ResUNetConfig::SIZE_MULTIPLE;
         if c != self.cfg.in_channels || h % m != 0 || w % m != 0 || h == 0 || w == 0 {
             candle_core::bail!(
                 "ResUNet: input must be (b, {}, H, W) with H, W positive multiples of {m}, got {:?}",
                 self.cfg.in_channels,
-                x.dims()
+                x.dims4()?
             );
         }
-        let s1 = self.stem.forward_mode(x, mode)?;
+        let s1 = self.stem.forward_input_mode(x, mode)?;
         let d1 = self.down[0].forward_mode(&max_pool(&s1, self.cfg.backend)?, mode)?;
         let d2 = self.down[1].forward_mode(&d1, mode)?;
         let d3 = self.down[2].forward_mode(&d2, mode)?;
@@ -191,7 +199,7 @@ impl ResUNet {
         let u = self.up[1].forward_mode(&u, &d2, mode)?;
         let u = self.up[2].forward_mode(&u, &d1, mode)?;
         let u = self.up[3].forward_mode(&u, &s1, mode)?;
-        let u = self.up[4].forward_mode(&u, x, mode)?;
+        let u = self.up[4].forward_input_mode(&u, x, mode)?;
         self.head.forward(&u)
     }
 }

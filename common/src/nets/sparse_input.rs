@@ -1,0 +1,828 @@
+//! Exact fast convolutions of the networks' *input* layers (the 7×7/2 stem and the input half
+//! of the last up block), for inputs that are sparse per pixel, constant per sample or the
+//! same for every sample.
+//!
+//! The networks' inputs are mostly zeros: the completion network reads a one-hot map and an
+//! observed mask (≤ 2 non-zeros a cell of 42 channels), the Q network a top-4 completion, a
+//! confidence and a target map (≤ 6 of 87), a tiled goal one-hot (one channel, constant over
+//! the map) and three geometry channels that are the same for every state. A convolution is
+//! linear in its input, so it splits exactly into:
+//!
+//! - **per-pixel entries** `(channel, value)`: a gather of weight columns, `Σ_taps Σ_entries
+//!   value · W[:, channel, tap]` per output pixel (4 × 49 × 16 multiply-adds instead of
+//!   87 × 49 × 16 for a 7×7 layer with 16 outputs);
+//! - **constant channels** `(channel, value)` of a sample: `value · Σ_{taps inside the
+//!   image} W[:, channel, tap]`, a bias map that zero padding makes position-dependent near
+//!   the border, read from 2-D prefix sums of the kernel;
+//! - **shared planes** (every sample's): their convolution, computed once per batch.
+//!
+//! The input needs no gradient, so the backward is the weight gradient alone: the same gather
+//! with the roles of weight and output swapped (entries), rectangle sums of `dy` (constants),
+//! and the shared planes' weight gradient against `Σ_batch dy`. None of this changes the
+//! function: [`SparseInput::to_dense`] gives the dense tensor whose ordinary convolution the
+//! op equals (to rounding; `op_tests` checks values and weight gradients).
+//!
+//! Output channels are processed in blocks of [`LANES`] (the weight is repacked tap-major,
+//! `wt[(tap · c_in + c) · opad + o]`, padded to a multiple of the block), the same Rust
+//! compiled for AVX-512, AVX2 and the baseline and chosen at run time
+//! ([`crate::mapping::simd`]). f32 only.
+
+use std::sync::Arc;
+
+use candle_core::backend::BackendStorage;
+use candle_core::{CpuStorage, CustomOp1, DType, Device, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
+
+use super::conv_op::{compute_threads, contiguous_slice};
+use crate::mapping::simd;
+
+/// Output channels per block of the kernels (one AVX-512 register).
+pub const LANES: usize = 16;
+
+/// Which input path the networks take: the structured ([`SparseInput`]) layers or the dense
+/// reference (the expanded input through the ordinary convolution).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum InputPath {
+    /// Exact sparse / constant / shared input layers.
+    #[default]
+    Sparse,
+    /// The dense expansion through the ordinary convolution (the reference).
+    Dense,
+}
+
+/// A batch of network inputs `(b, channels, h, w)` held as per-pixel entries, per-sample
+/// constant channels and planes shared by every sample (see the [module docs](self)); the
+/// value of a channel at a pixel is the sum of everything that names it there.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SparseInput {
+    batch: usize,
+    channels: usize,
+    h: usize,
+    w: usize,
+    /// Entry slots per pixel.
+    k: usize,
+    /// Entries in use per pixel, `batch · h · w`.
+    counts: Vec<u8>,
+    /// Entry channels, `batch · h · w · k`.
+    chans: Vec<u16>,
+    /// Entry values, `batch · h · w · k`.
+    vals: Vec<f32>,
+    /// Constant channels of each sample.
+    constants: Vec<Vec<(u16, f32)>>,
+    /// Planes every sample has, as a one-sample input of entries.
+    shared: Option<Box<SparseInput>>,
+}
+
+impl SparseInput {
+    /// An all-zero input of `batch` samples, `channels` channels, `h × w` pixels, room for
+    /// `k` entries a pixel.
+    pub fn new(batch: usize, channels: usize, h: usize, w: usize, k: usize) -> Result<Self> {
+        if channels == 0 || channels > usize::from(u16::MAX) || k == 0 || k > 255 {
+            candle_core::bail!(
+                "SparseInput: channels must be in 1..65536 and entries a pixel in 1..256, got {channels} and {k}"
+            );
+        }
+        let n = batch * h * w;
+        Ok(SparseInput {
+            batch,
+            channels,
+            h,
+            w,
+            k,
+            counts: vec![0; n],
+            chans: vec![0; n * k],
+            vals: vec![0.0; n * k],
+            constants: vec![Vec::new(); batch],
+            shared: None,
+        })
+    }
+
+    /// Samples.
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+
+    /// Channels of the dense input it stands for.
+    pub fn channels(&self) -> usize {
+        self.channels
+    }
+
+    /// `(h, w)`.
+    pub fn size(&self) -> (usize, usize) {
+        (self.h, self.w)
+    }
+
+    fn check_channel(&self, channel: usize) -> Result<()> {
+        if channel >= self.channels {
+            candle_core::bail!(
+                "SparseInput: channel {channel} outside 0..{}",
+                self.channels
+            );
+        }
+        Ok(())
+    }
+
+    /// Add `value` to `channel` at pixel `pixel` (row-major) of sample `b`. A zero value is
+    /// not stored. Errors: sample, pixel or channel out of range, or the pixel's `k` slots full.
+    #[inline]
+    pub fn push(&mut self, b: usize, pixel: usize, channel: usize, value: f32) -> Result<()> {
+        let n = self.h * self.w;
+        if b >= self.batch || pixel >= n {
+            candle_core::bail!(
+                "SparseInput: sample {b} pixel {pixel} outside {} × {n}",
+                self.batch
+            );
+        }
+        self.check_channel(channel)?;
+        if value == 0.0 {
+            return Ok(());
+        }
+        let p = b * n + pixel;
+        let c = usize::from(self.counts[p]);
+        if c == self.k {
+            candle_core::bail!(
+                "SparseInput: sample {b} pixel {pixel} already holds {} entries",
+                self.k
+            );
+        }
+        self.chans[p * self.k + c] = channel as u16;
+        self.vals[p * self.k + c] = value;
+        self.counts[p] += 1;
+        Ok(())
+    }
+
+    /// Channel `channel` of sample `b` is `value` everywhere (added to whatever else names it).
+    pub fn push_constant(&mut self, b: usize, channel: usize, value: f32) -> Result<()> {
+        if b >= self.batch {
+            candle_core::bail!("SparseInput: sample {b} outside {}", self.batch);
+        }
+        self.check_channel(channel)?;
+        if value != 0.0 {
+            self.constants[b].push((channel as u16, value));
+        }
+        Ok(())
+    }
+
+    /// Planes every sample has: `(channel, h · w values)` each (replaces earlier ones).
+    pub fn set_shared(&mut self, planes: &[(usize, &[f32])]) -> Result<()> {
+        let n = self.h * self.w;
+        let mut s = SparseInput::new(1, self.channels, self.h, self.w, planes.len().max(1))?;
+        for &(c, plane) in planes {
+            if plane.len() != n {
+                candle_core::bail!(
+                    "SparseInput: shared plane of channel {c} has {} values (expected {n})",
+                    plane.len()
+                );
+            }
+            for (i, &v) in plane.iter().enumerate() {
+                s.push(0, i, c, v)?;
+            }
+        }
+        self.shared = Some(Box::new(s));
+        Ok(())
+    }
+
+    /// The same input with `channels` channels (more than every channel it names), e.g. to
+    /// feed a network whose further channels come from elsewhere.
+    pub fn with_channels(mut self, channels: usize) -> Result<Self> {
+        let mut used: Option<usize> = None;
+        for (p, &cnt) in self.counts.iter().enumerate() {
+            for &c in &self.chans[p * self.k..p * self.k + usize::from(cnt)] {
+                used = used.max(Some(usize::from(c)));
+            }
+        }
+        for &(c, _) in self.constants.iter().flatten() {
+            used = used.max(Some(usize::from(c)));
+        }
+        if used.is_some_and(|u| u >= channels) || channels > usize::from(u16::MAX) {
+            candle_core::bail!("SparseInput: {channels} channels do not hold channel {used:?}");
+        }
+        self.channels = channels;
+        if let Some(s) = self.shared.take() {
+            self.shared = Some(Box::new(s.with_channels(channels)?));
+        }
+        Ok(self)
+    }
+
+    /// The dense input `(b, channels, h, w)` it stands for, channel-major per sample.
+    pub fn to_dense(&self) -> Vec<f32> {
+        let n = self.h * self.w;
+        let per = self.channels * n;
+        let mut out = vec![0f32; self.batch * per];
+        for b in 0..self.batch {
+            let o = &mut out[b * per..(b + 1) * per];
+            self.add_entries_into(b, o);
+            if let Some(s) = &self.shared {
+                s.add_entries_into(0, o);
+            }
+            for &(c, v) in &self.constants[b] {
+                for x in &mut o[usize::from(c) * n..(usize::from(c) + 1) * n] {
+                    *x += v;
+                }
+            }
+        }
+        out
+    }
+
+    fn add_entries_into(&self, b: usize, o: &mut [f32]) {
+        let n = self.h * self.w;
+        for i in 0..n {
+            let p = b * n + i;
+            for j in 0..usize::from(self.counts[p]) {
+                o[usize::from(self.chans[p * self.k + j]) * n + i] += self.vals[p * self.k + j];
+            }
+        }
+    }
+
+    /// [`Self::to_dense`] as a tensor on the CPU.
+    pub fn to_tensor(&self) -> Result<Tensor> {
+        Tensor::from_vec(
+            self.to_dense(),
+            (self.batch, self.channels, self.h, self.w),
+            &Device::Cpu,
+        )
+    }
+}
+
+/// Convolution of `input` with `weight` (o, channels, kh, kw), stride and zero padding on
+/// both axes: the same as `conv2d(input.to_tensor(), weight)`, with the weight gradient.
+pub fn sparse_conv2d(
+    input: &Arc<SparseInput>,
+    weight: &Tensor,
+    stride: usize,
+    padding: usize,
+) -> Result<Tensor> {
+    weight.contiguous()?.apply_op1(SparseConvOp {
+        input: input.clone(),
+        stride,
+        padding,
+    })
+}
+
+/// Geometry of one layer.
+#[derive(Debug, Clone, Copy)]
+struct Geo {
+    c_in: usize,
+    h: usize,
+    w: usize,
+    c_out: usize,
+    /// `c_out` rounded up to [`LANES`].
+    opad: usize,
+    kh: usize,
+    kw: usize,
+    s: usize,
+    p: usize,
+    ho: usize,
+    wo: usize,
+}
+
+impl Geo {
+    fn new(inp: &SparseInput, wdims: &[usize], s: usize, p: usize) -> Result<Geo> {
+        let &[c_out, c_in, kh, kw] = wdims else {
+            candle_core::bail!("sparse conv: weight must be (o, c, kh, kw), got {wdims:?}");
+        };
+        if c_in != inp.channels {
+            candle_core::bail!(
+                "sparse conv: weight has {c_in} input channels, the input {}",
+                inp.channels
+            );
+        }
+        if s == 0 || inp.h + 2 * p < kh || inp.w + 2 * p < kw || c_out == 0 {
+            candle_core::bail!(
+                "sparse conv: kernel {kh}×{kw} stride {s} padding {p} on a {}×{} input",
+                inp.h,
+                inp.w
+            );
+        }
+        Ok(Geo {
+            c_in,
+            h: inp.h,
+            w: inp.w,
+            c_out,
+            opad: c_out.div_ceil(LANES) * LANES,
+            kh,
+            kw,
+            s,
+            p,
+            ho: (inp.h + 2 * p - kh) / s + 1,
+            wo: (inp.w + 2 * p - kw) / s + 1,
+        })
+    }
+
+    /// Taps `k` whose input `o · s + k − p` lies in `0..len`.
+    #[inline(always)]
+    fn taps(&self, o: usize, k: usize, len: usize) -> (usize, usize) {
+        let base = o * self.s;
+        let lo = self.p.saturating_sub(base);
+        let hi = (len + self.p).saturating_sub(base).min(k);
+        (lo, hi.max(lo))
+    }
+
+    fn ntaps(&self) -> usize {
+        self.kh * self.kw
+    }
+}
+
+/// `w` (o, c, kh, kw) → `wt[(tap · c_in + c) · opad + o]` (padded lanes 0).
+fn repack(g: &Geo, w: &[f32]) -> Vec<f32> {
+    let t = g.ntaps();
+    let mut wt = vec![0f32; t * g.c_in * g.opad];
+    for o in 0..g.c_out {
+        for c in 0..g.c_in {
+            for tap in 0..t {
+                wt[(tap * g.c_in + c) * g.opad + o] = w[(o * g.c_in + c) * t + tap];
+            }
+        }
+    }
+    wt
+}
+
+/// `wt` layout → (o, c, kh, kw).
+fn unpack(g: &Geo, wt: &[f32]) -> Vec<f32> {
+    let t = g.ntaps();
+    let mut w = vec![0f32; g.c_out * g.c_in * t];
+    for o in 0..g.c_out {
+        for c in 0..g.c_in {
+            for tap in 0..t {
+                w[(o * g.c_in + c) * t + tap] = wt[(tap * g.c_in + c) * g.opad + o];
+            }
+        }
+    }
+    w
+}
+
+/// Accumulate the entries' contribution into pixel-major `out` (`rows × wo × opad`) for
+/// output rows `rows` of sample `b`: the gather kernel.
+#[inline(always)]
+fn fwd_rows(
+    g: &Geo,
+    inp: &SparseInput,
+    b: usize,
+    rows: std::ops::Range<usize>,
+    wt: &[f32],
+    out: &mut [f32],
+) {
+    let n = g.h * g.w;
+    let k = inp.k;
+    let opad = g.opad;
+    for (r, y) in rows.enumerate() {
+        let (ky0, ky1) = g.taps(y, g.kh, g.h);
+        for x in 0..g.wo {
+            let (kx0, kx1) = g.taps(x, g.kw, g.w);
+            let o_px = &mut out[(r * g.wo + x) * opad..(r * g.wo + x + 1) * opad];
+            for ob in (0..opad).step_by(LANES) {
+                let mut acc = [0f32; LANES];
+                for ky in ky0..ky1 {
+                    let iy = y * g.s + ky - g.p;
+                    for kx in kx0..kx1 {
+                        let ix = x * g.s + kx - g.p;
+                        let ip = b * n + iy * g.w + ix;
+                        let cnt = usize::from(inp.counts[ip]);
+                        let tap_base = (ky * g.kw + kx) * g.c_in;
+                        let e0 = ip * k;
+                        for e in e0..e0 + cnt {
+                            let c = usize::from(inp.chans[e]);
+                            let v = inp.vals[e];
+                            let off = (tap_base + c) * opad + ob;
+                            let wrow: &[f32; LANES] =
+                                wt[off..off + LANES].try_into().expect("LANES floats");
+                            for l in 0..LANES {
+                                acc[l] += v * wrow[l];
+                            }
+                        }
+                    }
+                }
+                for (o, a) in o_px[ob..ob + LANES].iter_mut().zip(acc) {
+                    *o += a;
+                }
+            }
+        }
+    }
+}
+
+/// Accumulate the entries' weight gradient of output rows `rows` of sample `b` into `dwt`
+/// (the `wt` layout), from pixel-major `dy` of those rows (`rows × wo × opad`).
+#[inline(always)]
+fn wgrad_rows(
+    g: &Geo,
+    inp: &SparseInput,
+    b: usize,
+    rows: std::ops::Range<usize>,
+    dy: &[f32],
+    dwt: &mut [f32],
+) {
+    let n = g.h * g.w;
+    let k = inp.k;
+    let opad = g.opad;
+    for (r, y) in rows.enumerate() {
+        let (ky0, ky1) = g.taps(y, g.kh, g.h);
+        for x in 0..g.wo {
+            let (kx0, kx1) = g.taps(x, g.kw, g.w);
+            let d_px = &dy[(r * g.wo + x) * opad..(r * g.wo + x + 1) * opad];
+            for ky in ky0..ky1 {
+                let iy = y * g.s + ky - g.p;
+                for kx in kx0..kx1 {
+                    let ix = x * g.s + kx - g.p;
+                    let ip = b * n + iy * g.w + ix;
+                    let cnt = usize::from(inp.counts[ip]);
+                    let tap_base = (ky * g.kw + kx) * g.c_in;
+                    let e0 = ip * k;
+                    for e in e0..e0 + cnt {
+                        let c = usize::from(inp.chans[e]);
+                        let v = inp.vals[e];
+                        let off = (tap_base + c) * opad;
+                        let drow = &mut dwt[off..off + opad];
+                        for (dw, &d) in drow.iter_mut().zip(d_px) {
+                            *dw += v * d;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+macro_rules! compiled_three_times {
+    ($name:ident, $body:ident, ($($arg:ident : $ty:ty),*)) => {
+        fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl,avx512dq")]
+            fn avx512($($arg: $ty),*) {
+                $body($($arg),*)
+            }
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2")]
+            fn avx2($($arg: $ty),*) {
+                $body($($arg),*)
+            }
+            simd::dispatch!(avx512($($arg),*), avx2($($arg),*), $body($($arg),*))
+        }
+    };
+}
+
+compiled_three_times!(fwd_rows_best, fwd_rows, (g: &Geo, inp: &SparseInput, b: usize, rows: std::ops::Range<usize>, wt: &[f32], out: &mut [f32]));
+compiled_three_times!(wgrad_rows_best, wgrad_rows, (g: &Geo, inp: &SparseInput, b: usize, rows: std::ops::Range<usize>, dy: &[f32], dwt: &mut [f32]));
+
+/// Output rows per parallel task (a divisor of `ho`): one task per sample on one thread,
+/// else enough tasks for every thread.
+fn rows_per_task(g: &Geo, batch: usize, threads: usize) -> usize {
+    if threads <= 1 {
+        return g.ho;
+    }
+    let want_tasks = threads * 4;
+    let mut r = (g.ho * batch).div_ceil(want_tasks).clamp(1, g.ho);
+    while !g.ho.is_multiple_of(r) {
+        r -= 1;
+    }
+    r
+}
+
+/// 2-D prefix sums of the kernel of each channel in `chans`: `P[c][(ky · (kw+1) + kx) · opad + o]`
+/// = Σ of `wt` over taps `< ky, < kx`.
+fn kernel_prefix(g: &Geo, wt: &[f32], c: usize) -> Vec<f32> {
+    let (kh1, kw1, opad) = (g.kh + 1, g.kw + 1, g.opad);
+    let mut pre = vec![0f32; kh1 * kw1 * opad];
+    for ky in 0..g.kh {
+        for kx in 0..g.kw {
+            let tap = ky * g.kw + kx;
+            let src = &wt[(tap * g.c_in + c) * opad..(tap * g.c_in + c + 1) * opad];
+            for o in 0..opad {
+                pre[((ky + 1) * kw1 + kx + 1) * opad + o] = src[o]
+                    + pre[(ky * kw1 + kx + 1) * opad + o]
+                    + pre[((ky + 1) * kw1 + kx) * opad + o]
+                    - pre[(ky * kw1 + kx) * opad + o];
+            }
+        }
+    }
+    pre
+}
+
+/// The bias map (pixel-major, `ho · wo · opad`) of a channel that is 1 everywhere.
+fn constant_map(g: &Geo, wt: &[f32], c: usize) -> Vec<f32> {
+    let pre = kernel_prefix(g, wt, c);
+    let (kw1, opad) = (g.kw + 1, g.opad);
+    let mut m = vec![0f32; g.ho * g.wo * opad];
+    for y in 0..g.ho {
+        let (a0, a1) = g.taps(y, g.kh, g.h);
+        for x in 0..g.wo {
+            let (b0, b1) = g.taps(x, g.kw, g.w);
+            let dst = &mut m[(y * g.wo + x) * opad..(y * g.wo + x + 1) * opad];
+            for o in 0..opad {
+                dst[o] = pre[(a1 * kw1 + b1) * opad + o]
+                    - pre[(a0 * kw1 + b1) * opad + o]
+                    - pre[(a1 * kw1 + b0) * opad + o]
+                    + pre[(a0 * kw1 + b0) * opad + o];
+            }
+        }
+    }
+    m
+}
+
+/// Forward: `(b, c_out, ho, wo)` channel-major.
+fn forward(g: &Geo, inp: &SparseInput, w: &[f32]) -> Vec<f32> {
+    let wt = repack(g, w);
+    let per = g.ho * g.wo * g.opad;
+    // Maps added to every pixel of a sample: the shared planes' convolution (once), the
+    // constant channels' bias maps (once per distinct channel).
+    let shared = inp.shared.as_ref().map(|s| {
+        let mut m = vec![0f32; per];
+        fwd_rows_best(g, s, 0, 0..g.ho, &wt, &mut m);
+        m
+    });
+    let mut const_maps: Vec<(u16, Vec<f32>)> = Vec::new();
+    for &(c, _) in inp.constants.iter().flatten() {
+        if !const_maps.iter().any(|(k, _)| *k == c) {
+            const_maps.push((c, constant_map(g, &wt, usize::from(c))));
+        }
+    }
+    let threads = compute_threads();
+    let r = rows_per_task(g, inp.batch, threads);
+    let tasks_per_sample = g.ho / r;
+    let chunk = r * g.wo * g.opad;
+    let mut out_t = vec![0f32; inp.batch * per];
+    let task = |t: usize, out: &mut [f32]| {
+        let (b, y0) = (t / tasks_per_sample, (t % tasks_per_sample) * r);
+        let px0 = y0 * g.wo * g.opad;
+        let len = out.len();
+        if let Some(m) = &shared {
+            out.copy_from_slice(&m[px0..px0 + len]);
+        }
+        for &(c, v) in &inp.constants[b] {
+            let m = &const_maps
+                .iter()
+                .find(|(k, _)| *k == c)
+                .expect("built above")
+                .1;
+            for (o, &x) in out.iter_mut().zip(&m[px0..px0 + len]) {
+                *o += v * x;
+            }
+        }
+        fwd_rows_best(g, inp, b, y0..y0 + r, &wt, out);
+    };
+    if threads <= 1 {
+        out_t
+            .chunks_mut(chunk)
+            .enumerate()
+            .for_each(|(t, o)| task(t, o));
+    } else {
+        out_t
+            .par_chunks_mut(chunk)
+            .enumerate()
+            .for_each(|(t, o)| task(t, o));
+    }
+    // Pixel-major → channel-major.
+    let npx = g.ho * g.wo;
+    let mut out = vec![0f32; inp.batch * g.c_out * npx];
+    for b in 0..inp.batch {
+        let src = &out_t[b * per..(b + 1) * per];
+        let dst = &mut out[b * g.c_out * npx..(b + 1) * g.c_out * npx];
+        for (px, s) in src.chunks_exact(g.opad).enumerate() {
+            for o in 0..g.c_out {
+                dst[o * npx + px] = s[o];
+            }
+        }
+    }
+    out
+}
+
+/// Weight gradient (o, c, kh, kw) from `dy` (b, c_out, ho, wo) channel-major.
+fn weight_grad(g: &Geo, inp: &SparseInput, dy: &[f32]) -> Vec<f32> {
+    let npx = g.ho * g.wo;
+    let per = npx * g.opad;
+    // Channel-major → pixel-major (padded lanes 0).
+    let mut dy_t = vec![0f32; inp.batch * per];
+    for b in 0..inp.batch {
+        let src = &dy[b * g.c_out * npx..(b + 1) * g.c_out * npx];
+        let dst = &mut dy_t[b * per..(b + 1) * per];
+        for (px, d) in dst.chunks_exact_mut(g.opad).enumerate() {
+            for o in 0..g.c_out {
+                d[o] = src[o * npx + px];
+            }
+        }
+    }
+    let wlen = g.ntaps() * g.c_in * g.opad;
+    let threads = compute_threads();
+    let r = rows_per_task(g, inp.batch, threads);
+    let tasks_per_sample = g.ho / r;
+    let chunk = r * g.wo * g.opad;
+    let ntasks = inp.batch * tasks_per_sample;
+    let run = |tasks: std::ops::Range<usize>| {
+        let mut acc = vec![0f32; wlen];
+        for t in tasks {
+            let (b, y0) = (t / tasks_per_sample, (t % tasks_per_sample) * r);
+            let d = &dy_t[t * chunk..(t + 1) * chunk];
+            wgrad_rows_best(g, inp, b, y0..y0 + r, d, &mut acc);
+        }
+        acc
+    };
+    let mut dwt = if threads <= 1 || ntasks < 2 {
+        run(0..ntasks)
+    } else {
+        let parts = threads.min(ntasks);
+        (0..parts)
+            .into_par_iter()
+            .map(|i| run(i * ntasks / parts..(i + 1) * ntasks / parts))
+            .reduce_with(|mut a, b| {
+                for (x, y) in a.iter_mut().zip(b) {
+                    *x += y;
+                }
+                a
+            })
+            .unwrap_or_else(|| vec![0f32; wlen])
+    };
+    // Shared planes: their weight gradient against Σ_b dy.
+    let needs_sum = inp.shared.is_some();
+    if needs_sum {
+        let mut sum = vec![0f32; per];
+        for b in 0..inp.batch {
+            for (s, &d) in sum.iter_mut().zip(&dy_t[b * per..(b + 1) * per]) {
+                *s += d;
+            }
+        }
+        if let Some(s) = &inp.shared {
+            wgrad_rows_best(g, s, 0, 0..g.ho, &sum, &mut dwt);
+        }
+    }
+    // Constant channels: Σ_b v_b · (rectangle sums of dy over each tap's valid outputs).
+    let mut chans: Vec<u16> = inp.constants.iter().flatten().map(|&(c, _)| c).collect();
+    chans.sort_unstable();
+    chans.dedup();
+    let (wo1, opad) = (g.wo + 1, g.opad);
+    for c in chans {
+        let mut sum = vec![0f32; per];
+        for b in 0..inp.batch {
+            for &(cc, v) in &inp.constants[b] {
+                if cc == c {
+                    for (s, &d) in sum.iter_mut().zip(&dy_t[b * per..(b + 1) * per]) {
+                        *s += v * d;
+                    }
+                }
+            }
+        }
+        // pre[(y · (wo+1) + x) · opad + o] = Σ of sum over rows < y, columns < x.
+        let mut pre = vec![0f32; (g.ho + 1) * wo1 * opad];
+        for y in 0..g.ho {
+            for x in 0..g.wo {
+                for o in 0..opad {
+                    pre[((y + 1) * wo1 + x + 1) * opad + o] = sum[(y * g.wo + x) * opad + o]
+                        + pre[(y * wo1 + x + 1) * opad + o]
+                        + pre[((y + 1) * wo1 + x) * opad + o]
+                        - pre[(y * wo1 + x) * opad + o];
+                }
+            }
+        }
+        for ky in 0..g.kh {
+            // Outputs y with 0 ≤ y·s + ky − p < h.
+            let (y0, y1) = out_range(ky, g.p, g.s, g.h, g.ho);
+            for kx in 0..g.kw {
+                let (x0, x1) = out_range(kx, g.p, g.s, g.w, g.wo);
+                let dst = (((ky * g.kw + kx) * g.c_in) + usize::from(c)) * opad;
+                for o in 0..opad {
+                    dwt[dst + o] += pre[(y1 * wo1 + x1) * opad + o]
+                        - pre[(y0 * wo1 + x1) * opad + o]
+                        - pre[(y1 * wo1 + x0) * opad + o]
+                        + pre[(y0 * wo1 + x0) * opad + o];
+                }
+            }
+        }
+    }
+    unpack(g, &dwt)
+}
+
+/// Outputs `y ∈ [lo, hi)` whose input `y · s + k − p` lies in `0..len` (at most `n_out`).
+fn out_range(k: usize, p: usize, s: usize, len: usize, n_out: usize) -> (usize, usize) {
+    // y · s ≥ p − k  and  y · s ≤ len − 1 + p − k.
+    let lo = if p > k { (p - k).div_ceil(s) } else { 0 };
+    let top = len - 1 + p;
+    let hi = if top >= k {
+        ((top - k) / s + 1).min(n_out)
+    } else {
+        0
+    };
+    (lo.min(hi), hi)
+}
+
+/// `weight -> conv(input, weight)`; backward: the weight gradient.
+struct SparseConvOp {
+    input: Arc<SparseInput>,
+    stride: usize,
+    padding: usize,
+}
+
+impl CustomOp1 for SparseConvOp {
+    fn name(&self) -> &'static str {
+        "nets-sparse-input-conv"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        if s.dtype() != DType::F32 {
+            candle_core::bail!("{}: f32 weights only, got {:?}", self.name(), s.dtype());
+        }
+        let g = Geo::new(&self.input, l.dims(), self.stride, self.padding)?;
+        let w = contiguous_slice::<f32>(self.name(), s, l)?;
+        let out = forward(&g, &self.input, w);
+        Ok((
+            CpuStorage::F32(out),
+            Shape::from((self.input.batch, g.c_out, g.ho, g.wo)),
+        ))
+    }
+
+    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
+        let g = Geo::new(&self.input, arg.dims(), self.stride, self.padding)?;
+        let op = SparseConvWeightGradOp {
+            input: self.input.clone(),
+            g,
+        };
+        Ok(Some(grad.contiguous()?.apply_op1_no_bwd(&op)?))
+    }
+}
+
+/// `dy -> dW` (no backward of its own).
+struct SparseConvWeightGradOp {
+    input: Arc<SparseInput>,
+    g: Geo,
+}
+
+impl CustomOp1 for SparseConvWeightGradOp {
+    fn name(&self) -> &'static str {
+        "nets-sparse-input-conv-weight-grad"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let g = self.g;
+        if l.dims() != [self.input.batch, g.c_out, g.ho, g.wo] || s.dtype() != DType::F32 {
+            candle_core::bail!(
+                "{}: gradient {:?} {:?} does not match the output",
+                self.name(),
+                l.dims(),
+                s.dtype()
+            );
+        }
+        let dy = contiguous_slice::<f32>(self.name(), s, l)?;
+        let dw = weight_grad(&g, &self.input, dy);
+        Ok((
+            CpuStorage::F32(dw),
+            Shape::from((g.c_out, g.c_in, g.kh, g.kw)),
+        ))
+    }
+}
+
+/// A network's input: a dense tensor, or a [`SparseInput`] with, optionally, a block of dense
+/// channels `start .. start + d.dim(1)` (the confidence network's completion softmax) that the
+/// sparse part leaves at zero.
+#[derive(Debug, Clone)]
+pub enum NetInput {
+    /// `(b, c, h, w)`.
+    Dense(Tensor),
+    /// Structured channels plus an optional dense block.
+    Structured {
+        /// Entries, constants, shared planes.
+        sparse: Arc<SparseInput>,
+        /// `(first channel, (b, len, h, w))`.
+        dense: Option<(usize, Tensor)>,
+    },
+}
+
+impl NetInput {
+    /// `(b, c, h, w)` of the input it stands for.
+    pub fn dims4(&self) -> Result<(usize, usize, usize, usize)> {
+        match self {
+            NetInput::Dense(t) => t.dims4(),
+            NetInput::Structured { sparse, .. } => {
+                Ok((sparse.batch, sparse.channels, sparse.h, sparse.w))
+            }
+        }
+    }
+
+    /// The dense tensor it stands for.
+    pub fn to_dense(&self) -> Result<Tensor> {
+        match self {
+            NetInput::Dense(t) => Ok(t.clone()),
+            NetInput::Structured { sparse, dense } => {
+                let t = sparse.to_tensor()?;
+                match dense {
+                    None => Ok(t),
+                    Some((start, d)) => {
+                        let (c, len) = (sparse.channels, d.dim(1)?);
+                        if start + len > c {
+                            candle_core::bail!(
+                                "NetInput: dense channels {start}..{} outside 0..{c}",
+                                start + len
+                            );
+                        }
+                        let mid = (t.narrow(1, *start, len)? + d)?;
+                        let mut parts = Vec::new();
+                        if *start > 0 {
+                            parts.push(t.narrow(1, 0, *start)?);
+                        }
+                        parts.push(mid);
+                        if start + len < c {
+                            parts.push(t.narrow(1, start + len, c - start - len)?);
+                        }
+                        Tensor::cat(&parts, 1)
+                    }
+                }
+            }
+        }
+    }
+}
