@@ -353,13 +353,17 @@ pub fn keep_observed(out: &mut CompletionOutput, labels: &[u8]) {
     let n = out.cells * out.cells;
     for b in 0..out.batch {
         let p = &mut out.probs[b * NUM_CHANNELS * n..(b + 1) * NUM_CHANNELS * n];
-        for (i, &l) in labels[b * n..(b + 1) * n].iter().enumerate() {
-            let l = usize::from(l);
-            if l < UNKNOWN_CHANNEL {
-                for c in 0..NUM_CHANNELS {
-                    p[c * n + i] = if c == l { 1.0 } else { 0.0 };
+        let l = &labels[b * n..(b + 1) * n];
+        for c in 0..NUM_CHANNELS {
+            for (v, &li) in p[c * n..(c + 1) * n].iter_mut().zip(l) {
+                if li < UNKNOWN_CHANNEL as u8 {
+                    *v = if usize::from(li) == c { 1.0 } else { 0.0 };
                 }
-                out.confidence[b * n + i] = 1.0;
+            }
+        }
+        for (cf, &li) in out.confidence[b * n..(b + 1) * n].iter_mut().zip(l) {
+            if li < UNKNOWN_CHANNEL as u8 {
+                *cf = 1.0;
             }
         }
     }

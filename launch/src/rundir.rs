@@ -289,6 +289,7 @@ mod config_file_tests {
     fn the_example_run_files_parse_and_resolve_to_absolute_paths() {
         for (name, text) in [
             ("default.toml", include_str!("../../configs/default.toml")),
+            ("bench.toml", include_str!("../../configs/bench.toml")),
             ("smoke.toml", include_str!("../../configs/smoke.toml")),
             ("learn.toml", include_str!("../../configs/learn.toml")),
             ("learn-sa.toml", include_str!("../../configs/learn-sa.toml")),

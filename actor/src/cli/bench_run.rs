@@ -3,7 +3,10 @@
 //! one learner update, for a preset, one process, the thread count of `--threads`.
 //!
 //! Networks carry fresh (seeded) weights: their cost does not depend on the values. Actions
-//! are the Q network's arg-max, as a greedy actor's.
+//! are the Q network's arg-max, as a greedy actor's. Every network stage runs twice per step,
+//! on the exact sparse input layers (what actors and the learner run) and on the dense
+//! reference (the expanded input through the ordinary convolution, same weights), so the
+//! table shows both side by side from one process; the learner updates alternate the same way.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -17,7 +20,7 @@ use sscnav_common::dqn::replay::{SLOT_OVERHEAD_BYTES, Sampled};
 use sscnav_common::dqn::state::{CompactState, TOP_K, needs_completion, state_len};
 use sscnav_common::dqn::train::{DqnConfig, DqnTrainer};
 use sscnav_common::mapping::{EgoMapper, MapConfig, PixelLabels};
-use sscnav_common::nets::{ConvBackend, Preset};
+use sscnav_common::nets::{ConvBackend, InputPath, Preset};
 use sscnav_common::runfile::Variant;
 use sscnav_common::task::{Env, EnvConfig, EpisodeFile};
 
@@ -52,7 +55,7 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 6)]
     pub updates: usize,
     /// Learner batch size.
-    #[arg(long, default_value_t = 16)]
+    #[arg(long, default_value_t = 32)]
     pub batch: usize,
     /// Replay capacity to size the memory line with.
     #[arg(long, default_value_t = 4000)]
@@ -90,11 +93,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         cells,
         backend: ConvBackend::Fast,
     };
-    let mut completer = if needs_completion(variant) {
+    let completer = if needs_completion(variant) {
         Some(CompletionNets::init(&ccfg)?.0)
     } else {
         None
     };
+    let mut completer_dense = completer.clone().map(|mut c| {
+        c.set_input_path(InputPath::Dense);
+        c
+    });
+    let mut completer = completer;
     let qcfg = QConfig {
         preset: args.preset,
         variant,
@@ -102,12 +110,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         backend: ConvBackend::Fast,
     };
     let qnet = QNet::new(&qcfg, 0)?;
+    let mut qnet_dense = QNet::new(&qcfg, 0)?;
+    qnet_dense.set_input_path(InputPath::Dense);
     let actions = qcfg.actions();
     let mut env_cfg = EnvConfig::new(args.width, args.height);
     env_cfg.render_rgb = false;
     let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "1".into());
-    // ms per stage: env, stop, map, completion, state + Q.
+    // s per stage: env, stop, map, completion, state + Q; fast and dense reference.
     let mut t = [0f64; 5];
+    let mut td = [0f64; 2];
     let mut steps = 0usize;
     let mut states: Vec<CompactState> = Vec::new();
     let mut labels = Vec::new();
@@ -143,19 +154,31 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 None => None,
             };
             t[3] += c.elapsed().as_secs_f64();
+            if let Some(cm) = completer_dense.as_mut() {
+                let c = Instant::now();
+                std::hint::black_box(cm.complete_maps(&observed.labels, 1)?);
+                td[0] += c.elapsed().as_secs_f64();
+            }
+            let build = || {
+                CompactState::build(
+                    variant,
+                    goal,
+                    cells,
+                    &observed.labels,
+                    completion
+                        .as_ref()
+                        .map(|(p, c)| (p.as_slice(), c.as_slice())),
+                )
+            };
             let c = Instant::now();
-            let state = CompactState::build(
-                variant,
-                goal,
-                cells,
-                &observed.labels,
-                completion
-                    .as_ref()
-                    .map(|(p, c)| (p.as_slice(), c.as_slice())),
-            )?;
+            let state = build()?;
             let q = qnet.q_of_state(&state)?;
             let action = actions.to_env_action(argmax(&q), &obs.pose, &map)?;
             t[4] += c.elapsed().as_secs_f64();
+            let c = Instant::now();
+            let state_d = build()?;
+            std::hint::black_box(argmax(&qnet_dense.q_of_state(&state_d)?));
+            td[1] += c.elapsed().as_secs_f64();
             states.push(state);
             let c = Instant::now();
             let r = env.step(action)?;
@@ -173,6 +196,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     );
     let per = |x: f64| 1e3 * x / steps as f64;
     let total: f64 = t.iter().sum();
+    let total_d = t[0] + t[1] + t[2] + td[0] + td[1];
     println!(
         "# One actor step, {} {}², {}×{} camera, {} thread(s), {steps} steps over {} episodes\n",
         sscnav_common::dqn::qnet::preset_name(args.preset),
@@ -182,9 +206,14 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         threads,
         episodes.len()
     );
-    println!("| stage | ms / step | share |");
-    println!("|---|---:|---:|");
-    for (name, x) in [
+    println!(
+        "Network stages on the exact sparse input layers (fast) and on the dense reference (the \
+         expanded input through the ordinary convolution, same weights), both in this process.\n"
+    );
+    println!("| stage | dense reference ms / step | fast ms / step | fast share | speed-up |");
+    println!("|---|---:|---:|---:|---:|");
+    let dense_of = [t[0], t[1], t[2], td[0], td[1]];
+    for ((name, x), d) in [
         "env step (render, motion, reward)",
         "stop checker",
         "egocentric map (5 frames)",
@@ -193,28 +222,41 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     ]
     .iter()
     .zip(t)
+    .zip(dense_of)
     {
-        println!("| {name} | {:.1} | {:.0} % |", per(x), 100.0 * x / total);
+        let speed = if x > 0.0 && d != x {
+            format!("{:.1}×", d / x)
+        } else {
+            "–".into()
+        };
+        println!(
+            "| {name} | {:.1} | {:.1} | {:.0} % | {speed} |",
+            per(d),
+            per(x),
+            100.0 * x / total
+        );
     }
     println!(
-        "| **full step** | **{:.1}** | **{:.1} steps/s** |\n",
+        "| **full step** | **{:.1} ({:.1} steps/s)** | **{:.1} ({:.1} steps/s)** | | **{:.1}×** |\n",
+        per(total_d),
+        steps as f64 / total_d,
         per(total),
-        steps as f64 / total
+        steps as f64 / total,
+        total_d / total
     );
 
-    // Learner updates on the states just seen.
-    let mut trainer = DqnTrainer::new(
-        &qcfg,
-        DqnConfig {
-            gamma: 0.99,
-            learning_rate: 1e-4,
-            target_update: 500,
-        },
-        0,
-    )?;
+    // Learner updates on the states just seen, the two paths alternating on the same batches.
+    let dqn = DqnConfig {
+        gamma: 0.99,
+        learning_rate: 1e-4,
+        target_update: 500,
+    };
+    let mut trainer = DqnTrainer::new(&qcfg, dqn, 0)?;
+    let mut trainer_dense = DqnTrainer::new(&qcfg, dqn, 0)?;
+    trainer_dense.set_input_path(InputPath::Dense);
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let n = states.len();
-    let mut times = Vec::new();
+    let (mut times, mut times_d) = (Vec::new(), Vec::new());
     for _ in 0..args.updates.max(1) {
         let batch: Vec<Sampled<'_>> = (0..args.batch)
             .map(|_| {
@@ -231,29 +273,39 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         let c = Instant::now();
         trainer.update(&batch)?;
         times.push(c.elapsed().as_secs_f64());
+        let c = Instant::now();
+        trainer_dense.update(&batch)?;
+        times_d.push(c.elapsed().as_secs_f64());
     }
     // The first update warms caches and thread-local buffers: report the rest.
-    let timed = if times.len() > 1 {
-        &times[1..]
-    } else {
-        &times[..]
+    let mean = |times: &[f64]| {
+        let timed = if times.len() > 1 { &times[1..] } else { times };
+        timed.iter().sum::<f64>() / timed.len() as f64
     };
-    let mean = timed.iter().sum::<f64>() / timed.len() as f64;
+    let (m, md) = (mean(&times), mean(&times_d));
     let bytes = state_len(cells, TOP_K);
-    println!("| learner | value |");
-    println!("|---|---:|");
+    println!("| learner | dense reference | fast | speed-up |");
+    println!("|---|---:|---:|---:|");
     println!(
-        "| double-DQN update, batch {} (ms) | {:.0} |",
+        "| double-DQN update, batch {} (ms) | {:.0} | {:.0} | {:.1}× |",
         args.batch,
-        1e3 * mean
+        1e3 * md,
+        1e3 * m,
+        md / m
     );
-    println!("| updates / s | {:.2} |", 1.0 / mean);
+    println!("| updates / s | {:.2} | {:.2} | |", 1.0 / md, 1.0 / m);
     println!(
-        "| bytes per transition (wire: 72-byte header + state) | {} |",
+        "| sampled transitions / s (updates × batch) | {:.0} | {:.0} | |",
+        args.batch as f64 / md,
+        args.batch as f64 / m
+    );
+    println!(
+        "| bytes per transition (wire: 72-byte header + state) | {} | {} | |",
+        72 + bytes,
         72 + bytes
     );
     println!(
-        "| replay memory at capacity {} (MB) | {:.0} |",
+        "| replay memory at capacity {} (MB) | {:.0} | | |",
         args.replay_capacity,
         (args.replay_capacity * (bytes + SLOT_OVERHEAD_BYTES)) as f64 / 1e6
     );

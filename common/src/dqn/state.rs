@@ -166,24 +166,15 @@ impl CompactState {
                     NUM_CHANNELS * n
                 )));
             }
-            for i in 0..n {
-                let mut best = [(0u8, f32::NEG_INFINITY); TOP_K];
-                for ch in 0..NUM_CHANNELS {
-                    let v = p[ch * n + i];
-                    if v > best[TOP_K - 1].1 {
-                        let mut j = TOP_K - 1;
-                        while j > 0 && v > best[j - 1].1 {
-                            best[j] = best[j - 1];
-                            j -= 1;
-                        }
-                        best[j] = (ch as u8, v);
-                    }
+            let (best_l, best_p) = top_k_channels(p, n);
+            for j in 0..TOP_K {
+                labels[j * n..(j + 1) * n].copy_from_slice(&best_l[j]);
+                for (q, &v) in probs[j * n..(j + 1) * n].iter_mut().zip(&best_p[j]) {
+                    *q = quantise(v);
                 }
-                for (j, (l, v)) in best.iter().enumerate() {
-                    labels[j * n + i] = *l;
-                    probs[j * n + i] = quantise(*v);
-                }
-                conf[i] = match variant {
+            }
+            for (i, cf) in conf.iter_mut().enumerate() {
+                *cf = match variant {
                     Variant::F => 255,
                     Variant::Bc => {
                         if usize::from(observed[i]) == UNKNOWN_CHANNEL {
@@ -207,6 +198,43 @@ impl CompactState {
     pub fn write_q_input(&self, out: &mut [f32]) -> Result<(), DqnError> {
         write_q_input(&self.bytes, self.cells, self.goal, out)
     }
+}
+
+/// The [`TOP_K`] most probable channels of every cell of a channel-major map (`41 · n`
+/// values), in descending order of probability with ties to the lower channel, and their
+/// probabilities: `(labels[j][i], probs[j][i])` for rank `j`. Channels are visited in order
+/// and a value takes a rank only when strictly greater than its holder, which then shifts
+/// down with the ranks below it, as a stable insertion does; the loop runs over cells with
+/// selects instead of branches, so it vectorises.
+pub fn top_k_channels(p: &[f32], n: usize) -> ([Vec<u8>; TOP_K], [Vec<f32>; TOP_K]) {
+    let mut bl: [Vec<u8>; TOP_K] = std::array::from_fn(|_| vec![0u8; n]);
+    let mut bp: [Vec<f32>; TOP_K] = std::array::from_fn(|_| vec![f32::NEG_INFINITY; n]);
+    for ch in 0..NUM_CHANNELS {
+        let row = &p[ch * n..(ch + 1) * n];
+        let [l0, l1, l2, l3] = &mut bl;
+        let [p0, p1, p2, p3] = &mut bp;
+        for i in 0..n {
+            // Once the channel's value takes a rank, every rank below shifts down by one.
+            let (mut v, mut l, mut shifting) = (row[i], ch as u8, false);
+            for (bl, bp) in [
+                (&mut l0[i], &mut p0[i]),
+                (&mut l1[i], &mut p1[i]),
+                (&mut l2[i], &mut p2[i]),
+                (&mut l3[i], &mut p3[i]),
+            ] {
+                let gt = shifting || v > *bp;
+                shifting = gt;
+                let (nv, nl) = if gt { (*bp, *bl) } else { (v, l) };
+                if gt {
+                    *bp = v;
+                    *bl = l;
+                }
+                v = nv;
+                l = nl;
+            }
+        }
+    }
+    (bl, bp)
 }
 
 /// Expand compact-state `bytes` (checked by [`CompactState::from_bytes`] or built by
@@ -300,15 +328,33 @@ pub fn q_input_sparse(states: &[(&[u8], u8)], cells: usize) -> Result<SparseInpu
         }
         x.push_constant(b, NUM_CHANNELS + 1 + goal, 1.0)?;
     }
+    x.set_shared_planes(geometry_planes(cells)?)?;
+    Ok(x)
+}
+
+/// The geometry channels of a `cells²` map as shared planes of a [`q_input_sparse`] input,
+/// built once per map size and kept (so the layers' [`crate::nets::SparseCache`] recognises
+/// them by identity).
+fn geometry_planes(cells: usize) -> Result<std::sync::Arc<SparseInput>, DqnError> {
+    static PLANES: std::sync::Mutex<Vec<(usize, std::sync::Arc<SparseInput>)>> =
+        std::sync::Mutex::new(Vec::new());
+    let mut kept = PLANES.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some((_, p)) = kept.iter().find(|(c, _)| *c == cells) {
+        return Ok(p.clone());
+    }
+    let n = cells * cells;
     let mut geometry = vec![0f32; 3 * n];
     write_geometry(cells, &mut geometry);
     let first = 2 * NUM_CHANNELS + 1;
+    let mut x = SparseInput::new(1, Q_IN_CHANNELS, cells, cells, 1)?;
     x.set_shared(&[
         (first, &geometry[..n]),
         (first + 1, &geometry[n..2 * n]),
         (first + 2, &geometry[2 * n..]),
     ])?;
-    Ok(x)
+    let planes = x.shared_planes().expect("set above");
+    kept.push((cells, planes.clone()));
+    Ok(planes)
 }
 
 /// The agent-geometry channels (module docs) of a `cells²` map: right, forward, distance,

@@ -7,7 +7,8 @@ use proptest::prelude::*;
 use super::qnet::{QConfig, QNet, argmax};
 use super::replay::{ReplayBuffer, Sampled};
 use super::state::{
-    ActionSpace, CompactState, Q_IN_CHANNELS, TOP_K, q_input_sparse, state_len, write_q_input,
+    ActionSpace, CompactState, Q_IN_CHANNELS, TOP_K, q_input_sparse, state_len, top_k_channels,
+    write_q_input,
 };
 use super::train::{DqnConfig, DqnTrainer, dqn_loss};
 use crate::ipc::actor_to_learner::{FLAG_DONE, FLAG_TERMINAL, TransitionHeader};
@@ -181,6 +182,44 @@ proptest! {
             let mut x = vec![0f32; per];
             write_q_input(st, CELLS, g, &mut x).unwrap();
             prop_assert!(x == sparse[b * per..(b + 1) * per], "sample {} differs", b);
+        }
+    }
+}
+
+/// The stable insertion the compact state was first built with: descending probability,
+/// ties to the lower channel.
+fn top_k_by_insertion(p: &[f32], n: usize, i: usize) -> [(u8, f32); TOP_K] {
+    let mut best = [(0u8, f32::NEG_INFINITY); TOP_K];
+    for ch in 0..NUM_CHANNELS {
+        let v = p[ch * n + i];
+        if v > best[TOP_K - 1].1 {
+            let mut j = TOP_K - 1;
+            while j > 0 && v > best[j - 1].1 {
+                best[j] = best[j - 1];
+                j -= 1;
+            }
+            best[j] = (ch as u8, v);
+        }
+    }
+    best
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+    /// The vectorised top-k equals the stable insertion, ties included (values drawn from a
+    /// few levels so that ties are common).
+    #[test]
+    fn the_vectorised_top_k_equals_the_stable_insertion(
+        levels in proptest::collection::vec(0u8..6, NUM_CHANNELS * 16),
+    ) {
+        let n = 16;
+        let p: Vec<f32> = levels.iter().map(|&l| f32::from(l) / 5.0).collect();
+        let (bl, bp) = top_k_channels(&p, n);
+        for i in 0..n {
+            let want = top_k_by_insertion(&p, n, i);
+            for j in 0..TOP_K {
+                prop_assert_eq!((bl[j][i], bp[j][i]), want[j], "cell {} rank {}", i, j);
+            }
         }
     }
 }

@@ -111,6 +111,12 @@ impl DqnTrainer {
         })
     }
 
+    /// Which input path both networks take ([`QNet::set_input_path`]).
+    pub fn set_input_path(&mut self, path: crate::nets::InputPath) {
+        self.online.set_input_path(path);
+        self.target.set_input_path(path);
+    }
+
     /// The online network.
     pub fn online(&self) -> &QNet {
         &self.online

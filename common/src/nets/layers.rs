@@ -8,7 +8,7 @@
 use candle_core::{DType, Module, ModuleT, Result, Tensor, Var};
 use candle_nn::{Init, VarBuilder};
 
-use super::sparse_input::{NetInput, sparse_conv2d};
+use super::sparse_input::{NetInput, SparseCache, sparse_conv2d};
 use super::{BnStats, batch_norm, conv2d, max_pool2x2, pool_op, upsample_nearest2x};
 
 /// Which kernels the layers run on.
@@ -98,6 +98,8 @@ pub struct Conv {
     bias: Option<Tensor>,
     cfg: ConvConfig,
     backend: ConvBackend,
+    /// What the sparse input path keeps between calls with the same weight.
+    sparse_cache: SparseCache,
 }
 
 impl Conv {
@@ -124,6 +126,7 @@ impl Conv {
             bias,
             cfg: *cfg,
             backend,
+            sparse_cache: SparseCache::default(),
         })
     }
 
@@ -144,6 +147,7 @@ impl Conv {
                 self.bias.as_ref(),
                 self.cfg.stride,
                 self.cfg.padding,
+                Some(&self.sparse_cache),
             ),
         }
     }
@@ -153,17 +157,19 @@ impl Conv {
 /// convolution for a dense input; for a structured one the sparse op
 /// ([`sparse_conv2d`]) plus the ordinary convolution of its dense block with the matching
 /// slice of the weight. Gradients reach the weight and bias (a structured input needs none).
+/// `cache`: the layer's [`SparseCache`], if it keeps one.
 pub fn conv_input(
     x: &NetInput,
     w: &Tensor,
     bias: Option<&Tensor>,
     stride: usize,
     padding: usize,
+    cache: Option<&SparseCache>,
 ) -> Result<Tensor> {
     match x {
         NetInput::Dense(t) => conv2d(t, w, bias, stride, padding),
         NetInput::Structured { sparse, dense } => {
-            let mut y = sparse_conv2d(sparse, w, stride, padding)?;
+            let mut y = sparse_conv2d(sparse, w, stride, padding, cache)?;
             if let Some((start, d)) = dense {
                 let wd = w.narrow(1, *start, d.dim(1)?)?.contiguous()?;
                 y = (y + conv2d(d, &wd, None, stride, padding)?)?;
@@ -538,7 +544,7 @@ impl UpBlock {
                 let wu = w.narrow(1, 0, cu)?.contiguous()?;
                 let ws = w.narrow(1, cu, cs)?.contiguous()?;
                 let y = (conv2d(&up, &wu, conv.bias.as_ref(), s, p)?
-                    + conv_input(skip, &ws, None, s, p)?)?;
+                    + conv_input(skip, &ws, None, s, p, Some(&conv.sparse_cache))?)?;
                 self.conv.bn.forward_mode(&y, mode, true)
             }
         }

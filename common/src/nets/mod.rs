@@ -62,5 +62,5 @@ pub use layers::{
 };
 pub use norm_op::{BnStats, batch_norm};
 pub use pool_op::{add_relu, max_pool2x2, relu, upsample_nearest2x};
-pub use sparse_input::{InputPath, NetInput, SparseInput, sparse_conv2d};
+pub use sparse_input::{InputPath, NetInput, SparseCache, SparseInput, sparse_conv2d};
 pub use unet::{Preset, ResUNet, ResUNetConfig};

@@ -70,7 +70,7 @@ pub struct SparseInput {
     /// Constant channels of each sample.
     constants: Vec<Vec<(u16, f32)>>,
     /// Planes every sample has, as a one-sample input of entries.
-    shared: Option<Box<SparseInput>>,
+    shared: Option<Arc<SparseInput>>,
 }
 
 impl SparseInput {
@@ -178,7 +178,33 @@ impl SparseInput {
                 s.push(0, i, c, v)?;
             }
         }
-        self.shared = Some(Box::new(s));
+        self.shared = Some(Arc::new(s));
+        Ok(())
+    }
+
+    /// The shared planes, if any (one sample of entries).
+    pub fn shared_planes(&self) -> Option<Arc<SparseInput>> {
+        self.shared.clone()
+    }
+
+    /// Shared planes built once and kept (e.g. the Q network's geometry, the same for every
+    /// batch): an input of one sample with this input's channels and size. Layers that keep a
+    /// [`SparseCache`] reuse their convolution for as long as the weights do not change.
+    pub fn set_shared_planes(&mut self, shared: Arc<SparseInput>) -> Result<()> {
+        if shared.batch != 1
+            || shared.channels != self.channels
+            || (shared.h, shared.w) != (self.h, self.w)
+            || !shared.constants[0].is_empty()
+            || shared.shared.is_some()
+        {
+            candle_core::bail!(
+                "SparseInput: shared planes must be one sample of {} channels, {}×{}, entries only",
+                self.channels,
+                self.h,
+                self.w
+            );
+        }
+        self.shared = Some(shared);
         Ok(())
     }
 
@@ -199,7 +225,7 @@ impl SparseInput {
         }
         self.channels = channels;
         if let Some(s) = self.shared.take() {
-            self.shared = Some(Box::new(s.with_channels(channels)?));
+            self.shared = Some(Arc::new((*s).clone().with_channels(channels)?));
         }
         Ok(self)
     }
@@ -246,16 +272,19 @@ impl SparseInput {
 
 /// Convolution of `input` with `weight` (o, channels, kh, kw), stride and zero padding on
 /// both axes: the same as `conv2d(input.to_tensor(), weight)`, with the weight gradient.
+/// `cache` (the layer's) keeps what depends on the weight alone between calls.
 pub fn sparse_conv2d(
     input: &Arc<SparseInput>,
     weight: &Tensor,
     stride: usize,
     padding: usize,
+    cache: Option<&SparseCache>,
 ) -> Result<Tensor> {
     weight.contiguous()?.apply_op1(SparseConvOp {
         input: input.clone(),
         stride,
         padding,
+        cache: cache.cloned(),
     })
 }
 
@@ -518,23 +547,97 @@ fn constant_map(g: &Geo, wt: &[f32], c: usize) -> Vec<f32> {
     m
 }
 
-/// Forward: `(b, c_out, ho, wo)` channel-major.
-fn forward(g: &Geo, inp: &SparseInput, w: &[f32]) -> Vec<f32> {
-    let wt = repack(g, w);
-    let per = g.ho * g.wo * g.opad;
-    // Maps added to every pixel of a sample: the shared planes' convolution (once), the
-    // constant channels' bias maps (once per distinct channel).
-    let shared = inp.shared.as_ref().map(|s| {
-        let mut m = vec![0f32; per];
-        fwd_rows_best(g, s, 0, 0..g.ho, &wt, &mut m);
-        m
-    });
-    let mut const_maps: Vec<(u16, Vec<f32>)> = Vec::new();
-    for &(c, _) in inp.constants.iter().flatten() {
-        if !const_maps.iter().any(|(k, _)| *k == c) {
-            const_maps.push((c, constant_map(g, &wt, usize::from(c))));
-        }
+/// What a layer keeps between calls with the same weights: the repacked weight, the shared
+/// planes' convolution and the constant channels' bias maps. Checked against the weight's
+/// values (and the shared planes' identity) on every call, so a changed weight (a training
+/// step, new weights from the learner) is never served stale results.
+#[derive(Debug, Clone, Default)]
+pub struct SparseCache(Arc<std::sync::Mutex<Option<CacheEntry>>>);
+
+#[derive(Debug)]
+struct CacheEntry {
+    /// The weight (o, c, kh, kw) the entry was built from, and the layer's shape.
+    w: Vec<f32>,
+    dims: [usize; 6],
+    wt: Arc<Vec<f32>>,
+    shared: Option<(Arc<SparseInput>, Arc<Vec<f32>>)>,
+    constants: Vec<(u16, Arc<Vec<f32>>)>,
+}
+
+/// The pieces [`forward`] needs that depend on the weight alone (and the shared planes).
+struct Prepared {
+    wt: Arc<Vec<f32>>,
+    shared: Option<Arc<Vec<f32>>>,
+    constants: Vec<(u16, Arc<Vec<f32>>)>,
+}
+
+fn shared_map(g: &Geo, s: &SparseInput, wt: &[f32]) -> Vec<f32> {
+    let mut m = vec![0f32; g.ho * g.wo * g.opad];
+    fwd_rows_best(g, s, 0, 0..g.ho, wt, &mut m);
+    m
+}
+
+fn prepare(g: &Geo, inp: &SparseInput, w: &[f32], cache: Option<&SparseCache>) -> Prepared {
+    let dims = [g.c_out, g.c_in, g.kh, g.kw, g.ho, g.wo];
+    let mut chans: Vec<u16> = inp.constants.iter().flatten().map(|&(c, _)| c).collect();
+    chans.sort_unstable();
+    chans.dedup();
+    let Some(cache) = cache else {
+        let wt = repack(g, w);
+        return Prepared {
+            shared: inp.shared.as_ref().map(|s| Arc::new(shared_map(g, s, &wt))),
+            constants: chans
+                .iter()
+                .map(|&c| (c, Arc::new(constant_map(g, &wt, usize::from(c)))))
+                .collect(),
+            wt: Arc::new(wt),
+        };
+    };
+    let mut slot = cache.0.lock().unwrap_or_else(|p| p.into_inner());
+    if !slot
+        .as_ref()
+        .is_some_and(|e| e.dims == dims && e.w.as_slice() == w)
+    {
+        *slot = Some(CacheEntry {
+            w: w.to_vec(),
+            dims,
+            wt: Arc::new(repack(g, w)),
+            shared: None,
+            constants: Vec::new(),
+        });
     }
+    let e = slot.as_mut().expect("filled above");
+    let shared = inp.shared.as_ref().map(|s| match &e.shared {
+        Some((key, m)) if Arc::ptr_eq(key, s) || **key == **s => m.clone(),
+        _ => {
+            let m = Arc::new(shared_map(g, s, &e.wt));
+            e.shared = Some((s.clone(), m.clone()));
+            m
+        }
+    });
+    let constants = chans
+        .iter()
+        .map(|&c| {
+            if let Some((_, m)) = e.constants.iter().find(|(k, _)| *k == c) {
+                return (c, m.clone());
+            }
+            let m = Arc::new(constant_map(g, &e.wt, usize::from(c)));
+            e.constants.push((c, m.clone()));
+            (c, m)
+        })
+        .collect();
+    Prepared {
+        wt: e.wt.clone(),
+        shared,
+        constants,
+    }
+}
+
+/// Forward: `(b, c_out, ho, wo)` channel-major.
+fn forward(g: &Geo, inp: &SparseInput, w: &[f32], cache: Option<&SparseCache>) -> Vec<f32> {
+    let per = g.ho * g.wo * g.opad;
+    let prep = prepare(g, inp, w, cache);
+    let (wt, shared, const_maps) = (prep.wt.as_slice(), prep.shared, prep.constants);
     let threads = compute_threads();
     let r = rows_per_task(g, inp.batch, threads);
     let tasks_per_sample = g.ho / r;
@@ -557,7 +660,7 @@ fn forward(g: &Geo, inp: &SparseInput, w: &[f32]) -> Vec<f32> {
                 *o += v * x;
             }
         }
-        fwd_rows_best(g, inp, b, y0..y0 + r, &wt, out);
+        fwd_rows_best(g, inp, b, y0..y0 + r, wt, out);
     };
     if threads <= 1 {
         out_t
@@ -707,6 +810,7 @@ struct SparseConvOp {
     input: Arc<SparseInput>,
     stride: usize,
     padding: usize,
+    cache: Option<SparseCache>,
 }
 
 impl CustomOp1 for SparseConvOp {
@@ -720,7 +824,7 @@ impl CustomOp1 for SparseConvOp {
         }
         let g = Geo::new(&self.input, l.dims(), self.stride, self.padding)?;
         let w = contiguous_slice::<f32>(self.name(), s, l)?;
-        let out = forward(&g, &self.input, w);
+        let out = forward(&g, &self.input, w, self.cache.as_ref());
         Ok((
             CpuStorage::F32(out),
             Shape::from((self.input.batch, g.c_out, g.ho, g.wo)),

@@ -79,7 +79,7 @@ fn conv_and_grads(
         Var::from_tensor(w).unwrap(),
         Var::from_tensor(bias).unwrap(),
     );
-    let y = conv_input(x, wv.as_tensor(), Some(bv.as_tensor()), s, p).unwrap();
+    let y = conv_input(x, wv.as_tensor(), Some(bv.as_tensor()), s, p, None).unwrap();
     let r = rand_tensor(y.dims(), seed);
     let g = (&y * r).unwrap().sum_all().unwrap().backward().unwrap();
     (
@@ -206,7 +206,7 @@ fn to_dense_sums_entries_constants_and_shared_planes() {
     assert_eq!(wide.to_dense().len(), 2 * 5 * 4);
     // A weight of the wrong channel count is refused by the op.
     let wt = rand_tensor(&[4, 2, 1, 1], 0);
-    let e = super::sparse_conv2d(&Arc::new(x), &wt, 1, 0)
+    let e = super::sparse_conv2d(&Arc::new(x), &wt, 1, 0, None)
         .unwrap_err()
         .to_string();
     assert!(e.contains("2 input channels, the input 3"), "{e}");
@@ -268,7 +268,38 @@ fn a_whole_q_network_is_the_same_function_on_either_path() {
     assert!(max_abs_diff(&ys, &y_ref) <= 1e-3 * (1.0 + max_abs(&y_ref)));
     // And the plain dense convolution agrees with the structured stem on its own.
     let w = rand_tensor(&[16, cfg.in_channels, 7, 7], 4);
-    let a = conv_input(&x, &w, None, 2, 3).unwrap();
+    let a = conv_input(&x, &w, None, 2, 3, None).unwrap();
     let b = conv2d(&x.to_dense().unwrap(), &w, None, 2, 3).unwrap();
+    assert!(max_abs_diff(&a, &b) <= 1e-4 * (1.0 + max_abs(&b)));
+}
+
+#[test]
+fn a_layer_cache_never_serves_results_of_old_weights() {
+    let cache = super::SparseCache::default();
+    let x = NetInput::Structured {
+        sparse: Arc::new(random_input(21, 2, 10, 12, 12, 3, true)),
+        dense: None,
+    };
+    let xd = x.to_dense().unwrap();
+    let w = Var::from_tensor(&rand_tensor(&[16, 10, 3, 3], 1)).unwrap();
+    for step in 0..3u64 {
+        // Twice with the same weight (the second from the cache), then a changed weight.
+        for _ in 0..2 {
+            let a = conv_input(&x, w.as_tensor(), None, 1, 1, Some(&cache)).unwrap();
+            let b = conv2d(&xd, w.as_tensor(), None, 1, 1).unwrap();
+            assert!(
+                max_abs_diff(&a, &b) <= 1e-4 * (1.0 + max_abs(&b)),
+                "step {step}"
+            );
+        }
+        w.set(&rand_tensor(&[16, 10, 3, 3], 100 + step)).unwrap();
+    }
+    // Other shared planes with the same weight.
+    let y = NetInput::Structured {
+        sparse: Arc::new(random_input(22, 1, 10, 12, 12, 3, true)),
+        dense: None,
+    };
+    let a = conv_input(&y, w.as_tensor(), None, 1, 1, Some(&cache)).unwrap();
+    let b = conv2d(&y.to_dense().unwrap(), w.as_tensor(), None, 1, 1).unwrap();
     assert!(max_abs_diff(&a, &b) <= 1e-4 * (1.0 + max_abs(&b)));
 }

@@ -1,15 +1,20 @@
-//! `launch bench`: the distributed system's throughput on this machine. For each actor
-//! count, a fixed-length `launch train` run of the smoke run file (its own prefix and
-//! temporary run directory): after a warm-up, env steps/s, learner updates/s and
-//! transitions/s are measured from the processes' heartbeats (launch's `progress.jsonl` and
-//! `processes.json`). During each measurement a transport probe ([`crate::probe`]) times
-//! one-way latencies of the run's message sizes (completion request and response,
-//! transition, weights broadcast) between two processes under the run's load; the
-//! processes' messages carry no send time stamps, so this is the transport's share, not
-//! the queueing inside a busy learner. The IPC share of a step is the probe's transport
-//! time per env step (the transition, plus the completion request and response when the
-//! actors are served) over the measured time per step.
-//! Prints markdown tables.
+//! `launch bench`: the distributed system's throughput on this machine, with the learner
+//! training at the same time. One row per (completion mode × actor count): a `launch train`
+//! run of the bench run file (default `configs/bench.toml`: realistic actors, a learner that
+//! trains continuously once warm) with that many actors and `--actor-completion` mode, in
+//! its own prefix and temporary run directory. Once every actor has stepped and the learner
+//! has updated, and after a further warm-up, env steps/s (all actors), learner updates/s,
+//! sampled transitions/s (updates/s × `learner.batch_size`: what the learner trains on) and
+//! transitions received/s are measured from the processes' heartbeats (launch's
+//! `progress.jsonl` and `processes.json`).
+//!
+//! During each measurement a transport probe ([`crate::probe`]) times one-way latencies of
+//! the run's message sizes (completion request and response, transition, weights broadcast)
+//! between two processes under the run's load; the processes' messages carry no send time
+//! stamps, so this is the transport's share, not the queueing inside a busy learner. The IPC
+//! share of a step is the probe's transport time per env step (the transition, plus the
+//! completion request and response when the actors are served) over the measured time per
+//! step. Prints markdown tables.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -28,13 +33,13 @@ use crate::rundir::{absolute, resolved_run_file, write_atomic};
 /// Arguments of `launch bench`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Base run file (its actor count and budget are replaced).
-    #[arg(long, default_value = "configs/smoke.toml")]
+    /// Base run file (its actor count, budget and run name are replaced per row).
+    #[arg(long, default_value = "configs/bench.toml")]
     pub run_file: PathBuf,
-    /// Actor counts to measure.
-    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
+    /// Actor counts to measure (per completion mode).
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
     pub actors: Vec<usize>,
-    /// Seconds measured per actor count.
+    /// Seconds measured per row.
     #[arg(long, default_value_t = 60.0)]
     pub seconds: f64,
     /// Seconds of warm-up after every actor has stepped and the learner has updated.
@@ -49,12 +54,18 @@ pub struct Args {
     /// Keep the temporary run directories (their logs and JSONL files).
     #[arg(long)]
     pub keep: bool,
-    /// Also write the table to this file.
+    /// Also write the tables to this file.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Where actors get completions (as `launch train --actor-completion`).
-    #[arg(long, value_enum, default_value_t = ActorCompletion::Served)]
-    pub actor_completion: ActorCompletion,
+    /// Where actors get completions (as `launch train --actor-completion`), a comma list:
+    /// every mode is measured at every actor count, in this order.
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "served,local"
+    )]
+    pub actor_completion: Vec<ActorCompletion>,
 }
 
 /// One measured row.
@@ -74,12 +85,24 @@ pub struct Row {
     pub lost: u64,
     /// Probe latencies measured under this row's load.
     pub latencies: Vec<(String, Latency)>,
-    /// Whether actors asked the completion server (its request and response are then part
-    /// of every step's IPC).
-    pub served: bool,
+    /// Where the actors got completions; served: the completion request and response are
+    /// part of every step's IPC.
+    pub completion: ActorCompletion,
+    /// The learner's batch size (`learner.batch_size`).
+    pub batch_size: usize,
 }
 
 impl Row {
+    /// Transitions the learner samples per second: updates/s × batch size.
+    pub fn sampled_per_s(&self) -> f64 {
+        self.updates_per_s * self.batch_size as f64
+    }
+
+    /// `actors` and the completion mode, e.g. `2 served`: the row's name.
+    pub fn label(&self) -> String {
+        format!("{} {}", self.actors, self.completion.as_str())
+    }
+
     /// Transport time per env step (one-way p50 of the transition, plus the completion
     /// request and response when served) over the time one actor spends per step.
     pub fn ipc_share(&self) -> Option<f64> {
@@ -90,7 +113,7 @@ impl Row {
                 .map(|(_, l)| l.p50_us)
         };
         let mut per_step_us = get(TRANSITION)?;
-        if self.served {
+        if self.completion == ActorCompletion::Served {
             per_step_us += get(REQUEST)? + get(RESPONSE)?;
         }
         let step_us = 1e6 * self.actors as f64 / self.steps_per_s;
@@ -195,18 +218,26 @@ fn all_actors_stepping(run_dir: &Path, actors: usize) -> bool {
     ids.len() >= actors
 }
 
-/// Measure one actor count.
-fn measure(args: &Args, base: &RunFile, actors: usize, scratch: &Path) -> anyhow::Result<Row> {
+/// Measure one row: `actors` actors getting completions from `completion`.
+fn measure(
+    args: &Args,
+    base: &RunFile,
+    actors: usize,
+    completion: ActorCompletion,
+    scratch: &Path,
+) -> anyhow::Result<Row> {
+    let mode = completion.as_str();
+    let tag = format!("{}{actors}", &mode[..1]);
     let mut rf = base.clone();
     rf.actors.count = actors;
     rf.learner.total_updates = u64::MAX / 4;
-    rf.run.name = format!("bench{actors}");
-    let dir = scratch.join(format!("actors-{actors}"));
+    rf.run.name = format!("bench-{mode}{actors}");
+    let dir = scratch.join(format!("{mode}-{actors}"));
     std::fs::create_dir_all(&dir)?;
     let run_file = dir.join("run.toml");
     write_atomic(&run_file, &rf.to_toml())?;
     let run_dir = dir.join("run");
-    let prefix = format!("bench{actors}-{}", std::process::id());
+    let prefix = format!("bench{tag}-{}", std::process::id());
     let launch = std::env::current_exe().context("locating launch")?;
     let log = std::fs::File::create(dir.join("launch.log"))?;
     let mut cmd = Command::new(launch);
@@ -221,6 +252,8 @@ fn measure(args: &Args, base: &RunFile, actors: usize, scratch: &Path) -> anyhow
             "--no-plots",
             "--sample-s",
             "1",
+            "--actor-completion",
+            mode,
         ])
         .stdin(Stdio::null())
         .stdout(Stdio::from(log.try_clone()?))
@@ -234,7 +267,7 @@ fn measure(args: &Args, base: &RunFile, actors: usize, scratch: &Path) -> anyhow
         loop {
             if let Some(status) = child.try_wait()? {
                 anyhow::bail!(
-                    "launch train with {actors} actors exited ({status}); see {}",
+                    "launch train with {actors} {mode} actors exited ({status}); see {}",
                     dir.display()
                 );
             }
@@ -247,7 +280,7 @@ fn measure(args: &Args, base: &RunFile, actors: usize, scratch: &Path) -> anyhow
             }
             if start.elapsed().as_secs_f64() > args.start_timeout {
                 anyhow::bail!(
-                    "{actors} actors did not all step within {:.0} s; see {}",
+                    "{actors} {mode} actors did not all step (and the learner update) within {:.0} s; see {}",
                     args.start_timeout,
                     dir.display()
                 );
@@ -261,7 +294,7 @@ fn measure(args: &Args, base: &RunFile, actors: usize, scratch: &Path) -> anyhow
         let weights = weights_message_bytes(&prefix, &rf.run.name, Duration::from_secs(10));
         let mut latencies = Vec::new();
         for (k, (name, bytes)) in message_sizes(&rf, weights).into_iter().enumerate() {
-            match probe(bytes, &format!("{actors}x{k}")) {
+            match probe(bytes, &format!("{tag}x{k}")) {
                 Ok(l) => latencies.push((name, l)),
                 Err(e) => tracing::warn!("probe of {name} ({bytes} B): {e:#}"),
             }
@@ -281,27 +314,33 @@ fn measure(args: &Args, base: &RunFile, actors: usize, scratch: &Path) -> anyhow
                 / dt,
             lost: b.transitions_lost.saturating_sub(a.transitions_lost),
             latencies,
-            served: args.actor_completion == ActorCompletion::Served,
+            completion,
+            batch_size: rf.learner.batch_size,
         })
     })();
     interrupt(&child);
     let status = child.wait()?;
     if result.is_ok() && !status.success() {
-        tracing::warn!("launch train with {actors} actors stopped with {status}");
+        tracing::warn!("launch train with {actors} {mode} actors stopped with {status}");
     }
     result
 }
 
-/// The markdown tables of `rows`: throughput per actor count, then probe latencies.
+/// The markdown tables of `rows`: throughput per row, then probe latencies. "vs 1st" is a
+/// row's env steps/s over that of the first row with the same completion mode.
 pub fn table(rows: &[Row]) -> String {
-    let base = rows.first().map(|r| r.steps_per_s).unwrap_or(0.0);
     let mut t = String::from(
-        "| actors | env steps/s | per actor | vs 1st row | learner updates/s | transitions received/s | lost | IPC share of a step | measured s |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| actors | completions | env steps/s | per actor | vs 1st | learner updates/s | sampled transitions/s | transitions received/s | lost | IPC share of a step | measured s |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
+        let base = rows
+            .iter()
+            .find(|f| f.completion == r.completion)
+            .map_or(0.0, |f| f.steps_per_s);
         t.push_str(&format!(
-            "| {} | {:.1} | {:.2} | {:.2}× | {:.2} | {:.1} | {} | {} | {:.0} |\n",
+            "| {} | {} | {:.1} | {:.2} | {:.2}× | {:.3} | {:.1} | {:.1} | {} | {} | {:.0} |\n",
             r.actors,
+            r.completion.as_str(),
             r.steps_per_s,
             r.steps_per_s / r.actors as f64,
             if base > 0.0 {
@@ -310,6 +349,7 @@ pub fn table(rows: &[Row]) -> String {
                 0.0
             },
             r.updates_per_s,
+            r.sampled_per_s(),
             r.received_per_s,
             r.lost,
             r.ipc_share()
@@ -319,7 +359,7 @@ pub fn table(rows: &[Row]) -> String {
         ));
     }
     t.push_str(
-        "\nTransport probe, one-way latency between two processes under each row's load (µs, p50 / p99):\n\n| actors |",
+        "\nTransport probe, one-way latency between two processes under each row's load (µs, p50 / p99):\n\n| actors, completions |",
     );
     let names: Vec<String> = rows
         .iter()
@@ -341,7 +381,7 @@ pub fn table(rows: &[Row]) -> String {
     t.push_str(&"---|".repeat(names.len()));
     t.push('\n');
     for r in rows {
-        t.push_str(&format!("| {} |", r.actors));
+        t.push_str(&format!("| {} |", r.label()));
         for n in &names {
             let cell = r
                 .latencies
@@ -369,18 +409,42 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let scratch = absolute(
         &std::env::temp_dir().join(format!("sscnav-launch-bench-{}", std::process::id())),
     )?;
+    if args.actors.is_empty() || args.actor_completion.is_empty() {
+        anyhow::bail!("--actors and --actor-completion need at least one value each");
+    }
+    if let Some(&n) = args
+        .actors
+        .iter()
+        .find(|&&n| n == 0 || n > sscnav_common::ipc::services::MAX_ACTORS)
+    {
+        anyhow::bail!(
+            "--actors {n}: expected 1..={}",
+            sscnav_common::ipc::services::MAX_ACTORS
+        );
+    }
     let mut rows = Vec::new();
     let mut failure = None;
-    for &n in &args.actors {
-        tracing::info!("measuring {n} actors ({:.0} s + warm-up)", args.seconds);
-        match measure(&args, &base, n, &scratch) {
-            Ok(r) => {
-                tracing::info!("{n} actors: {:.1} env steps/s", r.steps_per_s);
-                rows.push(r);
-            }
-            Err(e) => {
-                failure = Some(e);
-                break;
+    'modes: for &mode in &args.actor_completion {
+        for &n in &args.actors {
+            tracing::info!(
+                "measuring {n} actors, {} completions ({:.0} s + warm-up)",
+                mode.as_str(),
+                args.seconds
+            );
+            match measure(&args, &base, n, mode, &scratch) {
+                Ok(r) => {
+                    tracing::info!(
+                        "{}: {:.1} env steps/s, {:.3} updates/s",
+                        r.label(),
+                        r.steps_per_s,
+                        r.updates_per_s
+                    );
+                    rows.push(r);
+                }
+                Err(e) => {
+                    failure = Some(e);
+                    break 'modes;
+                }
             }
         }
     }
@@ -388,12 +452,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(|n| n.get())
         .unwrap_or(0);
     let text = format!(
-        "`launch bench` on {cores} cores, run file {} ({}×{} camera, preset {:?}, completions {}), {:.0} s measured per row after {:.0} s warm-up:\n\n{}",
+        "`launch bench` on {cores} cores, run file {} ({}×{} camera, preset {:?}, {}, learner batch {}, actors/learner/server threads {}/{}/{}), learner training throughout; {:.0} s measured per row after {:.0} s warm-up; sampled transitions/s = learner updates/s × batch:\n\n{}",
         args.run_file.display(),
         base.actors.camera_width,
         base.actors.camera_height,
         base.run.preset,
-        args.actor_completion.as_str(),
+        base.run.variant.paper_name(),
+        base.learner.batch_size,
+        base.actors.threads,
+        base.learner.threads,
+        base.completion.threads,
         args.seconds,
         args.warmup,
         table(&rows)
@@ -410,5 +478,75 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match failure {
         Some(e) => Err(e),
         None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(actors: usize, completion: ActorCompletion, steps_per_s: f64) -> Row {
+        Row {
+            actors,
+            seconds: 20.0,
+            steps_per_s,
+            updates_per_s: 0.5,
+            received_per_s: steps_per_s,
+            lost: 0,
+            latencies: vec![(
+                TRANSITION.to_string(),
+                Latency {
+                    bytes: 100,
+                    p50_us: 10.0,
+                    p99_us: 20.0,
+                    count: 200,
+                },
+            )],
+            completion,
+            batch_size: 32,
+        }
+    }
+
+    #[test]
+    fn the_table_has_a_row_per_mode_and_count_with_sampled_transitions() {
+        let rows = [
+            row(1, ActorCompletion::Served, 10.0),
+            row(2, ActorCompletion::Served, 15.0),
+            row(1, ActorCompletion::Local, 8.0),
+            row(2, ActorCompletion::Local, 12.0),
+        ];
+        assert_eq!(rows[0].sampled_per_s(), 16.0);
+        let t = table(&rows);
+        assert!(t.contains("| sampled transitions/s |"), "{t}");
+        assert!(
+            t.contains("| 2 | served | 15.0 | 7.50 | 1.50× | 0.500 | 16.0 |"),
+            "{t}"
+        );
+        // "vs 1st" is relative to the first row of the same completion mode.
+        assert!(t.contains("| 2 | local | 12.0 | 6.00 | 1.50× |"), "{t}");
+        assert!(t.contains("| 1 local | 10 / 20 |"), "{t}");
+        // Served rows count the completion request and response, absent from the probe here.
+        assert_eq!(rows[0].ipc_share(), None);
+        assert!((rows[2].ipc_share().unwrap() - 10.0 / 125_000.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_defaults_are_the_bench_run_file_1_2_4_actors_and_both_modes() {
+        use clap::Parser;
+        #[derive(Debug, clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            args: Args,
+        }
+        let a = Cli::parse_from(["bench"]).args;
+        assert_eq!(a.run_file, PathBuf::from("configs/bench.toml"));
+        assert_eq!(a.actors, vec![1, 2, 4]);
+        assert_eq!(
+            a.actor_completion,
+            vec![ActorCompletion::Served, ActorCompletion::Local]
+        );
+        let a = Cli::parse_from(["bench", "--actor-completion", "local", "--actors", "2"]).args;
+        assert_eq!(a.actor_completion, vec![ActorCompletion::Local]);
+        assert_eq!(a.actors, vec![2]);
     }
 }

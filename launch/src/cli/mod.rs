@@ -35,8 +35,9 @@ pub enum Command {
     Eval(eval::Args),
     /// Print a run's progress from its run directory.
     Status(status::Args),
-    /// Benchmark the distributed system: env steps/s for 1, 2, 4, 8 actors, learner
-    /// updates/s, transitions/s (markdown table).
+    /// Benchmark the distributed system with the learner training: env steps/s, learner
+    /// updates/s, sampled and received transitions/s for 1, 2, 4 actors, served and local
+    /// completions (markdown table).
     Bench(bench::Args),
     /// The echo side of the bench's transport probe (spawned by `launch bench`).
     #[command(hide = true)]
