@@ -35,6 +35,61 @@ const COMPLETION_IN: usize = crate::nets::unet::COMPLETION_IN_CHANNELS;
 /// `format` metadata value of a completion checkpoint.
 pub const CHECKPOINT_FORMAT: &str = "sscnav-completion-v1";
 
+/// What the confidence network reads beside the completion network's input (metadata key
+/// `confidence_input` of a checkpoint; files without it are [`ConfidenceInput::Softmax`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ConfidenceInput {
+    /// The completion's full softmax (41 dense channels), as the paper.
+    #[default]
+    Softmax,
+    /// The completion's softmax kept as its top 4 classes a cell (the others 0), as the Q
+    /// network's state keeps it: every input channel sparse, so the exact sparse input layers
+    /// do all of the confidence network's input work.
+    Top4,
+}
+
+impl ConfidenceInput {
+    /// The metadata value.
+    pub fn name(self) -> &'static str {
+        match self {
+            ConfidenceInput::Softmax => "softmax",
+            ConfidenceInput::Top4 => "top4",
+        }
+    }
+}
+
+impl std::str::FromStr for ConfidenceInput {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "softmax" => Ok(ConfidenceInput::Softmax),
+            "top4" => Ok(ConfidenceInput::Top4),
+            other => Err(format!(
+                "unknown confidence input {other:?} (expected softmax or top4)"
+            )),
+        }
+    }
+}
+
+/// Metadata key of the confidence input.
+pub const CONFIDENCE_INPUT_KEY: &str = "confidence_input";
+
+/// The top-4 classes of each cell of `batch` softmax maps (`batch · 41 · n`), the others 0.
+pub fn keep_top4(probs: &[f32], batch: usize, n: usize) -> Vec<f32> {
+    let mut out = vec![0f32; probs.len()];
+    for b in 0..batch {
+        let p = &probs[b * NUM_CHANNELS * n..(b + 1) * NUM_CHANNELS * n];
+        let (l, v) = crate::dqn::state::top_k_channels(p, n);
+        let o = &mut out[b * NUM_CHANNELS * n..(b + 1) * NUM_CHANNELS * n];
+        for j in 0..crate::dqn::state::TOP_K {
+            for i in 0..n {
+                o[usize::from(l[j][i]) * n + i] += v[j][i];
+            }
+        }
+    }
+    out
+}
+
 /// Shape of the completion module.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct CompletionConfig {
@@ -191,6 +246,7 @@ pub struct CompletionNets {
     pub confidence: ResUNet,
     cfg: CompletionConfig,
     input_path: InputPath,
+    confidence_input: ConfidenceInput,
 }
 
 impl CompletionNets {
@@ -208,6 +264,7 @@ impl CompletionNets {
             confidence: ResUNet::new(&cfg.confidence_net(), vb.pp("confidence"))?,
             cfg: *cfg,
             input_path: InputPath::default(),
+            confidence_input: ConfidenceInput::default(),
         })
     }
 
@@ -233,13 +290,21 @@ impl CompletionNets {
         cfg: &CompletionConfig,
         path: &Path,
     ) -> std::result::Result<(Self, VarMap), CheckpointError> {
-        let (nets, varmap) = Self::init(cfg).map_err(|e| CheckpointError::Candle {
+        let (mut nets, varmap) = Self::init(cfg).map_err(|e| CheckpointError::Candle {
             path: path.to_path_buf(),
             detail: e.to_string(),
         })?;
         let ckpt = checkpoint::read(path)?;
         for (k, v) in cfg.metadata() {
             ckpt.expect_meta(path, &k, &v)?;
+        }
+        if let Some(v) = ckpt.metadata.get(CONFIDENCE_INPUT_KEY) {
+            nets.confidence_input = v.parse().map_err(|_| CheckpointError::Metadata {
+                path: path.to_path_buf(),
+                key: CONFIDENCE_INPUT_KEY.to_string(),
+                expected: "softmax or top4".into(),
+                found: Some(v.clone()),
+            })?;
         }
         checkpoint::load_into(&varmap, &ckpt, path, "completion.")?;
         checkpoint::load_into(&varmap, &ckpt, path, "confidence.")?;
@@ -260,6 +325,10 @@ impl CompletionNets {
             .filter(|(k, _)| k.starts_with("completion.") || k.starts_with("confidence."))
             .collect();
         let mut meta = self.cfg.metadata();
+        meta.insert(
+            CONFIDENCE_INPUT_KEY.to_string(),
+            self.confidence_input.name().to_string(),
+        );
         meta.extend(extra.clone());
         checkpoint::save(path, &tensors, &meta)
     }
@@ -267,6 +336,18 @@ impl CompletionNets {
     /// The configuration.
     pub fn config(&self) -> &CompletionConfig {
         &self.cfg
+    }
+
+    /// What the confidence network reads (from the checkpoint's metadata, or set before
+    /// training a new confidence network).
+    pub fn confidence_input(&self) -> ConfidenceInput {
+        self.confidence_input
+    }
+
+    /// Set what the confidence network reads (a new network to train; loaded weights carry
+    /// theirs).
+    pub fn set_confidence_input(&mut self, input: ConfidenceInput) {
+        self.confidence_input = input;
     }
 
     /// Which input path [`Self::complete`] takes: the exact sparse input layers (default) or
@@ -280,10 +361,40 @@ impl CompletionNets {
         candle_core::ModuleT::forward_t(&self.completion, x, train)
     }
 
-    /// Confidence logits (b, 1, H, W) from the encoded input and the completion softmax.
+    /// Confidence logits (b, 1, H, W) from the encoded input and the completion softmax (the
+    /// softmax kept as its top 4 classes when the network reads [`ConfidenceInput::Top4`]; that
+    /// input runs on the exact sparse input layers).
     pub fn confidence_logits(&self, x: &Tensor, probs: &Tensor, train: bool) -> Result<Tensor> {
-        let inp = Tensor::cat(&[x, probs], 1)?;
-        candle_core::ModuleT::forward_t(&self.confidence, &inp, train)
+        match self.confidence_input {
+            ConfidenceInput::Softmax => {
+                let inp = Tensor::cat(&[x, probs], 1)?;
+                candle_core::ModuleT::forward_t(&self.confidence, &inp, train)
+            }
+            ConfidenceInput::Top4 => {
+                let (b, c, h, w) = probs.dims4()?;
+                let top = keep_top4(&probs.flatten_all()?.to_vec1::<f32>()?, b, h * w);
+                let xs = x.flatten_all()?.to_vec1::<f32>()?;
+                let base = SparseInput::from_dense(&xs, b, COMPLETION_IN, h, w, 2)?;
+                let mut sp = base.widen(CONFIDENCE_IN_CHANNELS, 2 + crate::dqn::state::TOP_K)?;
+                for bi in 0..b {
+                    for ch in 0..c {
+                        let plane = &top[(bi * c + ch) * h * w..(bi * c + ch + 1) * h * w];
+                        for (i, &v) in plane.iter().enumerate() {
+                            sp.push(bi, i, COMPLETION_IN + ch, v)?;
+                        }
+                    }
+                }
+                let inp = match self.input_path {
+                    InputPath::Sparse => NetInput::Structured {
+                        sparse: std::sync::Arc::new(sp),
+                        dense: None,
+                    },
+                    InputPath::Dense => NetInput::Dense(sp.to_tensor()?),
+                };
+                self.confidence
+                    .forward_input(&inp, NormMode::from_train(train))
+            }
+        }
     }
 
     /// Inference on `batch` observed maps (`batch · cells²` bytes): completion softmax and
@@ -318,22 +429,45 @@ impl CompletionNets {
                 let logits = self.completion.forward_input(&x, NormMode::Running)?;
                 let (_, c, h, w) = logits.dims4()?;
                 let flat = logits.flatten_all()?.to_vec1::<f32>()?;
-                let probs = Tensor::from_vec(
-                    crate::nets::ce_op::softmax_channels(&flat, batch, c, h * w),
-                    (batch, c, h, w),
-                    &Device::Cpu,
-                )?;
-                let NetInput::Structured { sparse, .. } = xc else {
-                    unreachable!("built structured above")
+                let probs_vec = crate::nets::ce_op::softmax_channels(&flat, batch, c, h * w);
+                let probs = Tensor::from_vec(probs_vec.clone(), (batch, c, h, w), &Device::Cpu)?;
+                let conf = match self.confidence_input {
+                    ConfidenceInput::Softmax => {
+                        let NetInput::Structured { sparse, .. } = xc else {
+                            unreachable!("built structured above")
+                        };
+                        let xc = NetInput::Structured {
+                            sparse,
+                            dense: Some((COMPLETION_IN, probs.clone())),
+                        };
+                        self.confidence.forward_input(&xc, NormMode::Running)?
+                    }
+                    ConfidenceInput::Top4 => {
+                        let NetInput::Structured { sparse, .. } = &x else {
+                            unreachable!("built structured above")
+                        };
+                        let mut sp =
+                            sparse.widen(CONFIDENCE_IN_CHANNELS, 2 + crate::dqn::state::TOP_K)?;
+                        let n = cells * cells;
+                        for bi in 0..batch {
+                            let (l, v) = crate::dqn::state::top_k_channels(
+                                &probs_vec[bi * NUM_CHANNELS * n..(bi + 1) * NUM_CHANNELS * n],
+                                n,
+                            );
+                            for j in 0..crate::dqn::state::TOP_K {
+                                for i in 0..n {
+                                    sp.push(bi, i, COMPLETION_IN + usize::from(l[j][i]), v[j][i])?;
+                                }
+                            }
+                        }
+                        let xc = NetInput::Structured {
+                            sparse: std::sync::Arc::new(sp),
+                            dense: None,
+                        };
+                        self.confidence.forward_input(&xc, NormMode::Running)?
+                    }
                 };
-                let xc = NetInput::Structured {
-                    sparse,
-                    dense: Some((COMPLETION_IN, probs.clone())),
-                };
-                let conf = candle_nn::ops::sigmoid(
-                    &self.confidence.forward_input(&xc, NormMode::Running)?,
-                )?;
-                (probs, conf)
+                (probs, candle_nn::ops::sigmoid(&conf)?)
             }
         };
         let mut out = CompletionOutput {
@@ -504,6 +638,64 @@ mod tests {
                 assert!((p(*a) - p(*b)).abs() < 1e-4, "cell {i}: {a} vs {b}");
             }
         }
+    }
+
+    /// A top-4 confidence network: the same function on both input paths, and its kind
+    /// travels in the checkpoint's metadata (a file without the key reads the softmax).
+    #[test]
+    fn a_top4_confidence_network_is_exact_on_both_paths_and_saved_as_such() {
+        let (mut nets, vm) = CompletionNets::init_seeded(&cfg(), 5).unwrap();
+        nets.set_confidence_input(ConfidenceInput::Top4);
+        let labels: Vec<u8> = (0..2 * 1024)
+            .map(|i| if i % 5 == 0 { (i % 40) as u8 } else { 40 })
+            .collect();
+        let fast = nets.complete(&labels, 2).unwrap();
+        let mut dense_nets = nets.clone();
+        dense_nets.set_input_path(InputPath::Dense);
+        let dense = dense_nets.complete(&labels, 2).unwrap();
+        let worst = fast
+            .confidence
+            .iter()
+            .zip(&dense.confidence)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0f32, f32::max);
+        assert!(worst < 1e-5, "{worst}");
+        // It differs from the same weights reading the full softmax.
+        let mut soft = nets.clone();
+        soft.set_confidence_input(ConfidenceInput::Softmax);
+        assert_ne!(
+            soft.complete(&labels, 2).unwrap().confidence,
+            fast.confidence
+        );
+        let dir = std::env::temp_dir().join(format!("sscnav-top4-{}", std::process::id()));
+        let path = dir.join("c.safetensors");
+        nets.save(&vm, &path, &BTreeMap::new()).unwrap();
+        let (back, _) = CompletionNets::load(&cfg(), &path).unwrap();
+        assert_eq!(back.confidence_input(), ConfidenceInput::Top4);
+        assert_eq!(
+            back.complete(&labels, 2).unwrap().confidence,
+            fast.confidence
+        );
+        let mut ck = checkpoint::read(&path).unwrap();
+        ck.metadata
+            .insert(CONFIDENCE_INPUT_KEY.into(), "top5".into());
+        let tensors: BTreeMap<String, Tensor> = ck.tensors.into_iter().collect();
+        checkpoint::save(&path, &tensors, &ck.metadata).unwrap();
+        let err = CompletionNets::load(&cfg(), &path)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            err.contains("confidence_input") && err.contains("top5"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+        // The committed weights carry no key: the paper's softmax.
+        let committed =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../weights/completion-default.safetensors");
+        let c64 = CompletionConfig { cells: 64, ..cfg() };
+        let (old, _) = CompletionNets::load(&c64, &committed).unwrap();
+        assert_eq!(old.confidence_input(), ConfidenceInput::Softmax);
     }
 
     #[test]

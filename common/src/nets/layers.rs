@@ -505,7 +505,8 @@ impl UpBlock {
     /// The fast backend never builds the concatenation: a convolution of `[up, skip]` is
     /// the sum of the convolutions of `up` and `skip` with the matching halves of the
     /// weight, and the half whose input needs no gradient (the network input at the last
-    /// up block) then computes none.
+    /// up block) then computes none. Nor does it build the up-sampled image: the up half is
+    /// four 2×2 convolutions of `x` itself ([`super::upconv`]).
     pub fn forward_t(&self, x: &Tensor, skip: &Tensor, train: bool) -> Result<Tensor> {
         self.forward_mode(x, skip, NormMode::from_train(train))
     }
@@ -523,16 +524,16 @@ impl UpBlock {
         skip: &NetInput,
         mode: NormMode,
     ) -> Result<Tensor> {
-        let up = upsample2x(x, self.backend)?;
         match self.backend {
             ConvBackend::Candle => {
+                let up = upsample2x(x, self.backend)?;
                 let skip = skip.to_dense()?;
                 self.conv
                     .forward_mode(&Tensor::cat(&[&up, &skip], 1)?, mode)
             }
             ConvBackend::Fast => {
                 let conv = &self.conv.conv;
-                let (cu, cs) = (up.dim(1)?, skip.dims4()?.1);
+                let (cu, cs) = (x.dim(1)?, skip.dims4()?.1);
                 let w = &conv.weight;
                 if w.dim(1)? != cu + cs {
                     candle_core::bail!(
@@ -543,8 +544,13 @@ impl UpBlock {
                 let (s, p) = (conv.cfg.stride, conv.cfg.padding);
                 let wu = w.narrow(1, 0, cu)?.contiguous()?;
                 let ws = w.narrow(1, cu, cs)?.contiguous()?;
-                let y = (conv2d(&up, &wu, conv.bias.as_ref(), s, p)?
-                    + conv_input(skip, &ws, None, s, p, Some(&conv.sparse_cache))?)?;
+                // The up-sampled half without the up-sampled image ([`super::upconv`]).
+                let up = if (conv.cfg.kernel, s, p) == (3, 1, 1) && x.dtype() == DType::F32 {
+                    super::upconv::upsample_conv3x3(x, &wu, conv.bias.as_ref())?
+                } else {
+                    conv2d(&upsample2x(x, self.backend)?, &wu, conv.bias.as_ref(), s, p)?
+                };
+                let y = (up + conv_input(skip, &ws, None, s, p, Some(&conv.sparse_cache))?)?;
                 self.conv.bn.forward_mode(&y, mode, true)
             }
         }

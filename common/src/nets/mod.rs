@@ -31,6 +31,7 @@
 //! | [`im2col`] | convolution geometry, im2col and col2im |
 //! | [`norm_op`] | fused batch norm (+ ReLU) custom op |
 //! | [`sparse_input`] | exact input layers over sparse / constant / shared inputs ([`NetInput`]) |
+//! | [`upconv`] | nearest ×2 up-sampling + 3×3 convolution as four 2×2 phase convolutions |
 //! | [`pool_op`] | 2×2 max-pool, nearest ×2 up-sampling, ReLU, add + ReLU custom ops |
 
 pub mod adam;
@@ -47,6 +48,7 @@ pub mod norm_op;
 pub mod pool_op;
 pub mod sparse_input;
 pub mod unet;
+pub mod upconv;
 
 #[cfg(test)]
 mod layer_tests;

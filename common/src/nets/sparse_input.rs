@@ -230,6 +230,57 @@ impl SparseInput {
         Ok(self)
     }
 
+    /// The same input with `channels` channels and room for `k` entries a pixel (at least as
+    /// many as any pixel holds), so that further entries can be pushed.
+    pub fn widen(&self, channels: usize, k: usize) -> Result<Self> {
+        let max = self.counts.iter().copied().max().map_or(0, usize::from);
+        if k < max {
+            candle_core::bail!("SparseInput: {k} entries a pixel, a pixel holds {max}");
+        }
+        let mut out = self.clone().with_channels(channels)?;
+        let n = self.counts.len();
+        out.k = k;
+        out.chans = vec![0; n * k];
+        out.vals = vec![0.0; n * k];
+        for p in 0..n {
+            let c = usize::from(self.counts[p]);
+            out.chans[p * k..p * k + c].copy_from_slice(&self.chans[p * self.k..p * self.k + c]);
+            out.vals[p * k..p * k + c].copy_from_slice(&self.vals[p * self.k..p * self.k + c]);
+        }
+        Ok(out)
+    }
+
+    /// The non-zeros of a dense input `(batch, channels, h, w)` (channel-major) as entries,
+    /// at most `k` a pixel (an error names the first pixel with more).
+    pub fn from_dense(
+        x: &[f32],
+        batch: usize,
+        channels: usize,
+        h: usize,
+        w: usize,
+        k: usize,
+    ) -> Result<Self> {
+        let n = h * w;
+        if x.len() != batch * channels * n {
+            candle_core::bail!(
+                "SparseInput::from_dense: {} values for ({batch}, {channels}, {h}, {w})",
+                x.len()
+            );
+        }
+        let mut out = SparseInput::new(batch, channels, h, w, k)?;
+        for b in 0..batch {
+            for c in 0..channels {
+                let plane = &x[(b * channels + c) * n..(b * channels + c + 1) * n];
+                for (i, &v) in plane.iter().enumerate() {
+                    if v != 0.0 {
+                        out.push(b, i, c, v)?;
+                    }
+                }
+            }
+        }
+        Ok(out)
+    }
+
     /// The dense input `(b, channels, h, w)` it stands for, channel-major per sample.
     pub fn to_dense(&self) -> Vec<f32> {
         let n = self.h * self.w;
@@ -679,14 +730,22 @@ fn forward(g: &Geo, inp: &SparseInput, w: &[f32], cache: Option<&SparseCache>) -
     for b in 0..inp.batch {
         let src = &out_t[b * per..(b + 1) * per];
         let dst = &mut out[b * g.c_out * npx..(b + 1) * g.c_out * npx];
-        for (px, s) in src.chunks_exact(g.opad).enumerate() {
+        // In blocks of pixels, each channel's run written contiguously (one store per pixel
+        // strided by the plane size would hit the same cache sets for every channel).
+        for p0 in (0..npx).step_by(TRANSPOSE_BLOCK) {
+            let p1 = (p0 + TRANSPOSE_BLOCK).min(npx);
             for o in 0..g.c_out {
-                dst[o * npx + px] = s[o];
+                for (d, px) in dst[o * npx + p0..o * npx + p1].iter_mut().zip(p0..p1) {
+                    *d = src[px * g.opad + o];
+                }
             }
         }
     }
     out
 }
+
+/// Pixels per block of the layout transposes.
+const TRANSPOSE_BLOCK: usize = 64;
 
 /// Weight gradient (o, c, kh, kw) from `dy` (b, c_out, ho, wo) channel-major.
 fn weight_grad(g: &Geo, inp: &SparseInput, dy: &[f32]) -> Vec<f32> {
@@ -697,9 +756,12 @@ fn weight_grad(g: &Geo, inp: &SparseInput, dy: &[f32]) -> Vec<f32> {
     for b in 0..inp.batch {
         let src = &dy[b * g.c_out * npx..(b + 1) * g.c_out * npx];
         let dst = &mut dy_t[b * per..(b + 1) * per];
-        for (px, d) in dst.chunks_exact_mut(g.opad).enumerate() {
+        for p0 in (0..npx).step_by(TRANSPOSE_BLOCK) {
+            let p1 = (p0 + TRANSPOSE_BLOCK).min(npx);
             for o in 0..g.c_out {
-                d[o] = src[o * npx + px];
+                for (&v, px) in src[o * npx + p0..o * npx + p1].iter().zip(p0..p1) {
+                    dst[px * g.opad + o] = v;
+                }
             }
         }
     }

@@ -58,6 +58,11 @@ pub struct Args {
     /// Weight the completion loss per class by inverse square-root frequency.
     #[arg(long)]
     pub class_weights: bool,
+    /// What a new confidence network reads beside the completion input: the completion's
+    /// full softmax (the paper) or its top 4 classes a cell (`top4`: every input channel
+    /// sparse, so it runs on the exact sparse input layers). Saved in the weights' metadata.
+    #[arg(long, default_value = "softmax")]
+    pub confidence_input: sscnav_common::completion::ConfidenceInput,
 }
 
 /// Run one stage.
@@ -79,6 +84,7 @@ pub fn run(stage: Stage, a: Args) -> anyhow::Result<()> {
         val_samples: a.val_samples,
         stop_after: a.stop_after,
         class_weights: a.class_weights,
+        confidence_input: a.confidence_input,
     };
     let path = train(&opts)?;
     println!("{}", path.display());

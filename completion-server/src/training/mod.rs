@@ -97,6 +97,9 @@ pub struct TrainOptions {
     /// Weight the completion loss per class by inverse square-root frequency (counted on the
     /// loss cells of the first samples of the training data), so rare categories count.
     pub class_weights: bool,
+    /// What a newly trained confidence network reads (confidence stage; the completion stage
+    /// keeps the init file's).
+    pub confidence_input: sscnav_common::completion::ConfidenceInput,
 }
 
 /// Samples whose loss cells the class frequencies are counted on.
@@ -313,12 +316,16 @@ pub fn train(opts: &TrainOptions) -> anyhow::Result<PathBuf> {
     let weights_path = opts.out.join("weights.safetensors");
 
     // Variables: seeded init, then the stage-1 pair for stage 2, then a checkpoint to resume.
-    let (nets, varmap) = CompletionNets::init_seeded(&cfg, opts.seed)?;
+    let (mut nets, varmap) = CompletionNets::init_seeded(&cfg, opts.seed)?;
+    if opts.stage == Stage::Confidence {
+        nets.set_confidence_input(opts.confidence_input);
+    }
     if let Some(init) = &opts.init {
-        let (_, init_vm) = CompletionNets::load(&cfg, init)?;
+        let (init_nets, init_vm) = CompletionNets::load(&cfg, init)?;
         copy_vars(&init_vm, &varmap, "completion.")?;
         if opts.stage == Stage::Completion {
             copy_vars(&init_vm, &varmap, "confidence.")?;
+            nets.set_confidence_input(init_nets.confidence_input());
         }
     } else if opts.stage == Stage::Confidence {
         bail!(

@@ -37,6 +37,7 @@ fn tiny_dataset(dir: &Path, samples: usize) {
 
 fn opts(data: &Path, out: &Path, steps: u64) -> TrainOptions {
     TrainOptions {
+        confidence_input: Default::default(),
         stage: Stage::Completion,
         data: data.to_path_buf(),
         val: None,
