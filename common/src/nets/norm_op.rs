@@ -36,18 +36,30 @@ fn dims(l: &Layout) -> Result<(usize, usize, usize)> {
 }
 
 /// Per-channel mean and biased variance (two passes, f64 accumulation).
+/// `Σ f(x)` over a plane in f64, in 8 independent partial sums (so the additions pipeline and
+/// vectorise instead of waiting on one running sum), added at the end.
+#[inline]
+fn lane_sum<T: WithDType>(pl: &[T], f: impl Fn(f64) -> f64) -> f64 {
+    let mut acc = [0f64; 8];
+    let chunks = pl.chunks_exact(8);
+    let rest: f64 = chunks.remainder().iter().map(|v| f(v.to_f64())).sum();
+    for ch in chunks {
+        for (a, v) in acc.iter_mut().zip(ch) {
+            *a += f(v.to_f64());
+        }
+    }
+    acc.iter().sum::<f64>() + rest
+}
+
 fn channel_stats<T: WithDType>(x: &[T], c: usize, hw: usize, par: bool) -> BnStats {
     let planes = x.len() / hw.max(1);
     let count = planes / c.max(1) * hw;
     let one = |ch: usize| -> (f64, f64) {
         let chan = (ch..planes).step_by(c).map(|p| &x[p * hw..(p + 1) * hw]);
-        let sum: f64 = chan
-            .clone()
-            .map(|pl| pl.iter().map(|v| v.to_f64()).sum::<f64>())
-            .sum();
+        let sum: f64 = chan.clone().map(|pl| lane_sum(pl, |v| v)).sum();
         let mean = sum / count.max(1) as f64;
         let ss: f64 = chan
-            .map(|pl| pl.iter().map(|v| (v.to_f64() - mean).powi(2)).sum::<f64>())
+            .map(|pl| lane_sum(pl, |v| (v - mean) * (v - mean)))
             .sum();
         (mean, ss / count.max(1) as f64)
     };

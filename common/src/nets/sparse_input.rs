@@ -24,8 +24,9 @@
 //!
 //! Output channels are processed in blocks of [`LANES`] (the weight is repacked tap-major,
 //! `wt[(tap · c_in + c) · opad + o]`, padded to a multiple of the block), the same Rust
-//! compiled for AVX-512, AVX2 and the baseline and chosen at run time
-//! ([`crate::mapping::simd`]). f32 only.
+//! compiled for AVX-512 + FMA, AVX2 + FMA, AVX2 and the baseline and chosen at run time
+//! ([`crate::mapping::simd`]; the FMA versions round once per multiply-add, so levels agree
+//! to rounding). f32 only.
 
 use std::sync::Arc;
 
@@ -434,7 +435,7 @@ fn unpack(g: &Geo, wt: &[f32]) -> Vec<f32> {
 /// Accumulate the entries' contribution into pixel-major `out` (`rows × wo × opad`) for
 /// output rows `rows` of sample `b`: the gather kernel.
 #[inline(always)]
-fn fwd_rows(
+fn fwd_rows<M: Madd>(
     g: &Geo,
     inp: &SparseInput,
     b: usize,
@@ -467,7 +468,7 @@ fn fwd_rows(
                             let wrow: &[f32; LANES] =
                                 wt[off..off + LANES].try_into().expect("LANES floats");
                             for l in 0..LANES {
-                                acc[l] += v * wrow[l];
+                                acc[l] = M::madd(v, wrow[l], acc[l]);
                             }
                         }
                     }
@@ -483,7 +484,7 @@ fn fwd_rows(
 /// Accumulate the entries' weight gradient of output rows `rows` of sample `b` into `dwt`
 /// (the `wt` layout), from pixel-major `dy` of those rows (`rows × wo × opad`).
 #[inline(always)]
-fn wgrad_rows(
+fn wgrad_rows<M: Madd>(
     g: &Geo,
     inp: &SparseInput,
     b: usize,
@@ -513,7 +514,7 @@ fn wgrad_rows(
                         let off = (tap_base + c) * opad;
                         let drow = &mut dwt[off..off + opad];
                         for (dw, &d) in drow.iter_mut().zip(d_px) {
-                            *dw += v * d;
+                            *dw = M::madd(v, d, *dw);
                         }
                     }
                 }
@@ -522,26 +523,84 @@ fn wgrad_rows(
     }
 }
 
-macro_rules! compiled_three_times {
+/// `a · b + c`, fused (one rounding, the FMA instruction) or not.
+trait Madd {
+    fn madd(a: f32, b: f32, c: f32) -> f32;
+}
+
+/// `f32::mul_add`: used only in functions compiled with `fma` (else it is a libm call).
+struct Fused;
+
+impl Madd for Fused {
+    #[inline(always)]
+    fn madd(a: f32, b: f32, c: f32) -> f32 {
+        a.mul_add(b, c)
+    }
+}
+
+/// A multiply and an add.
+struct Plain;
+
+impl Madd for Plain {
+    #[inline(always)]
+    fn madd(a: f32, b: f32, c: f32) -> f32 {
+        a * b + c
+    }
+}
+
+/// Whether this CPU has FMA (checked with the level the code runs at).
+#[cfg(target_arch = "x86_64")]
+fn has_fma() -> bool {
+    std::arch::is_x86_feature_detected!("fma")
+}
+
+/// `$name(args)`: `$body` compiled for AVX-512 + FMA, AVX2 + FMA, AVX2 and the baseline, the
+/// best the CPU has (and [`simd::capped`] allows) chosen when called.
+macro_rules! compiled_four_times {
     ($name:ident, $body:ident, ($($arg:ident : $ty:ty),*)) => {
         fn $name($($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
-            #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl,avx512dq")]
+            #[target_feature(enable = "avx2,fma,avx512f,avx512bw,avx512vl,avx512dq")]
             fn avx512($($arg: $ty),*) {
-                $body($($arg),*)
+                $body::<Fused>($($arg),*)
+            }
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2,fma")]
+            fn avx2_fma($($arg: $ty),*) {
+                $body::<Fused>($($arg),*)
             }
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = "avx2")]
             fn avx2($($arg: $ty),*) {
-                $body($($arg),*)
+                $body::<Plain>($($arg),*)
             }
-            simd::dispatch!(avx512($($arg),*), avx2($($arg),*), $body($($arg),*))
+            #[cfg(target_arch = "x86_64")]
+            {
+                use simd::Level;
+                match (simd::level(), has_fma()) {
+                    #[allow(unsafe_code)]
+                    // SAFETY: `level` returns `Avx512` only where the CPU has avx2, avx512f,
+                    // avx512bw, avx512vl and avx512dq, and `has_fma` detected fma at run time.
+                    (Level::Avx512, true) => unsafe { avx512($($arg),*) },
+                    #[allow(unsafe_code)]
+                    // SAFETY: AVX2 (from `level`) and fma detected at run time.
+                    (Level::Avx2, true) => unsafe { avx2_fma($($arg),*) },
+                    #[allow(unsafe_code)]
+                    // SAFETY: `level` returns `Avx2` or above only where the CPU has AVX2.
+                    (Level::Avx512 | Level::Avx2, false) => unsafe { avx2($($arg),*) },
+                    (Level::Baseline, _) => $body::<Plain>($($arg),*),
+                }
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            {
+                $body::<Plain>($($arg),*)
+            }
         }
     };
 }
 
-compiled_three_times!(fwd_rows_best, fwd_rows, (g: &Geo, inp: &SparseInput, b: usize, rows: std::ops::Range<usize>, wt: &[f32], out: &mut [f32]));
-compiled_three_times!(wgrad_rows_best, wgrad_rows, (g: &Geo, inp: &SparseInput, b: usize, rows: std::ops::Range<usize>, dy: &[f32], dwt: &mut [f32]));
+compiled_four_times!(fwd_rows_best, fwd_rows, (g: &Geo, inp: &SparseInput, b: usize, rows: std::ops::Range<usize>, wt: &[f32], out: &mut [f32]));
+compiled_four_times!(wgrad_rows_best, wgrad_rows, (g: &Geo, inp: &SparseInput, b: usize, rows: std::ops::Range<usize>, dy: &[f32], dwt: &mut [f32]));
 
 /// Output rows per parallel task (a divisor of `ho`): one task per sample on one thread,
 /// else enough tasks for every thread.
