@@ -595,14 +595,22 @@ mod tests {
     /// inputs of test-split houses).
     #[test]
     fn the_committed_weights_give_the_same_maps_on_both_input_paths() {
-        let path =
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("../weights/completion-default.safetensors");
+        for file in [
+            "completion-default.safetensors",
+            "completion-default-softmax.safetensors",
+        ] {
+            let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("../weights");
+            same_maps_on_both_paths(&weights.join(file));
+        }
+    }
+
+    fn same_maps_on_both_paths(path: &Path) {
         let ccfg = CompletionConfig {
             preset: Preset::Default,
             cells: 64,
             backend: ConvBackend::Fast,
         };
-        let (mut nets, _) = CompletionNets::load(&ccfg, &path).unwrap();
+        let (mut nets, _) = CompletionNets::load(&ccfg, path).unwrap();
         let mut dcfg = crate::dataset::generate::DatagenConfig::new("default", 2, 2).unwrap();
         dcfg.split = "test".into();
         dcfg.seed = 11;
@@ -690,12 +698,21 @@ mod tests {
             "{err}"
         );
         std::fs::remove_dir_all(&dir).unwrap();
-        // The committed weights carry no key: the paper's softmax.
-        let committed =
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("../weights/completion-default.safetensors");
+        // The committed default reads the top 4; the paper-input weights carry no key.
         let c64 = CompletionConfig { cells: 64, ..cfg() };
-        let (old, _) = CompletionNets::load(&c64, &committed).unwrap();
-        assert_eq!(old.confidence_input(), ConfidenceInput::Softmax);
+        for (file, want) in [
+            ("completion-default.safetensors", ConfidenceInput::Top4),
+            (
+                "completion-default-softmax.safetensors",
+                ConfidenceInput::Softmax,
+            ),
+        ] {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../weights")
+                .join(file);
+            let (w, _) = CompletionNets::load(&c64, &path).unwrap();
+            assert_eq!(w.confidence_input(), want, "{file}");
+        }
     }
 
     #[test]

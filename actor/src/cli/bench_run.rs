@@ -57,6 +57,10 @@ pub struct RunArgs {
     /// Learner batch size.
     #[arg(long, default_value_t = 32)]
     pub batch: usize,
+    /// What the confidence network reads: top4 (the shipped default weights) or softmax (the
+    /// paper's input, `weights/completion-default-softmax.safetensors`).
+    #[arg(long, default_value = "top4")]
+    pub confidence_input: sscnav_common::completion::ConfidenceInput,
     /// Replay capacity to size the memory line with.
     #[arg(long, default_value_t = 4000)]
     pub replay_capacity: usize,
@@ -94,7 +98,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         backend: ConvBackend::Fast,
     };
     let completer = if needs_completion(variant) {
-        Some(CompletionNets::init(&ccfg)?.0)
+        let mut c = CompletionNets::init(&ccfg)?.0;
+        c.set_confidence_input(args.confidence_input);
+        Some(c)
     } else {
         None
     };
@@ -198,13 +204,14 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let total: f64 = t.iter().sum();
     let total_d = t[0] + t[1] + t[2] + td[0] + td[1];
     println!(
-        "# One actor step, {} {}², {}×{} camera, {} thread(s), {steps} steps over {} episodes\n",
+        "# One actor step, {} {}², {}×{} camera, {} thread(s), {steps} steps over {} episodes, confidence input {}\n",
         sscnav_common::dqn::qnet::preset_name(args.preset),
         cells,
         args.width,
         args.height,
         threads,
-        episodes.len()
+        episodes.len(),
+        args.confidence_input.name()
     );
     println!(
         "Network stages on the exact sparse input layers (fast) and on the dense reference (the \
