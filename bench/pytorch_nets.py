@@ -9,7 +9,8 @@ into its own table. Not run in CI (needs `pip install torch`).
 
 `--pipeline` instead times, written the ordinary dense PyTorch way, the two network paths
 that `actor bench run` times: (1) one greedy actor step at batch 1 (eval, no_grad): observed
-map bytes -> 42-channel encoding -> completion net -> softmax -> confidence net (83 channels)
+map bytes -> 42-channel encoding -> completion net -> softmax -> confidence net (83 channels:
+the 42 + the softmax kept as its top 4 classes, `--confidence-input top4`, the shipped weights)
 -> sigmoid -> keep observed cells -> compact top-4 state quantised to u8 -> 87-channel Q input
 -> Q net -> arg-max over the `cells²` action map; and (2) one double-DQN update of batch
 `--batch` (expansion of the B compact states s and s' included, a* = argmax Q_online(s'),
@@ -213,12 +214,24 @@ def encode_observed(labels):
     return torch.cat([onehot, observed], 1)
 
 
+CONFIDENCE_INPUT = "top4"
+
+
+def keep_top4(probs):
+    """The top 4 classes of each cell's softmax, the others 0 (the shipped confidence input)."""
+    v, i = probs.topk(4, dim=1)
+    return torch.zeros_like(probs).scatter_(1, i, v)
+
+
 def complete(completion, confidence, labels):
     """Completion softmax (B, 41, H, W) and confidence (B, H, W), observed cells kept as
-    observed (one-hot, confidence 1)."""
+    observed (one-hot, confidence 1). The confidence net reads the top-4 softmax
+    (`--confidence-input top4`, the shipped weights) or the full softmax (`softmax`, the
+    paper's input); either way a dense 83-channel convolution here."""
     x = encode_observed(labels)
     probs = F.softmax(completion(x), 1)
-    conf = torch.sigmoid(confidence(torch.cat([x, probs], 1)))[:, 0]
+    cin = keep_top4(probs) if CONFIDENCE_INPUT == "top4" else probs
+    conf = torch.sigmoid(confidence(torch.cat([x, cin], 1)))[:, 0]
     observed = (labels != UNKNOWN)
     probs = torch.where(observed[:, None], x[:, :NUM_CHANNELS], probs)
     conf = torch.where(observed, torch.ones_like(conf), conf)
@@ -466,7 +479,11 @@ def main():
     ap.add_argument("--pipeline", action="store_true", help="time the actor step and the DQN update")
     ap.add_argument("--batch", type=int, default=32, help="--pipeline: update batch")
     ap.add_argument("--self-test", action="store_true", help="--pipeline: check, do not time")
+    ap.add_argument("--confidence-input", choices=["top4", "softmax"], default="top4",
+                    help="--pipeline: what the confidence net reads beside the 42 input channels")
     a = ap.parse_args()
+    global CONFIDENCE_INPUT
+    CONFIDENCE_INPUT = a.confidence_input
     a.preset_given = a.preset
     a.preset = a.preset or "default"
     torch.set_num_interop_threads(1)
