@@ -551,6 +551,14 @@ pub fn argmax_channels(t: &Tensor) -> Result<Tensor> {
 mod tests {
     use super::*;
 
+    /// Rewrite one metadata key of a checkpoint file in place.
+    fn rewrite_metadata(path: &Path, key: &str, value: &str) {
+        let mut ck = checkpoint::read(path).unwrap();
+        ck.metadata.insert(key.into(), value.into());
+        let tensors: BTreeMap<String, Tensor> = ck.tensors.into_iter().collect();
+        checkpoint::save(path, &tensors, &ck.metadata).unwrap();
+    }
+
     fn cfg() -> CompletionConfig {
         CompletionConfig {
             preset: Preset::Default,
@@ -684,11 +692,7 @@ mod tests {
             back.complete(&labels, 2).unwrap().confidence,
             fast.confidence
         );
-        let mut ck = checkpoint::read(&path).unwrap();
-        ck.metadata
-            .insert(CONFIDENCE_INPUT_KEY.into(), "top5".into());
-        let tensors: BTreeMap<String, Tensor> = ck.tensors.into_iter().collect();
-        checkpoint::save(&path, &tensors, &ck.metadata).unwrap();
+        rewrite_metadata(&path, CONFIDENCE_INPUT_KEY, "top5");
         let err = CompletionNets::load(&cfg(), &path)
             .err()
             .unwrap()
@@ -754,10 +758,7 @@ mod tests {
         };
         let (pn, pvm) = CompletionNets::init(&paper).unwrap();
         pn.save(&pvm, &path, &BTreeMap::new()).unwrap();
-        let mut meta_lie = checkpoint::read(&path).unwrap();
-        meta_lie.metadata.insert("preset".into(), "default".into());
-        let tensors: BTreeMap<String, Tensor> = meta_lie.tensors.into_iter().collect();
-        checkpoint::save(&path, &tensors, &meta_lie.metadata).unwrap();
+        rewrite_metadata(&path, "preset", "default");
         let err = CompletionNets::load(&cfg(), &path)
             .err()
             .unwrap()

@@ -392,8 +392,10 @@ fn a_killed_actor_is_restarted_and_the_learner_keeps_training() {
 
 #[test]
 fn a_killed_learner_resumes_from_its_checkpoint_and_finishes_the_budget() {
-    // checkpoint_every = 10 in the smoke file.
-    let budget = 24;
+    // checkpoint_every = 10 in the smoke file. The budget leaves the learner well over the
+    // progress file's 2 s of lag between the first checkpoint and its end (a learner at ~7
+    // updates/s finished a budget of 24 before the test saw 12).
+    let budget = 100;
     let mut run = Run::new("killlearner", 1, budget);
     run.start();
     let checkpoint = run.run_dir.join("learner").join("checkpoint.safetensors");
