@@ -75,8 +75,8 @@ impl CustomOp1 for PhaseKernels {
         }
         let w = contiguous_slice::<f32>(self.name(), s, l)?;
         let mut out = vec![0f32; 4 * o * c * 4];
-        for py in 0..2 {
-            for px in 0..2 {
+        for (py, rows) in TAPS.iter().enumerate() {
+            for (px, cols) in TAPS.iter().enumerate() {
                 let ph = 2 * py + px;
                 for oc in 0..o * c {
                     let src = &w[oc * 9..oc * 9 + 9];
@@ -84,8 +84,8 @@ impl CustomOp1 for PhaseKernels {
                     for a in 0..2 {
                         for b in 0..2 {
                             let mut sum = 0f32;
-                            for &ky in TAPS[py][a] {
-                                for &kx in TAPS[px][b] {
+                            for &ky in rows[a] {
+                                for &kx in cols[b] {
                                     sum += src[ky * 3 + kx];
                                 }
                             }
@@ -126,16 +126,16 @@ impl CustomOp1 for PhaseKernelsGrad {
         }
         let g = contiguous_slice::<f32>(self.name(), s, l)?;
         let mut out = vec![0f32; o * c * 9];
-        for py in 0..2 {
-            for px in 0..2 {
+        for (py, rows) in TAPS.iter().enumerate() {
+            for (px, cols) in TAPS.iter().enumerate() {
                 let ph = 2 * py + px;
                 for oc in 0..o * c {
                     let src = &g[(ph * o * c + oc) * 4..(ph * o * c + oc) * 4 + 4];
                     let dst = &mut out[oc * 9..oc * 9 + 9];
                     for a in 0..2 {
                         for b in 0..2 {
-                            for &ky in TAPS[py][a] {
-                                for &kx in TAPS[px][b] {
+                            for &ky in rows[a] {
+                                for &kx in cols[b] {
                                     dst[ky * 3 + kx] += src[a * 2 + b];
                                 }
                             }
