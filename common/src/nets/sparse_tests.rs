@@ -237,6 +237,9 @@ fn a_whole_q_network_is_the_same_function_on_either_path() {
     let vm = candle_nn::VarMap::new();
     let vb = candle_nn::VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
     let net = ResUNet::new(&cfg, vb).unwrap();
+    // Seeded weights: with a draw of the global generator, rounding (the two paths sum in
+    // another order) can flip a near-tie of the max-pool and send a gradient elsewhere.
+    super::init::reinit_seeded(&vm, 3).unwrap();
     let mut sparse = random_input(9, 2, cfg.in_channels, 32, 32, 6, true);
     sparse.push_constant(0, 50, 1.0).unwrap();
     let x = NetInput::Structured {

@@ -120,38 +120,57 @@ fn fwd_rows<M: Madd>(
     let opad = g.opad;
     for (r, y) in rows.enumerate() {
         let (ky0, ky1) = g.taps(y, g.kh, g.h);
-        for x in 0..g.wo {
-            let (kx0, kx1) = g.taps(x, g.kw, g.w);
-            let o_px = &mut out[(r * g.wo + x) * opad..(r * g.wo + x + 1) * opad];
+        // GROUP outputs of a row at a time, each with its own accumulators: the chains of
+        // multiply-adds are independent, so they overlap instead of waiting on one another.
+        for x0 in (0..g.wo).step_by(GROUP) {
+            let gn = GROUP.min(g.wo - x0);
+            // The taps valid for any output of the group (each output checks its own).
+            let (kx0, _) = g.taps(x0 + gn - 1, g.kw, g.w);
+            let (_, kx1) = g.taps(x0, g.kw, g.w);
             for ob in (0..opad).step_by(LANES) {
-                let mut acc = [0f32; LANES];
+                let mut acc = [[0f32; LANES]; GROUP];
                 for ky in ky0..ky1 {
                     let iy = y * g.s + ky - g.p;
+                    let row_base = b * n + iy * g.w;
                     for kx in kx0..kx1 {
-                        let ix = x * g.s + kx - g.p;
-                        let ip = b * n + iy * g.w + ix;
-                        let cnt = usize::from(inp.counts[ip]);
                         let tap_base = (ky * g.kw + kx) * g.c_in;
-                        let e0 = ip * k;
-                        for e in e0..e0 + cnt {
-                            let c = usize::from(inp.chans[e]);
-                            let v = inp.vals[e];
-                            let off = (tap_base + c) * opad + ob;
-                            let wrow: &[f32; LANES] =
-                                wt[off..off + LANES].try_into().expect("LANES floats");
-                            for l in 0..LANES {
-                                acc[l] = M::madd(v, wrow[l], acc[l]);
+                        for (t, acc_t) in acc.iter_mut().enumerate() {
+                            let ixp = (x0 + t) * g.s + kx;
+                            if t >= gn || ixp < g.p || ixp - g.p >= g.w {
+                                continue;
+                            }
+                            let ip = row_base + ixp - g.p;
+                            let e0 = ip * k;
+                            let cnt = usize::from(inp.counts[ip]);
+                            let chans = &inp.chans[e0..e0 + cnt];
+                            let vals = &inp.vals[e0..e0 + cnt];
+                            for (&c, &v) in chans.iter().zip(vals) {
+                                let off = (tap_base + usize::from(c)) * opad + ob;
+                                let wrow: &[f32; LANES] =
+                                    wt[off..off + LANES].try_into().expect("LANES floats");
+                                for l in 0..LANES {
+                                    acc_t[l] = M::madd(v, wrow[l], acc_t[l]);
+                                }
                             }
                         }
                     }
                 }
-                for (o, a) in o_px[ob..ob + LANES].iter_mut().zip(acc) {
-                    *o += a;
+                for (t, acc_t) in acc.iter().enumerate().take(gn) {
+                    let px = r * g.wo + x0 + t;
+                    for (o, a) in out[px * opad + ob..px * opad + ob + LANES]
+                        .iter_mut()
+                        .zip(acc_t)
+                    {
+                        *o += a;
+                    }
                 }
             }
         }
     }
 }
+
+/// Output pixels of a row the gather computes together.
+const GROUP: usize = 4;
 
 /// Accumulate the entries' weight gradient of output rows `rows` of sample `b` into `dwt`
 /// (the `wt` layout), from pixel-major `dy` of those rows (`rows × wo × opad`).
