@@ -20,7 +20,7 @@
 //! with the roles of weight and output swapped (entries), rectangle sums of `dy` (constants),
 //! and the shared planes' weight gradient against `Σ_batch dy`. None of this changes the
 //! function: [`SparseInput::to_dense`] gives the dense tensor whose ordinary convolution the
-//! op equals (to rounding; `op_tests` checks values and weight gradients).
+//! op equals (to rounding; `sparse_tests` checks values and weight gradients).
 //!
 //! Output channels are processed in blocks of [`LANES`] (the weight is repacked tap-major,
 //! `wt[(tap · c_in + c) · opad + o]`, padded to a multiple of the block), the same Rust
