@@ -74,22 +74,6 @@ impl std::str::FromStr for ConfidenceInput {
 /// Metadata key of the confidence input.
 pub const CONFIDENCE_INPUT_KEY: &str = "confidence_input";
 
-/// The top-4 classes of each cell of `batch` softmax maps (`batch · 41 · n`), the others 0.
-pub fn keep_top4(probs: &[f32], batch: usize, n: usize) -> Vec<f32> {
-    let mut out = vec![0f32; probs.len()];
-    for b in 0..batch {
-        let p = &probs[b * NUM_CHANNELS * n..(b + 1) * NUM_CHANNELS * n];
-        let (l, v) = crate::dqn::state::top_k_channels(p, n);
-        let o = &mut out[b * NUM_CHANNELS * n..(b + 1) * NUM_CHANNELS * n];
-        for j in 0..crate::dqn::state::TOP_K {
-            for i in 0..n {
-                o[usize::from(l[j][i]) * n + i] += v[j][i];
-            }
-        }
-    }
-    out
-}
-
 /// Shape of the completion module.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct CompletionConfig {
@@ -139,32 +123,8 @@ pub fn encode_observed(
     cells: usize,
     device: &Device,
 ) -> Result<Tensor> {
-    let n = cells * cells;
-    if labels.len() != batch * n {
-        candle_core::bail!(
-            "encode_observed: {} bytes for {batch} maps of {cells}×{cells} (expected {})",
-            labels.len(),
-            batch * n
-        );
-    }
-    let c_in = crate::nets::unet::COMPLETION_IN_CHANNELS;
-    let mut x = vec![0f32; batch * c_in * n];
-    for b in 0..batch {
-        let out = &mut x[b * c_in * n..(b + 1) * c_in * n];
-        for (i, &l) in labels[b * n..(b + 1) * n].iter().enumerate() {
-            let l = usize::from(l);
-            if l > UNKNOWN_CHANNEL {
-                candle_core::bail!(
-                    "encode_observed: map {b} cell {i} has label {l} (expected 0..=40)"
-                );
-            }
-            out[l * n + i] = 1.0;
-            if l != UNKNOWN_CHANNEL {
-                out[NUM_CHANNELS * n + i] = 1.0;
-            }
-        }
-    }
-    Tensor::from_vec(x, (batch, c_in, cells, cells), device)
+    let x = encode_observed_sparse(labels, batch, cells, COMPLETION_IN)?;
+    Tensor::from_vec(x.to_dense(), (batch, COMPLETION_IN, cells, cells), device)
 }
 
 /// [`encode_observed`] as a [`SparseInput`] for the exact input layers: per cell the label's
@@ -371,30 +331,42 @@ impl CompletionNets {
                 candle_core::ModuleT::forward_t(&self.confidence, &inp, train)
             }
             ConfidenceInput::Top4 => {
-                let (b, c, h, w) = probs.dims4()?;
-                let top = keep_top4(&probs.flatten_all()?.to_vec1::<f32>()?, b, h * w);
+                let (b, _, h, w) = probs.dims4()?;
                 let xs = x.flatten_all()?.to_vec1::<f32>()?;
                 let base = SparseInput::from_dense(&xs, b, COMPLETION_IN, h, w, 2)?;
-                let mut sp = base.widen(CONFIDENCE_IN_CHANNELS, 2 + crate::dqn::state::TOP_K)?;
-                for bi in 0..b {
-                    for ch in 0..c {
-                        let plane = &top[(bi * c + ch) * h * w..(bi * c + ch + 1) * h * w];
-                        for (i, &v) in plane.iter().enumerate() {
-                            sp.push(bi, i, COMPLETION_IN + ch, v)?;
-                        }
-                    }
-                }
-                let inp = match self.input_path {
-                    InputPath::Sparse => NetInput::Structured {
-                        sparse: std::sync::Arc::new(sp),
-                        dense: None,
-                    },
-                    InputPath::Dense => NetInput::Dense(sp.to_tensor()?),
-                };
-                self.confidence
-                    .forward_input(&inp, NormMode::from_train(train))
+                let p = probs.flatten_all()?.to_vec1::<f32>()?;
+                self.confidence_top4(&base, &p, NormMode::from_train(train))
             }
         }
+    }
+
+    /// The [`ConfidenceInput::Top4`] network on the completion input `base` (42 channels,
+    /// entries) and the completion softmax `probs` (`batch · 41 · n`): each cell's top 4
+    /// classes become entries of channels 42.., on this network's input path.
+    fn confidence_top4(&self, base: &SparseInput, probs: &[f32], mode: NormMode) -> Result<Tensor> {
+        use crate::dqn::state::{TOP_K, top_k_channels};
+        let (batch, (h, w)) = (base.batch(), base.size());
+        let n = h * w;
+        let mut sp = base.widen(CONFIDENCE_IN_CHANNELS, 2 + TOP_K)?;
+        for bi in 0..batch {
+            let (l, v) = top_k_channels(
+                &probs[bi * NUM_CHANNELS * n..(bi + 1) * NUM_CHANNELS * n],
+                n,
+            );
+            for j in 0..TOP_K {
+                for i in 0..n {
+                    sp.push(bi, i, COMPLETION_IN + usize::from(l[j][i]), v[j][i])?;
+                }
+            }
+        }
+        let inp = match self.input_path {
+            InputPath::Sparse => NetInput::Structured {
+                sparse: std::sync::Arc::new(sp),
+                dense: None,
+            },
+            InputPath::Dense => NetInput::Dense(sp.to_tensor()?),
+        };
+        self.confidence.forward_input(&inp, mode)
     }
 
     /// Inference on `batch` observed maps (`batch · cells²` bytes): completion softmax and
@@ -413,68 +385,44 @@ impl CompletionNets {
                 let x = encode_observed(labels, batch, cells, &Device::Cpu)?;
                 let logits = self.completion_logits(&x, false)?;
                 let probs = candle_nn::ops::softmax(&logits, 1)?;
-                let conf = candle_nn::ops::sigmoid(&self.confidence_logits(&x, &probs, false)?)?;
-                (probs, conf)
+                let conf = self.confidence_logits(&x, &probs, false)?;
+                (probs.flatten_all()?.to_vec1::<f32>()?, conf)
             }
             InputPath::Sparse => {
                 let x = encode_observed_sparse(labels, batch, cells, COMPLETION_IN)?;
-                let xc = NetInput::Structured {
-                    sparse: std::sync::Arc::new(x.clone().with_channels(CONFIDENCE_IN_CHANNELS)?),
+                let x = std::sync::Arc::new(x);
+                let input = NetInput::Structured {
+                    sparse: x.clone(),
                     dense: None,
                 };
-                let x = NetInput::Structured {
-                    sparse: std::sync::Arc::new(x),
-                    dense: None,
-                };
-                let logits = self.completion.forward_input(&x, NormMode::Running)?;
+                let logits = self.completion.forward_input(&input, NormMode::Running)?;
                 let (_, c, h, w) = logits.dims4()?;
                 let flat = logits.flatten_all()?.to_vec1::<f32>()?;
-                let probs_vec = crate::nets::ce_op::softmax_channels(&flat, batch, c, h * w);
-                let probs = Tensor::from_vec(probs_vec.clone(), (batch, c, h, w), &Device::Cpu)?;
+                let probs = crate::nets::ce_op::softmax_channels(&flat, batch, c, h * w);
                 let conf = match self.confidence_input {
                     ConfidenceInput::Softmax => {
-                        let NetInput::Structured { sparse, .. } = xc else {
-                            unreachable!("built structured above")
-                        };
+                        let dense =
+                            Tensor::from_vec(probs.clone(), (batch, c, h, w), &Device::Cpu)?;
                         let xc = NetInput::Structured {
-                            sparse,
-                            dense: Some((COMPLETION_IN, probs.clone())),
+                            sparse: std::sync::Arc::new(
+                                (*x).clone().with_channels(CONFIDENCE_IN_CHANNELS)?,
+                            ),
+                            dense: Some((COMPLETION_IN, dense)),
                         };
                         self.confidence.forward_input(&xc, NormMode::Running)?
                     }
-                    ConfidenceInput::Top4 => {
-                        let NetInput::Structured { sparse, .. } = &x else {
-                            unreachable!("built structured above")
-                        };
-                        let mut sp =
-                            sparse.widen(CONFIDENCE_IN_CHANNELS, 2 + crate::dqn::state::TOP_K)?;
-                        let n = cells * cells;
-                        for bi in 0..batch {
-                            let (l, v) = crate::dqn::state::top_k_channels(
-                                &probs_vec[bi * NUM_CHANNELS * n..(bi + 1) * NUM_CHANNELS * n],
-                                n,
-                            );
-                            for j in 0..crate::dqn::state::TOP_K {
-                                for i in 0..n {
-                                    sp.push(bi, i, COMPLETION_IN + usize::from(l[j][i]), v[j][i])?;
-                                }
-                            }
-                        }
-                        let xc = NetInput::Structured {
-                            sparse: std::sync::Arc::new(sp),
-                            dense: None,
-                        };
-                        self.confidence.forward_input(&xc, NormMode::Running)?
-                    }
+                    ConfidenceInput::Top4 => self.confidence_top4(&x, &probs, NormMode::Running)?,
                 };
-                (probs, candle_nn::ops::sigmoid(&conf)?)
+                (probs, conf)
             }
         };
         let mut out = CompletionOutput {
             batch,
             cells,
-            probs: probs.flatten_all()?.to_vec1::<f32>()?,
-            confidence: conf.flatten_all()?.to_vec1::<f32>()?,
+            probs,
+            confidence: candle_nn::ops::sigmoid(&conf)?
+                .flatten_all()?
+                .to_vec1::<f32>()?,
         };
         keep_observed(&mut out, labels);
         Ok(out)
