@@ -74,6 +74,22 @@ pub enum CheckpointError {
         /// Value in the file (`None` = absent).
         found: Option<String>,
     },
+    /// A tensor holds NaN or infinite values (a diverged run's weights).
+    #[error(
+        "{path}: tensor {name:?} holds {count} non-finite value(s) (first at flat index {first}: {value}); weights of a diverged run?"
+    )]
+    NonFinite {
+        /// The file.
+        path: PathBuf,
+        /// Tensor name.
+        name: String,
+        /// How many values are NaN or infinite.
+        count: usize,
+        /// Flat index of the first one.
+        first: usize,
+        /// Its value.
+        value: f32,
+    },
     /// candle failed while converting tensors.
     #[error("{path}: {detail}")]
     Candle {
@@ -156,24 +172,65 @@ pub fn to_bytes(
     )
 }
 
-/// Write `bytes` to `path` through a temp file in the same directory and a rename.
+/// Write `bytes` to `path` through a temp file in the same directory (`<path>.<pid>.tmp`)
+/// and a rename. A failed write (a full disk) removes its temp file and names `path`.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
     use std::io::Write;
-    let io = |p: &Path| {
-        let p = p.to_path_buf();
-        move |source| CheckpointError::Io { path: p, source }
+    let fail = |what: &str, tmp: &Path, e: std::io::Error| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source: std::io::Error::new(
+            e.kind(),
+            format!("{what} (through {}): {e}", tmp.display()),
+        ),
     };
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        std::fs::create_dir_all(dir).map_err(|e| fail("creating the directory", dir, e))?;
     }
+    let tmp = temp_path(path, std::process::id());
+    let written = (|| {
+        let mut f = std::fs::File::create(&tmp).map_err(|e| ("creating", e))?;
+        f.write_all(bytes).map_err(|e| ("writing", e))?;
+        f.sync_all().map_err(|e| ("syncing", e))?;
+        drop(f);
+        std::fs::rename(&tmp, path).map_err(|e| ("renaming", e))
+    })();
+    written.map_err(|(what, e)| {
+        let _ = std::fs::remove_file(&tmp);
+        fail(what, &tmp, e)
+    })
+}
+
+/// The temp file [`write_atomic`] writes `path` through in process `pid`.
+pub fn temp_path(path: &Path, pid: u32) -> PathBuf {
     let mut tmp = path.as_os_str().to_owned();
-    tmp.push(format!(".{}.tmp", std::process::id()));
-    let tmp = PathBuf::from(tmp);
-    let mut f = std::fs::File::create(&tmp).map_err(io(&tmp))?;
-    f.write_all(bytes).map_err(io(&tmp))?;
-    f.sync_all().map_err(io(&tmp))?;
-    drop(f);
-    std::fs::rename(&tmp, path).map_err(io(path))
+    tmp.push(format!(".{pid}.tmp"));
+    PathBuf::from(tmp)
+}
+
+/// Remove the temp files that writers of `path` killed mid-write left behind
+/// (`<path>.<pid>.tmp` of any pid); call before the owner of `path` starts writing it.
+/// Returns how many were removed.
+pub fn remove_stale_temps(path: &Path) -> usize {
+    let (Some(dir), Some(name)) = (path.parent(), path.file_name().and_then(|n| n.to_str()))
+    else {
+        return 0;
+    };
+    let dir = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    let prefix = format!("{name}.");
+    entries
+        .flatten()
+        .filter(|e| {
+            e.file_name().to_str().is_some_and(|f| {
+                f.strip_prefix(&prefix)
+                    .and_then(|rest| rest.strip_suffix(".tmp"))
+                    .is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+            })
+        })
+        .filter(|e| std::fs::remove_file(e.path()).is_ok())
+        .count()
 }
 
 /// Read a checkpoint (all tensors onto the CPU) and its metadata.
@@ -212,9 +269,36 @@ pub fn from_bytes(bytes: &[u8], origin: &Path) -> Result<Checkpoint, CheckpointE
                 detail: format!("tensor {name:?}: {e}"),
             }
         })?;
+        check_finite(&t, &name, path)?;
         tensors.insert(name, t);
     }
     Ok(Checkpoint { tensors, metadata })
+}
+
+/// Refuse a floating-point tensor with NaN or infinite values (integer tensors pass).
+fn check_finite(t: &Tensor, name: &str, path: &Path) -> Result<(), CheckpointError> {
+    if !t.dtype().is_float() {
+        return Ok(());
+    }
+    let values = t
+        .flatten_all()
+        .and_then(|f| f.to_dtype(candle_core::DType::F32))
+        .and_then(|f| f.to_vec1::<f32>())
+        .map_err(|e| CheckpointError::Candle {
+            path: path.to_path_buf(),
+            detail: format!("tensor {name:?}: {e}"),
+        })?;
+    let mut bad = values.iter().enumerate().filter(|(_, v)| !v.is_finite());
+    if let Some((first, &value)) = bad.next() {
+        return Err(CheckpointError::NonFinite {
+            path: path.to_path_buf(),
+            name: name.to_string(),
+            count: 1 + bad.count(),
+            first,
+            value,
+        });
+    }
+    Ok(())
 }
 
 /// Every variable of `varmap` as a name → tensor map (for [`save`]).
@@ -278,4 +362,63 @@ pub fn load_into(
         });
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tensors(value: f32) -> BTreeMap<String, Tensor> {
+        let mut v = vec![0.5f32; 12];
+        v[7] = value;
+        BTreeMap::from([
+            ("a".to_string(), Tensor::from_vec(v, (3, 4), &Device::Cpu).unwrap()),
+            ("b".to_string(), Tensor::zeros(2, candle_core::DType::F32, &Device::Cpu).unwrap()),
+        ])
+    }
+
+    #[test]
+    fn non_finite_weights_are_refused_naming_tensor_and_index() {
+        let origin = Path::new("w.safetensors");
+        let good = to_bytes(&tensors(1.0), &BTreeMap::new(), origin).unwrap();
+        assert_eq!(from_bytes(&good, origin).unwrap().tensors.len(), 2);
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            let bytes = to_bytes(&tensors(bad), &BTreeMap::new(), origin).unwrap();
+            let e = from_bytes(&bytes, origin).unwrap_err().to_string();
+            assert!(
+                e.contains("w.safetensors") && e.contains("\"a\"") && e.contains("index 7"),
+                "{e}"
+            );
+        }
+    }
+
+    #[test]
+    fn atomic_writes_leave_no_temp_file_and_stale_ones_are_swept() {
+        let dir = std::env::temp_dir().join(format!("sscnav-ckpt-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let path = dir.join("checkpoint.safetensors");
+        write_atomic(&path, b"abc").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"abc");
+        // A write that fails (the destination is a directory) removes its temp file.
+        let blocked = dir.join("blocked");
+        std::fs::create_dir_all(blocked.join("x")).unwrap();
+        let e = write_atomic(&blocked, b"abc").unwrap_err().to_string();
+        assert!(e.contains("blocked"), "{e}");
+        // Stale temps of killed writers go; other files stay.
+        for pid in [12, 345] {
+            std::fs::write(temp_path(&path, pid), b"junk").unwrap();
+        }
+        std::fs::write(dir.join("checkpoint.safetensors.notes.tmp"), b"keep").unwrap();
+        assert_eq!(remove_stale_temps(&path), 2);
+        let mut left: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        left.sort();
+        assert_eq!(
+            left,
+            ["blocked", "checkpoint.safetensors", "checkpoint.safetensors.notes.tmp"]
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -6,12 +6,15 @@
 //! each target category once per category, so a step costs one render (plus four
 //! semantic-only renders for the visibility test of a `Stop` within the success distance).
 
-use super::episode::{Episode, validate_episode};
+use super::episode::{
+    Episode, GEODESIC_TOLERANCE_M, GEODESIC_TOLERANCE_REL, validate_episode,
+};
 use super::error::TaskError;
 use super::metrics::{EpisodeMetrics, count_category_pixels, spl, within_success_distance};
 use super::reward::{MAX_STEPS, RewardConfig, RewardTerms};
 use crate::geom::Pose;
 use crate::labels::Category;
+use crate::nav::geodesic::path_length;
 use crate::nav::{
     AGENT_RADIUS, DistanceField, InstanceGoal, MoveOutcome, NavGrid, look_around, move_sparse,
     move_toward,
@@ -217,6 +220,16 @@ impl Env {
         self.goals[&cat].field.smoothed_path(&self.grid, p)
     }
 
+    /// Length of the line-of-sight smoothed shortest path from `p` to the success region of
+    /// `category` (what SPL divides by; `None` when unreachable).
+    pub fn geodesic_distance(&mut self, category: Category, p: Vector2<f32>) -> Option<f32> {
+        self.goals(category);
+        self.goals[&category]
+            .field
+            .smoothed_path(&self.grid, p)
+            .map(|path| path_length(&path))
+    }
+
     fn observe(&self, pose: &Pose, category: Category, step: u32) -> Observation {
         let mut frame = Frame::new(&self.config.camera);
         self.raster.render(
@@ -270,11 +283,29 @@ impl Env {
                 category: category.to_string(),
             });
         }
+        // SPL's shortest path is computed here, never taken from the file: a file whose
+        // distance disagrees (edited, or sampled for another house) is refused.
+        let shortest = self
+            .geodesic_distance(category, pose.xz())
+            .unwrap_or(distance);
+        let claimed = episode.info.geodesic_distance;
+        let tolerance = GEODESIC_TOLERANCE_M + GEODESIC_TOLERANCE_REL * shortest;
+        if (claimed - shortest).abs() > tolerance {
+            return Err(TaskError::BadField {
+                episode_id: episode.episode_id.clone(),
+                field: "info.geodesic_distance",
+                message: format!(
+                    "{claimed} m, but the shortest path to a '{category}' in house {} is {shortest:.3} m \
+                     (tolerance {tolerance:.3} m): the file was edited or sampled for another house",
+                    self.house.scene_id
+                ),
+            });
+        }
         self.episode = Some(Running {
             episode_id: episode.episode_id.clone(),
             category,
             pose,
-            shortest: episode.info.geodesic_distance,
+            shortest,
             distance,
             steps: 0,
             collisions: 0,

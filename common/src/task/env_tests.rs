@@ -89,7 +89,7 @@ fn stopping_far_away_fails_with_zero_spl() {
 
 fn wall_episode() -> Episode {
     // Bedroom, 0.3 m from the south wall, facing it (heading 0 faces -z).
-    Episode {
+    let mut ep = Episode {
         episode_id: "wall".into(),
         scene_id: crate::scene::scene_id(0),
         start_position: [7.0, 0.0, 0.3],
@@ -100,6 +100,35 @@ fn wall_episode() -> Episode {
             euclidean_distance: 0.0,
             closest_goal_object_id: 0,
         },
+    };
+    set_true_distance(&mut Env::new(&house(0), config()), &mut ep);
+    ep
+}
+
+/// A hand-made episode's `info.geodesic_distance` as the environment computes it.
+fn set_true_distance(env: &mut Env, ep: &mut Episode) {
+    let p = Vector2::new(ep.start_position[0], ep.start_position[2]);
+    let cat = ep.category().unwrap();
+    ep.info.geodesic_distance = env.geodesic_distance(cat, p).unwrap();
+}
+
+#[test]
+fn the_geodesic_distance_of_an_episode_file_is_checked_not_trusted() {
+    let eps = sample_episodes(0..3, 4, 8, &SamplerConfig::default(), house, |_| {}).unwrap();
+    for ep in &eps {
+        let mut env = Env::new(&house(ep.house_seed().unwrap()), config());
+        let mut bad = ep.clone();
+        bad.info.geodesic_distance = 100.0;
+        let e = env.reset(&bad).unwrap_err().to_string();
+        assert!(
+            e.contains("info.geodesic_distance") && e.contains(&ep.episode_id) && e.contains("100"),
+            "{e}"
+        );
+        // A walker that reaches the goal is scored against the true distance.
+        let (last, _) = follow(&mut env, ep);
+        assert!(last.info.spl.unwrap() <= 1.0);
+        let m = last.info.metrics.as_ref().unwrap();
+        assert!((m.shortest_path_length - ep.info.geodesic_distance).abs() < 1e-4);
     }
 }
 
@@ -181,6 +210,7 @@ fn stopping_near_a_target_behind_a_wall_is_no_success() {
     ep.object_category = "toilet".into();
     // 0.7 m from the toilet's footprint, but on the other side of the wall.
     ep.start_position = [3.6, 0.0, 1.0];
+    set_true_distance(&mut env, &mut ep);
     env.reset(&ep).unwrap();
     let goals = crate::nav::InstanceGoal::of_category(&house, Category::Toilet);
     assert!(super::metrics::within_success_distance(
@@ -194,6 +224,7 @@ fn stopping_near_a_target_behind_a_wall_is_no_success() {
     assert_eq!(r.info.reward_terms.success, 0.0);
     // On the toilet's side the same distance is a success.
     ep.start_position = [5.4, 0.0, 1.0];
+    set_true_distance(&mut env, &mut ep);
     env.reset(&ep).unwrap();
     assert!(env.target_visible(&env.pose().unwrap(), Category::Toilet));
     let r = env.step(Action::Stop).unwrap();

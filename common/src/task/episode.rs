@@ -183,12 +183,23 @@ impl EpisodeFile {
     }
 }
 
+/// Height of every generated house's floor (the `y` of a standing agent), metres.
+pub const FLOOR_Y: f32 = 0.0;
+/// How far `start_position`'s `y` may lie from [`FLOOR_Y`], metres.
+pub const FLOOR_TOLERANCE: f32 = 0.05;
+/// How far an episode's `info.geodesic_distance` may lie from the shortest path the
+/// environment computes itself: [`GEODESIC_TOLERANCE_M`] plus this share of it.
+pub const GEODESIC_TOLERANCE_REL: f32 = 0.01;
+/// Absolute part of the geodesic-distance tolerance, metres.
+pub const GEODESIC_TOLERANCE_M: f32 = 0.05;
+
+
 /// Check an episode against its house and navigability grid; returns the target category and
 /// the start pose.
 ///
 /// Refuses an unknown or non-target category, a scene id that is not `proc_<seed>` or names
 /// another house, a category the house lacks, non-finite numbers, a rotation that is not a
-/// unit quaternion about `+y`, and a non-navigable start. Whether a target instance can be
+/// unit quaternion about `+y`, a start off the floor ([`FLOOR_Y`]) and a non-navigable start. Whether a target instance can be
 /// reached from the start needs a distance field: the environment's `reset` checks that.
 pub fn validate_episode(
     ep: &Episode,
@@ -249,7 +260,18 @@ pub fn validate_episode(
             });
         }
     }
-    let [x, _, z] = ep.start_position;
+    let [x, y, z] = ep.start_position;
+    if (y - FLOOR_Y).abs() > FLOOR_TOLERANCE {
+        return Err(TaskError::BadField {
+            episode_id: id(),
+            field: "start_position",
+            message: format!(
+                "y = {y} is not the floor height of house {} (expected {FLOOR_Y} ± {FLOOR_TOLERANCE} m: \
+                 the agent stands on the floor)",
+                house.scene_id
+            ),
+        });
+    }
     if !grid.is_navigable_xz(x, z) {
         return Err(TaskError::StartNotNavigable {
             episode_id: id(),

@@ -351,6 +351,16 @@ fn validation_refuses_bad_episodes() {
             ..
         })
     ));
+    // The agent stands on the floor: a start above or below it is refused.
+    for y in [0.6, 5.0, -0.2] {
+        let mut bad = ep.clone();
+        bad.start_position[1] = y;
+        let e = validate_episode(&bad, &h, &grid).unwrap_err().to_string();
+        assert!(e.contains("start_position") && e.contains("floor"), "{e}");
+    }
+    let mut ok = ep.clone();
+    ok.start_position[1] = 0.01;
+    assert!(validate_episode(&ok, &h, &grid).is_ok());
     let mut bad = ep;
     bad.start_position[0] = f32::NAN;
     assert!(matches!(
