@@ -1,32 +1,43 @@
 //! SIGINT / SIGTERM to launch: a termination request the supervision loop polls.
 //!
-//! iceoryx2's POSIX layer installs a capturing handler (no allocation, no lock) for the
-//! non-fatal signals on first use; the loop reads the last captured signal every cycle.
+//! The flag is set inside the signal handler itself (`signal_hook::flag`), so a request can
+//! never be lost. iceoryx2's POSIX layer keeps only the *last* captured signal and resets it
+//! whenever it creates zeroed shared memory (`SignalHandler::call_and_fetch`): read back
+//! through it, a terminal's Ctrl-C (which reaches launch and every child at once) was seen to
+//! vanish, and launch then took its children's clean exits for a server to restart and a
+//! learner that had finished its budget. iceoryx2's handlers are installed first (its
+//! singleton registers them on first use and would replace ours), ours chain to them.
 //! Children are exec'd, so they start with default handlers and set up their own.
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::OnceLock;
 
-use iceoryx2_bb_posix::signal::{NonFatalFetchableSignal, SignalHandler};
+use iceoryx2_bb_posix::signal::SignalHandler;
 
-static REQUESTED: AtomicBool = AtomicBool::new(false);
+static REQUESTED: OnceLock<Arc<AtomicBool>> = OnceLock::new();
 
-/// Install the capturing handlers (call once, before spawning children).
+fn flag() -> &'static Arc<AtomicBool> {
+    REQUESTED.get_or_init(|| Arc::new(AtomicBool::new(false)))
+}
+
+/// Install the handlers (call once, before spawning children; later calls do nothing).
 pub fn install() {
-    // The first call installs the handlers; a signal already captured counts.
-    poll();
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // iceoryx2's singleton first: a signal it already captured counts.
+        if SignalHandler::termination_requested() {
+            flag().store(true, Ordering::SeqCst);
+        }
+        for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            if let Err(e) = signal_hook::flag::register(signal, Arc::clone(flag())) {
+                tracing::warn!("installing the handler of signal {signal}: {e}");
+            }
+        }
+    });
 }
 
 /// Whether SIGINT or SIGTERM arrived since [`install`] (stays true once seen).
 pub fn termination_requested() -> bool {
-    poll();
-    REQUESTED.load(Ordering::Relaxed)
-}
-
-fn poll() {
-    if matches!(
-        SignalHandler::last_signal(),
-        Some(NonFatalFetchableSignal::Interrupt | NonFatalFetchableSignal::Terminate)
-    ) {
-        REQUESTED.store(true, Ordering::Relaxed);
-    }
+    flag().load(Ordering::SeqCst)
 }

@@ -16,7 +16,7 @@ pub struct MetricsLine {
     pub updates: u64,
     /// Transitions received in total (across restarts).
     pub transitions: u64,
-    /// Transitions lost to sequence gaps (this process).
+    /// Transitions lost (sequence gaps, across learner restarts).
     pub lost: u64,
     /// Messages refused (bad layout, another map size).
     pub rejected: u64,
@@ -93,7 +93,8 @@ impl Window {
     /// Means `(loss, q, target)` (0 when empty).
     pub fn means(&self) -> (f32, f32, f32) {
         if self.n == 0 {
-            return (0.0, 0.0, 0.0);
+            // The mean of nothing: no loss to show (a heartbeat's NaN reads as "none yet").
+            return (f32::NAN, f32::NAN, f32::NAN);
         }
         let n = self.n as f64;
         (

@@ -56,7 +56,7 @@ pub struct LearnerSummary {
     pub updates: u64,
     /// Transitions received in total.
     pub transitions: u64,
-    /// Transitions lost to sequence gaps in this process.
+    /// Transitions lost (sequence gaps, messages a killed predecessor had not kept).
     pub lost: u64,
     /// Why it stopped.
     pub reason: String,
@@ -92,19 +92,36 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
     let mut trainer = DqnTrainer::new(&qcfg, dcfg, rf.run.seed)?;
     let mut replay = ReplayBuffer::new(l.replay_capacity, qcfg.cells, rf.run.seed)?;
     let mut transitions = 0u64;
+    let mut rejected = 0u64;
+    let stale = sscnav_common::nets::checkpoint::remove_stale_temps(&ckpt_path);
+    if stale > 0 {
+        tracing::info!("removed {stale} temp file(s) of an interrupted checkpoint write");
+    }
     if ckpt_path.exists() {
         let meta = trainer
             .load(&ckpt_path)
             .with_context(|| "resuming from the learner checkpoint".to_string())?;
         transitions = meta_u64(&meta, "transitions");
+        rejected = meta_u64(&meta, "rejected");
         if let Some(pos) = meta.get("replay_rng_word_pos").and_then(|s| s.parse().ok()) {
             replay.set_rng_word_pos(pos);
         }
+        let next_seqs: BTreeMap<u32, u64> = match meta.get("actor_next_seqs") {
+            Some(text) => serde_json::from_str(text).with_context(|| {
+                format!(
+                    "{}: metadata actor_next_seqs is not a map of actor id to sequence number",
+                    ckpt_path.display()
+                )
+            })?,
+            None => BTreeMap::new(),
+        };
+        replay.resume_accounting(meta_u64(&meta, "lost"), &next_seqs);
         tracing::info!(
-            "resumed from {} at {} updates, {} transitions",
+            "resumed from {} at {} updates, {} transitions ({} lost)",
             ckpt_path.display(),
             trainer.updates(),
-            transitions
+            transitions,
+            replay.lost()
         );
     }
     tracing::info!(
@@ -153,9 +170,14 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
     ports.publish_weights(&qcfg, &blob, trainer.updates(), transitions)?;
     let mut metrics = MetricsWriter::open(&dir.join("metrics.jsonl"))?;
 
-    let save = |trainer: &DqnTrainer, replay: &ReplayBuffer, transitions: u64| {
+    let save = |trainer: &DqnTrainer, replay: &ReplayBuffer, transitions: u64, rejected: u64| {
+        let next_seqs = serde_json::to_string(&replay.next_seqs())
+            .with_context(|| "encoding the actors' sequence numbers".to_string())?;
         let extra = BTreeMap::from([
             ("transitions".to_string(), transitions.to_string()),
+            ("lost".to_string(), replay.lost().to_string()),
+            ("rejected".to_string(), rejected.to_string()),
+            ("actor_next_seqs".to_string(), next_seqs),
             (
                 "replay_rng_word_pos".to_string(),
                 replay.rng_word_pos().to_string(),
@@ -176,7 +198,6 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
 
     let start = Instant::now();
     let mut credit = 0f64;
-    let mut rejected = 0u64;
     let mut window = Window::default();
     let mut hb_window = Window::default();
     let mut window_start = Instant::now();
@@ -244,7 +265,7 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
                 window_start = Instant::now();
             }
             if u.is_multiple_of(l.checkpoint_every) {
-                save(&trainer, &replay, transitions)?;
+                save(&trainer, &replay, transitions, rejected)?;
             }
         }
         if last_beat.elapsed() >= HEARTBEAT {
@@ -279,16 +300,20 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
         },
         l,
     )?;
-    metrics.write(&metrics_line(
-        trainer.updates(),
-        transitions,
-        rejected,
-        &replay,
-        &window,
-        window_start,
-        start,
-    ))?;
-    save(&trainer, &replay, transitions)?;
+    // A last line for the updates since the previous one (none: no line, rather than a
+    // window with no loss and 0 updates/s).
+    if window.n > 0 {
+        metrics.write(&metrics_line(
+            trainer.updates(),
+            transitions,
+            rejected,
+            &replay,
+            &window,
+            window_start,
+            start,
+        ))?;
+    }
+    save(&trainer, &replay, transitions, rejected)?;
     let blob = trainer.online().to_blob(trainer.updates())?;
     ports.publish_weights(&qcfg, &blob, trainer.updates(), transitions)?;
     beat(

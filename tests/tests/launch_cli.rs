@@ -431,6 +431,68 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_finishes_the_budget() {
     run.assert_clean();
 }
 
+/// SIGKILL of the learner mid-run, then a SIGINT to the whole process group (a terminal's
+/// Ctrl-C): every transition the actors published is received or counted lost (the resumed
+/// learner counts what it missed), the run ends as interrupted with no restart, every child
+/// exits by itself, and the completion server's heartbeats reach `progress.jsonl`.
+#[test]
+fn a_killed_learner_loses_nothing_uncounted_and_a_group_sigint_ends_the_run() {
+    let mut run = Run::new("grouplost", 1, 1_000_000);
+    run.start();
+    let checkpoint = run.run_dir.join("learner").join("checkpoint.safetensors");
+    run.wait_until("a learner checkpoint", |r| {
+        checkpoint.is_file() && r.updates() >= 12
+    });
+    let victim = run.pid_of("learner").unwrap();
+    kill(&victim.to_string(), "KILL");
+    run.wait_until("the restarted learner updating past its checkpoint", |r| {
+        r.events_of("alive", "learner")
+            .iter()
+            .any(|e| e["pid"].as_u64() != Some(u64::from(victim)))
+            && r.checkpoint_updates() >= 20
+    });
+    let restarts_before = run
+        .events()
+        .iter()
+        .filter(|e| e["event"] == "restart")
+        .count();
+    let pgid = run.launch.as_ref().unwrap().id();
+    kill(&format!("-{pgid}"), "INT");
+    let status = run.wait_exit();
+    assert_eq!(status.code(), Some(0), "{}", run.launch_output());
+    let events = run.events();
+    let restarts = events.iter().filter(|e| e["event"] == "restart").count();
+    assert_eq!(
+        restarts, restarts_before,
+        "a restart after the group SIGINT: {}",
+        run.launch_output()
+    );
+    let stopped = events.iter().find(|e| e["event"] == "stopped").unwrap();
+    assert_eq!(stopped["reason"], "interrupted", "{stopped}");
+    let acc = &stopped["transitions"];
+    assert_eq!(acc["unaccounted"], 0, "{acc}");
+    assert!(acc["lost"].as_u64().unwrap() > 0, "the learner's kill lost nothing? {acc}");
+    assert!(acc["published"].as_u64().unwrap() > 0, "{acc}");
+    for p in ["completion-server", "learner", "actor-0"] {
+        let last = run.events_of("exit", p).last().cloned().unwrap();
+        assert_eq!(last["expected"], true, "{p}: {last}");
+        assert_eq!(last["code"], 0, "{p} did not exit by itself: {last}");
+    }
+    assert!(
+        !run.launch_output().contains("did not stop within"),
+        "{}",
+        run.launch_output()
+    );
+    let progress = jsonl(&run.run_dir.join("progress.jsonl"));
+    assert!(
+        progress
+            .iter()
+            .any(|p| p["completion_requests"].as_u64().unwrap_or(0) > 0),
+        "no completion-server heartbeat reached progress.jsonl"
+    );
+    run.assert_clean();
+}
+
 #[test]
 fn a_killed_completion_server_is_restarted_and_the_actors_continue() {
     let mut run = Run::new("killserver", 1, 1_000_000);

@@ -279,6 +279,15 @@ fn two_actors_deliver_every_transition_and_the_learner_trains_checkpoints_and_re
     assert_eq!(last["lost"], 0, "{last}");
     assert_eq!(last["rejected"], 0, "{last}");
     assert!(last["loss"].as_f64().unwrap().is_finite());
+    // Every line covers updates: none with an empty window's loss 0 and 0 updates/s (the
+    // learner idled after the actors stopped, then got SIGTERM).
+    for line in metrics.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert!(
+            v["loss"].as_f64().unwrap() > 0.0 && v["updates_per_s"].as_f64().unwrap() > 0.0,
+            "{line}"
+        );
+    }
     let ckpt = run_dir.join("learner/checkpoint.safetensors");
     assert!(ckpt.is_file());
     for k in 0..2 {

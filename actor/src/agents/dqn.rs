@@ -448,10 +448,14 @@ pub fn local_completer(
 /// name, and while the server is down or restarting (a retryable error) waits and retries
 /// for up to `patience`, so a crashed server that the launcher restarts costs the actor a
 /// pause, not a crash. Variants without completion need none (`None`).
+///
+/// A termination request (SIGINT / SIGTERM) ends every wait at once and sets `stop_flag`
+/// (iceoryx2 hands it to whichever node looks first, so the actor's loop reads it there).
 pub fn served_completer(
     rf: &sscnav_common::runfile::RunFile,
     prefix: &sscnav_common::ipc::RunPrefix,
     patience: std::time::Duration,
+    stop_flag: std::sync::Arc<std::sync::atomic::AtomicBool>,
 ) -> anyhow::Result<Option<Box<dyn Completer>>> {
     if !needs_completion(rf.run.variant) {
         return Ok(None);
@@ -461,7 +465,8 @@ pub fn served_completer(
         &rf.run.name,
         rf.map_cells(),
         std::time::Duration::from_secs(10),
-    )?;
+    )?
+    .with_stop_flag(stop_flag);
     client.wait_for_server(patience).map_err(|e| {
         anyhow::anyhow!(
             "waiting for the completion server of run {}: {e}",
@@ -498,7 +503,9 @@ impl Completer for PatientCompleter {
         loop {
             match self.inner.complete_maps(labels, batch) {
                 Err(sscnav_common::completion::CompleterError::Ipc(e))
-                    if e.is_retryable() && std::time::Instant::now() < deadline =>
+                    if e.is_retryable()
+                        && std::time::Instant::now() < deadline
+                        && !self.inner.termination_requested() =>
                 {
                     tracing::warn!("completion server not answering ({e}); retrying");
                     std::thread::sleep(std::time::Duration::from_millis(200));

@@ -158,17 +158,26 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let episodes_path = dir.join("episodes.jsonl");
     let mut totals = resume_counters(&episodes_path)?;
+    let stop_flag = Arc::new(AtomicBool::new(false));
     let completer = match opts.completion {
         CompletionMode::Local => dqn::local_completer(rf, &opts.run_file_path)?,
-        CompletionMode::Served => {
-            dqn::served_completer(rf, &opts.prefix, std::time::Duration::from_secs(120))?
-        }
+        CompletionMode::Served => match dqn::served_completer(
+            rf,
+            &opts.prefix,
+            std::time::Duration::from_secs(120),
+            stop_flag.clone(),
+        ) {
+            Err(_) if stop_flag.load(Ordering::Relaxed) => {
+                tracing::info!("actor {k} stopping (termination request before the completion server answered)");
+                return Ok(totals);
+            }
+            other => other?,
+        },
     };
     let qcfg = dqn::q_config(rf);
     let qnet = sscnav_common::dqn::qnet::QNet::new(&qcfg, rf.run.seed)?;
     let (mut ports, weights_sub) = ActorPorts::open(&opts.prefix, &rf.run.name, k, qcfg.cells)?;
     let (tx, rx) = std::sync::mpsc::channel::<Decision>();
-    let stop_flag = Arc::new(AtomicBool::new(false));
     let a = &rf.actors;
     let mut agent = DqnAgent::new(
         qnet,
@@ -347,12 +356,13 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
         if let Some(e) = fail.take() {
             return Err(e);
         }
-        if let Some(e) = agent.take_error() {
-            return Err(e.context(format!("actor {k}, episode {}", episode.episode_id)));
-        }
+        // A termination request first: a completion wait it cut short is no error.
         if stop_flag.load(Ordering::Relaxed) {
             reason = "termination request".into();
             break;
+        }
+        if let Some(e) = agent.take_error() {
+            return Err(e.context(format!("actor {k}, episode {}", episode.episode_id)));
         }
         while rx.try_recv().is_ok() {}
         totals.episodes += 1;

@@ -72,6 +72,7 @@ pub struct ReplayBuffer {
     pushed: u64,
     complete: usize,
     pending: HashMap<u32, Pending>,
+    resumed: HashMap<u32, u64>,
     lost: u64,
     rng: ChaCha8Rng,
 }
@@ -93,6 +94,7 @@ impl ReplayBuffer {
             pushed: 0,
             complete: 0,
             pending: HashMap::new(),
+            resumed: HashMap::new(),
             lost: 0,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x7265_706c_6179),
         })
@@ -116,6 +118,29 @@ impl ReplayBuffer {
     /// Messages lost to sequence gaps.
     pub fn lost(&self) -> u64 {
         self.lost
+    }
+
+    /// Per actor, the sequence number of the next message expected (one past the last one
+    /// pushed): what a checkpoint keeps so that a resumed learner counts what it missed.
+    pub fn next_seqs(&self) -> std::collections::BTreeMap<u32, u64> {
+        let mut m: std::collections::BTreeMap<u32, u64> =
+            self.resumed.iter().map(|(&k, &v)| (k, v)).collect();
+        for (&k, p) in &self.pending {
+            m.insert(k, p.seq + 1);
+        }
+        m
+    }
+
+    /// Continue the accounting of an earlier process (a learner resumed from its
+    /// checkpoint): `lost` so far, and per actor the next sequence number it expected. The
+    /// first message of each actor then counts the gap since then as lost: messages the
+    /// earlier process received after its checkpoint, sitting in its buffer when it died,
+    /// or sent while no learner listened. An actor whose numbers start again below (it was
+    /// restarted too) begins a new count. (Without an expectation an actor's first message
+    /// is expected to be its number 0.)
+    pub fn resume_accounting(&mut self, lost: u64, next_seqs: &std::collections::BTreeMap<u32, u64>) {
+        self.lost = lost;
+        self.resumed = next_seqs.iter().map(|(&k, &v)| (k, v)).collect();
     }
 
     /// Capacity in states.
@@ -174,6 +199,14 @@ impl ReplayBuffer {
             self.complete += 1;
         }
         self.pushed += 1;
+        if !self.pending.contains_key(&h.actor_id) {
+            // An actor's first message here: numbers start at 0 in every actor process, so
+            // anything before it (or before what a resumed checkpoint expected) was missed.
+            let next = self.resumed.remove(&h.actor_id).unwrap_or(0);
+            if h.seq > next {
+                self.lost += h.seq - next;
+            }
+        }
         if let Some(p) = self.pending.get(&h.actor_id).copied() {
             if h.seq > p.seq + 1 {
                 self.lost += h.seq - p.seq - 1;

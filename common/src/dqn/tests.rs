@@ -625,3 +625,33 @@ fn weight_blobs_round_trip_and_are_checked() {
         .to_string();
     assert!(err.contains("not a valid safetensors"), "{err}");
 }
+
+#[test]
+fn a_resumed_replay_counts_what_its_predecessor_missed() {
+    let mut r = ReplayBuffer::new(8, CELLS, 1).unwrap();
+    for seq in 0..3 {
+        r.push(&header(0, seq, 0, 1, 0.0, 0), &bytes_of(seq as u8)).unwrap();
+    }
+    r.push(&header(2, 0, 0, 1, 0.0, 0), &bytes_of(9)).unwrap();
+    let next = r.next_seqs();
+    assert_eq!(next, BTreeMap::from([(0, 3), (2, 1)]));
+    // A learner killed after its checkpoint; the resumed one sees actor 0 at seq 10 (seqs
+    // 3..10 were lost: received after the checkpoint, in the dead buffer, or sent while no
+    // learner listened), actor 2 restarted (seq 0 again: a new count), actor 5 new.
+    let mut resumed = ReplayBuffer::new(8, CELLS, 1).unwrap();
+    resumed.resume_accounting(4, &next);
+    assert_eq!(resumed.next_seqs(), next, "the expectations survive until used");
+    resumed.push(&header(0, 10, 0, 1, 0.0, 0), &bytes_of(1)).unwrap();
+    resumed.push(&header(2, 0, 0, 1, 0.0, 0), &bytes_of(1)).unwrap();
+    resumed.push(&header(5, 0, 0, 1, 0.0, 0), &bytes_of(1)).unwrap();
+    assert_eq!(resumed.lost(), 4 + 7);
+    resumed.push(&header(0, 11, 0, 1, 0.0, 0), &bytes_of(1)).unwrap();
+    assert_eq!(resumed.lost(), 11, "only the first message after resuming counts the gap");
+    // An actor first heard of at its message 3 (it began after the checkpoint): 0..3 missed.
+    resumed.push(&header(7, 3, 0, 1, 0.0, 0), &bytes_of(1)).unwrap();
+    assert_eq!(resumed.lost(), 14);
+    assert_eq!(
+        resumed.next_seqs(),
+        BTreeMap::from([(0, 12), (2, 1), (5, 1), (7, 4)])
+    );
+}

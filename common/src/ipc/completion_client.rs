@@ -11,6 +11,8 @@
 //! [`IpcError::ServerNotAnswering`] (retryable); the client then cleans up dead nodes and
 //! re-opens its ports on the next call, so an actor survives a restarted server by retrying.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use iceoryx2::pending_response::PendingResponse;
@@ -62,6 +64,7 @@ pub struct CompletionClient {
     timeout: Duration,
     client: u32,
     seq: u64,
+    stop: Arc<AtomicBool>,
 }
 
 impl CompletionClient {
@@ -91,6 +94,7 @@ impl CompletionClient {
             timeout,
             client: 0,
             seq: 0,
+            stop: Arc::new(AtomicBool::new(false)),
         };
         c.reconnect()?;
         Ok(c)
@@ -101,6 +105,36 @@ impl CompletionClient {
     pub fn with_client_number(mut self, client: u32) -> CompletionClient {
         self.client = client;
         self
+    }
+
+    /// Share `flag` as the termination flag: a SIGINT / SIGTERM that this client sees while
+    /// it waits sets it (and the wait ends with [`IpcError::Terminated`]); a flag set by its
+    /// owner ends the client's waits too. iceoryx2 hands a termination request to the first
+    /// node that looks, so a process with several nodes shares one flag among them.
+    pub fn with_stop_flag(mut self, flag: Arc<AtomicBool>) -> CompletionClient {
+        self.stop = flag;
+        self
+    }
+
+    /// Whether a termination request arrived (seen by this client or set on its flag).
+    pub fn termination_requested(&self) -> bool {
+        if self.stop.load(Ordering::Relaxed) {
+            return true;
+        }
+        if self.node.wait(Duration::ZERO).is_err() {
+            self.stop.store(true, Ordering::Relaxed);
+            return true;
+        }
+        false
+    }
+
+    fn check_termination(&self, during: &str) -> Result<(), IpcError> {
+        if self.termination_requested() {
+            return Err(IpcError::Terminated {
+                during: format!("{during} on {}", self.service),
+            });
+        }
+        Ok(())
     }
 
     /// The per-answer timeout.
@@ -159,6 +193,7 @@ impl CompletionClient {
         let deadline = Instant::now() + timeout;
         let probe = vec![crate::labels::UNKNOWN_CHANNEL as u8; self.cells * self.cells];
         loop {
+            self.check_termination("waiting for a completion server")?;
             match self.request(&probe, 1) {
                 Ok(_) => return Ok(()),
                 Err(e) if e.is_retryable() && Instant::now() < deadline => {
@@ -314,6 +349,7 @@ impl CompletionClient {
             if window.is_empty() {
                 return Ok(());
             }
+            self.check_termination("waiting for a completion")?;
             let now = Instant::now();
             if now >= deadline {
                 return Err(IpcError::ServerNotAnswering {

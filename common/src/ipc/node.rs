@@ -58,6 +58,12 @@ pub enum IpcError {
         /// The server's error text.
         detail: String,
     },
+    /// A termination request (SIGINT / SIGTERM) arrived while waiting.
+    #[error("termination request (SIGINT / SIGTERM) while {during}")]
+    Terminated {
+        /// What the process was waiting for.
+        during: String,
+    },
     /// File-system error while cleaning up a run's files.
     #[error("{path}: {source}")]
     Io {

@@ -242,6 +242,41 @@ pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
     from_bytes(&bytes, path)
 }
 
+/// Only the string metadata of a checkpoint (its header; the tensors are not read).
+pub fn read_metadata(path: &Path) -> Result<BTreeMap<String, String>, CheckpointError> {
+    use std::io::Read;
+    let io = |source| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let format = |detail: String| CheckpointError::Format {
+        path: path.to_path_buf(),
+        detail,
+    };
+    let mut f = std::fs::File::open(path).map_err(io)?;
+    let mut len = [0u8; 8];
+    f.read_exact(&mut len).map_err(io)?;
+    let n = u64::from_le_bytes(len);
+    let size = f.metadata().map_err(io)?.len();
+    if n > 100_000_000 || n + 8 > size {
+        return Err(format(format!(
+            "header of {n} bytes in a file of {size} bytes (truncated or not safetensors)"
+        )));
+    }
+    let mut header = vec![0u8; n as usize];
+    f.read_exact(&mut header).map_err(io)?;
+    let v: serde_json::Value =
+        serde_json::from_slice(&header).map_err(|e| format(format!("header: {e}")))?;
+    Ok(v.get("__metadata__")
+        .and_then(|m| m.as_object())
+        .map(|m| {
+            m.iter()
+                .filter_map(|(k, v)| Some((k.clone(), v.as_str()?.to_string())))
+                .collect()
+        })
+        .unwrap_or_default())
+}
+
 /// Parse the bytes of a safetensors file (from disk or a message); `origin` names them in
 /// errors.
 pub fn from_bytes(bytes: &[u8], origin: &Path) -> Result<Checkpoint, CheckpointError> {
@@ -375,6 +410,18 @@ mod tests {
             ("a".to_string(), Tensor::from_vec(v, (3, 4), &Device::Cpu).unwrap()),
             ("b".to_string(), Tensor::zeros(2, candle_core::DType::F32, &Device::Cpu).unwrap()),
         ])
+    }
+
+    #[test]
+    fn metadata_is_read_without_the_tensors() {
+        let dir = std::env::temp_dir().join(format!("sscnav-meta-{}", std::process::id()));
+        let path = dir.join("c.safetensors");
+        let meta = BTreeMap::from([("transitions".to_string(), "42".to_string())]);
+        save(&path, &tensors(1.0), &meta).unwrap();
+        assert_eq!(read_metadata(&path).unwrap(), meta);
+        std::fs::write(&path, b"\x10\0\0\0\0\0\0\0{").unwrap();
+        assert!(read_metadata(&path).unwrap_err().to_string().contains("truncated"));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -19,6 +19,8 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use sscnav_common::completion::CompletionNets;
@@ -28,6 +30,9 @@ use sscnav_common::ipc::completion_service::{
     open_wake_service,
 };
 use sscnav_common::ipc::server_to_actor::{CompletionStatus, response_len};
+use sscnav_common::ipc::heartbeat::{
+    Heartbeat, HeartbeatService, ProcessKind, STATE_RUNNING, STATE_STOPPING, heartbeats_service,
+};
 use sscnav_common::ipc::services::Channel;
 use sscnav_common::ipc::{IpcError, RunPrefix, create_node};
 use tracing::{debug, info, warn};
@@ -36,6 +41,9 @@ pub use answer::check_request;
 
 /// How often dead nodes (crashed clients or servers) are cleaned up.
 const CLEANUP_EVERY: Duration = Duration::from_secs(2);
+
+/// Time between heartbeats.
+const HEARTBEAT_EVERY: Duration = Duration::from_secs(1);
 
 /// Why [`Server::run`] returned.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -88,7 +96,33 @@ pub struct Server {
     core: Core,
     wake: Listener<ipc::Service>,
     _wake_service: WakeService,
+    beat: Beat,
     node: Node<ipc::Service>,
+}
+
+/// The heartbeat publisher (its own struct so the loop can beat while the WaitSet borrows
+/// the listener).
+#[derive(Debug)]
+struct Beat {
+    publisher: Publisher<ipc::Service, Heartbeat, ()>,
+    _service: HeartbeatService,
+    seq: u64,
+}
+
+impl Beat {
+    fn send(&mut self, answered: u64, state: u8, rate: f32) -> Result<(), IpcError> {
+        let mut hb = Heartbeat::new(ProcessKind::CompletionServer, 0, self.seq, state);
+        self.seq += 1;
+        hb.requests = answered;
+        hb.rate = rate;
+        self.publisher
+            .send_copy(hb)
+            .map(|_| ())
+            .map_err(|e| IpcError::iceoryx("sending a heartbeat", e))?;
+        self.publisher
+            .update_connections()
+            .map_err(|e| IpcError::iceoryx("updating heartbeat connections", e))
+    }
 }
 
 impl Server {
@@ -115,6 +149,11 @@ impl Server {
             .notifier_builder()
             .create()
             .map_err(|e| IpcError::iceoryx("client wake-up notifier", e))?;
+        let heartbeat_service = heartbeats_service(&node, run)?;
+        let heartbeats = heartbeat_service
+            .publisher_builder()
+            .create()
+            .map_err(|e| IpcError::iceoryx("creating the heartbeat publisher", e))?;
         let completion = open_completion_service(&node, run)?;
         let server = completion
             .server_builder()
@@ -139,6 +178,11 @@ impl Server {
             },
             wake,
             _wake_service: wake_service,
+            beat: Beat {
+                publisher: heartbeats,
+                _service: heartbeat_service,
+                seq: 0,
+            },
             node,
         })
     }
@@ -161,9 +205,22 @@ impl Server {
         self.core.serve_batch()
     }
 
+    /// Publish a heartbeat: `requests` = requests answered so far, `rate` = requests per
+    /// second since the previous one.
+    pub fn heartbeat(&mut self, state: u8, rate: f32) -> Result<(), IpcError> {
+        self.beat.send(self.core.stats.answered, state, rate)
+    }
+
     /// Serve until SIGINT / SIGTERM; `wait_timeout` bounds each wait (a lost wake-up costs
-    /// at most that).
+    /// at most that). A heartbeat goes out about once a second (at least every
+    /// `wait_timeout`), a last one with the stopping state on the way out.
     pub fn run(&mut self, wait_timeout: Duration) -> Result<StopReason, IpcError> {
+        let reason = self.serve_loop(wait_timeout)?;
+        self.heartbeat(STATE_STOPPING, 0.0)?;
+        Ok(reason)
+    }
+
+    fn serve_loop(&mut self, wait_timeout: Duration) -> Result<StopReason, IpcError> {
         let waitset = WaitSetBuilder::new()
             .create::<ipc::Service>()
             .map_err(|e| IpcError::iceoryx("creating the WaitSet", e))?;
@@ -171,6 +228,8 @@ impl Server {
             .attach_notification(&self.wake)
             .map_err(|e| IpcError::iceoryx("attaching the wake-up listener", e))?;
         let mut last_cleanup = Instant::now();
+        self.beat.send(self.core.stats.answered, STATE_RUNNING, 0.0)?;
+        let mut last_beat = (Instant::now(), self.core.stats.answered);
         info!(
             service = %self.core.service,
             cells = self.core.cells,
@@ -191,6 +250,12 @@ impl Server {
             }
             if sscnav_common::ipc::supervisor_gone() {
                 return Ok(StopReason::SupervisorGone);
+            }
+            if last_beat.0.elapsed() >= HEARTBEAT_EVERY {
+                let answered = self.core.stats.answered;
+                let rate = (answered - last_beat.1) as f32 / last_beat.0.elapsed().as_secs_f32();
+                self.beat.send(answered, STATE_RUNNING, rate)?;
+                last_beat = (Instant::now(), answered);
             }
             if last_cleanup.elapsed() >= CLEANUP_EVERY {
                 let c = self.node.try_cleanup_dead_nodes();

@@ -253,6 +253,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         grace: secs(args.grace_s, "grace-s")?,
         ready_timeout: secs(args.ready_timeout_s, "ready-timeout-s")?,
         sample_every: secs(args.sample_s, "sample-s")?,
+        learner_budget: Some(rf.learner.total_updates),
         ..Policy::default()
     };
     let outcome = Supervisor::new(&dir, specs, prefix, ipc, state, policy, args.quiet)?.run();

@@ -45,6 +45,9 @@ pub struct Policy {
     pub tick: Duration,
     /// Time between progress samples.
     pub sample_every: Duration,
+    /// The learner's `total_updates`: a learner that exits 0 has finished the run only when
+    /// its last heartbeat reached it (`None`: any clean exit of the learner finishes).
+    pub learner_budget: Option<u64>,
 }
 
 impl Default for Policy {
@@ -58,6 +61,7 @@ impl Default for Policy {
             ready_timeout: Duration::from_secs(120),
             tick: Duration::from_millis(100),
             sample_every: Duration::from_secs(2),
+            learner_budget: None,
         }
     }
 }
@@ -105,6 +109,25 @@ pub struct Supervisor {
     processes_path: PathBuf,
     alive_seen: std::collections::HashSet<u32>,
     last_logged: f64,
+    /// The learner checkpoint's (transitions received, lost) when this launch began.
+    accounting_base: (u64, u64),
+}
+
+/// Every transition the actors of one launch published, accounted for at the end: received
+/// by the learner or counted lost by it (both as increases over the checkpoint this launch
+/// resumed from), or published after the learner had stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct Accounting {
+    /// Published by the actor processes of this launch (their last heartbeats).
+    pub published: u64,
+    /// Received by the learner during this launch (kept in its final checkpoint).
+    pub received: u64,
+    /// Counted lost by the learner during this launch (sequence gaps, learner restarts).
+    pub lost: u64,
+    /// `published − received − lost`: positive when actors published after the learner
+    /// stopped (a finished budget), negative when a SIGKILLed actor's last heartbeat lagged
+    /// what it had sent.
+    pub unaccounted: i64,
 }
 
 impl Supervisor {
@@ -165,6 +188,7 @@ impl Supervisor {
             processes_path: dir.processes(),
             alive_seen: Default::default(),
             last_logged: 0.0,
+            accounting_base: checkpoint_counts(&dir.learner_checkpoint()),
         })
     }
 
@@ -181,14 +205,46 @@ impl Supervisor {
         self.sample();
         self.bar.finish_and_clear();
         let removed = self.clean_up();
+        let acc = self.accounting();
         self.events.write(
             "stopped",
-            json!({ "reason": reason, "removed_files": removed }),
+            json!({ "reason": reason, "removed_files": removed, "transitions": acc }),
         );
         if let Some(s) = &self.last_sample {
             tracing::info!("{}", status_line(s));
         }
+        tracing::info!(
+            "transitions of this launch: {} published = {} received + {} lost{}",
+            acc.published,
+            acc.received,
+            acc.lost,
+            match acc.unaccounted {
+                0 => String::new(),
+                u if u > 0 => format!(" + {u} published after the learner stopped"),
+                u => format!(" − {} (heartbeats of killed actors lag)", -u),
+            }
+        );
         result
+    }
+
+    /// The transitions of this launch, from the last heartbeats.
+    pub fn accounting(&self) -> Accounting {
+        let t = self.book.totals(&|_| false);
+        let (base_received, base_lost) = self.accounting_base;
+        let (received, lost) = if self.book.has(ProcessKind::Learner) {
+            (
+                t.received.saturating_sub(base_received),
+                t.lost.saturating_sub(base_lost),
+            )
+        } else {
+            (0, 0)
+        };
+        Accounting {
+            published: t.published,
+            received,
+            lost,
+            unaccounted: t.published as i64 - received as i64 - lost as i64,
+        }
     }
 
     fn ipc(&self) -> &IpcWatch {
@@ -312,11 +368,15 @@ impl Supervisor {
     fn check(&mut self, i: usize) -> anyhow::Result<Option<Outcome>> {
         let now = Instant::now();
         let role = self.slots[i].spec.role;
+        let mut pid = 0;
         let exited = match &mut self.slots[i].state {
-            State::Running { child, since } => child
-                .try_wait()
-                .with_context(|| format!("waiting for {}", role.name()))?
-                .map(|s| (Exit::from_status(s), since.elapsed())),
+            State::Running { child, since } => {
+                pid = child.id();
+                child
+                    .try_wait()
+                    .with_context(|| format!("waiting for {}", role.name()))?
+                    .map(|s| (Exit::from_status(s), since.elapsed()))
+            }
             State::Pending { at } if now >= *at => {
                 if crate::signals::termination_requested() {
                     return Ok(Some(Outcome::Interrupted));
@@ -335,7 +395,7 @@ impl Supervisor {
             self.slots[i].state = State::Stopped;
             return Ok(Some(Outcome::Interrupted));
         }
-        if role == Role::Learner && exit.is_success() {
+        if role == Role::Learner && exit.is_success() && self.learner_done(pid) {
             self.record_exit(i, exit, true);
             self.slots[i].state = State::Stopped;
             tracing::info!("the learner finished its budget: ending the run");
@@ -397,6 +457,21 @@ impl Supervisor {
         );
         tracing::warn!("restarting {name} in {:.1} s", delay.as_secs_f64());
         Ok(None)
+    }
+
+    /// Whether learner process `pid` reached the budget (its last heartbeat says so). A
+    /// learner that exited 0 short of it was asked to stop (SIGTERM / SIGINT to it alone, or
+    /// the first sign of a Ctrl-C to the whole group): that is not the end of the run.
+    fn learner_done(&mut self, pid: u32) -> bool {
+        self.receive_heartbeats();
+        let Some(budget) = self.policy.learner_budget else {
+            return true;
+        };
+        let updates = self.book.of_pid(pid).map_or(0, |h| h.updates);
+        if updates < budget {
+            tracing::info!("the learner stopped at {updates} of {budget} updates");
+        }
+        updates >= budget
     }
 
     fn running_pids(&self) -> Vec<u32> {
@@ -574,6 +649,15 @@ impl Supervisor {
             }
         }
     }
+}
+
+/// (transitions, lost) in a learner checkpoint's metadata; zeros without one.
+fn checkpoint_counts(path: &std::path::Path) -> (u64, u64) {
+    let Ok(meta) = sscnav_common::nets::checkpoint::read_metadata(path) else {
+        return (0, 0);
+    };
+    let get = |k: &str| meta.get(k).and_then(|v| v.parse().ok()).unwrap_or(0);
+    (get("transitions"), get("lost"))
 }
 
 #[cfg(test)]
