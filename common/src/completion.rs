@@ -255,6 +255,7 @@ impl CompletionNets {
             detail: e.to_string(),
         })?;
         let ckpt = checkpoint::read(path)?;
+        ckpt.expect_format(path, &[CHECKPOINT_FORMAT])?;
         for (k, v) in cfg.metadata() {
             ckpt.expect_meta(path, &k, &v)?;
         }

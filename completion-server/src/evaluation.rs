@@ -212,8 +212,9 @@ pub struct EvalOptions {
     pub out: PathBuf,
     /// Network preset.
     pub preset: sscnav_common::nets::Preset,
-    /// Samples evaluated (all 4 inputs of each).
-    pub samples: usize,
+    /// Samples evaluated (all 4 inputs of each), the first ones of the dataset; `None` =
+    /// every sample. More than the dataset holds is refused.
+    pub samples: Option<usize>,
     /// Maps per inference batch.
     pub batch: usize,
     /// Samples shown in the Fig. 4 picture.
@@ -259,7 +260,21 @@ pub fn evaluate(opts: &EvalOptions) -> anyhow::Result<EvalReport> {
     );
     let (mut c_all, mut ok_all, mut b_all) = (Vec::new(), Vec::new(), Vec::new());
     let (mut c_un, mut ok_un) = (Vec::new(), Vec::new());
-    let pairs: Vec<(usize, usize)> = (0..opts.samples.min(ds.len()))
+    let samples = match opts.samples {
+        Some(k) if k > ds.len() => anyhow::bail!(
+            "--samples {k}: the dataset {} holds only {} samples",
+            opts.data.display(),
+            ds.len()
+        ),
+        Some(k) => k,
+        None => ds.len(),
+    };
+    tracing::info!(
+        "evaluating {samples} of {} samples ({} maps)",
+        ds.len(),
+        samples * INPUTS_PER_SAMPLE
+    );
+    let pairs: Vec<(usize, usize)> = (0..samples)
         .flat_map(|i| (0..INPUTS_PER_SAMPLE).map(move |k| (i, k)))
         .collect();
     let bar = indicatif::ProgressBar::new(pairs.len() as u64);

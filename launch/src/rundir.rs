@@ -176,9 +176,18 @@ pub fn differing_keys(a: &RunFile, b: &RunFile) -> Vec<String> {
 
 /// Write `text` to `path` atomically (temporary file + rename).
 pub fn write_atomic(path: &Path, text: &str) -> anyhow::Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))
+    // A temp file beside it (`<name>.<pid>.tmp`, removed when the write fails: a full disk
+    // leaves nothing behind) and a rename.
+    sscnav_common::nets::checkpoint::write_atomic(path, text.as_bytes())?;
+    Ok(())
+}
+
+/// Remove temp files that a killed launch left beside `paths` (see [`write_atomic`]).
+pub fn remove_stale_temps(paths: &[PathBuf]) -> usize {
+    paths
+        .iter()
+        .map(|p| sscnav_common::nets::checkpoint::remove_stale_temps(p))
+        .sum()
 }
 
 /// Launch's resumable state (`launch-state.json`): counters that make a restarted or resumed

@@ -115,6 +115,12 @@ impl Run {
             "weights = \"weights/completion-default.safetensors\"",
             &format!("weights = {:?}", weights.display().to_string()),
         );
+        let episodes = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/episodes/test.json");
+        set(
+            &mut text,
+            "eval_episodes = \"data/episodes/test.json\"",
+            &format!("eval_episodes = {:?}", episodes.display().to_string()),
+        );
         let run_file = root.join("run.toml");
         std::fs::write(&run_file, text).unwrap();
         Run {
@@ -637,6 +643,34 @@ fn a_run_file_with_an_unknown_key_or_an_impossible_value_is_refused_naming_the_k
         assert!(err.contains(key) && err.contains("run.toml"), "{to}: {err}");
         assert!(!run.run_dir.exists(), "{to}: a run directory was created");
     }
+    run.assert_clean();
+    // A missing evaluation episode file stops `launch train` before anything starts.
+    let missing = good.replacen("episodes/test.json", "episodes/nope.json", 1);
+    assert_ne!(missing, good);
+    std::fs::write(&run.run_file, missing).unwrap();
+    let out = Command::new(bin_path("launch").unwrap())
+        .args(["train", run.run_file.to_str().unwrap(), "--run-dir"])
+        .arg(&run.run_dir)
+        .args(["--prefix", run.prefix.as_str(), "--quiet"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("houses.eval_episodes") && err.contains("nope.json"), "{err}");
+    assert!(!run.run_dir.exists());
+    // A corrupt launch-state.json is refused naming it, and leaves no shared-memory files.
+    std::fs::write(&run.run_file, &good).unwrap();
+    std::fs::create_dir_all(&run.run_dir).unwrap();
+    std::fs::write(run.run_dir.join("launch-state.json"), "{\"launches\": ").unwrap();
+    let out = Command::new(bin_path("launch").unwrap())
+        .args(["train", run.run_file.to_str().unwrap(), "--run-dir"])
+        .arg(&run.run_dir)
+        .args(["--prefix", run.prefix.as_str(), "--quiet"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("launch-state.json"), "{err}");
     run.assert_clean();
 }
 

@@ -438,6 +438,22 @@ fn sigterm_and_sigint_stop_the_server_with_exit_code_0() {
 }
 
 #[test]
+fn a_standalone_server_stopped_with_sigint_leaves_no_files_of_its_prefix() {
+    let mut run = Run::new("serve-alone");
+    let server = run.spawn_server(1);
+    let t0 = Instant::now();
+    while !run.server_log(1).contains("serving completions") {
+        assert!(t0.elapsed() < WATCHDOG, "{}", run.server_log(1));
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(!run_files(&run.prefix).unwrap().is_empty());
+    let status = run.stop(server, "INT");
+    assert_eq!(status.code(), Some(0), "{}", run.server_log(1));
+    let left = run_files(&run.prefix).unwrap();
+    assert!(left.is_empty(), "left behind: {left:?}\n{}", run.server_log(1));
+}
+
+#[test]
 fn a_client_waits_for_a_restarted_server() {
     let mut run = Run::new("serve-restart");
     let first = run.spawn_server(2);

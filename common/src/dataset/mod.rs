@@ -199,6 +199,24 @@ pub enum DatasetError {
     #[error("bad datagen configuration: {0}")]
     Config(String),
     /// A sample index past the end.
+    /// A stored map holds a byte that is no map channel (corrupt shard).
+    #[error(
+        "{path}: sample {sample} (dataset index {index}), {map}: label {label} at cell {cell} (expected 0..=40)"
+    )]
+    BadLabel {
+        /// The shard file.
+        path: std::path::PathBuf,
+        /// Sample index within the shard.
+        sample: usize,
+        /// Sample index within the dataset.
+        index: usize,
+        /// Which map: `ground truth` or `input k`.
+        map: String,
+        /// Cell index (row-major).
+        cell: usize,
+        /// The byte found.
+        label: u8,
+    },
     #[error("sample {index} out of range (dataset has {len})")]
     OutOfRange {
         /// Index asked for.

@@ -58,6 +58,15 @@ impl Dataset {
             }
             let path = dir.join(&entry.file);
             let bytes = std::fs::read(&path).map_err(|e| DatasetError::io(&path, e))?;
+            // The size first: a checksum read from a cut-off tail says nothing.
+            if bytes.len() as u64 != entry.bytes {
+                return Err(DatasetError::mismatch(
+                    &path,
+                    "file size listed in the manifest (truncated or overwritten?)",
+                    format!("{} bytes", entry.bytes),
+                    format!("{} bytes", bytes.len()),
+                ));
+            }
             let v = verify_shard(&path, &bytes, cfg, k)?;
             let sum = format!("{:016x}", v.checksum);
             if sum != entry.fnv1a64 || bytes.len() as u64 != entry.bytes {
@@ -147,6 +156,26 @@ impl Dataset {
             .file
             .read_exact_at(&mut buf, off)
             .map_err(|e| DatasetError::io(&shard.path, e))?;
+        for (m, map) in buf.chunks_exact(n2).enumerate() {
+            if let Some((cell, &label)) = map
+                .iter()
+                .enumerate()
+                .find(|(_, v)| usize::from(**v) > crate::labels::UNKNOWN_CHANNEL)
+            {
+                return Err(DatasetError::BadLabel {
+                    path: shard.path.clone(),
+                    sample: j,
+                    index: i,
+                    map: if m == 0 {
+                        "ground truth".into()
+                    } else {
+                        format!("input {}", m - 1)
+                    },
+                    cell,
+                    label,
+                });
+            }
+        }
         let mut parts = buf.chunks_exact(n2).map(<[u8]>::to_vec);
         let gt = parts.next().unwrap_or_default();
         let inputs = std::array::from_fn(|_| parts.next().unwrap_or_default());

@@ -132,7 +132,7 @@ fn truncated_or_corrupt_shard_is_named_and_regenerated() {
     std::fs::write(&p1, &good[1][..good[1].len() - 100]).unwrap();
     let err = Dataset::open(&dir).unwrap_err().to_string();
     assert!(
-        err.contains("shard-00001.bin") && err.contains("checksum"),
+        err.contains("shard-00001.bin") && err.contains("file size") && err.contains("truncated"),
         "{err}"
     );
     // One flipped payload byte.
@@ -290,6 +290,38 @@ fn incomplete_dataset_is_refused_by_the_reader() {
     let err = Dataset::open(&dir).unwrap_err().to_string();
     assert!(
         err.contains("manifest.json") && err.contains("shards listed"),
+        "{err}"
+    );
+}
+
+#[test]
+fn an_out_of_range_label_names_shard_sample_map_and_cell() {
+    let cfg = small(4, 2);
+    let dir = tmp("badlabel");
+    write(&dir, &cfg);
+    // Shard 1, its sample 1 (dataset index 3), input 2, cell 5 := 77, checksums kept valid.
+    let p1 = dir.join(shard_file_name(1));
+    let mut bytes = std::fs::read(&p1).unwrap();
+    let hlen = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+    let n2 = cfg.map.cells * cfg.map.cells;
+    let at = 16 + hlen + n2 * (1 + crate::dataset::INPUTS_PER_SAMPLE) + n2 * 3 + 5;
+    bytes[at] = 77;
+    let body = bytes.len() - 8;
+    let sum = super::fnv1a64(&bytes[..body]);
+    bytes[body..].copy_from_slice(&sum.to_le_bytes());
+    std::fs::write(&p1, &bytes).unwrap();
+    let mpath = dir.join(MANIFEST_NAME);
+    let mut m: Manifest = serde_json::from_slice(&std::fs::read(&mpath).unwrap()).unwrap();
+    m.shards[1].fnv1a64 = format!("{sum:016x}");
+    std::fs::write(&mpath, serde_json::to_vec(&m).unwrap()).unwrap();
+    let ds = Dataset::open(&dir).unwrap();
+    assert!(ds.get(2).is_ok());
+    let err = ds.get(3).unwrap_err().to_string();
+    assert!(
+        err.contains("shard-00001.bin")
+            && err.contains("sample 1 (dataset index 3)")
+            && err.contains("input 2")
+            && err.contains("label 77 at cell 5"),
         "{err}"
     );
 }

@@ -335,6 +335,7 @@ impl QNet {
     /// online network). Returns the update counter.
     pub fn load_file(&self, path: &Path) -> Result<u64, CheckpointError> {
         let ckpt = checkpoint::read(path)?;
+        ckpt.expect_format(path, &[Q_FORMAT, super::train::CHECKPOINT_FORMAT])?;
         let format = ckpt.metadata.get("format").cloned().unwrap_or_default();
         self.cfg.check_metadata(&ckpt, path)?;
         if format == super::train::CHECKPOINT_FORMAT {

@@ -594,6 +594,29 @@ fn checkpoints_round_trip_and_another_preset_or_variant_is_refused() {
     let q = QNet::new(&qcfg(Variant::Sscnav), 9).unwrap();
     assert_eq!(q.load_file(&path).unwrap(), 2);
     assert_eq!(q.q_of_state(&s1).unwrap(), q_saved);
+    // Files of another kind say what they are and what was needed.
+    let comp = dir.join("completion.safetensors");
+    let ccfg = crate::completion::CompletionConfig {
+        preset: Preset::Default,
+        cells: CELLS,
+        backend: crate::nets::ConvBackend::Fast,
+    };
+    let (nets, vm) = crate::completion::CompletionNets::init(&ccfg).unwrap();
+    nets.save(&vm, &comp, &BTreeMap::new()).unwrap();
+    let err = q.load_file(&comp).unwrap_err().to_string();
+    assert!(
+        err.contains("completion + confidence checkpoint") && err.contains("Q-network weights"),
+        "{err}"
+    );
+    let err = tr.load(&comp).unwrap_err().to_string();
+    assert!(err.contains("completion + confidence") && err.contains("learner checkpoint"), "{err}");
+    let blob = dir.join("q.safetensors");
+    std::fs::write(&blob, q.to_blob(2).unwrap()).unwrap();
+    let Err(err) = crate::completion::CompletionNets::load(&ccfg, &blob) else {
+        panic!("Q weights loaded as completion weights");
+    };
+    let err = err.to_string();
+    assert!(err.contains("this is Q-network weights") && err.contains("completion"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

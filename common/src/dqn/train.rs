@@ -230,7 +230,7 @@ impl DqnTrainer {
     /// Returns the checkpoint's metadata (the caller's counters).
     pub fn load(&mut self, path: &Path) -> Result<BTreeMap<String, String>, CheckpointError> {
         let ckpt = checkpoint::read(path)?;
-        ckpt.expect_meta(path, "format", CHECKPOINT_FORMAT)?;
+        ckpt.expect_format(path, &[CHECKPOINT_FORMAT])?;
         self.online.config().check_metadata(&ckpt, path)?;
         let num = |key: &str| -> Result<u64, CheckpointError> {
             ckpt.metadata

@@ -181,7 +181,7 @@ pub fn episode_results_service(
         .map_err(|e| IpcError::iceoryx(format!("opening {name}"), e))
 }
 
-/// Open (or create) a wake event (`Channel::TransitionsWake`, `Channel::WeightsWake`, …).
+/// Open (or create) a wake event (`Channel::TransitionsWake`).
 pub fn wake_service(
     node: &Node<ipc::Service>,
     run: &str,

@@ -242,6 +242,29 @@ pub fn remove_run_files(prefix: &RunPrefix) -> Result<usize, IpcError> {
     Ok(files.len())
 }
 
+/// [`remove_run_files`] when no live node of run `prefix` is left (dead ones are cleaned
+/// up first): what a process that used the prefix on its own (a standalone server, a refused
+/// launch) does on its way out, after dropping its node. Returns how many files were
+/// removed (0 while another process of the run is alive).
+pub fn remove_run_files_if_unused(prefix: &RunPrefix) -> Result<usize, IpcError> {
+    let cfg = prefix.config()?;
+    let mut alive = 0usize;
+    let listed = Node::<ipc::Service>::list(&cfg, |state| {
+        match state {
+            NodeState::Alive(_) => alive += 1,
+            NodeState::Dead(view) => {
+                let _ = view.try_remove_stale_resources();
+            }
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => alive += 1,
+        }
+        CallbackProgression::Continue
+    });
+    if listed.is_err() || alive > 0 {
+        return Ok(0);
+    }
+    remove_run_files(prefix)
+}
+
 /// Environment variable through which `launch` tells each child its own pid.
 pub const SUPERVISOR_PID_ENV: &str = "SSCNAV_SUPERVISOR_PID";
 

@@ -98,9 +98,9 @@ pub enum Channel {
     TransitionsWake,
     /// Publish-subscribe (history 1): Q-network weights, learner → every actor.
     Weights,
-    /// Event: the learner wakes actors after publishing new weights.
-    WeightsWake,
-    /// Publish-subscribe: finished episodes' results, actors → learner and launch.
+    /// Publish-subscribe: finished episodes' results, actors → observers (no process of the
+    /// run needs them: launch reads the actors' `episodes.jsonl`; tools and foreign clients
+    /// such as `docs/clients/python_client.py` subscribe).
     EpisodeResults,
     /// Publish-subscribe: liveness and progress, every process → launch.
     Heartbeats,
@@ -108,14 +108,13 @@ pub enum Channel {
 
 impl Channel {
     /// Every channel, for listings and clean-up.
-    pub const ALL: [Channel; 9] = [
+    pub const ALL: [Channel; 8] = [
         Channel::Completion,
         Channel::CompletionServerWake,
         Channel::CompletionClientWake,
         Channel::Transitions,
         Channel::TransitionsWake,
         Channel::Weights,
-        Channel::WeightsWake,
         Channel::EpisodeResults,
         Channel::Heartbeats,
     ];
@@ -129,7 +128,6 @@ impl Channel {
             Channel::Transitions => "transitions",
             Channel::TransitionsWake => "transitions/wake",
             Channel::Weights => "weights",
-            Channel::WeightsWake => "weights/wake",
             Channel::EpisodeResults => "episode-results",
             Channel::Heartbeats => "heartbeats",
         }

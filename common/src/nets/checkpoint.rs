@@ -74,6 +74,17 @@ pub enum CheckpointError {
         /// Value in the file (`None` = absent).
         found: Option<String>,
     },
+    /// A checkpoint of another kind than the reader needs (completion weights given where
+    /// Q weights are expected, an older format, …).
+    #[error("{path}: this is {found}; expected {expected}")]
+    WrongKind {
+        /// The file.
+        path: PathBuf,
+        /// What the file is (from its `format` metadata).
+        found: String,
+        /// What the reader takes.
+        expected: String,
+    },
     /// A tensor holds NaN or infinite values (a diverged run's weights).
     #[error(
         "{path}: tensor {name:?} holds {count} non-finite value(s) (first at flat index {first}: {value}); weights of a diverged run?"
@@ -98,6 +109,42 @@ pub enum CheckpointError {
         /// candle's error.
         detail: String,
     },
+}
+
+/// What a checkpoint with `format` metadata `format` is, in words (for errors).
+pub fn describe_format(format: Option<&str>) -> String {
+    match format {
+        Some("sscnav-completion-v1") => {
+            "a completion + confidence checkpoint (sscnav-completion-v1, from completion-server train-*)".into()
+        }
+        Some("sscnav-q-v2") => "Q-network weights (sscnav-q-v2, a learner broadcast)".into(),
+        Some("sscnav-learner-v2") => "a learner checkpoint (sscnav-learner-v2)".into(),
+        Some(f) if f.starts_with("sscnav-") => {
+            format!("a checkpoint of format {f} (another or an older version of sscnav-rs)")
+        }
+        Some(f) => format!("a safetensors file of format {f:?} (not written by sscnav-rs)"),
+        None => "a safetensors file without a `format` metadata key (not written by sscnav-rs)".into(),
+    }
+}
+
+impl Checkpoint {
+    /// Refuse a checkpoint whose `format` is none of `accepted`, saying what it is instead.
+    pub fn expect_format(&self, path: &Path, accepted: &[&str]) -> Result<(), CheckpointError> {
+        let format = self.metadata.get("format").map(String::as_str);
+        if format.is_some_and(|f| accepted.contains(&f)) {
+            return Ok(());
+        }
+        let expected = accepted
+            .iter()
+            .map(|f| describe_format(Some(f)))
+            .collect::<Vec<_>>()
+            .join(" or ");
+        Err(CheckpointError::WrongKind {
+            path: path.to_path_buf(),
+            found: describe_format(format),
+            expected,
+        })
+    }
 }
 
 /// A checkpoint's contents.

@@ -24,9 +24,10 @@ pub struct Args {
     /// Network preset of the weights.
     #[arg(long, default_value = "default")]
     pub preset: Preset,
-    /// Samples evaluated (each with its 4 inputs).
-    #[arg(long, default_value_t = 500)]
-    pub samples: usize,
+    /// Samples evaluated (each with its 4 inputs), the dataset's first ones; default every
+    /// sample. More than the dataset holds is an error.
+    #[arg(long)]
+    pub samples: Option<usize>,
     /// Maps per inference batch.
     #[arg(long, default_value_t = 16)]
     pub batch: usize,

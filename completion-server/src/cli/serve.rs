@@ -53,8 +53,17 @@ pub fn run(args: Args) -> Result<()> {
     })?;
     let mut server = Server::open(&args.prefix, &args.run, nets, args.max_batch)
         .with_context(|| format!("opening the completion services of run {:?}", args.run))?;
-    let reason = server.run(Duration::from_millis(args.wait_timeout_ms.max(1)))?;
+    let served = server.run(Duration::from_millis(args.wait_timeout_ms.max(1)));
     let s = server.stats();
+    // The last process of the prefix (a standalone server) removes its files; under launch
+    // the others are still there and launch removes them at the end.
+    drop(server);
+    match sscnav_common::ipc::node::remove_run_files_if_unused(&args.prefix) {
+        Ok(0) => {}
+        Ok(n) => info!(files = n, "removed the prefix's files (no other process uses it)"),
+        Err(e) => tracing::warn!("removing the files of prefix {}: {e}", args.prefix),
+    }
+    let reason = served?;
     info!(
         ?reason,
         requests = s.requests,

@@ -286,3 +286,50 @@ fn tune_prior_folds_the_adjustment_into_the_head_bias_and_refuses_held_out_or_ad
         "{err}"
     );
 }
+
+#[test]
+fn eval_refuses_more_samples_than_the_dataset_and_non_finite_weights() {
+    use crate::evaluation::{EvalOptions, evaluate};
+    use sscnav_common::completion::{CompletionConfig, CompletionNets};
+    let tmp = TempDir::new("evalsamples");
+    let data = tmp.0.join("data");
+    tiny_dataset(&data, 3);
+    let cfg = CompletionConfig {
+        preset: Preset::Default,
+        cells: 64,
+        backend: ConvBackend::Fast,
+    };
+    let (nets, varmap) = CompletionNets::init(&cfg).unwrap();
+    let weights = tmp.0.join("w.safetensors");
+    nets.save(&varmap, &weights, &BTreeMap::new()).unwrap();
+    let eval = |weights: &Path, samples| {
+        evaluate(&EvalOptions {
+            weights: weights.to_path_buf(),
+            data: data.clone(),
+            out: tmp.0.join("eval"),
+            preset: Preset::Default,
+            samples,
+            batch: 4,
+            figure_samples: 1,
+        })
+    };
+    assert_eq!(eval(&weights, Some(2)).unwrap().maps, 8);
+    assert_eq!(eval(&weights, None).unwrap().maps, 12);
+    let e = format!("{:#}", eval(&weights, Some(100)).unwrap_err());
+    assert!(e.contains("--samples 100") && e.contains("only 3"), "{e}");
+    // Weights of a diverged run: refused at load, not evaluated to an ECE of NaN.
+    let mut ck = sscnav_common::nets::checkpoint::read(&weights).unwrap();
+    let name = ck.tensors.keys().find(|k| k.starts_with("confidence.")).unwrap().clone();
+    let t = &ck.tensors[&name];
+    let nan = (t.ones_like().unwrap() * f64::NAN).unwrap();
+    ck.tensors.insert(name.clone(), nan);
+    let bad = tmp.0.join("nan.safetensors");
+    sscnav_common::nets::checkpoint::save(
+        &bad,
+        &ck.tensors.clone().into_iter().collect(),
+        &ck.metadata,
+    )
+    .unwrap();
+    let e = format!("{:#}", eval(&bad, None).unwrap_err());
+    assert!(e.contains("non-finite") && e.contains(&name), "{e}");
+}

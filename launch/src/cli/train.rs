@@ -190,9 +190,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             rf.completion.weights.display()
         );
     }
+    if !rf.houses.eval_episodes.is_file() {
+        anyhow::bail!(
+            "{}: houses.eval_episodes = {}: no such file (sample one with `actor episodes sample`, or point the key at an episode file)",
+            args.run_file.display(),
+            rf.houses.eval_episodes.display()
+        );
+    }
     let dir = RunDir::for_run(&rf, args.run_dir.as_deref());
     dir.create()?;
     let _lock = DirLock::acquire(&dir)?;
+    let stale = crate::rundir::remove_stale_temps(&[dir.config(), dir.state(), dir.processes()]);
+    if stale > 0 {
+        tracing::info!("removed {stale} temp file(s) of an interrupted write");
+    }
     if dir.config().exists() {
         let old = RunFile::load(&dir.config())?;
         let diff = differing_keys(&old, &rf);
@@ -219,6 +230,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.actor_completion,
     )?;
 
+    // Read (and so check) the state before anything of the run's IPC exists.
+    let mut state = LaunchState::load(&dir.state())?;
     crate::signals::install();
     let ipc = IpcWatch::new(&prefix, &rf.run.name)?;
     let alive = ipc.alive_nodes();
@@ -227,9 +240,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "iceoryx2 prefix {prefix} is in use by live nodes {alive:?} (another run, or children of a killed launch?): stop them or pass another --prefix"
         );
     }
+    // From here on a refusal removes the files launch's own node created.
+    let ipc = RefusalCleanup {
+        ipc: Some(ipc),
+        prefix: &prefix,
+    };
     // Nothing is written into the run directory before every check passed.
     write_atomic(&dir.config(), &rf.to_toml())?;
-    let mut state = LaunchState::load(&dir.state())?;
     state.launches += 1;
     state.save(&dir.state())?;
     EventLog::open(&dir.events())?.write(
@@ -256,6 +273,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         learner_budget: Some(rf.learner.total_updates),
         ..Policy::default()
     };
+    let ipc = ipc.disarm();
     let outcome = Supervisor::new(&dir, specs, prefix, ipc, state, policy, args.quiet)?.run();
     if !args.no_plots {
         match crate::plots::write_plots(&dir) {
@@ -277,4 +295,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ),
     }
     Ok(())
+}
+
+/// Launch's node between its creation and the supervisor: dropped on a refusal, and then
+/// the prefix's files removed when no other node uses them (iceoryx2 leaves its
+/// `…global_mgmt` segment behind when the last node goes).
+struct RefusalCleanup<'a> {
+    ipc: Option<IpcWatch>,
+    prefix: &'a RunPrefix,
+}
+
+impl RefusalCleanup<'_> {
+    fn disarm(mut self) -> IpcWatch {
+        self.ipc.take().expect("armed until disarmed")
+    }
+}
+
+impl Drop for RefusalCleanup<'_> {
+    fn drop(&mut self) {
+        if let Some(ipc) = self.ipc.take() {
+            drop(ipc);
+            if let Err(e) = sscnav_common::ipc::node::remove_run_files_if_unused(self.prefix) {
+                tracing::warn!("removing the files of prefix {}: {e}", self.prefix);
+            }
+        }
+    }
 }

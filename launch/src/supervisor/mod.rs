@@ -111,6 +111,9 @@ pub struct Supervisor {
     last_logged: f64,
     /// The learner checkpoint's (transitions received, lost) when this launch began.
     accounting_base: (u64, u64),
+    /// The last unexpected exit of a child and its log's last lines: the context of an
+    /// error of launch's own (a full disk shows first where a child writes).
+    last_failure: Option<String>,
 }
 
 /// Every transition the actors of one launch published, accounted for at the end: received
@@ -189,6 +192,7 @@ impl Supervisor {
             alive_seen: Default::default(),
             last_logged: 0.0,
             accounting_base: checkpoint_counts(&dir.learner_checkpoint()),
+            last_failure: None,
         })
     }
 
@@ -254,7 +258,12 @@ impl Supervisor {
     fn spawn(&mut self, i: usize) -> anyhow::Result<()> {
         let name = self.slots[i].spec.role.name();
         let index = self.state.next_spawn(&name);
-        self.state.save(&self.state_path)?;
+        if let Err(e) = self.state.save(&self.state_path) {
+            return Err(match &self.last_failure {
+                Some(f) => e.context(format!("launch could not record the restart; before that, {f}")),
+                None => e,
+            });
+        }
         let child = self.slots[i].spec.spawn(index)?;
         self.events.write(
             "spawn",
@@ -340,6 +349,12 @@ impl Supervisor {
             tracing::info!("{} {exit}", slot.spec.role.name());
         } else {
             tracing::warn!("{} {exit} after {uptime:.1} s", slot.spec.role.name());
+            self.last_failure = Some(format!(
+                "{} {exit}; last lines of {}:\n{}",
+                slot.spec.role.name(),
+                slot.spec.log.display(),
+                log_tail(&slot.spec.log, 5)
+            ));
         }
     }
 
