@@ -173,7 +173,32 @@ pub fn log_tail(path: &Path, n: usize) -> String {
         .rposition(|l| l.starts_with("==== launch: spawn"))
         .unwrap_or(0);
     let lines = &lines[from..];
-    lines[lines.len().saturating_sub(n)..].join("\n")
+    let tail = lines[lines.len().saturating_sub(n)..].join("\n");
+    // The spawn header is the marker line and the `$ command` line.
+    let logged = lines
+        .iter()
+        .skip(1)
+        .filter(|l| !l.starts_with("$ "))
+        .count();
+    if logged > 0 {
+        return tail;
+    }
+    // Nothing logged since the spawn: say whether the disk could take a line at all.
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let probe = dir.join(format!(".launch-probe.{}", std::process::id()));
+    let why = match std::fs::write(&probe, b"probe") {
+        Ok(()) => "nothing logged since this spawn (it failed before its first line)".to_string(),
+        Err(e) => format!(
+            "nothing logged since this spawn, and writing into {} fails: {e} (a full disk?)",
+            dir.display()
+        ),
+    };
+    let _ = std::fs::remove_file(&probe);
+    if tail.is_empty() {
+        why
+    } else {
+        format!("{tail}\n({why})")
+    }
 }
 
 /// Where the child binaries are: `dir` if given, else the directory of this executable
@@ -229,6 +254,15 @@ mod tests {
         assert_eq!(log.matches("out\n").count(), 2, "{log}");
         assert_eq!(log.matches("err\n").count(), 2, "{log}");
         assert!(log.contains("spawn 1 of actor-1"), "{log}");
+        assert_eq!(log_tail(&spec.log, 2), "out\nerr");
+        // A spawn that logged nothing says so instead of an empty tail.
+        std::fs::write(
+            &spec.log,
+            "==== launch: spawn 2 of actor-1 ====\n$ /bin/sh -c x\n",
+        )
+        .unwrap();
+        let tail = log_tail(&spec.log, 5);
+        assert!(tail.contains("nothing logged since this spawn"), "{tail}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -10,8 +10,8 @@
 //! Children are exec'd, so they start with default handlers and set up their own.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::OnceLock;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use iceoryx2_bb_posix::signal::SignalHandler;
 

@@ -469,7 +469,8 @@ fn a_killed_learner_loses_nothing_uncounted_and_a_group_sigint_ends_the_run() {
     let events = run.events();
     let restarts = events.iter().filter(|e| e["event"] == "restart").count();
     assert_eq!(
-        restarts, restarts_before,
+        restarts,
+        restarts_before,
         "a restart after the group SIGINT: {}",
         run.launch_output()
     );
@@ -477,7 +478,10 @@ fn a_killed_learner_loses_nothing_uncounted_and_a_group_sigint_ends_the_run() {
     assert_eq!(stopped["reason"], "interrupted", "{stopped}");
     let acc = &stopped["transitions"];
     assert_eq!(acc["unaccounted"], 0, "{acc}");
-    assert!(acc["lost"].as_u64().unwrap() > 0, "the learner's kill lost nothing? {acc}");
+    assert!(
+        acc["lost"].as_u64().unwrap() > 0,
+        "the learner's kill lost nothing? {acc}"
+    );
     assert!(acc["published"].as_u64().unwrap() > 0, "{acc}");
     for p in ["completion-server", "learner", "actor-0"] {
         let last = run.events_of("exit", p).last().cloned().unwrap();
@@ -656,7 +660,10 @@ fn a_run_file_with_an_unknown_key_or_an_impossible_value_is_refused_naming_the_k
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
-    assert!(err.contains("houses.eval_episodes") && err.contains("nope.json"), "{err}");
+    assert!(
+        err.contains("houses.eval_episodes") && err.contains("nope.json"),
+        "{err}"
+    );
     assert!(!run.run_dir.exists());
     // A corrupt launch-state.json is refused naming it, and leaves no shared-memory files.
     std::fs::write(&run.run_file, &good).unwrap();

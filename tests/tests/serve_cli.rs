@@ -450,7 +450,11 @@ fn a_standalone_server_stopped_with_sigint_leaves_no_files_of_its_prefix() {
     let status = run.stop(server, "INT");
     assert_eq!(status.code(), Some(0), "{}", run.server_log(1));
     let left = run_files(&run.prefix).unwrap();
-    assert!(left.is_empty(), "left behind: {left:?}\n{}", run.server_log(1));
+    assert!(
+        left.is_empty(),
+        "left behind: {left:?}\n{}",
+        run.server_log(1)
+    );
 }
 
 #[test]

@@ -168,7 +168,9 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
             stop_flag.clone(),
         ) {
             Err(_) if stop_flag.load(Ordering::Relaxed) => {
-                tracing::info!("actor {k} stopping (termination request before the completion server answered)");
+                tracing::info!(
+                    "actor {k} stopping (termination request before the completion server answered)"
+                );
                 return Ok(totals);
             }
             other => other?,

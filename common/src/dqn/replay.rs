@@ -138,7 +138,11 @@ impl ReplayBuffer {
     /// or sent while no learner listened. An actor whose numbers start again below (it was
     /// restarted too) begins a new count. (Without an expectation an actor's first message
     /// is expected to be its number 0.)
-    pub fn resume_accounting(&mut self, lost: u64, next_seqs: &std::collections::BTreeMap<u32, u64>) {
+    pub fn resume_accounting(
+        &mut self,
+        lost: u64,
+        next_seqs: &std::collections::BTreeMap<u32, u64>,
+    ) {
         self.lost = lost;
         self.resumed = next_seqs.iter().map(|(&k, &v)| (k, v)).collect();
     }

@@ -609,14 +609,20 @@ fn checkpoints_round_trip_and_another_preset_or_variant_is_refused() {
         "{err}"
     );
     let err = tr.load(&comp).unwrap_err().to_string();
-    assert!(err.contains("completion + confidence") && err.contains("learner checkpoint"), "{err}");
+    assert!(
+        err.contains("completion + confidence") && err.contains("learner checkpoint"),
+        "{err}"
+    );
     let blob = dir.join("q.safetensors");
     std::fs::write(&blob, q.to_blob(2).unwrap()).unwrap();
     let Err(err) = crate::completion::CompletionNets::load(&ccfg, &blob) else {
         panic!("Q weights loaded as completion weights");
     };
     let err = err.to_string();
-    assert!(err.contains("this is Q-network weights") && err.contains("completion"), "{err}");
+    assert!(
+        err.contains("this is Q-network weights") && err.contains("completion"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -653,7 +659,8 @@ fn weight_blobs_round_trip_and_are_checked() {
 fn a_resumed_replay_counts_what_its_predecessor_missed() {
     let mut r = ReplayBuffer::new(8, CELLS, 1).unwrap();
     for seq in 0..3 {
-        r.push(&header(0, seq, 0, 1, 0.0, 0), &bytes_of(seq as u8)).unwrap();
+        r.push(&header(0, seq, 0, 1, 0.0, 0), &bytes_of(seq as u8))
+            .unwrap();
     }
     r.push(&header(2, 0, 0, 1, 0.0, 0), &bytes_of(9)).unwrap();
     let next = r.next_seqs();
@@ -663,15 +670,33 @@ fn a_resumed_replay_counts_what_its_predecessor_missed() {
     // learner listened), actor 2 restarted (seq 0 again: a new count), actor 5 new.
     let mut resumed = ReplayBuffer::new(8, CELLS, 1).unwrap();
     resumed.resume_accounting(4, &next);
-    assert_eq!(resumed.next_seqs(), next, "the expectations survive until used");
-    resumed.push(&header(0, 10, 0, 1, 0.0, 0), &bytes_of(1)).unwrap();
-    resumed.push(&header(2, 0, 0, 1, 0.0, 0), &bytes_of(1)).unwrap();
-    resumed.push(&header(5, 0, 0, 1, 0.0, 0), &bytes_of(1)).unwrap();
+    assert_eq!(
+        resumed.next_seqs(),
+        next,
+        "the expectations survive until used"
+    );
+    resumed
+        .push(&header(0, 10, 0, 1, 0.0, 0), &bytes_of(1))
+        .unwrap();
+    resumed
+        .push(&header(2, 0, 0, 1, 0.0, 0), &bytes_of(1))
+        .unwrap();
+    resumed
+        .push(&header(5, 0, 0, 1, 0.0, 0), &bytes_of(1))
+        .unwrap();
     assert_eq!(resumed.lost(), 4 + 7);
-    resumed.push(&header(0, 11, 0, 1, 0.0, 0), &bytes_of(1)).unwrap();
-    assert_eq!(resumed.lost(), 11, "only the first message after resuming counts the gap");
+    resumed
+        .push(&header(0, 11, 0, 1, 0.0, 0), &bytes_of(1))
+        .unwrap();
+    assert_eq!(
+        resumed.lost(),
+        11,
+        "only the first message after resuming counts the gap"
+    );
     // An actor first heard of at its message 3 (it began after the checkpoint): 0..3 missed.
-    resumed.push(&header(7, 3, 0, 1, 0.0, 0), &bytes_of(1)).unwrap();
+    resumed
+        .push(&header(7, 3, 0, 1, 0.0, 0), &bytes_of(1))
+        .unwrap();
     assert_eq!(resumed.lost(), 14);
     assert_eq!(
         resumed.next_seqs(),

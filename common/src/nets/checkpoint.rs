@@ -225,10 +225,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
     use std::io::Write;
     let fail = |what: &str, tmp: &Path, e: std::io::Error| CheckpointError::Io {
         path: path.to_path_buf(),
-        source: std::io::Error::new(
-            e.kind(),
-            format!("{what} (through {}): {e}", tmp.display()),
-        ),
+        source: std::io::Error::new(e.kind(), format!("{what} (through {}): {e}", tmp.display())),
     };
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| fail("creating the directory", dir, e))?;
@@ -258,11 +255,14 @@ pub fn temp_path(path: &Path, pid: u32) -> PathBuf {
 /// (`<path>.<pid>.tmp` of any pid); call before the owner of `path` starts writing it.
 /// Returns how many were removed.
 pub fn remove_stale_temps(path: &Path) -> usize {
-    let (Some(dir), Some(name)) = (path.parent(), path.file_name().and_then(|n| n.to_str()))
-    else {
+    let (Some(dir), Some(name)) = (path.parent(), path.file_name().and_then(|n| n.to_str())) else {
         return 0;
     };
-    let dir = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
+    let dir = if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        dir
+    };
     let Ok(entries) = std::fs::read_dir(dir) else {
         return 0;
     };
@@ -454,8 +454,14 @@ mod tests {
         let mut v = vec![0.5f32; 12];
         v[7] = value;
         BTreeMap::from([
-            ("a".to_string(), Tensor::from_vec(v, (3, 4), &Device::Cpu).unwrap()),
-            ("b".to_string(), Tensor::zeros(2, candle_core::DType::F32, &Device::Cpu).unwrap()),
+            (
+                "a".to_string(),
+                Tensor::from_vec(v, (3, 4), &Device::Cpu).unwrap(),
+            ),
+            (
+                "b".to_string(),
+                Tensor::zeros(2, candle_core::DType::F32, &Device::Cpu).unwrap(),
+            ),
         ])
     }
 
@@ -467,7 +473,12 @@ mod tests {
         save(&path, &tensors(1.0), &meta).unwrap();
         assert_eq!(read_metadata(&path).unwrap(), meta);
         std::fs::write(&path, b"\x10\0\0\0\0\0\0\0{").unwrap();
-        assert!(read_metadata(&path).unwrap_err().to_string().contains("truncated"));
+        assert!(
+            read_metadata(&path)
+                .unwrap_err()
+                .to_string()
+                .contains("truncated")
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -511,7 +522,11 @@ mod tests {
         left.sort();
         assert_eq!(
             left,
-            ["blocked", "checkpoint.safetensors", "checkpoint.safetensors.notes.tmp"]
+            [
+                "blocked",
+                "checkpoint.safetensors",
+                "checkpoint.safetensors.notes.tmp"
+            ]
         );
         std::fs::remove_dir_all(&dir).unwrap();
     }

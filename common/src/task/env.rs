@@ -6,9 +6,7 @@
 //! each target category once per category, so a step costs one render (plus four
 //! semantic-only renders for the visibility test of a `Stop` within the success distance).
 
-use super::episode::{
-    Episode, GEODESIC_TOLERANCE_M, GEODESIC_TOLERANCE_REL, validate_episode,
-};
+use super::episode::{Episode, GEODESIC_TOLERANCE_M, GEODESIC_TOLERANCE_REL, validate_episode};
 use super::error::TaskError;
 use super::metrics::{EpisodeMetrics, count_category_pixels, spl, within_success_distance};
 use super::reward::{MAX_STEPS, RewardConfig, RewardTerms};

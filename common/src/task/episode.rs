@@ -193,7 +193,6 @@ pub const GEODESIC_TOLERANCE_REL: f32 = 0.01;
 /// Absolute part of the geodesic-distance tolerance, metres.
 pub const GEODESIC_TOLERANCE_M: f32 = 0.05;
 
-
 /// Check an episode against its house and navigability grid; returns the target category and
 /// the start pose.
 ///

@@ -60,7 +60,10 @@ pub fn run(args: Args) -> Result<()> {
     drop(server);
     match sscnav_common::ipc::node::remove_run_files_if_unused(&args.prefix) {
         Ok(0) => {}
-        Ok(n) => info!(files = n, "removed the prefix's files (no other process uses it)"),
+        Ok(n) => info!(
+            files = n,
+            "removed the prefix's files (no other process uses it)"
+        ),
         Err(e) => tracing::warn!("removing the files of prefix {}: {e}", args.prefix),
     }
     let reason = served?;

@@ -29,10 +29,10 @@ use sscnav_common::ipc::completion_service::{
     CompletionServerPort, CompletionService, WakeService, open_completion_service,
     open_wake_service,
 };
-use sscnav_common::ipc::server_to_actor::{CompletionStatus, response_len};
 use sscnav_common::ipc::heartbeat::{
     Heartbeat, HeartbeatService, ProcessKind, STATE_RUNNING, STATE_STOPPING, heartbeats_service,
 };
+use sscnav_common::ipc::server_to_actor::{CompletionStatus, response_len};
 use sscnav_common::ipc::services::Channel;
 use sscnav_common::ipc::{IpcError, RunPrefix, create_node};
 use tracing::{debug, info, warn};
@@ -228,7 +228,8 @@ impl Server {
             .attach_notification(&self.wake)
             .map_err(|e| IpcError::iceoryx("attaching the wake-up listener", e))?;
         let mut last_cleanup = Instant::now();
-        self.beat.send(self.core.stats.answered, STATE_RUNNING, 0.0)?;
+        self.beat
+            .send(self.core.stats.answered, STATE_RUNNING, 0.0)?;
         let mut last_beat = (Instant::now(), self.core.stats.answered);
         info!(
             service = %self.core.service,

@@ -319,7 +319,12 @@ fn eval_refuses_more_samples_than_the_dataset_and_non_finite_weights() {
     assert!(e.contains("--samples 100") && e.contains("only 3"), "{e}");
     // Weights of a diverged run: refused at load, not evaluated to an ECE of NaN.
     let mut ck = sscnav_common::nets::checkpoint::read(&weights).unwrap();
-    let name = ck.tensors.keys().find(|k| k.starts_with("confidence.")).unwrap().clone();
+    let name = ck
+        .tensors
+        .keys()
+        .find(|k| k.starts_with("confidence."))
+        .unwrap()
+        .clone();
     let t = &ck.tensors[&name];
     let nan = (t.ones_like().unwrap() * f64::NAN).unwrap();
     ck.tensors.insert(name.clone(), nan);

@@ -128,8 +128,8 @@ pub struct Accounting {
     /// Counted lost by the learner during this launch (sequence gaps, learner restarts).
     pub lost: u64,
     /// `published − received − lost`: positive when actors published after the learner
-    /// stopped (a finished budget), negative when a SIGKILLed actor's last heartbeat lagged
-    /// what it had sent.
+    /// stopped (a finished budget) or while no learner ran (its crash ended the run),
+    /// negative when a SIGKILLed actor's last heartbeat lagged what it had sent.
     pub unaccounted: i64,
 }
 
@@ -224,7 +224,9 @@ impl Supervisor {
             acc.lost,
             match acc.unaccounted {
                 0 => String::new(),
-                u if u > 0 => format!(" + {u} published after the learner stopped"),
+                u if u > 0 => format!(
+                    " + {u} not received (published after the learner stopped or while none ran)"
+                ),
                 u => format!(" − {} (heartbeats of killed actors lag)", -u),
             }
         );
@@ -260,7 +262,9 @@ impl Supervisor {
         let index = self.state.next_spawn(&name);
         if let Err(e) = self.state.save(&self.state_path) {
             return Err(match &self.last_failure {
-                Some(f) => e.context(format!("launch could not record the restart; before that, {f}")),
+                Some(f) => e.context(format!(
+                    "launch could not record the restart; before that, {f}"
+                )),
                 None => e,
             });
         }
