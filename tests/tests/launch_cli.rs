@@ -266,6 +266,23 @@ impl Run {
             .unwrap_or(0)
     }
 
+    /// SIGKILL the learner once it has checkpointed (update ≥ 12), then wait until its
+    /// restarted copy is alive and the checkpoint holds at least `then_updates` updates.
+    fn kill_learner_after_its_checkpoint(&mut self, then_updates: u64) {
+        let checkpoint = self.run_dir.join("learner").join("checkpoint.safetensors");
+        self.wait_until("a learner checkpoint", |r| {
+            checkpoint.is_file() && r.updates() >= 12
+        });
+        let victim = self.pid_of("learner").unwrap();
+        kill(&victim.to_string(), "KILL");
+        self.wait_until("the restarted learner alive past the checkpoint", |r| {
+            r.events_of("alive", "learner")
+                .iter()
+                .any(|e| e["pid"].as_u64() != Some(u64::from(victim)))
+                && r.checkpoint_updates() >= then_updates
+        });
+    }
+
     fn assert_clean(&self) {
         let left = sscnav_common::ipc::node::run_files(&self.prefix).unwrap();
         assert!(
@@ -404,17 +421,7 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_finishes_the_budget() {
     let budget = 100;
     let mut run = Run::new("killlearner", 1, budget);
     run.start();
-    let checkpoint = run.run_dir.join("learner").join("checkpoint.safetensors");
-    run.wait_until("a learner checkpoint", |r| {
-        checkpoint.is_file() && r.updates() >= 12
-    });
-    let victim = run.pid_of("learner").unwrap();
-    kill(&victim.to_string(), "KILL");
-    run.wait_until("the learner restarted and alive", |r| {
-        r.events_of("alive", "learner")
-            .iter()
-            .any(|e| e["pid"].as_u64() != Some(u64::from(victim)))
-    });
+    run.kill_learner_after_its_checkpoint(0);
     let alive = run.events_of("alive", "learner").last().cloned().unwrap();
     let resumed_at = alive["updates"].as_u64().unwrap();
     assert!(
@@ -445,18 +452,7 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_finishes_the_budget() {
 fn a_killed_learner_loses_nothing_uncounted_and_a_group_sigint_ends_the_run() {
     let mut run = Run::new("grouplost", 1, 1_000_000);
     run.start();
-    let checkpoint = run.run_dir.join("learner").join("checkpoint.safetensors");
-    run.wait_until("a learner checkpoint", |r| {
-        checkpoint.is_file() && r.updates() >= 12
-    });
-    let victim = run.pid_of("learner").unwrap();
-    kill(&victim.to_string(), "KILL");
-    run.wait_until("the restarted learner updating past its checkpoint", |r| {
-        r.events_of("alive", "learner")
-            .iter()
-            .any(|e| e["pid"].as_u64() != Some(u64::from(victim)))
-            && r.checkpoint_updates() >= 20
-    });
+    run.kill_learner_after_its_checkpoint(20);
     let restarts_before = run
         .events()
         .iter()
