@@ -155,12 +155,7 @@ def time_row(net, preset, size, batch, threads, warmup, iters):
         loss.backward()
         opt.step()
 
-    samples = []
-    for it in range(warmup + iters):
-        t = time.perf_counter()
-        step()
-        if it >= warmup:
-            samples.append((time.perf_counter() - t) * 1e3)
+    samples = timed(step, warmup, iters)
     return {
         "net": net,
         "size": size,
@@ -287,13 +282,18 @@ def timed(fn, warmup, iters):
     return samples
 
 
-def pipeline_rows(preset, threads, batch, warmup, iters):
-    torch.set_num_threads(threads)
+def pipeline_setup(preset):
+    """Map size, the three networks in eval mode (seed 0) and the geometry planes."""
     cells = PIPELINE_CELLS[preset]
     completion, confidence, qnet = pipeline_nets(preset, 0)
     for m in (completion, confidence, qnet):
         m.eval()
-    geometry = geometry_planes(cells)
+    return cells, completion, confidence, qnet, geometry_planes(cells)
+
+
+def pipeline_rows(preset, threads, batch, warmup, iters):
+    torch.set_num_threads(threads)
+    cells, completion, confidence, qnet, geometry = pipeline_setup(preset)
     gen = torch.Generator().manual_seed(1)
     maps = [observed_map(cells, gen)[None] for _ in range(warmup + iters)]
     goal = torch.tensor([GOAL])
@@ -396,11 +396,7 @@ def expand_state_loop(top_labels, top_probs, conf, goal, cells):
 
 def pipeline_self_test(preset):
     torch.set_num_threads(1)
-    cells = PIPELINE_CELLS[preset]
-    completion, confidence, qnet = pipeline_nets(preset, 0)
-    for m in (completion, confidence, qnet):
-        m.eval()
-    geometry = geometry_planes(cells)
+    cells, completion, confidence, qnet, geometry = pipeline_setup(preset)
     gen = torch.Generator().manual_seed(7)
     labels = torch.cat([observed_map(cells, gen)[None] for _ in range(3)])
     frac = (labels != UNKNOWN).float().mean().item()

@@ -182,14 +182,6 @@ pub fn write_atomic(path: &Path, text: &str) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Remove temp files that a killed launch left beside `paths` (see [`write_atomic`]).
-pub fn remove_stale_temps(paths: &[PathBuf]) -> usize {
-    paths
-        .iter()
-        .map(|p| sscnav_common::nets::checkpoint::remove_stale_temps(p))
-        .sum()
-}
-
 /// Launch's resumable state (`launch-state.json`): counters that make a restarted or resumed
 /// run distinguishable and reproducible.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]

@@ -9,35 +9,30 @@
 //! singleton registers them on first use and would replace ours), ours chain to them.
 //! Children are exec'd, so they start with default handlers and set up their own.
 
-use std::sync::Arc;
-use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
 
 use iceoryx2_bb_posix::signal::SignalHandler;
 
+/// The flag, created (and the handlers installed) by the first [`install`].
 static REQUESTED: OnceLock<Arc<AtomicBool>> = OnceLock::new();
-
-fn flag() -> &'static Arc<AtomicBool> {
-    REQUESTED.get_or_init(|| Arc::new(AtomicBool::new(false)))
-}
 
 /// Install the handlers (call once, before spawning children; later calls do nothing).
 pub fn install() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
+    REQUESTED.get_or_init(|| {
         // iceoryx2's singleton first: a signal it already captured counts.
-        if SignalHandler::termination_requested() {
-            flag().store(true, Ordering::SeqCst);
-        }
+        let flag = Arc::new(AtomicBool::new(SignalHandler::termination_requested()));
         for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-            if let Err(e) = signal_hook::flag::register(signal, Arc::clone(flag())) {
+            if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&flag)) {
                 tracing::warn!("installing the handler of signal {signal}: {e}");
             }
         }
+        flag
     });
 }
 
-/// Whether SIGINT or SIGTERM arrived since [`install`] (stays true once seen).
+/// Whether SIGINT or SIGTERM arrived since [`install`] (stays true once seen; false before
+/// it).
 pub fn termination_requested() -> bool {
-    flag().load(Ordering::SeqCst)
+    REQUESTED.get().is_some_and(|f| f.load(Ordering::SeqCst))
 }

@@ -162,6 +162,18 @@ impl Run {
         self.launch = Some(child);
     }
 
+    /// `launch train` in the foreground (quiet, 1 thread), for runs refused before they
+    /// start: its output.
+    fn train_once(&self) -> std::process::Output {
+        Command::new(bin_path("launch").unwrap())
+            .args(["train", self.run_file.to_str().unwrap(), "--run-dir"])
+            .arg(&self.run_dir)
+            .args(["--prefix", self.prefix.as_str(), "--quiet"])
+            .env("RAYON_NUM_THREADS", "1")
+            .output()
+            .unwrap()
+    }
+
     fn launch_output(&self) -> String {
         let text = std::fs::read_to_string(&self.output).unwrap_or_default();
         let lines: Vec<&str> = text.lines().collect();
@@ -631,13 +643,7 @@ fn a_run_file_with_an_unknown_key_or_an_impossible_value_is_refused_naming_the_k
     ] {
         assert!(good.contains(from), "{from}");
         std::fs::write(&run.run_file, good.replacen(from, to, 1)).unwrap();
-        let out = Command::new(bin_path("launch").unwrap())
-            .args(["train", run.run_file.to_str().unwrap(), "--run-dir"])
-            .arg(&run.run_dir)
-            .args(["--prefix", run.prefix.as_str(), "--quiet"])
-            .env("RAYON_NUM_THREADS", "1")
-            .output()
-            .unwrap();
+        let out = run.train_once();
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "{to}: accepted");
         assert!(err.contains(key) && err.contains("run.toml"), "{to}: {err}");
@@ -648,12 +654,7 @@ fn a_run_file_with_an_unknown_key_or_an_impossible_value_is_refused_naming_the_k
     let missing = good.replacen("episodes/test.json", "episodes/nope.json", 1);
     assert_ne!(missing, good);
     std::fs::write(&run.run_file, missing).unwrap();
-    let out = Command::new(bin_path("launch").unwrap())
-        .args(["train", run.run_file.to_str().unwrap(), "--run-dir"])
-        .arg(&run.run_dir)
-        .args(["--prefix", run.prefix.as_str(), "--quiet"])
-        .output()
-        .unwrap();
+    let out = run.train_once();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(
@@ -665,12 +666,7 @@ fn a_run_file_with_an_unknown_key_or_an_impossible_value_is_refused_naming_the_k
     std::fs::write(&run.run_file, &good).unwrap();
     std::fs::create_dir_all(&run.run_dir).unwrap();
     std::fs::write(run.run_dir.join("launch-state.json"), "{\"launches\": ").unwrap();
-    let out = Command::new(bin_path("launch").unwrap())
-        .args(["train", run.run_file.to_str().unwrap(), "--run-dir"])
-        .arg(&run.run_dir)
-        .args(["--prefix", run.prefix.as_str(), "--quiet"])
-        .output()
-        .unwrap();
+    let out = run.train_once();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(err.contains("launch-state.json"), "{err}");
@@ -680,19 +676,10 @@ fn a_run_file_with_an_unknown_key_or_an_impossible_value_is_refused_naming_the_k
 #[test]
 fn a_prefix_in_use_or_a_changed_run_file_is_refused_before_anything_starts() {
     let run = Run::new("refuse", 1, 10);
-    let launch = |run: &Run| {
-        Command::new(bin_path("launch").unwrap())
-            .args(["train", run.run_file.to_str().unwrap(), "--run-dir"])
-            .arg(&run.run_dir)
-            .args(["--prefix", run.prefix.as_str(), "--quiet"])
-            .env("RAYON_NUM_THREADS", "1")
-            .output()
-            .unwrap()
-    };
     {
         // Another live process has a node in the prefix.
         let _other = sscnav_common::ipc::create_node(&run.prefix, "other").unwrap();
-        let out = launch(&run);
+        let out = run.train_once();
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success());
         assert!(err.contains("in use by live nodes"), "{err}");
@@ -710,7 +697,7 @@ fn a_prefix_in_use_or_a_changed_run_file_is_refused_before_anything_starts() {
         text.replacen("total_updates = 10", "total_updates = 99", 1),
     )
     .unwrap();
-    let out = launch(&run);
+    let out = run.train_once();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(err.contains("learner.total_updates"), "{err}");

@@ -289,39 +289,29 @@ pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
     from_bytes(&bytes, path)
 }
 
-/// Only the string metadata of a checkpoint (its header; the tensors are not read).
+/// Only the string metadata of a checkpoint (the tensors are not built).
 pub fn read_metadata(path: &Path) -> Result<BTreeMap<String, String>, CheckpointError> {
-    use std::io::Read;
-    let io = |source| CheckpointError::Io {
+    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io {
         path: path.to_path_buf(),
         source,
-    };
-    let format = |detail: String| CheckpointError::Format {
-        path: path.to_path_buf(),
-        detail,
-    };
-    let mut f = std::fs::File::open(path).map_err(io)?;
-    let mut len = [0u8; 8];
-    f.read_exact(&mut len).map_err(io)?;
-    let n = u64::from_le_bytes(len);
-    let size = f.metadata().map_err(io)?.len();
-    if n > 100_000_000 || n + 8 > size {
-        return Err(format(format!(
-            "header of {n} bytes in a file of {size} bytes (truncated or not safetensors)"
-        )));
-    }
-    let mut header = vec![0u8; n as usize];
-    f.read_exact(&mut header).map_err(io)?;
-    let v: serde_json::Value =
-        serde_json::from_slice(&header).map_err(|e| format(format!("header: {e}")))?;
-    Ok(v.get("__metadata__")
-        .and_then(|m| m.as_object())
-        .map(|m| {
-            m.iter()
-                .filter_map(|(k, v)| Some((k.clone(), v.as_str()?.to_string())))
-                .collect()
-        })
-        .unwrap_or_default())
+    })?;
+    metadata_of(&bytes, path)
+}
+
+/// The string metadata of the safetensors file `bytes` (read by safetensors itself, which
+/// also checks the header against the file's size).
+fn metadata_of(bytes: &[u8], path: &Path) -> Result<BTreeMap<String, String>, CheckpointError> {
+    let (_, header) =
+        safetensors::SafeTensors::read_metadata(bytes).map_err(|e| CheckpointError::Format {
+            path: path.to_path_buf(),
+            detail: format!("{e} (truncated or not safetensors)"),
+        })?;
+    Ok(header
+        .metadata()
+        .clone()
+        .unwrap_or_default()
+        .into_iter()
+        .collect())
 }
 
 /// Parse the bytes of a safetensors file (from disk or a message); `origin` names them in
@@ -332,17 +322,7 @@ pub fn from_bytes(bytes: &[u8], origin: &Path) -> Result<Checkpoint, CheckpointE
         path: path.to_path_buf(),
         detail: e.to_string(),
     })?;
-    let (_, header) =
-        safetensors::SafeTensors::read_metadata(bytes).map_err(|e| CheckpointError::Format {
-            path: path.to_path_buf(),
-            detail: e.to_string(),
-        })?;
-    let metadata: BTreeMap<String, String> = header
-        .metadata()
-        .clone()
-        .unwrap_or_default()
-        .into_iter()
-        .collect();
+    let metadata = metadata_of(bytes, path)?;
     let mut tensors = HashMap::new();
     for (name, view) in st.tensors() {
         let t = candle_core::safetensors::Load::load(&view, &Device::Cpu).map_err(|e| {

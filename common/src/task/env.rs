@@ -214,18 +214,23 @@ impl Env {
     /// current position; the oracle walks toward the second.
     pub fn shortest_path(&mut self) -> Option<Vec<Vector2<f32>>> {
         let (cat, p) = self.episode.as_ref().map(|e| (e.category, e.pose.xz()))?;
-        self.goals(cat);
-        self.goals[&cat].field.smoothed_path(&self.grid, p)
+        self.smoothed_path_from(cat, p)
     }
 
     /// Length of the line-of-sight smoothed shortest path from `p` to the success region of
     /// `category` (what SPL divides by; `None` when unreachable).
     pub fn geodesic_distance(&mut self, category: Category, p: Vector2<f32>) -> Option<f32> {
-        self.goals(category);
-        self.goals[&category]
-            .field
-            .smoothed_path(&self.grid, p)
+        self.smoothed_path_from(category, p)
             .map(|path| path_length(&path))
+    }
+
+    fn smoothed_path_from(
+        &mut self,
+        category: Category,
+        p: Vector2<f32>,
+    ) -> Option<Vec<Vector2<f32>>> {
+        self.goals(category);
+        self.goals[&category].field.smoothed_path(&self.grid, p)
     }
 
     fn observe(&self, pose: &Pose, category: Category, step: u32) -> Observation {

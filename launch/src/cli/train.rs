@@ -200,7 +200,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let dir = RunDir::for_run(&rf, args.run_dir.as_deref());
     dir.create()?;
     let _lock = DirLock::acquire(&dir)?;
-    let stale = crate::rundir::remove_stale_temps(&[dir.config(), dir.state(), dir.processes()]);
+    let stale: usize = [dir.config(), dir.state(), dir.processes()]
+        .iter()
+        .map(|p| sscnav_common::nets::checkpoint::remove_stale_temps(p))
+        .sum();
     if stale > 0 {
         tracing::info!("removed {stale} temp file(s) of an interrupted write");
     }
