@@ -375,18 +375,39 @@ impl CompletionNets {
     /// the observed label and their confidence 1 (both networks are trained on unobserved
     /// cells only, as in the paper, so their raw outputs on observed cells mean nothing).
     pub fn complete(&self, labels: &[u8], batch: usize) -> Result<CompletionOutput> {
-        crate::threads::on_compute_pool(|| self.complete_here(labels, batch))
+        crate::threads::on_compute_pool(|| self.complete_here(labels, batch, true))
     }
 
-    /// [`Self::complete`] on the calling thread.
-    fn complete_here(&self, labels: &[u8], batch: usize) -> Result<CompletionOutput> {
+    /// [`Self::complete`] without running the confidence network: the same `probs`, and
+    /// `confidence` NaN on every unobserved cell (1 on observed ones).
+    pub fn complete_without_confidence(
+        &self,
+        labels: &[u8],
+        batch: usize,
+    ) -> Result<CompletionOutput> {
+        crate::threads::on_compute_pool(|| self.complete_here(labels, batch, false))
+    }
+
+    /// [`Self::complete`] on the calling thread (the confidence network only if
+    /// `with_confidence`).
+    fn complete_here(
+        &self,
+        labels: &[u8],
+        batch: usize,
+        with_confidence: bool,
+    ) -> Result<CompletionOutput> {
         let cells = self.cfg.cells;
+        let skipped = || Tensor::full(f32::NAN, (batch, 1, cells, cells), &Device::Cpu);
         let (probs, conf) = match self.input_path {
             InputPath::Dense => {
                 let x = encode_observed(labels, batch, cells, &Device::Cpu)?;
                 let logits = self.completion_logits(&x, false)?;
                 let probs = candle_nn::ops::softmax(&logits, 1)?;
-                let conf = self.confidence_logits(&x, &probs, false)?;
+                let conf = if with_confidence {
+                    self.confidence_logits(&x, &probs, false)?
+                } else {
+                    skipped()?
+                };
                 (probs.flatten_all()?.to_vec1::<f32>()?, conf)
             }
             InputPath::Sparse => {
@@ -401,6 +422,7 @@ impl CompletionNets {
                 let flat = logits.flatten_all()?.to_vec1::<f32>()?;
                 let probs = crate::nets::ce_op::softmax_channels(&flat, batch, c, h * w);
                 let conf = match self.confidence_input {
+                    _ if !with_confidence => skipped()?,
                     ConfidenceInput::Softmax => {
                         let dense =
                             Tensor::from_vec(probs.clone(), (batch, c, h, w), &Device::Cpu)?;
@@ -475,6 +497,16 @@ pub trait Completer {
         labels: &[u8],
         batch: usize,
     ) -> std::result::Result<CompletionOutput, CompleterError>;
+    /// [`Self::complete_maps`] for a caller that reads only the completion: an implementation
+    /// that can skip the confidence network does (its `confidence` is then NaN on unobserved
+    /// cells); by default the full answer.
+    fn complete_maps_without_confidence(
+        &mut self,
+        labels: &[u8],
+        batch: usize,
+    ) -> std::result::Result<CompletionOutput, CompleterError> {
+        self.complete_maps(labels, batch)
+    }
 }
 
 impl Completer for CompletionNets {
@@ -488,6 +520,14 @@ impl Completer for CompletionNets {
         batch: usize,
     ) -> std::result::Result<CompletionOutput, CompleterError> {
         Ok(self.complete(labels, batch)?)
+    }
+
+    fn complete_maps_without_confidence(
+        &mut self,
+        labels: &[u8],
+        batch: usize,
+    ) -> std::result::Result<CompletionOutput, CompleterError> {
+        Ok(self.complete_without_confidence(labels, batch)?)
     }
 }
 
@@ -579,6 +619,20 @@ mod tests {
             .collect();
         let batch = labels.len() / (64 * 64);
         let fast = nets.complete(&labels, batch).unwrap();
+        // Without the confidence network: the same completion to the bit, no confidence.
+        for path in [InputPath::Sparse, InputPath::Dense] {
+            nets.set_input_path(path);
+            let full = nets.complete(&labels, batch).unwrap();
+            let only = nets.complete_without_confidence(&labels, batch).unwrap();
+            assert_eq!(only.probs, full.probs, "{path:?}");
+            for (i, (&c, &l)) in only.confidence.iter().zip(&labels).enumerate() {
+                let observed = usize::from(l) != UNKNOWN_CHANNEL;
+                assert!(
+                    if observed { c == 1.0 } else { c.is_nan() },
+                    "cell {i}: {c}"
+                );
+            }
+        }
         nets.set_input_path(InputPath::Dense);
         let dense = nets.complete(&labels, batch).unwrap();
         let worst = |a: &[f32], b: &[f32]| {

@@ -210,6 +210,50 @@ pub struct CompletionSection {
     pub max_batch: usize,
 }
 
+/// `[hosts]` (optional): a run whose actors may run on other hosts, bridged by Zenoh.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HostsSection {
+    /// The head host's endpoint, `tcp/HOST:PORT`: where `launch train` listens and where
+    /// `launch actors` connects (each can override it on its command line).
+    pub head: String,
+    /// Zenoh link compression on the bridge (applies when both ends enable it).
+    pub compression: bool,
+}
+
+/// `[validation]` (optional): the validation curve of a run — a snapshot of the learner's
+/// online Q network every `every_updates` updates, each evaluated greedily on the first
+/// `count` episodes of `episodes` (validation houses) at `max_steps` steps.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ValidationSection {
+    /// The fixed validation episode file (relative: as `houses.eval_episodes`).
+    pub episodes: PathBuf,
+    /// Updates between snapshots.
+    pub every_updates: u64,
+    /// Episodes per evaluation (the file's first ones).
+    pub count: usize,
+    /// Step limit of the greedy evaluation.
+    pub max_steps: u32,
+}
+
+/// Why `endpoint` is not `tcp/HOST:PORT` (`None` when it is).
+pub fn endpoint_problem(endpoint: &str) -> Option<String> {
+    let Some(addr) = endpoint.strip_prefix("tcp/") else {
+        return Some("expected tcp/HOST:PORT (only the TCP transport is built in)".into());
+    };
+    let Some((host, port)) = addr.rsplit_once(':') else {
+        return Some("expected tcp/HOST:PORT, found no port".into());
+    };
+    if host.is_empty() {
+        return Some("expected tcp/HOST:PORT, found no host".into());
+    }
+    if port.parse::<u16>().is_err() {
+        return Some(format!("port {port:?} is not 0..65535"));
+    }
+    None
+}
+
 /// A parsed and validated run file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -224,6 +268,12 @@ pub struct RunFile {
     pub learner: LearnerSection,
     /// `[completion]`.
     pub completion: CompletionSection,
+    /// `[hosts]`: absent for a run on one host.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hosts: Option<HostsSection>,
+    /// `[validation]`: absent for a run without a validation curve.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub validation: Option<ValidationSection>,
 }
 
 /// Parse `"a..b"` (a < b) as a half-open seed range.
@@ -329,11 +379,14 @@ impl RunFile {
             }
         }
         let a = &self.actors;
-        if a.count == 0 || a.count > crate::ipc::services::MAX_ACTORS {
+        if (a.count == 0 && self.hosts.is_none()) || a.count > crate::ipc::services::MAX_ACTORS {
             return bad(
                 "actors.count",
                 a.count.to_string(),
-                &format!("1..={}", crate::ipc::services::MAX_ACTORS),
+                &format!(
+                    "1..={} (0 only with a [hosts] section: every actor on other hosts)",
+                    crate::ipc::services::MAX_ACTORS
+                ),
             );
         }
         for (key, v) in [
@@ -432,6 +485,22 @@ impl RunFile {
                 self.completion.max_batch.to_string(),
                 "1..=64",
             );
+        }
+        if let Some(h) = &self.hosts
+            && let Some(problem) = endpoint_problem(&h.head)
+        {
+            return bad("hosts.head", format!("{:?}", h.head), &problem);
+        }
+        if let Some(v) = &self.validation {
+            if v.every_updates == 0 {
+                return bad("validation.every_updates", "0".into(), "≥ 1");
+            }
+            if v.count == 0 {
+                return bad("validation.count", "0".into(), "≥ 1");
+            }
+            if v.max_steps == 0 || v.max_steps > 10_000 {
+                return bad("validation.max_steps", v.max_steps.to_string(), "1..=10000");
+            }
         }
         Ok(())
     }
@@ -539,6 +608,96 @@ max_batch = 8
         .unwrap_err()
         .to_string();
         assert!(err.contains("variant") && err.contains("xyz"), "{err}");
+    }
+
+    #[test]
+    fn a_hosts_section_names_the_head_and_lets_the_head_run_no_actor() {
+        let hosts =
+            format!("{EXAMPLE}\n[hosts]\nhead = \"tcp/10.0.0.5:7447\"\ncompression = true\n");
+        let rf = RunFile::parse(&hosts, p()).unwrap();
+        assert_eq!(
+            rf.hosts,
+            Some(HostsSection {
+                head: "tcp/10.0.0.5:7447".into(),
+                compression: true
+            })
+        );
+        assert_eq!(RunFile::parse(&rf.to_toml(), p()).unwrap(), rf);
+        // Every actor on other hosts: allowed only with [hosts].
+        RunFile::parse(&hosts.replace("count = 2", "count = 0"), p()).unwrap();
+        for (bad, says) in [
+            ("udp/10.0.0.5:7447", "only the TCP transport"),
+            ("tcp/10.0.0.5", "no port"),
+            ("tcp/10.0.0.5:70000", "not 0..65535"),
+        ] {
+            let err = RunFile::parse(&hosts.replace("tcp/10.0.0.5:7447", bad), p())
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("hosts.head") && err.contains(says),
+                "{bad}: {err}"
+            );
+        }
+        let err = RunFile::parse(&format!("{hosts}port = 1\n"), p())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("port"), "{err}");
+    }
+
+    #[test]
+    fn a_validation_section_is_checked_and_round_trips() {
+        let v = format!(
+            "{EXAMPLE}\n[validation]\nepisodes = \"data/episodes/val.json\"\nevery_updates = 500\ncount = 100\nmax_steps = 150\n"
+        );
+        let rf = RunFile::parse(&v, p()).unwrap();
+        assert_eq!(rf.validation.as_ref().unwrap().every_updates, 500);
+        assert_eq!(RunFile::parse(&rf.to_toml(), p()).unwrap(), rf);
+        for (from, to, key) in [
+            (
+                "every_updates = 500",
+                "every_updates = 0",
+                "validation.every_updates",
+            ),
+            ("count = 100", "count = 0", "validation.count"),
+            ("max_steps = 150", "max_steps = 0", "validation.max_steps"),
+        ] {
+            let err = RunFile::parse(&v.replace(from, to), p())
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(key), "{to}: {err}");
+        }
+    }
+
+    #[test]
+    fn the_table1_run_files_differ_only_in_name_seed_and_variant() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/table1");
+        let mut files: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+            .collect();
+        files.sort();
+        assert_eq!(
+            files.len(),
+            9,
+            "3 seeds of SSCNav and -CF, 1 of -F, /BC, /SA"
+        );
+        let mut first: Option<RunFile> = None;
+        let mut variants = std::collections::BTreeMap::new();
+        for f in &files {
+            let mut rf = RunFile::load(f).unwrap();
+            assert!(rf.validation.is_some(), "{}", f.display());
+            *variants.entry(rf.run.variant.paper_name()).or_insert(0) += 1;
+            rf.run.name.clear();
+            rf.run.seed = 0;
+            rf.run.variant = Variant::Sscnav;
+            match &first {
+                None => first = Some(rf),
+                Some(a) => assert_eq!(&rf, a, "{} differs in more", f.display()),
+            }
+        }
+        assert_eq!(variants["SSCNav"], 3);
+        assert_eq!(variants["SSCNav-CF"], 3);
     }
 
     #[test]

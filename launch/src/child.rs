@@ -20,6 +20,11 @@ pub enum Role {
     Learner,
     /// Actor `k`.
     Actor(usize),
+    /// The bridge between hosts (`launch bridge`): on the head with `--listen`, on every
+    /// actor host.
+    Bridge,
+    /// The validation evaluator (`launch validate --watch`), with a `[validation]` section.
+    Validator,
 }
 
 impl Role {
@@ -29,6 +34,20 @@ impl Role {
             Role::Server => "completion-server".into(),
             Role::Learner => "learner".into(),
             Role::Actor(k) => format!("actor-{k}"),
+            Role::Bridge => "bridge".into(),
+            Role::Validator => "validator".into(),
+        }
+    }
+
+    /// The heartbeat kind this role sends.
+    pub fn kind(self) -> sscnav_common::ipc::heartbeat::ProcessKind {
+        use sscnav_common::ipc::heartbeat::ProcessKind;
+        match self {
+            Role::Server => ProcessKind::CompletionServer,
+            Role::Learner => ProcessKind::Learner,
+            Role::Actor(_) => ProcessKind::Actor,
+            Role::Bridge => ProcessKind::Bridge,
+            Role::Validator => ProcessKind::Tool,
         }
     }
 }

@@ -1,5 +1,7 @@
 //! The heartbeats launch has received ([`Heartbeat`], one a second from every process):
-//! the latest per process (pid), and the run's totals derived from them.
+//! the latest per process, and the run's totals derived from them. A process is its
+//! (pid, kind, id): heartbeats from other hosts (through the bridge) may reuse a local pid,
+//! never a local actor id.
 //!
 //! Actors' env steps, episodes and successes count across restarts, so the newest heartbeat
 //! of each actor id gives them; transitions published count per process, so they add up
@@ -13,7 +15,7 @@ use sscnav_common::ipc::heartbeat::{Heartbeat, ProcessKind};
 /// The latest heartbeat of every process seen.
 #[derive(Debug, Clone, Default)]
 pub struct HeartbeatBook {
-    by_pid: BTreeMap<u32, Heartbeat>,
+    by_pid: BTreeMap<(u32, u8, u32), Heartbeat>,
 }
 
 /// Totals over the run's processes.
@@ -83,6 +85,7 @@ fn kind_name(code: u8) -> &'static str {
         Some(ProcessKind::CompletionServer) => "completion-server",
         Some(ProcessKind::Launch) => "launch",
         Some(ProcessKind::Tool) => "tool",
+        Some(ProcessKind::Bridge) => "bridge",
         None => "unknown",
     }
 }
@@ -94,10 +97,11 @@ impl HeartbeatBook {
         if hb.layout_version != sscnav_common::ipc::heartbeat::HEARTBEAT_LAYOUT_VERSION {
             return;
         }
-        match self.by_pid.get(&hb.pid) {
+        let k = (hb.pid, hb.kind, hb.id);
+        match self.by_pid.get(&k) {
             Some(old) if old.seq > hb.seq => {}
             _ => {
-                self.by_pid.insert(hb.pid, hb);
+                self.by_pid.insert(k, hb);
             }
         }
     }
@@ -107,13 +111,28 @@ impl HeartbeatBook {
         self.by_pid.values().any(|h| h.kind == kind as u8)
     }
 
-    /// The latest heartbeat of process `pid`.
-    pub fn of_pid(&self, pid: u32) -> Option<&Heartbeat> {
-        self.by_pid.get(&pid)
+    /// The latest heartbeat of process `pid` sent as `kind`.
+    pub fn of(&self, pid: u32, kind: ProcessKind) -> Option<&Heartbeat> {
+        self.by_pid
+            .values()
+            .filter(|h| h.pid == pid && h.kind == kind as u8)
+            .max_by_key(|h| h.unix_ms)
     }
 
-    /// Totals over all processes; `running` says which pids are alive (their rates count).
-    pub fn totals(&self, running: &dyn Fn(u32) -> bool) -> Totals {
+    /// The update count of the newest learner heartbeat if it is the learner's last one
+    /// (state stopping): how an actor host, whose learner runs on the head, sees the run end.
+    pub fn learner_stopped_at(&self) -> Option<u64> {
+        let l = self
+            .by_pid
+            .values()
+            .filter(|h| h.kind == ProcessKind::Learner as u8)
+            .max_by_key(|h| (h.unix_ms, h.updates))?;
+        (l.state == sscnav_common::ipc::heartbeat::STATE_STOPPING).then_some(l.updates)
+    }
+
+    /// Totals over all processes; `running` says which processes are alive (their rates
+    /// count).
+    pub fn totals(&self, running: &dyn Fn(&Heartbeat) -> bool) -> Totals {
         let mut t = Totals::default();
         let mut newest_actor: BTreeMap<u32, &Heartbeat> = BTreeMap::new();
         let mut learner: Option<&Heartbeat> = None;
@@ -122,7 +141,7 @@ impl HeartbeatBook {
             match ProcessKind::from_code(h.kind) {
                 Some(ProcessKind::Actor) => {
                     t.published += h.transitions;
-                    if running(h.pid) {
+                    if running(h) {
                         t.steps_per_s += f64::from(h.rate);
                     }
                     let e = newest_actor.entry(h.id).or_insert(h);
@@ -151,11 +170,7 @@ impl HeartbeatBook {
         }
         if let Some(l) = learner {
             t.updates = l.updates;
-            t.updates_per_s = if running(l.pid) {
-                f64::from(l.rate)
-            } else {
-                0.0
-            };
+            t.updates_per_s = if running(l) { f64::from(l.rate) } else { 0.0 };
             t.received = l.transitions;
             t.lost = l.lost;
             t.replay_size = l.replay_size;
@@ -243,7 +258,7 @@ mod tests {
             rate: 3.0,
             ..hb(ProcessKind::Learner, 0, 20, 9)
         });
-        let t = book.totals(&|pid| pid != 11);
+        let t = book.totals(&|h| h.pid != 11);
         assert_eq!(t.actors, 2);
         assert_eq!((t.env_steps, t.episodes, t.successes), (150, 6, 2));
         assert_eq!(t.published, 90);

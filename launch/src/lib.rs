@@ -16,8 +16,11 @@
 //! | [`events`] | `launch.jsonl`, the run's event history |
 //! | [`progress`] | progress from the children's JSONL files: samples, status line |
 //! | [`plots`] | the run's curves as PNG files |
+//! | [`bridge`] | the bridge between hosts: a run's services over Zenoh, credentials |
+//! | [`validation`] | the validation curve: learner snapshots evaluated on validation episodes, the chosen one |
 //! | [`probe`] | the bench's transport probe: one-way latency of a message size between two processes |
 
+pub mod bridge;
 pub mod child;
 pub mod cli;
 pub mod events;
@@ -29,5 +32,6 @@ pub mod progress;
 pub mod rundir;
 pub mod signals;
 pub mod supervisor;
+pub mod validation;
 
 pub use cli::{Cli, run};

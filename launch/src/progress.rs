@@ -143,11 +143,12 @@ pub struct Progress {
 }
 
 impl Progress {
-    /// Read the files of `dir` for `actors` actors (everything already there counts).
-    pub fn new(dir: &RunDir, actors: usize) -> Progress {
+    /// Read the files of `dir` for the actors `actor_ids` (everything already there counts).
+    pub fn new(dir: &RunDir, actor_ids: &[usize]) -> Progress {
         Progress {
-            actors: (0..actors)
-                .map(|k| JsonlTail::new(dir.actor_episodes(k)))
+            actors: actor_ids
+                .iter()
+                .map(|&k| JsonlTail::new(dir.actor_episodes(k)))
                 .collect(),
             learner: JsonlTail::new(dir.learner_metrics()),
             recent: VecDeque::new(),
@@ -326,7 +327,7 @@ mod tests {
             "{\"updates\":5,\"loss\":0.5}\n{\"updates\":9,\"loss\":0.25,\"received\":30}\n",
         )
         .unwrap();
-        let mut p = Progress::new(&dir, 2);
+        let mut p = Progress::new(&dir, &[0, 1]);
         p.poll();
         let s = p.sample(1, None);
         assert_eq!((s.episodes, s.successes, s.env_steps), (4, 3, 30));

@@ -83,6 +83,10 @@ impl RunDir {
     pub fn logs_dir(&self) -> PathBuf {
         self.root.join("logs")
     }
+    /// `bridge-credentials`: the run's Zenoh user / password (a run across hosts).
+    pub fn credentials(&self) -> PathBuf {
+        self.root.join("bridge-credentials")
+    }
     /// `logs/<process>.log`.
     pub fn log(&self, process: &str) -> PathBuf {
         self.logs_dir().join(format!("{process}.log"))
@@ -144,6 +148,9 @@ pub fn resolved_run_file(rf: &RunFile, run_file: &Path) -> anyhow::Result<RunFil
     let mut out = rf.clone();
     out.completion.weights = absolute(&rf.resolve(run_file, &rf.completion.weights))?;
     out.houses.eval_episodes = absolute(&rf.resolve(run_file, &rf.houses.eval_episodes))?;
+    if let Some(v) = out.validation.as_mut() {
+        v.episodes = absolute(&rf.resolve(run_file, &v.episodes))?;
+    }
     Ok(out)
 }
 

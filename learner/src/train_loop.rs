@@ -13,7 +13,9 @@
 //!    `checkpoint_every`: an atomic checkpoint; every `target_update`: the target copy (inside
 //!    the trainer); about once a second: a heartbeat.
 //! 4. Stop at `total_updates` or on a termination request (SIGINT / SIGTERM, which iceoryx2
-//!    owns after the first wait), write the checkpoint, and return.
+//!    owns after the first wait); on a request, keep receiving until no transition came for
+//!    0.5 s (at most 3 s: actors hit by the same signal publish the step they were in), write
+//!    the checkpoint, and return.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -64,6 +66,10 @@ pub struct LearnerSummary {
 
 /// Wait timeout when no update is due.
 const WAIT: Duration = Duration::from_millis(100);
+/// Stopping on a signal: the final drain ends once nothing arrived for this long...
+const STOP_QUIET: Duration = Duration::from_millis(500);
+/// ...or after this long in all.
+const STOP_DRAIN_MAX: Duration = Duration::from_secs(3);
 /// Heartbeat period.
 const HEARTBEAT: Duration = Duration::from_secs(1);
 
@@ -204,6 +210,7 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
     let mut last_beat = Instant::now();
     let mut hb_updates = trainer.updates();
     let reason;
+    let mut stopping = false;
     loop {
         if trainer.updates() >= l.total_updates {
             reason = format!("total_updates {} reached", l.total_updates);
@@ -223,10 +230,12 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
         };
         if terminate {
             reason = "termination request".to_string();
+            stopping = true;
             break;
         }
         if sscnav_common::ipc::supervisor_gone() {
             reason = "the supervisor (launch) died".to_string();
+            stopping = true;
             break;
         }
         drain(
@@ -267,6 +276,11 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
             if u.is_multiple_of(l.checkpoint_every) {
                 save(&trainer, &replay, transitions, rejected)?;
             }
+            if let Some(v) = &rf.validation
+                && u.is_multiple_of(v.every_updates)
+            {
+                write_snapshot(&dir, &trainer.online().to_blob(u)?, u, transitions)?;
+            }
         }
         if last_beat.elapsed() >= HEARTBEAT {
             let dt = last_beat.elapsed().as_secs_f32();
@@ -289,17 +303,36 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
             last_beat = Instant::now();
         }
     }
-    // What arrived since the last drain still counts.
-    drain(
-        &ports,
-        &mut replay,
-        &mut Counts {
-            transitions: &mut transitions,
-            rejected: &mut rejected,
-            credit: &mut credit,
-        },
-        l,
-    )?;
+    // What arrived since the last drain still counts. Stopping on a signal, the actors may
+    // have had the same one (a terminal's Ctrl-C reaches the whole process group): each may
+    // still publish the step it was in, so keep receiving until nothing came for
+    // `STOP_QUIET` (at most `STOP_DRAIN_MAX`), or those transitions would be neither received
+    // nor counted lost.
+    let drain_start = Instant::now();
+    let mut quiet_since = Instant::now();
+    loop {
+        let before = transitions;
+        drain(
+            &ports,
+            &mut replay,
+            &mut Counts {
+                transitions: &mut transitions,
+                rejected: &mut rejected,
+                credit: &mut credit,
+            },
+            l,
+        )?;
+        if transitions != before {
+            quiet_since = Instant::now();
+        }
+        if !stopping
+            || quiet_since.elapsed() >= STOP_QUIET
+            || drain_start.elapsed() >= STOP_DRAIN_MAX
+        {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
     // A last line for the updates since the previous one (none: no line, rather than a
     // window with no loss and 0 updates/s).
     if window.n > 0 {
@@ -343,6 +376,36 @@ struct Counts<'a> {
     transitions: &'a mut u64,
     rejected: &'a mut u64,
     credit: &'a mut f64,
+}
+
+/// A snapshot of the online network for the validation curve: the weights blob as
+/// `snapshots/q-<updates>.safetensors` (atomic), then its line in `snapshots.jsonl` (so a
+/// listed snapshot's file is complete).
+fn write_snapshot(
+    dir: &std::path::Path,
+    blob: &[u8],
+    updates: u64,
+    transitions: u64,
+) -> anyhow::Result<()> {
+    use std::io::Write;
+    let snaps = dir.join("snapshots");
+    std::fs::create_dir_all(&snaps).with_context(|| format!("creating {}", snaps.display()))?;
+    let path = snaps.join(format!("q-{updates:08}.safetensors"));
+    sscnav_common::nets::checkpoint::write_atomic(&path, blob)
+        .with_context(|| format!("writing {}", path.display()))?;
+    let list = dir.join("snapshots.jsonl");
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&list)
+        .with_context(|| format!("opening {}", list.display()))?;
+    writeln!(
+        f,
+        "{}",
+        serde_json::json!({ "updates": updates, "transitions": transitions,
+                            "unix_ms": sscnav_common::ipc::heartbeat::unix_ms_now() })
+    )
+    .with_context(|| format!("writing {}", list.display()))
 }
 
 /// Drain the wake listener (lost wake-ups: never rely on one notification per sample) and

@@ -49,3 +49,65 @@ pub fn run_bin(name: &str, args: &[&str]) -> anyhow::Result<Output> {
         .env("RAYON_NUM_THREADS", "1")
         .output()?)
 }
+
+/// `kill -SIGNAL -- TARGET` (a pid, or `-PGID` for a process group); errors are ignored
+/// (the target may be gone already).
+pub fn kill(target: &str, signal: &str) {
+    let _ = Command::new("kill")
+        .args([&format!("-{signal}"), "--", target])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status();
+}
+
+/// Kills process group `pgid` (a launch and every child) if not disarmed (dropped) in time:
+/// a test's guard against a hang, never a limit on how long a healthy run may take.
+#[derive(Debug)]
+pub struct Watchdog {
+    stop: Option<std::sync::mpsc::Sender<()>>,
+    fired: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Watchdog {
+    /// Arm a watchdog on process group `pgid`.
+    pub fn arm(pgid: u32, limit: std::time::Duration) -> Watchdog {
+        let (tx, rx) = std::sync::mpsc::channel::<()>();
+        let fired = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let f = fired.clone();
+        let thread = std::thread::spawn(move || {
+            if let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = rx.recv_timeout(limit) {
+                f.store(true, std::sync::atomic::Ordering::SeqCst);
+                kill(&format!("-{pgid}"), "KILL");
+            }
+        });
+        Watchdog {
+            stop: Some(tx),
+            fired,
+            thread: Some(thread),
+        }
+    }
+
+    /// Whether it fired.
+    pub fn fired(&self) -> bool {
+        self.fired.load(std::sync::atomic::Ordering::SeqCst)
+    }
+}
+
+impl Drop for Watchdog {
+    fn drop(&mut self) {
+        drop(self.stop.take());
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The JSON lines of a file (missing file: none; unparsable lines skipped).
+pub fn jsonl(path: &std::path::Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}

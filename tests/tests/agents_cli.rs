@@ -141,3 +141,133 @@ fn episode_view_draws_the_path_and_an_animation() {
     // One frame per observation: the start and one after each step.
     assert_eq!(gif.into_frames().count(), steps + 1);
 }
+
+const WEIGHTS: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../weights/completion-default.safetensors"
+);
+
+#[test]
+fn eval_runs_the_completion_guided_agents_and_records_what_decides_their_results() {
+    let dir = temp_dir("eval-guided").unwrap();
+    for agent in ["frontier-confidence", "frontier-binary"] {
+        let out = dir.join(agent);
+        let o = actor(&[
+            "eval",
+            "--agent",
+            agent,
+            "--completion",
+            WEIGHTS,
+            "--episodes",
+            TEST_FILE,
+            "--out",
+            s(&out),
+            "--limit",
+            "2",
+            "--width",
+            "80",
+            "--height",
+            "60",
+            "--quiet",
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(stdout.contains(&format!("| {agent} |")), "{stdout}");
+        let lines = std::fs::read_to_string(out.join("results.jsonl")).unwrap();
+        assert_eq!(lines.lines().count(), 2);
+        let ident = std::fs::read_to_string(out.join("eval.json")).unwrap();
+        assert!(ident.contains("weight="), "{ident}");
+        // The networks' contents decide the confidence agent's results; the binary agent
+        // trusts no prediction and runs none.
+        assert_eq!(
+            ident.contains("nets="),
+            agent == "frontier-confidence",
+            "{ident}"
+        );
+    }
+    // Other scoring parameters are another evaluation: refused in the same directory.
+    let o = actor(&[
+        "eval",
+        "--agent",
+        "frontier-binary",
+        "--guide-weight",
+        "3",
+        "--episodes",
+        TEST_FILE,
+        "--out",
+        s(&dir.join("frontier-binary")),
+        "--limit",
+        "2",
+        "--width",
+        "80",
+        "--height",
+        "60",
+        "--quiet",
+    ]);
+    assert!(!o.status.success());
+}
+
+#[test]
+fn a_guided_agent_without_its_networks_is_refused_naming_the_file() {
+    let dir = temp_dir("eval-guided-missing").unwrap();
+    let missing = dir.join("no-such-weights.safetensors");
+    let o = actor(&[
+        "eval",
+        "--agent",
+        "frontier-completion",
+        "--completion",
+        s(&missing),
+        "--episodes",
+        TEST_FILE,
+        "--out",
+        s(&dir.join("out")),
+        "--limit",
+        "1",
+        "--quiet",
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("no-such-weights.safetensors"), "{err}");
+}
+
+#[test]
+fn episode_view_shows_the_guided_agents_belief_completion_and_confidence() {
+    let dir = temp_dir("episode-view-guided").unwrap();
+    let mut widths = Vec::new();
+    for agent in ["frontier", "frontier-confidence"] {
+        let out = dir.join(agent);
+        let o = actor(&[
+            "episode-view",
+            "--agent",
+            agent,
+            "--completion",
+            WEIGHTS,
+            "--episodes",
+            TEST_FILE,
+            "--index",
+            "0",
+            "--out",
+            s(&out),
+            "--width",
+            "80",
+            "--height",
+            "60",
+            "--max-steps",
+            "12",
+            "--every",
+            "6",
+            "--frames-png",
+            "--panel-height",
+            "60",
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let last = std::fs::read_dir(out.join("frames"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .max()
+            .unwrap();
+        widths.push(image::open(last).unwrap().width());
+    }
+    // Four more panels: target belief, completion, confidence, the goal's probability.
+    assert!(widths[1] > widths[0] + 3 * 60, "{widths:?}");
+}

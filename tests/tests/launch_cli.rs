@@ -13,63 +13,17 @@ use std::collections::BTreeMap;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc;
 use std::time::Duration;
 
 use serde_json::Value;
 use sscnav_common::completion::{CompletionConfig, CompletionNets};
 use sscnav_common::ipc::RunPrefix;
 use sscnav_common::nets::{ConvBackend, Preset};
-use sscnav_tests::{bin_path, temp_dir};
+use sscnav_tests::{Watchdog, bin_path, jsonl, kill, temp_dir};
 
 /// The watchdog's limit: far above a healthy run's length on a loaded 2-core machine.
 const WATCHDOG: Duration = Duration::from_secs(1200);
 const SMOKE: &str = include_str!("../../configs/smoke.toml");
-
-fn kill(target: &str, signal: &str) {
-    let _ = Command::new("kill")
-        .args([&format!("-{signal}"), "--", target])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status();
-}
-
-/// Kills process group `pgid` (launch and every child) if not disarmed in time.
-struct Watchdog {
-    stop: Option<mpsc::Sender<()>>,
-    fired: Arc<AtomicBool>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl Watchdog {
-    fn arm(pgid: u32, limit: Duration) -> Watchdog {
-        let (tx, rx) = mpsc::channel::<()>();
-        let fired = Arc::new(AtomicBool::new(false));
-        let f = fired.clone();
-        let thread = std::thread::spawn(move || {
-            if let Err(mpsc::RecvTimeoutError::Timeout) = rx.recv_timeout(limit) {
-                f.store(true, Ordering::SeqCst);
-                kill(&format!("-{pgid}"), "KILL");
-            }
-        });
-        Watchdog {
-            stop: Some(tx),
-            fired,
-            thread: Some(thread),
-        }
-    }
-}
-
-impl Drop for Watchdog {
-    fn drop(&mut self) {
-        drop(self.stop.take());
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
 
 /// One `launch train` run in a temp directory.
 struct Run {
@@ -181,9 +135,7 @@ impl Run {
     }
 
     fn fired(&self) -> bool {
-        self.watchdog
-            .as_ref()
-            .is_some_and(|w| w.fired.load(Ordering::SeqCst))
+        self.watchdog.as_ref().is_some_and(Watchdog::fired)
     }
 
     /// Poll until `cond` holds; fails if launch exits first (or the watchdog fires).
@@ -315,14 +267,6 @@ impl Drop for Run {
         let _ = sscnav_common::ipc::remove_run_files(&self.prefix);
         let _ = std::fs::remove_dir_all(&self.root);
     }
-}
-
-fn jsonl(path: &Path) -> Vec<Value> {
-    std::fs::read_to_string(path)
-        .unwrap_or_default()
-        .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .collect()
 }
 
 fn pid_alive(pid: u32) -> bool {
@@ -610,7 +554,7 @@ fn a_sigkilled_launch_leaves_no_children_and_the_run_resumes() {
     while pids.iter().any(|&p| pid_alive(p)) {
         std::thread::sleep(Duration::from_millis(200));
     }
-    assert!(!watchdog.fired.load(Ordering::SeqCst));
+    assert!(!watchdog.fired());
     drop(watchdog);
     let updates_before = run.checkpoint_updates();
     // The same command: the stale launch.pid and launch's dead node do not block it.
@@ -763,4 +707,103 @@ fn status_reads_a_run_directory_and_eval_needs_a_checkpoint() {
         err.contains("checkpoint.safetensors") && err.contains("not found"),
         "{err}"
     );
+}
+
+#[test]
+fn a_run_with_a_validation_section_writes_its_curve_and_chooses_a_snapshot() {
+    let mut run = Run::new("valcurve", 1, 40);
+    let val = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/episodes/val.json");
+    let mut text = std::fs::read_to_string(&run.run_file).unwrap();
+    text.push_str(&format!(
+        "\n[validation]\nepisodes = {:?}\nevery_updates = 10\ncount = 2\nmax_steps = 8\n",
+        val.display().to_string()
+    ));
+    std::fs::write(&run.run_file, text).unwrap();
+    run.start();
+    let status = run.wait_exit();
+    assert!(status.success(), "{status}\n{}", run.launch_output());
+    // A snapshot every 10 updates, each evaluated on 2 validation episodes (the last ones by
+    // launch itself after the learner finished).
+    let curve = jsonl(&run.run_dir.join("validation").join("curve.jsonl"));
+    let updates: Vec<u64> = curve
+        .iter()
+        .map(|p| p["updates"].as_u64().unwrap())
+        .collect();
+    assert_eq!(updates, vec![10, 20, 30, 40], "{curve:?}");
+    for p in &curve {
+        assert_eq!(p["episodes"], 2, "{p}");
+        let (s, spl) = (p["success"].as_f64().unwrap(), p["spl"].as_f64().unwrap());
+        assert!(
+            (0.0..=1.0).contains(&s) && (0.0..=s.max(1e-9)).contains(&spl),
+            "{p}"
+        );
+        assert!(Path::new(p["snapshot"].as_str().unwrap()).is_file(), "{p}");
+    }
+    let best: Value = serde_json::from_str(
+        &std::fs::read_to_string(run.run_dir.join("validation").join("best.json")).unwrap(),
+    )
+    .unwrap();
+    let top = curve
+        .iter()
+        .map(|p| p["spl"].as_f64().unwrap())
+        .fold(f64::MIN, f64::max);
+    assert_eq!(best["spl"].as_f64().unwrap(), top, "{best}");
+    assert!(run.run_dir.join("plots").join("validation.png").is_file());
+    // Nothing is left to evaluate: the catch-up command finds the curve complete.
+    let out = Command::new(bin_path("launch").unwrap())
+        .args(["validate", run.run_file.to_str().unwrap(), "--run-dir"])
+        .arg(&run.run_dir)
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("0 snapshot(s) evaluated now, 4 on the curve"),
+        "{stdout}"
+    );
+    // The report evaluates the chosen snapshot on held-out episodes beside a baseline.
+    let report = run.root.join("report");
+    let test_eps = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/episodes/test.json");
+    let out = Command::new(bin_path("launch").unwrap())
+        .arg("report")
+        .arg(&run.run_dir)
+        .arg("--out")
+        .arg(&report)
+        .arg("--episodes")
+        .arg(&test_eps)
+        .args(["--baselines", "random", "--limit", "3"])
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let table = std::fs::read_to_string(report.join("table-test.md")).unwrap();
+    let row = |name: &str| {
+        table
+            .lines()
+            .find(|l| l.starts_with(&format!("| {name} |")))
+            .unwrap_or_else(|| panic!("no row {name} in {table}"))
+            .to_string()
+    };
+    assert!(row("SSCNav").starts_with("| SSCNav | 7 |"), "{table}");
+    assert!(
+        row("random").contains(" [") && table.contains("first 3 episodes only"),
+        "{table}"
+    );
+    let best_updates = best["updates"].as_u64().unwrap();
+    let evaluated = run
+        .run_dir
+        .join(format!("test-test-u{best_updates}"))
+        .join("results.jsonl");
+    assert_eq!(jsonl(&evaluated).len(), 3);
+    assert!(report.join("curves.png").is_file());
+    run.assert_clean();
 }

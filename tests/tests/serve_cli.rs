@@ -485,3 +485,39 @@ fn a_client_waits_for_a_restarted_server() {
     let status = run.stop(1, "TERM");
     assert!(status.success(), "{status}\n{}", run.server_log(2));
 }
+
+#[test]
+fn guided_agents_walk_the_same_episodes_with_served_and_in_process_completions() {
+    let mut run = Run::new("serve-guided");
+    run.spawn_server(1);
+    drop(run.client(Duration::from_secs(10)));
+    let episodes = concat!(env!("CARGO_MANIFEST_DIR"), "/../data/episodes/test.json");
+    let eval = |out: &str, served: bool| -> String {
+        let out = run.dir.join(out);
+        let mut cmd = Command::new(bin_path("actor").unwrap());
+        cmd.args([
+            "eval",
+            "--agent",
+            "frontier-confidence",
+            "--episodes",
+            episodes,
+        ])
+        .arg("--out")
+        .arg(&out)
+        .args(["--limit", "2", "--width", "80", "--height", "60", "--quiet"])
+        .args(["--max-steps", "60"]);
+        if served {
+            cmd.args(["--served-by", RUN, "--prefix", run.prefix.as_str()]);
+        } else {
+            cmd.arg("--completion").arg(&run.weights);
+        }
+        let o = cmd.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read_to_string(out.join("results.jsonl")).unwrap()
+    };
+    let local = eval("local", false);
+    let served = eval("served", true);
+    run.watchdog.check();
+    assert_eq!(local.lines().count(), 2);
+    assert_eq!(local, served);
+}

@@ -343,6 +343,10 @@ impl Agent for DqnAgent {
     /// The agent's observed map (its own segmentation), the completion's arg-max (mpcat40
     /// palette), the confidence (turbo, 0 blue → 1 red) and the last greedy Q values
     /// (turbo, min → max; absent after a random action), each 4 pixels per cell.
+    fn take_error(&mut self) -> Option<anyhow::Error> {
+        DqnAgent::take_error(self)
+    }
+
     fn debug_images(&self) -> Vec<(String, image::RgbImage)> {
         let mut out = Vec::new();
         let n = self.map.cells;
@@ -460,23 +464,38 @@ pub fn served_completer(
     if !needs_completion(rf.run.variant) {
         return Ok(None);
     }
-    let mut client = sscnav_common::ipc::completion_client::CompletionClient::connect(
+    Ok(Some(served_completer_of(
         prefix,
         &rf.run.name,
         rf.map_cells(),
+        patience,
+        stop_flag,
+    )?))
+}
+
+/// The completion server serving run `run` under `prefix` (maps of `cells`) as a
+/// [`Completer`], waiting up to `patience` for it (see [`served_completer`]).
+pub fn served_completer_of(
+    prefix: &sscnav_common::ipc::RunPrefix,
+    run: &str,
+    cells: usize,
+    patience: std::time::Duration,
+    stop_flag: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> anyhow::Result<Box<dyn Completer>> {
+    let mut client = sscnav_common::ipc::completion_client::CompletionClient::connect(
+        prefix,
+        run,
+        cells,
         std::time::Duration::from_secs(10),
     )?
     .with_stop_flag(stop_flag);
-    client.wait_for_server(patience).map_err(|e| {
-        anyhow::anyhow!(
-            "waiting for the completion server of run {}: {e}",
-            rf.run.name
-        )
-    })?;
-    Ok(Some(Box::new(PatientCompleter {
+    client
+        .wait_for_server(patience)
+        .map_err(|e| anyhow::anyhow!("waiting for the completion server of run {run}: {e}"))?;
+    Ok(Box::new(PatientCompleter {
         inner: client,
         patience,
-    })))
+    }))
 }
 
 /// The server's client, retrying retryable completion errors for up to `patience`.

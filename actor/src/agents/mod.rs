@@ -78,6 +78,11 @@ pub trait Agent {
     fn debug_images(&self) -> Vec<(String, image::RgbImage)> {
         Vec::new()
     }
+    /// The error that made the agent end an episode early (it returns `Stop` then, since
+    /// `act` cannot fail), taken by whoever runs it; none by default.
+    fn take_error(&mut self) -> Option<anyhow::Error> {
+        None
+    }
 }
 
 /// Names the factory knows.

@@ -35,6 +35,9 @@ pub enum BenchCommand {
     /// One actor step with the full state pipeline (env, stop checker, map, completion,
     /// state, Q forward) and one learner double-DQN update.
     Run(super::bench_run::RunArgs),
+    /// What each exploration agent costs per step (frontier and the completion-guided
+    /// agents) on the same episodes, with their success and SPL.
+    Agents(super::bench_agents::AgentsArgs),
 }
 
 /// Arguments of `actor bench map`.
@@ -88,6 +91,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         BenchCommand::Env(a) => super::bench_world::env(a),
         BenchCommand::Nav(a) => super::bench_world::nav(a),
         BenchCommand::Run(a) => super::bench_run::run(a),
+        BenchCommand::Agents(a) => super::bench_agents::agents(a),
     }
 }
 

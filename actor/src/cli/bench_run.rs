@@ -64,6 +64,11 @@ pub struct RunArgs {
     /// Replay capacity to size the memory line with.
     #[arg(long, default_value_t = 4000)]
     pub replay_capacity: usize,
+    /// Also write the compact states of the steps into FILE (records of one goal byte and
+    /// the state's bytes, as a transition carries them): real payloads for `launch
+    /// bench-bridge`.
+    #[arg(long)]
+    pub save_states: Option<PathBuf>,
 }
 
 fn parse_variant(s: &str) -> anyhow::Result<Variant> {
@@ -200,6 +205,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         steps > 0,
         "the stop checker ended every episode before a step"
     );
+    if let Some(path) = &args.save_states {
+        let mut out = Vec::with_capacity(states.len() * (1 + states[0].bytes().len()));
+        for st in &states {
+            out.push(st.goal());
+            out.extend_from_slice(st.bytes());
+        }
+        sscnav_common::nets::checkpoint::write_atomic(path, &out)
+            .with_context(|| format!("writing {}", path.display()))?;
+        println!("{} compact states in {}\n", states.len(), path.display());
+    }
     let per = |x: f64| 1e3 * x / steps as f64;
     let total: f64 = t.iter().sum();
     let total_d = t[0] + t[1] + t[2] + td[0] + td[1];

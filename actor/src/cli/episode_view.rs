@@ -28,6 +28,11 @@ pub struct Args {
     /// panels: observed map, completion, confidence, Q values).
     #[arg(long)]
     pub agent: String,
+    /// Options of the completion-guided agents (frontier-completion, frontier-confidence,
+    /// frontier-binary; their panels: target belief, observed map, completion, confidence,
+    /// the goal's probability).
+    #[command(flatten)]
+    pub guide: super::guide_args::GuideArgs,
     /// dqn: Q weights (a learner checkpoint or a Q weights file).
     #[arg(long)]
     pub weights: Option<PathBuf>,
@@ -86,7 +91,11 @@ fn action_text(a: Option<Action>) -> String {
 
 /// Run `actor episode-view`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut agent: Box<dyn crate::agents::Agent> = if args.agent == "dqn" {
+    let mut agent: Box<dyn crate::agents::Agent> = if let Some(kind) =
+        super::guide_args::GuideArgs::guidance(&args.agent)
+    {
+        Box::new(args.guide.agent(kind)?)
+    } else if args.agent == "dqn" {
         let (Some(run_file), Some(weights)) = (args.run_file.clone(), args.weights.clone()) else {
             anyhow::bail!("--agent dqn needs --weights FILE and --run-file FILE");
         };
@@ -209,6 +218,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
     )
     .map_err(ctx)?;
+    if let Some(e) = agent.take_error() {
+        return Err(e.context(format!(
+            "agent {} in episode '{}'",
+            args.agent, episode.episode_id
+        )));
+    }
     if let Some(e) = render_err {
         return Err(e);
     }

@@ -1,6 +1,7 @@
 //! `actor eval`: run an agent on every episode of a file; per-episode results
 //! (`results.jsonl`, resumable) and the Table I summary (`table.md`, `table.csv`).
 
+use super::guide_args::GuideArgs;
 use crate::agents::dqn::DqnSpec;
 use crate::eval::{EvalConfig, EvalError, evaluate, evaluate_with};
 use std::path::PathBuf;
@@ -9,9 +10,14 @@ use std::time::Instant;
 /// Arguments of `actor eval`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Agent: random, frontier, oracle, or dqn (needs --weights and --run-file).
+    /// Agent: random, frontier, oracle, frontier-completion, frontier-confidence,
+    /// frontier-binary (completion-guided frontiers: the --completion / --served-by and
+    /// --guide-* options), or dqn (needs --weights and --run-file).
     #[arg(long)]
     pub agent: String,
+    /// Options of the completion-guided agents.
+    #[command(flatten)]
+    pub guide: GuideArgs,
     /// dqn: Q weights (a learner checkpoint or a Q weights file).
     #[arg(long)]
     pub weights: Option<PathBuf>,
@@ -48,9 +54,13 @@ pub struct Args {
     pub quiet: bool,
 }
 
-/// The DQN agent's results depend on its weights and run file: their contents'
-/// fingerprints; empty for the other agents.
+/// The DQN agent's results depend on its weights and run file (their contents'
+/// fingerprints), the guided agents' on their parameters and networks; empty for the other
+/// agents.
 fn dqn_identity(args: &Args) -> anyhow::Result<String> {
+    if let Some(kind) = GuideArgs::guidance(&args.agent) {
+        return args.guide.identity(kind);
+    }
     if args.agent != "dqn" {
         return Ok(String::new());
     }
@@ -87,7 +97,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         progress: !args.quiet,
         identity,
     };
-    let summary = if cfg.agent == "dqn" {
+    let summary = if let Some(kind) = GuideArgs::guidance(&cfg.agent) {
+        // Fail before any episode runs if the networks do not load.
+        args.guide.agent(kind)?;
+        let guide = &args.guide;
+        evaluate_with(&cfg, &|| {
+            guide
+                .agent(kind)
+                .map(|a| Box::new(a) as Box<dyn crate::agents::Agent>)
+                .map_err(|e| EvalError::Config(format!("{e:#}")))
+        })?
+    } else if cfg.agent == "dqn" {
         let (Some(run_file), Some(weights), Some(rf)) = (args.run_file, args.weights, rf) else {
             anyhow::bail!("--agent dqn needs --weights FILE and --run-file FILE");
         };

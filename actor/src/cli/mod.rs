@@ -3,12 +3,14 @@
 use clap::{Parser, Subcommand};
 
 pub mod bench;
+pub mod bench_agents;
 pub mod bench_run;
 pub mod bench_world;
 pub mod datagen;
 pub mod episode_view;
 pub mod episodes;
 pub mod eval;
+pub mod guide_args;
 pub mod houses;
 pub mod run;
 pub mod view;

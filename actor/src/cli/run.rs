@@ -16,7 +16,8 @@ pub struct Args {
     /// The run's iceoryx2 isolation prefix.
     #[arg(long)]
     pub prefix: String,
-    /// This actor's id (0-based, below actors.count).
+    /// This actor's id (0-based, below actors.count; any id unique across the run's hosts
+    /// when the run file has a `[hosts]` section).
     #[arg(long)]
     pub actor_id: u32,
     /// Where completions come from.
@@ -28,7 +29,7 @@ pub struct Args {
 pub fn run(args: Args, threads: Option<usize>) -> anyhow::Result<()> {
     let rf = sscnav_common::runfile::RunFile::load(&args.run_file)?;
     let n = sscnav_common::threads::set_compute_threads(Some(threads.unwrap_or(rf.actors.threads)));
-    if args.actor_id as usize >= rf.actors.count {
+    if rf.hosts.is_none() && args.actor_id as usize >= rf.actors.count {
         anyhow::bail!(
             "--actor-id {} but the run file has actors.count = {}",
             args.actor_id,

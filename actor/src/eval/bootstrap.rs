@@ -52,7 +52,8 @@ pub fn success_spl(pairs: &[(f64, f64)]) -> Option<(Interval, Interval)> {
     Some((percentiles(&mut s_means), percentiles(&mut p_means)))
 }
 
-fn percentiles(v: &mut [f64]) -> Interval {
+/// The 2.5th and 97.5th percentiles of resampled means (sorts `v`).
+pub fn percentiles(v: &mut [f64]) -> Interval {
     v.sort_by(f64::total_cmp);
     let at = |q: f64| v[((q * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
     Interval {

@@ -368,6 +368,12 @@ pub fn evaluate_with(
                                 episode_id: ep.episode_id.clone(),
                                 source: Box::new(source),
                             })?;
+                            if let Some(e) = agent.take_error() {
+                                return Err(EvalError::Config(format!(
+                                    "agent '{}' failed in episode '{}': {e:#}",
+                                    cfg.agent, ep.episode_id
+                                )));
+                            }
                             let mut sh = shared
                                 .lock()
                                 .map_err(|_| EvalError::Config("results lock poisoned".into()))?;

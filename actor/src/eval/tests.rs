@@ -253,3 +253,60 @@ fn episode_seeds_depend_on_run_seed_and_id() {
     assert_ne!(episode_seed(1, "a"), episode_seed(1, "b"));
     assert_ne!(episode_seed(1, "a"), episode_seed(2, "a"));
 }
+
+/// A completer that always fails.
+struct Broken;
+
+impl sscnav_common::completion::Completer for Broken {
+    fn cells(&self) -> usize {
+        64
+    }
+    fn complete_maps(
+        &mut self,
+        _labels: &[u8],
+        _batch: usize,
+    ) -> Result<
+        sscnav_common::completion::CompletionOutput,
+        sscnav_common::completion::CompleterError,
+    > {
+        Err(sscnav_common::completion::CompleterError::Ipc(
+            sscnav_common::ipc::IpcError::BadMessage {
+                service: "test".into(),
+                detail: "broken on purpose".into(),
+            },
+        ))
+    }
+}
+
+#[test]
+fn an_agent_that_fails_ends_the_evaluation_naming_the_episode() {
+    use crate::agents::frontier::guide::{Guidance, Guide, GuideConfig};
+    use crate::agents::frontier::{FrontierAgent, FrontierConfig};
+    let _cleanup = Cleanup(vec!["broken".into()]);
+    let out = out_dir("broken");
+    let cfg = config("frontier-confidence", 2, out.clone());
+    let err = evaluate_with(&cfg, &|| {
+        let guide = Guide::new(
+            Guidance::Confidence,
+            GuideConfig::default(),
+            sscnav_common::mapping::MapConfig::default_preset(),
+            Some(Box::new(Broken)),
+        )
+        .map_err(|e| EvalError::Config(e.to_string()))?;
+        Ok(Box::new(FrontierAgent::guided(
+            FrontierConfig::default(),
+            guide,
+        )))
+    })
+    .unwrap_err()
+    .to_string();
+    let file = EpisodeFile::load(Path::new(TEST_FILE)).unwrap();
+    let first = &file.episodes[0].episode_id;
+    assert!(
+        err.contains("broken on purpose") && err.contains(first.as_str()),
+        "{err}"
+    );
+    // Nothing was recorded as if the episode had ended normally.
+    let done = load_results(&out.join("results.jsonl")).unwrap();
+    assert!(done.is_empty(), "{done:?}");
+}

@@ -27,6 +27,9 @@ pub enum ProcessKind {
     Launch = 4,
     /// A tool (benchmark, test probe).
     Tool = 5,
+    /// A bridge between hosts (`launch bridge`): `transitions` counts the messages it
+    /// forwarded, `rate` their rate.
+    Bridge = 6,
 }
 
 impl ProcessKind {
@@ -38,6 +41,7 @@ impl ProcessKind {
             3 => ProcessKind::CompletionServer,
             4 => ProcessKind::Launch,
             5 => ProcessKind::Tool,
+            6 => ProcessKind::Bridge,
             _ => return None,
         })
     }
@@ -168,6 +172,7 @@ mod tests {
             ProcessKind::CompletionServer,
             ProcessKind::Launch,
             ProcessKind::Tool,
+            ProcessKind::Bridge,
         ] {
             assert_eq!(ProcessKind::from_code(k as u8), Some(k));
         }

@@ -13,6 +13,7 @@
 //! | [`actor_to_learner`] | transitions (header + compact state) and episode results |
 //! | [`learner_to_actor`] | the Q-network weights broadcast (header + safetensors blob) |
 //! | [`heartbeat`] | liveness and progress of every process → launch |
+//! | [`wire`] | the same layouts as bytes, for the Zenoh bridge between hosts |
 //!
 //! Every layout is `#[repr(C)]`, `ZeroCopySend` and carries a versioned `#[type_name]`;
 //! `docs/ipc.md` lists each field with its type and bytes so a client in another language
@@ -27,6 +28,7 @@ pub mod learner_to_actor;
 pub mod node;
 pub mod server_to_actor;
 pub mod services;
+pub mod wire;
 
 pub use node::{
     IpcError, RunPrefix, SUPERVISOR_PID_ENV, create_node, remove_run_files, supervisor_gone,

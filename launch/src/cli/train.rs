@@ -65,6 +65,12 @@ pub struct Args {
     /// (the completion server); passed to every actor as `--completion`.
     #[arg(long, value_enum, default_value_t = ActorCompletion::Served)]
     pub actor_completion: ActorCompletion,
+    /// Accept actors of other hosts (`launch actors`) on this Zenoh endpoint,
+    /// `tcp/HOST:PORT` (default: the run file's `hosts.head`, if it has a `[hosts]`
+    /// section). Starts a bridge and makes the run's credentials
+    /// (`<run dir>/bridge-credentials`) that every actor host needs.
+    #[arg(long)]
+    pub listen: Option<String>,
 }
 
 /// Where actors get completions (`actor run --completion`).
@@ -86,6 +92,84 @@ impl ActorCompletion {
     }
 }
 
+/// The completion server of a run (on the head; on an actor host with served completions).
+pub fn server_spec(
+    rf: &RunFile,
+    dir: &RunDir,
+    prefix: &RunPrefix,
+    bin_dir: Option<&Path>,
+) -> anyhow::Result<ProcSpec> {
+    let s = |x: &dyn std::fmt::Display| x.to_string();
+    let preset = match rf.run.preset {
+        sscnav_common::nets::Preset::Default => "default",
+        sscnav_common::nets::Preset::Paper => "paper",
+    };
+    Ok(ProcSpec {
+        role: Role::Server,
+        program: binary(bin_dir, "completion-server")?,
+        args: [
+            "serve",
+            "--prefix",
+            prefix.as_str(),
+            "--run",
+            &rf.run.name,
+            "--weights",
+            &s(&rf.completion.weights.display()),
+            "--preset",
+            preset,
+            "--threads",
+            &s(&rf.completion.threads),
+            "--max-batch",
+            &s(&rf.completion.max_batch),
+        ]
+        .map(String::from)
+        .to_vec(),
+        env: vec![(
+            "RAYON_NUM_THREADS".to_string(),
+            rf.completion.threads.to_string(),
+        )],
+        log: dir.log(&Role::Server.name()),
+    })
+}
+
+/// Actor `id` of a run: `actor run` with the run's config copy, directory and prefix.
+pub fn actor_spec(
+    rf: &RunFile,
+    program: &Path,
+    config: &Path,
+    dir: &RunDir,
+    prefix: &RunPrefix,
+    id: usize,
+    completion: ActorCompletion,
+) -> anyhow::Result<ProcSpec> {
+    Ok(ProcSpec {
+        role: Role::Actor(id),
+        program: program.to_path_buf(),
+        args: [
+            "run",
+            "--run-file",
+            &config.display().to_string(),
+            "--run-dir",
+            &absolute(dir.root())?.display().to_string(),
+            "--prefix",
+            prefix.as_str(),
+            "--actor-id",
+            &id.to_string(),
+            "--completion",
+            completion.as_str(),
+            "--threads",
+            &rf.actors.threads.to_string(),
+        ]
+        .map(String::from)
+        .to_vec(),
+        env: vec![(
+            "RAYON_NUM_THREADS".to_string(),
+            rf.actors.threads.to_string(),
+        )],
+        log: dir.log(&Role::Actor(id).name()),
+    })
+}
+
 /// The children of a run, in start order: completion server, learner, actors.
 pub fn child_specs(
     rf: &RunFile,
@@ -95,43 +179,13 @@ pub fn child_specs(
     bin_dir: Option<&Path>,
     completion: ActorCompletion,
 ) -> anyhow::Result<Vec<ProcSpec>> {
-    let (server, learner, actor) = (
-        binary(bin_dir, "completion-server")?,
-        binary(bin_dir, "learner")?,
-        binary(bin_dir, "actor")?,
-    );
+    let (learner, actor) = (binary(bin_dir, "learner")?, binary(bin_dir, "actor")?);
     let s = |x: &dyn std::fmt::Display| x.to_string();
     let cfg = s(&config.display());
     let run_dir = s(&absolute(dir.root())?.display());
     let threads_env = |n: usize| vec![("RAYON_NUM_THREADS".to_string(), n.to_string())];
-    let preset = match rf.run.preset {
-        sscnav_common::nets::Preset::Default => "default",
-        sscnav_common::nets::Preset::Paper => "paper",
-    };
     let mut specs = vec![
-        ProcSpec {
-            role: Role::Server,
-            program: server,
-            args: [
-                "serve",
-                "--prefix",
-                prefix.as_str(),
-                "--run",
-                &rf.run.name,
-                "--weights",
-                &s(&rf.completion.weights.display()),
-                "--preset",
-                preset,
-                "--threads",
-                &s(&rf.completion.threads),
-                "--max-batch",
-                &s(&rf.completion.max_batch),
-            ]
-            .map(String::from)
-            .to_vec(),
-            env: threads_env(rf.completion.threads),
-            log: dir.log(&Role::Server.name()),
-        },
+        server_spec(rf, dir, prefix, bin_dir)?,
         ProcSpec {
             role: Role::Learner,
             program: learner,
@@ -152,31 +206,73 @@ pub fn child_specs(
         },
     ];
     for k in 0..rf.actors.count {
-        specs.push(ProcSpec {
-            role: Role::Actor(k),
-            program: actor.clone(),
-            args: [
-                "run",
-                "--run-file",
-                &cfg,
-                "--run-dir",
-                &run_dir,
-                "--prefix",
-                prefix.as_str(),
-                "--actor-id",
-                &s(&k),
-                "--completion",
-                completion.as_str(),
-                "--threads",
-                &s(&rf.actors.threads),
-            ]
-            .map(String::from)
-            .to_vec(),
-            env: threads_env(rf.actors.threads),
-            log: dir.log(&Role::Actor(k).name()),
-        });
+        specs.push(actor_spec(rf, &actor, config, dir, prefix, k, completion)?);
     }
     Ok(specs)
+}
+
+/// What a bridge child needs.
+#[derive(Debug)]
+pub struct BridgeSpec<'a> {
+    /// Head or actor host.
+    pub side: crate::bridge::Side,
+    /// `run.name`.
+    pub run: &'a str,
+    /// This host's prefix.
+    pub prefix: &'a RunPrefix,
+    /// The head's endpoint.
+    pub endpoint: &'a str,
+    /// The credentials file (absolute).
+    pub credentials: &'a Path,
+    /// Zenoh link compression.
+    pub compression: bool,
+    /// Heartbeat id.
+    pub id: u32,
+    /// The run directory (its log).
+    pub dir: &'a RunDir,
+}
+
+/// The bridge child: `launch bridge …` of this very executable.
+pub fn bridge_spec(b: &BridgeSpec<'_>) -> anyhow::Result<ProcSpec> {
+    let side = match b.side {
+        crate::bridge::Side::Head => "head",
+        crate::bridge::Side::Actors => "actors",
+    };
+    let mut args: Vec<String> = [
+        "bridge",
+        "--side",
+        side,
+        "--run",
+        b.run,
+        "--prefix",
+        b.prefix.as_str(),
+        "--endpoint",
+        b.endpoint,
+        "--credentials",
+        &b.credentials.display().to_string(),
+        "--id",
+        &b.id.to_string(),
+        "--threads",
+        "1",
+    ]
+    .map(String::from)
+    .to_vec();
+    if b.compression {
+        args.push("--compression".into());
+    }
+    Ok(ProcSpec {
+        role: Role::Bridge,
+        program: std::env::current_exe().context("locating the launch executable")?,
+        args,
+        env: vec![
+            ("RAYON_NUM_THREADS".to_string(), "1".to_string()),
+            (
+                "ZENOH_RUNTIME".to_string(),
+                crate::bridge::ZENOH_RUNTIME.to_string(),
+            ),
+        ],
+        log: b.dir.log(&Role::Bridge.name()),
+    })
 }
 
 /// Run `launch train`.
@@ -224,7 +320,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(p) => RunPrefix::new(p)?,
         None => default_prefix(&rf.run.name, dir.root())?,
     };
-    let specs = child_specs(
+    let mut specs = child_specs(
         &rf,
         &config,
         &dir,
@@ -232,6 +328,60 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.bin_dir.as_deref(),
         args.actor_completion,
     )?;
+    let listen = args
+        .listen
+        .clone()
+        .or_else(|| rf.hosts.as_ref().map(|h| h.head.clone()));
+    if let Some(endpoint) = &listen {
+        crate::bridge::check_endpoint(endpoint)
+            .with_context(|| "--listen (or the run file's hosts.head)".to_string())?;
+        let credentials = absolute(&dir.credentials())?;
+        crate::bridge::credentials::make_if_missing(&credentials, &rf.run.name)?;
+        specs.push(bridge_spec(&BridgeSpec {
+            side: crate::bridge::Side::Head,
+            run: &rf.run.name,
+            prefix: &prefix,
+            endpoint,
+            credentials: &credentials,
+            compression: rf.hosts.as_ref().is_some_and(|h| h.compression),
+            id: 0,
+            dir: &dir,
+        })?);
+        tracing::info!(
+            "accepting actor hosts on {endpoint}: copy {} to each and run `launch actors {} --connect {endpoint} --credentials FILE --first-id K`",
+            credentials.display(),
+            args.run_file.display()
+        );
+    }
+
+    if let Some(v) = &rf.validation {
+        if !v.episodes.is_file() {
+            anyhow::bail!(
+                "{}: validation.episodes = {}: no such file",
+                args.run_file.display(),
+                v.episodes.display()
+            );
+        }
+        let mut a = vec![
+            "validate".to_string(),
+            config.display().to_string(),
+            "--run-dir".into(),
+            absolute(dir.root())?.display().to_string(),
+            "--watch".into(),
+            "--threads".into(),
+            "1".into(),
+        ];
+        if let Some(b) = &args.bin_dir {
+            a.extend(["--bin-dir".into(), absolute(b)?.display().to_string()]);
+        }
+        specs.push(ProcSpec {
+            role: Role::Validator,
+            program: std::env::current_exe().context("locating the launch executable")?,
+            args: a,
+            env: vec![("RAYON_NUM_THREADS".to_string(), "1".to_string())],
+            log: dir.log(&Role::Validator.name()),
+        });
+    }
 
     // Read (and so check) the state before anything of the run's IPC exists.
     let mut state = LaunchState::load(&dir.state())?;
@@ -284,7 +434,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Err(e) => tracing::warn!("plots: {e:#}"),
         }
     }
-    match outcome? {
+    let outcome = outcome?;
+    if outcome == Outcome::Finished && rf.validation.is_some() {
+        // The snapshots the watching evaluator had not reached yet.
+        let n = crate::validation::evaluate_pending(
+            &rf,
+            &config,
+            &dir,
+            args.bin_dir.as_deref(),
+            &crate::signals::termination_requested,
+        )?;
+        if let Some(b) = crate::validation::best(&crate::validation::curve(&dir)) {
+            tracing::info!(
+                "validation: {n} more snapshot(s) evaluated; best at {} updates: success {:.3}, SPL {:.3} ({})",
+                b.updates,
+                b.success,
+                b.spl,
+                b.snapshot.display()
+            );
+        }
+    }
+    match outcome {
         Outcome::Finished => println!(
             "run {} finished: {} (learner checkpoint {})",
             rf.run.name,

@@ -66,6 +66,9 @@ impl Default for Policy {
     }
 }
 
+/// A heartbeat from another host counts as running while it is younger than this.
+const REMOTE_FRESH_MS: u64 = 3_000;
+
 /// How a supervised run ended (errors are `Err`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Outcome {
@@ -108,6 +111,8 @@ pub struct Supervisor {
     book: HeartbeatBook,
     processes_path: PathBuf,
     alive_seen: std::collections::HashSet<u32>,
+    /// Every pid this launch spawned (a heartbeat from any other came through the bridge).
+    spawned_pids: std::collections::HashSet<u32>,
     last_logged: f64,
     /// The learner checkpoint's (transitions received, lost) when this launch began.
     accounting_base: (u64, u64),
@@ -145,10 +150,13 @@ impl Supervisor {
         policy: Policy,
         quiet: bool,
     ) -> anyhow::Result<Supervisor> {
-        let actors = specs
+        let actors: Vec<usize> = specs
             .iter()
-            .filter(|s| matches!(s.role, Role::Actor(_)))
-            .count();
+            .filter_map(|s| match s.role {
+                Role::Actor(k) => Some(k),
+                _ => None,
+            })
+            .collect();
         let progress_file = OpenOptions::new()
             .create(true)
             .append(true)
@@ -182,7 +190,7 @@ impl Supervisor {
             policy,
             ipc: Some(ipc),
             prefix,
-            progress: Progress::new(dir, actors),
+            progress: Progress::new(dir, &actors),
             progress_file,
             bar,
             restarts: 0,
@@ -190,6 +198,7 @@ impl Supervisor {
             book: HeartbeatBook::default(),
             processes_path: dir.processes(),
             alive_seen: Default::default(),
+            spawned_pids: Default::default(),
             last_logged: 0.0,
             accounting_base: checkpoint_counts(&dir.learner_checkpoint()),
             last_failure: None,
@@ -216,6 +225,13 @@ impl Supervisor {
         );
         if let Some(s) = &self.last_sample {
             tracing::info!("{}", status_line(s));
+        }
+        if !self.slots.iter().any(|s| s.spec.role == Role::Learner) {
+            tracing::info!(
+                "this host's actors published {} transitions (the head's learner accounts for them)",
+                acc.published
+            );
+            return result;
         }
         tracing::info!(
             "transitions of this launch: {} published = {} received + {} lost{}",
@@ -275,6 +291,7 @@ impl Supervisor {
                     "args": self.slots[i].spec.args }),
         );
         tracing::info!("started {name} (pid {}, spawn {index})", child.id());
+        self.spawned_pids.insert(child.id());
         self.slots[i].state = State::Running {
             child,
             since: Instant::now(),
@@ -374,6 +391,10 @@ impl Supervisor {
                 if let Some(outcome) = self.check(i)? {
                     return Ok(outcome);
                 }
+            }
+            if self.remote_learner_finished() {
+                tracing::info!("the head's learner finished its budget: ending this host's part");
+                return Ok(Outcome::Finished);
             }
             if Instant::now() >= next_sample {
                 self.sample();
@@ -486,11 +507,26 @@ impl Supervisor {
         let Some(budget) = self.policy.learner_budget else {
             return true;
         };
-        let updates = self.book.of_pid(pid).map_or(0, |h| h.updates);
+        let updates = self
+            .book
+            .of(pid, ProcessKind::Learner)
+            .map_or(0, |h| h.updates);
         if updates < budget {
             tracing::info!("the learner stopped at {updates} of {budget} updates");
         }
         updates >= budget
+    }
+
+    /// On an actor host (no learner of its own): whether the head's learner sent its last
+    /// heartbeat at the budget.
+    fn remote_learner_finished(&self) -> bool {
+        if self.slots.iter().any(|s| s.spec.role == Role::Learner) {
+            return false;
+        }
+        let Some(budget) = self.policy.learner_budget else {
+            return false;
+        };
+        self.book.learner_stopped_at().is_some_and(|u| u >= budget)
     }
 
     fn running_pids(&self) -> Vec<u32> {
@@ -521,7 +557,7 @@ impl Supervisor {
             if self.alive_seen.contains(&pid) {
                 continue;
             }
-            let Some(h) = self.book.of_pid(pid) else {
+            let Some(h) = self.book.of(pid, slot.spec.role.kind()) else {
                 continue;
             };
             if h.state != sscnav_common::ipc::heartbeat::STATE_RUNNING {
@@ -555,7 +591,13 @@ impl Supervisor {
         self.receive_heartbeats();
         self.progress.poll();
         let pids = self.running_pids();
-        let totals = self.book.totals(&|pid| pids.contains(&pid));
+        let now = sscnav_common::ipc::heartbeat::unix_ms_now();
+        // Another host's processes (through the bridge) run while their heartbeats are fresh.
+        let spawned = &self.spawned_pids;
+        let totals = self.book.totals(&|h| {
+            pids.contains(&h.pid)
+                || (!spawned.contains(&h.pid) && now.saturating_sub(h.unix_ms) < REMOTE_FRESH_MS)
+        });
         let any = self.book.has(ProcessKind::Actor)
             || self.book.has(ProcessKind::Learner)
             || self.book.has(ProcessKind::CompletionServer);
@@ -573,6 +615,7 @@ impl Supervisor {
     }
 
     /// Stop every child in stages: the actors first (nothing new is produced), then the
+    /// bridge (it forwarded what they sent), then the
     /// learner (it has received everything the actors sent and can checkpoint), then the
     /// completion server (actors may need it until their last step). Each stage gets
     /// SIGTERM, and SIGKILL for whoever is still alive after the grace period.
@@ -583,8 +626,9 @@ impl Supervisor {
                 slot.state = State::Stopped;
             }
         }
-        let stages: [&dyn Fn(Role) -> bool; 3] = [
-            &|r| matches!(r, Role::Actor(_)),
+        let stages: [&dyn Fn(Role) -> bool; 4] = [
+            &|r| matches!(r, Role::Actor(_) | Role::Validator),
+            &|r| r == Role::Bridge,
             &|r| r == Role::Learner,
             &|r| r == Role::Server,
         ];

@@ -18,13 +18,15 @@
 //! Plans are Dijkstra over known-free cells ([`plan`]), obstacles inflated by the agent
 //! radius. The agent sees observations only ([`Access::Observations`]).
 
+pub mod guide;
 pub mod map;
 pub mod picture;
 pub mod plan;
 
 use super::{Access, Agent, EpisodeStart, Percept};
+use guide::Guide;
 use map::GlobalMap;
-use plan::Plan;
+use plan::{CostField, Plan};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sscnav_common::labels::Category;
@@ -120,6 +122,8 @@ pub struct FrontierAgent {
     steps: u32,
     plan: Option<Plan>,
     mode: Mode,
+    /// The completion-guided frontier choice ([`guide`]); `None` = nearest frontier.
+    guide: Option<Guide>,
 }
 
 impl FrontierAgent {
@@ -142,7 +146,21 @@ impl FrontierAgent {
             steps: 0,
             plan: None,
             mode: Mode::Scan,
+            guide: None,
         }
+    }
+
+    /// A frontier agent whose frontiers are chosen by `guide` (see [`guide`]).
+    pub fn guided(cfg: FrontierConfig, guide: Guide) -> FrontierAgent {
+        FrontierAgent {
+            guide: Some(guide),
+            ..FrontierAgent::new(cfg)
+        }
+    }
+
+    /// The guide, if the agent is a guided one.
+    pub fn guide(&self) -> Option<&Guide> {
+        self.guide.as_ref()
     }
 
     /// The map (after the first `act` of an episode).
@@ -214,6 +232,9 @@ impl FrontierAgent {
             pose.position[2],
             self.cfg.visited_radius_m,
         );
+        if let Some(guide) = self.guide.as_mut() {
+            guide.observe(percept.obs, percept.labels, map);
+        }
     }
 
     /// Whether the last `stuck_steps` positions moved less than `stuck_dist_m` in all.
@@ -276,6 +297,9 @@ impl FrontierAgent {
     }
 
     fn explore(&mut self, here: usize) -> Option<Action> {
+        if self.guide.is_some() {
+            return self.explore_guided(here);
+        }
         if let Some(a) = self.follow_committed(here) {
             return Some(a);
         }
@@ -295,6 +319,50 @@ impl FrontierAgent {
         self.goal_cell = plan.cells.last().copied();
         self.committed = self.goal_cell.map(|g| (g, plan.cost, self.steps));
         Some(self.walk(plan))
+    }
+
+    /// The guide's choice of frontier (its score against the committed one), with the same
+    /// progress rule as [`Self::follow_committed`].
+    fn explore_guided(&mut self, here: usize) -> Option<Action> {
+        let mut committed = None;
+        if let Some((g, best, since)) = self.committed.take() {
+            let map = self.map.as_ref()?;
+            if !self.blacklist[g] && map.is_frontier(g) {
+                let cost = plan::plan(map, here, |i, _| i == g).map(|p| p.cost);
+                match cost {
+                    Some(c) if c > self.cfg.reached_m => {
+                        let (best, since) = if c < best - self.cfg.stuck_dist_m {
+                            (c, self.steps)
+                        } else {
+                            (best, since)
+                        };
+                        if self.steps - since > self.cfg.progress_steps {
+                            self.blacklist_around(g, self.cfg.blacklist_radius_m);
+                        } else {
+                            committed = Some((g, best, since));
+                        }
+                    }
+                    _ => {}
+                }
+            }
+        }
+        let map = self.map.as_ref()?;
+        let field = CostField::from_start(map, here, f32::INFINITY);
+        let choice = self.guide.as_mut()?.choose(
+            map,
+            &field,
+            &self.blacklist,
+            self.cfg.min_frontier_m,
+            committed.map(|c| c.0),
+        )?;
+        let g = *choice.plan.cells.last()?;
+        self.committed = match committed {
+            Some(c) if c.0 == g => Some(c),
+            _ => Some((g, choice.plan.cost, self.steps)),
+        };
+        self.mode = Mode::Explore;
+        self.goal_cell = Some(g);
+        Some(self.walk(choice.plan))
     }
 
     /// Keep walking to the committed frontier while it is still a frontier, reachable, not
@@ -331,7 +399,9 @@ impl FrontierAgent {
 
 impl Agent for FrontierAgent {
     fn name(&self) -> &'static str {
-        "frontier"
+        self.guide
+            .as_ref()
+            .map_or("frontier", |g| g.kind().agent_name())
     }
 
     fn access(&self) -> Access {
@@ -339,7 +409,12 @@ impl Agent for FrontierAgent {
     }
 
     fn reset(&mut self, start: &EpisodeStart) {
+        let guide = self.guide.take();
         *self = FrontierAgent::new(self.cfg);
+        self.guide = guide;
+        if let Some(g) = self.guide.as_mut() {
+            g.reset(start.goal, &start.camera);
+        }
         self.projector = Some(Projector::new(&start.camera));
         self.goal = start.goal;
         self.rng = ChaCha8Rng::seed_from_u64(start.seed);
@@ -349,6 +424,9 @@ impl Agent for FrontierAgent {
     fn act(&mut self, percept: &Percept<'_>, _env: Option<&mut Env>) -> Action {
         self.steps += 1;
         self.update_map(percept);
+        if self.guide.as_ref().is_some_and(Guide::has_error) {
+            return Action::Stop;
+        }
         let pose = percept.obs.pose;
         self.recent.push_back([pose.position[0], pose.position[2]]);
         while self.recent.len() > self.cfg.stuck_steps + 1 {
@@ -400,12 +478,24 @@ impl Agent for FrontierAgent {
     }
 
     fn debug_images(&self) -> Vec<(String, image::RgbImage)> {
-        match &self.map {
-            Some(map) => vec![(
+        let mut out = Vec::new();
+        if let Some(map) = &self.map {
+            out.push((
                 "frontier map".to_string(),
                 picture::map_image(map, self.plan.as_ref(), &self.blacklist, self.recent.back()),
-            )],
-            None => Vec::new(),
+            ));
+            if let Some(g) = &self.guide {
+                out.push((
+                    "guide: target belief".to_string(),
+                    picture::belief_image(map, g, self.plan.as_ref(), self.recent.back()),
+                ));
+                out.extend(g.images());
+            }
         }
+        out
+    }
+
+    fn take_error(&mut self) -> Option<anyhow::Error> {
+        self.guide.as_mut().and_then(Guide::take_error)
     }
 }

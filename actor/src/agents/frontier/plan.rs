@@ -49,69 +49,129 @@ fn passable(map: &GlobalMap, i: usize) -> bool {
 pub fn plan(
     map: &GlobalMap,
     start: usize,
-    mut is_goal: impl FnMut(usize, f32) -> bool,
+    is_goal: impl FnMut(usize, f32) -> bool,
 ) -> Option<Plan> {
-    let n = map.n() as i64;
-    let mut dist = vec![f32::INFINITY; map.len()];
-    let mut prev = vec![usize::MAX; map.len()];
-    let mut heap = BinaryHeap::new();
-    dist[start] = 0.0;
-    heap.push(Item {
-        cost: 0.0,
-        cell: start,
-    });
-    while let Some(Item { cost, cell }) = heap.pop() {
-        if cost > dist[cell] {
-            continue;
-        }
-        if is_goal(cell, cost) {
-            let mut cells = vec![cell];
-            let mut c = cell;
-            while prev[c] != usize::MAX {
-                c = prev[c];
-                cells.push(c);
-            }
-            cells.reverse();
-            return Some(Plan { cells, cost });
-        }
-        let (ix, iz) = map.coords(cell);
-        for dz in -1i64..=1 {
-            for dx in -1i64..=1 {
-                if dx == 0 && dz == 0 {
-                    continue;
-                }
-                let (jx, jz) = (ix as i64 + dx, iz as i64 + dz);
-                if jx < 0 || jz < 0 || jx >= n || jz >= n {
-                    continue;
-                }
-                let j = (jz * n + jx) as usize;
-                if !passable(map, j) {
-                    continue;
-                }
-                let diagonal = dx != 0 && dz != 0;
-                if diagonal {
-                    let a = (iz as i64 * n + jx) as usize;
-                    let b = (jz * n + ix as i64) as usize;
-                    if !passable(map, a) || !passable(map, b) {
-                        continue;
-                    }
-                }
-                let len = if diagonal {
-                    std::f32::consts::SQRT_2
-                } else {
-                    1.0
-                } * map.cell_m();
-                let factor = if map.inflated(j) { INFLATED_COST } else { 1.0 };
-                let c = cost + len * factor;
-                if c < dist[j] {
-                    dist[j] = c;
-                    prev[j] = cell;
-                    heap.push(Item { cost: c, cell: j });
-                }
-            }
+    let mut field = CostField::new(map.len());
+    let goal = field.expand(map, start, f32::INFINITY, is_goal)?;
+    field.path_to(goal)
+}
+
+/// Path costs from one start cell to every known-free cell reachable from it (Dijkstra, the
+/// same moves and costs as [`plan`]), and the way back from each.
+#[derive(Debug, Clone)]
+pub struct CostField {
+    dist: Vec<f32>,
+    prev: Vec<usize>,
+    settled: Vec<usize>,
+}
+
+impl CostField {
+    fn new(len: usize) -> CostField {
+        CostField {
+            dist: vec![f32::INFINITY; len],
+            prev: vec![usize::MAX; len],
+            settled: Vec::new(),
         }
     }
-    None
+
+    /// Costs from `start` to every cell reachable within `max_cost` metres.
+    pub fn from_start(map: &GlobalMap, start: usize, max_cost: f32) -> CostField {
+        let mut field = CostField::new(map.len());
+        field.expand(map, start, max_cost, |_, _| false);
+        field
+    }
+
+    /// Cost of the cheapest path to `cell` (infinite if not reached).
+    pub fn cost(&self, cell: usize) -> f32 {
+        self.dist[cell]
+    }
+
+    /// Cells reached, in the order of their cost (the start first).
+    pub fn reached(&self) -> &[usize] {
+        &self.settled
+    }
+
+    /// The cheapest path to a reached cell.
+    pub fn path_to(&self, goal: usize) -> Option<Plan> {
+        if !self.dist.get(goal)?.is_finite() {
+            return None;
+        }
+        let mut cells = vec![goal];
+        let mut c = goal;
+        while self.prev[c] != usize::MAX {
+            c = self.prev[c];
+            cells.push(c);
+        }
+        cells.reverse();
+        Some(Plan {
+            cells,
+            cost: self.dist[goal],
+        })
+    }
+
+    /// Dijkstra from `start` until `is_goal` holds for a settled cell (returned) or nothing
+    /// within `max_cost` is left.
+    fn expand(
+        &mut self,
+        map: &GlobalMap,
+        start: usize,
+        max_cost: f32,
+        mut is_goal: impl FnMut(usize, f32) -> bool,
+    ) -> Option<usize> {
+        let n = map.n() as i64;
+        let mut heap = BinaryHeap::new();
+        self.dist[start] = 0.0;
+        heap.push(Item {
+            cost: 0.0,
+            cell: start,
+        });
+        while let Some(Item { cost, cell }) = heap.pop() {
+            if cost > self.dist[cell] {
+                continue;
+            }
+            self.settled.push(cell);
+            if is_goal(cell, cost) {
+                return Some(cell);
+            }
+            let (ix, iz) = map.coords(cell);
+            for dz in -1i64..=1 {
+                for dx in -1i64..=1 {
+                    if dx == 0 && dz == 0 {
+                        continue;
+                    }
+                    let (jx, jz) = (ix as i64 + dx, iz as i64 + dz);
+                    if jx < 0 || jz < 0 || jx >= n || jz >= n {
+                        continue;
+                    }
+                    let j = (jz * n + jx) as usize;
+                    if !passable(map, j) {
+                        continue;
+                    }
+                    let diagonal = dx != 0 && dz != 0;
+                    if diagonal {
+                        let a = (iz as i64 * n + jx) as usize;
+                        let b = (jz * n + ix as i64) as usize;
+                        if !passable(map, a) || !passable(map, b) {
+                            continue;
+                        }
+                    }
+                    let len = if diagonal {
+                        std::f32::consts::SQRT_2
+                    } else {
+                        1.0
+                    } * map.cell_m();
+                    let factor = if map.inflated(j) { INFLATED_COST } else { 1.0 };
+                    let c = cost + len * factor;
+                    if c < self.dist[j] && c <= max_cost {
+                        self.dist[j] = c;
+                        self.prev[j] = cell;
+                        heap.push(Item { cost: c, cell: j });
+                    }
+                }
+            }
+        }
+        None
+    }
 }
 
 /// Whether the straight segment between two cell centres crosses only free, non-inflated

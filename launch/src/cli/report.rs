@@ -1,0 +1,348 @@
+//! `launch report RUN_DIR… --out DIR`: the Table I comparison of trained runs on held-out
+//! episodes. Each run's chosen snapshot (`validation/best.json`, picked on validation houses
+//! only) is evaluated greedily once per episode file (`actor eval --agent dqn`, resumable,
+//! into `RUN_DIR/test-<episodes>-u<updates>/`); the baselines (frontier, random, oracle by
+//! default) run on the same episodes into `DIR/baselines/`. Runs of one variant (seeds) are
+//! pooled: the cell is the mean over their episodes, its 95 % interval a bootstrap over
+//! seeds and, within each drawn seed, over episodes (over episodes alone for one seed).
+//! Writes `DIR/table-<episodes>.md` per episode file and `DIR/curves.png` (every run's
+//! validation SPL against updates).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use actor::eval::bootstrap::{self, Interval};
+use actor::eval::results::{EpisodeResult, load_results};
+use anyhow::Context;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use sscnav_common::labels::TARGETS;
+use sscnav_common::runfile::RunFile;
+use sscnav_common::viz::plot::LinePlot;
+use sscnav_common::viz::save_png;
+
+use crate::child::binary;
+use crate::rundir::{RunDir, absolute, write_atomic};
+use crate::validation::{CurvePoint, curve};
+
+/// Arguments of `launch report`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Run directories (each with `config.toml` and `validation/best.json`).
+    #[arg(required = true)]
+    pub run_dirs: Vec<PathBuf>,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Held-out episode files, comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "data/episodes/test.json,data/episodes/test-large.json"
+    )]
+    pub episodes: Vec<PathBuf>,
+    /// Baseline agents beside the runs, comma-separated (none: empty).
+    #[arg(long, value_delimiter = ',', default_value = "frontier,random,oracle")]
+    pub baselines: Vec<String>,
+    /// Only the first N episodes of each file (a quick look; the table says so).
+    #[arg(long)]
+    pub limit: Option<usize>,
+    /// Parallel evaluation processes per `actor eval`.
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// Directory of the actor binary (default: launch's own).
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+}
+
+/// One seed's results of a row: (training seed, episode results).
+type SeedResults = (u64, Vec<EpisodeResult>);
+
+/// One trained run as the report sees it.
+struct RunInfo {
+    dir: RunDir,
+    config: PathBuf,
+    variant: String,
+    seed: u64,
+    best: CurvePoint,
+}
+
+fn run_info(path: &Path) -> anyhow::Result<RunInfo> {
+    let dir = RunDir::new(path);
+    let config = absolute(&dir.config())?;
+    let rf = RunFile::load(&config).with_context(|| {
+        format!(
+            "{}: not a run directory (no readable config.toml)",
+            path.display()
+        )
+    })?;
+    let best_path = crate::validation::validation_dir(&dir).join("best.json");
+    let text = std::fs::read_to_string(&best_path).with_context(|| {
+        format!(
+            "{}: no chosen snapshot (a run with [validation]; `launch validate` evaluates its snapshots)",
+            best_path.display()
+        )
+    })?;
+    let best: CurvePoint = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a validation point", best_path.display()))?;
+    Ok(RunInfo {
+        dir,
+        config,
+        variant: rf.run.variant.paper_name().to_string(),
+        seed: rf.run.seed,
+        best,
+    })
+}
+
+/// `actor eval` into `out` (resumable) and its results in the episode file's order.
+fn eval(
+    args: &Args,
+    agent_args: &[&str],
+    episodes: &Path,
+    out: &Path,
+) -> anyhow::Result<Vec<EpisodeResult>> {
+    let actor = binary(args.bin_dir.as_deref(), "actor")?;
+    let mut cmd = Command::new(&actor);
+    cmd.arg("eval")
+        .args(agent_args)
+        .arg("--episodes")
+        .arg(episodes)
+        .arg("--out")
+        .arg(out)
+        .args([
+            "--jobs",
+            &args.jobs.to_string(),
+            "--quiet",
+            "--threads",
+            "1",
+        ])
+        .env("RAYON_NUM_THREADS", "1")
+        .stdout(Stdio::null());
+    if let Some(n) = args.limit {
+        cmd.args(["--limit", &n.to_string()]);
+    }
+    let status = cmd
+        .status()
+        .with_context(|| format!("running {}", actor.display()))?;
+    anyhow::ensure!(status.success(), "{cmd:?} failed ({status})");
+    let path = out.join("results.jsonl");
+    let mut rows: Vec<EpisodeResult> = load_results(&path)
+        .with_context(|| format!("reading {}", path.display()))?
+        .into_values()
+        .collect();
+    rows.sort_by(|a, b| a.episode_id.cmp(&b.episode_id));
+    Ok(rows)
+}
+
+/// 95 % intervals of the pooled mean over `groups` (seeds), resampling seeds and then
+/// episodes within each drawn seed (episodes only for one group).
+fn pooled_interval(groups: &[Vec<(f64, f64)>]) -> Option<(Interval, Interval)> {
+    let groups: Vec<&Vec<(f64, f64)>> = groups.iter().filter(|g| !g.is_empty()).collect();
+    match groups.len() {
+        0 => None,
+        1 => bootstrap::success_spl(groups[0]),
+        k => {
+            let mut rng = ChaCha8Rng::seed_from_u64(0x5EED_5EED ^ k as u64);
+            let (mut s, mut p) = (Vec::new(), Vec::new());
+            for _ in 0..bootstrap::RESAMPLES {
+                let (mut a, mut b, mut n) = (0.0, 0.0, 0usize);
+                for _ in 0..k {
+                    let g = groups[rng.random_range(0..k)];
+                    for _ in 0..g.len() {
+                        let (x, y) = g[rng.random_range(0..g.len())];
+                        a += x;
+                        b += y;
+                    }
+                    n += g.len();
+                }
+                s.push(a / n as f64);
+                p.push(b / n as f64);
+            }
+            Some((
+                bootstrap::percentiles(&mut s),
+                bootstrap::percentiles(&mut p),
+            ))
+        }
+    }
+}
+
+/// One cell: mean success / SPL over the groups' episodes of `category` (all for `None`)
+/// with its interval.
+fn cell(groups: &[Vec<EpisodeResult>], category: Option<&str>) -> String {
+    let pairs: Vec<Vec<(f64, f64)>> = groups
+        .iter()
+        .map(|g| {
+            g.iter()
+                .filter(|r| category.is_none_or(|c| r.category == c))
+                .map(|r| (f64::from(u8::from(r.success)), f64::from(r.spl)))
+                .collect()
+        })
+        .collect();
+    let n: usize = pairs.iter().map(Vec::len).sum();
+    if n == 0 {
+        return "–".into();
+    }
+    let s = pairs.iter().flatten().map(|x| x.0).sum::<f64>() / n as f64;
+    let p = pairs.iter().flatten().map(|x| x.1).sum::<f64>() / n as f64;
+    match pooled_interval(&pairs) {
+        Some((a, b)) => format!(
+            "{s:.3}/{p:.3} [{:.3}, {:.3}]/[{:.3}, {:.3}]",
+            a.lo, a.hi, b.lo, b.hi
+        ),
+        None => format!("{s:.3}/{p:.3}"),
+    }
+}
+
+/// Run `launch report`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let runs: Vec<RunInfo> = args
+        .run_dirs
+        .iter()
+        .map(|p| run_info(p))
+        .collect::<anyhow::Result<_>>()?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    for episodes in &args.episodes {
+        anyhow::ensure!(
+            episodes.is_file(),
+            "episode file {} not found",
+            episodes.display()
+        );
+        let stem = episodes
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "episodes".into());
+        let episodes = absolute(episodes)?;
+        // Rows: one per variant (its seeds pooled), then the baselines.
+        let mut rows: BTreeMap<(usize, String), Vec<SeedResults>> = BTreeMap::new();
+        let order = ["SSCNav", "SSCNav-CF", "SSCNav-F", "SSCNav/BC", "SSCNav/SA"];
+        for r in &runs {
+            let out = r
+                .dir
+                .root()
+                .join(format!("test-{stem}-u{}", r.best.updates));
+            let config = r.config.display().to_string();
+            let weights = r.best.snapshot.display().to_string();
+            let res = eval(
+                &args,
+                &[
+                    "--agent",
+                    "dqn",
+                    "--run-file",
+                    &config,
+                    "--weights",
+                    &weights,
+                ],
+                &episodes,
+                &out,
+            )?;
+            let rank = order
+                .iter()
+                .position(|v| *v == r.variant)
+                .unwrap_or(order.len());
+            rows.entry((rank, r.variant.clone()))
+                .or_default()
+                .push((r.seed, res));
+        }
+        for (i, b) in args.baselines.iter().enumerate() {
+            let out = args.out.join("baselines").join(format!("{b}-{stem}"));
+            let res = eval(&args, &["--agent", b], &episodes, &out)?;
+            rows.insert((100 + i, b.clone()), vec![(0, res)]);
+        }
+        let mut md = format!(
+            "# Table I on {}{}\n\nSuccess rate / SPL with bootstrap 95 % intervals (runs of one variant pooled: seeds, then episodes resampled). Runs: {}.\n\n| Model | seeds |",
+            episodes.display(),
+            args.limit
+                .map_or(String::new(), |n| format!(" (first {n} episodes only)")),
+            runs.iter()
+                .map(|r| format!(
+                    "{} ({}, seed {}, snapshot at {} updates: val SPL {:.3})",
+                    r.dir.root().display(),
+                    r.variant,
+                    r.seed,
+                    r.best.updates,
+                    r.best.spl
+                ))
+                .collect::<Vec<_>>()
+                .join("; ")
+        );
+        for t in TARGETS {
+            let n = t.name();
+            md += &format!(" {}{} |", n[..1].to_uppercase(), &n[1..]);
+        }
+        md += " Avg |\n|---|---|";
+        md += &"---|".repeat(TARGETS.len() + 1);
+        md.push('\n');
+        for ((rank, name), seeds) in &rows {
+            let groups: Vec<Vec<EpisodeResult>> = seeds.iter().map(|(_, r)| r.clone()).collect();
+            let seed_list = if *rank >= 100 {
+                "–".to_string()
+            } else {
+                seeds
+                    .iter()
+                    .map(|(s, _)| s.to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            md += &format!("| {name} | {seed_list} |");
+            for t in TARGETS {
+                md += &format!(" {} |", cell(&groups, Some(t.name())));
+            }
+            md += &format!(" {} |\n", cell(&groups, None));
+        }
+        let path = args.out.join(format!("table-{stem}.md"));
+        write_atomic(&path, &md)?;
+        println!("{md}");
+        tracing::info!("wrote {}", path.display());
+    }
+    let mut plot = LinePlot::new("VALIDATION SPL OF EVERY RUN", "updates", "SPL");
+    for r in &runs {
+        let pts: Vec<(f64, f64)> = curve(&r.dir)
+            .values()
+            .map(|p| (p.updates as f64, p.spl))
+            .collect();
+        plot = plot.with_series(&format!("{} s{}", r.variant, r.seed), pts);
+    }
+    save_png(
+        &plot.render(crate::plots::WIDTH, crate::plots::HEIGHT),
+        &args.out.join("curves.png"),
+    )?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_pooled_interval_widens_with_disagreeing_seeds() {
+        let same: Vec<Vec<(f64, f64)>> = (0..3)
+            .map(|_| {
+                (0..100)
+                    .map(|i| (f64::from(i % 2), 0.3 * f64::from(i % 2)))
+                    .collect()
+            })
+            .collect();
+        let apart: Vec<Vec<(f64, f64)>> = (0..3)
+            .map(|k| {
+                (0..100)
+                    .map(|i| {
+                        let s = f64::from(u8::from((i + 30 * k) % 100 < 20 + 30 * k));
+                        (s, 0.3 * s)
+                    })
+                    .collect()
+            })
+            .collect();
+        let (a, _) = pooled_interval(&same).unwrap();
+        let (b, _) = pooled_interval(&apart).unwrap();
+        assert!(a.lo <= 0.5 && 0.5 <= a.hi, "{a:?}");
+        assert!(b.hi - b.lo > a.hi - a.lo, "{a:?} vs {b:?}");
+        assert_eq!(pooled_interval(&[]), None);
+        // One seed: the episode bootstrap itself.
+        assert_eq!(
+            pooled_interval(&same[..1]),
+            bootstrap::success_spl(&same[0])
+        );
+    }
+}

@@ -1,0 +1,280 @@
+//! The validation curve of a run (model selection on validation houses only): the learner
+//! keeps a snapshot of its online Q network every `validation.every_updates` updates
+//! (`learner/snapshots/q-<updates>.safetensors`, with a line in `learner/snapshots.jsonl`);
+//! each snapshot is evaluated greedily on the first `validation.count` episodes of
+//! `validation.episodes` at `validation.max_steps` steps (`actor eval --agent dqn`, one
+//! directory per snapshot under `validation/`, resumable), one line per snapshot in
+//! `validation/curve.jsonl` (updates, transitions, success, SPL), the curve as
+//! `plots/validation.png`, and the chosen snapshot (highest SPL, then success, then the
+//! earlier) in `validation/best.json`.
+//!
+//! During `launch train` a supervised child (`launch validate RUNFILE --watch`) evaluates
+//! snapshots as they appear; when the run finishes, launch evaluates what is left before it
+//! returns; `launch validate RUNFILE` does the same for a stopped run.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::Context;
+use serde::{Deserialize, Serialize};
+use sscnav_common::runfile::RunFile;
+use sscnav_common::viz::plot::LinePlot;
+use sscnav_common::viz::save_png;
+
+use crate::child::binary;
+use crate::progress::{JsonlTail, num};
+use crate::rundir::{RunDir, write_atomic};
+
+/// One evaluated snapshot (a line of `validation/curve.jsonl`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CurvePoint {
+    /// Learner updates of the snapshot.
+    pub updates: u64,
+    /// Transitions the learner had received (≈ env steps of all actors).
+    pub transitions: u64,
+    /// Episodes evaluated.
+    pub episodes: u64,
+    /// Success rate.
+    pub success: f64,
+    /// Mean SPL.
+    pub spl: f64,
+    /// The snapshot file.
+    pub snapshot: PathBuf,
+}
+
+/// `learner/snapshots/`.
+pub fn snapshots_dir(dir: &RunDir) -> PathBuf {
+    dir.root().join("learner").join("snapshots")
+}
+
+/// The snapshot file of `updates`.
+pub fn snapshot_path(dir: &RunDir, updates: u64) -> PathBuf {
+    snapshots_dir(dir).join(format!("q-{updates:08}.safetensors"))
+}
+
+/// `validation/`.
+pub fn validation_dir(dir: &RunDir) -> PathBuf {
+    dir.root().join("validation")
+}
+
+/// The snapshots the learner wrote: updates → (file, transitions), from
+/// `learner/snapshots.jsonl` (a line is written after its file, so every listed file exists).
+pub fn snapshots(dir: &RunDir) -> BTreeMap<u64, (PathBuf, u64)> {
+    let mut out = BTreeMap::new();
+    for v in JsonlTail::new(dir.root().join("learner").join("snapshots.jsonl")).read_new() {
+        let (Some(u), Some(t)) = (num(&v, &["updates"]), num(&v, &["transitions"])) else {
+            continue;
+        };
+        let path = snapshot_path(dir, u as u64);
+        if path.is_file() {
+            out.insert(u as u64, (path, t as u64));
+        }
+    }
+    out
+}
+
+/// The curve so far, by updates.
+pub fn curve(dir: &RunDir) -> BTreeMap<u64, CurvePoint> {
+    JsonlTail::new(validation_dir(dir).join("curve.jsonl"))
+        .read_new()
+        .into_iter()
+        .filter_map(|v| serde_json::from_value::<CurvePoint>(v).ok())
+        .map(|p| (p.updates, p))
+        .collect()
+}
+
+/// The chosen point: highest SPL, then success, then fewer updates.
+pub fn best(points: &BTreeMap<u64, CurvePoint>) -> Option<&CurvePoint> {
+    points.values().max_by(|a, b| {
+        a.spl
+            .total_cmp(&b.spl)
+            .then(a.success.total_cmp(&b.success))
+            .then(b.updates.cmp(&a.updates))
+    })
+}
+
+/// Success and SPL means of an `actor eval` results file.
+fn summarize(results: &Path) -> anyhow::Result<(u64, f64, f64)> {
+    let rows = JsonlTail::new(results.to_path_buf()).read_new();
+    anyhow::ensure!(
+        !rows.is_empty(),
+        "{}: no episode results",
+        results.display()
+    );
+    let n = rows.len() as f64;
+    let mut s = 0.0;
+    let mut spl = 0.0;
+    for (i, r) in rows.iter().enumerate() {
+        s += num(r, &["success"])
+            .with_context(|| format!("{} line {}: no field success", results.display(), i + 1))?;
+        spl += num(r, &["spl"])
+            .with_context(|| format!("{} line {}: no field spl", results.display(), i + 1))?;
+    }
+    Ok((rows.len() as u64, s / n, spl / n))
+}
+
+/// Evaluate every snapshot not on the curve yet (oldest first), appending each to the curve
+/// and rewriting the plot and `best.json`; stops early when `stop()` says so. Returns how
+/// many were evaluated.
+pub fn evaluate_pending(
+    rf: &RunFile,
+    config: &Path,
+    dir: &RunDir,
+    bin_dir: Option<&Path>,
+    stop: &dyn Fn() -> bool,
+) -> anyhow::Result<usize> {
+    let Some(v) = &rf.validation else {
+        return Ok(0);
+    };
+    let vdir = validation_dir(dir);
+    std::fs::create_dir_all(&vdir).with_context(|| format!("creating {}", vdir.display()))?;
+    let done = curve(dir);
+    let actor = binary(bin_dir, "actor")?;
+    let mut n = 0;
+    for (updates, (snapshot, transitions)) in snapshots(dir) {
+        if done.contains_key(&updates) || stop() {
+            continue;
+        }
+        let snapshot = crate::rundir::absolute(&snapshot)?;
+        let out = vdir.join(format!("u{updates:08}"));
+        let status = Command::new(&actor)
+            .args(["eval", "--agent", "dqn", "--quiet", "--run-file"])
+            .arg(config)
+            .arg("--weights")
+            .arg(&snapshot)
+            .arg("--episodes")
+            .arg(&v.episodes)
+            .args(["--limit", &v.count.to_string()])
+            .args(["--max-steps", &v.max_steps.to_string()])
+            .arg("--out")
+            .arg(&out)
+            .args(["--threads", "1"])
+            .env("RAYON_NUM_THREADS", "1")
+            .stdout(std::process::Stdio::null())
+            .status()
+            .with_context(|| format!("running {}", actor.display()))?;
+        if stop() {
+            break;
+        }
+        anyhow::ensure!(
+            status.success(),
+            "validation of {} failed ({status})",
+            snapshot.display()
+        );
+        let (episodes, success, spl) = summarize(&out.join("results.jsonl"))?;
+        let point = CurvePoint {
+            updates,
+            transitions,
+            episodes,
+            success,
+            spl,
+            snapshot: snapshot.clone(),
+        };
+        tracing::info!(
+            "validation at {updates} updates: success {success:.3}, SPL {spl:.3} ({episodes} episodes)"
+        );
+        append_line(&vdir.join("curve.jsonl"), &serde_json::to_string(&point)?)?;
+        n += 1;
+        write_outputs(dir)?;
+    }
+    Ok(n)
+}
+
+fn append_line(path: &Path, line: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .with_context(|| format!("opening {}", path.display()))?;
+    writeln!(f, "{line}").with_context(|| format!("writing {}", path.display()))
+}
+
+/// `plots/validation.png` and `validation/best.json` from the curve.
+pub fn write_outputs(dir: &RunDir) -> anyhow::Result<()> {
+    let points = curve(dir);
+    let Some(b) = best(&points) else {
+        return Ok(());
+    };
+    write_atomic(
+        &validation_dir(dir).join("best.json"),
+        &serde_json::to_string_pretty(b)?,
+    )?;
+    let series = |f: &dyn Fn(&CurvePoint) -> f64| -> Vec<(f64, f64)> {
+        points.values().map(|p| (p.updates as f64, f(p))).collect()
+    };
+    let plot = LinePlot::new("VALIDATION (GREEDY)", "updates", "success / SPL")
+        .with_series("success", series(&|p| p.success))
+        .with_series("SPL", series(&|p| p.spl));
+    std::fs::create_dir_all(dir.plots_dir())?;
+    save_png(
+        &plot.render(crate::plots::WIDTH, crate::plots::HEIGHT),
+        &dir.plots_dir().join("validation.png"),
+    )?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn point(updates: u64, success: f64, spl: f64) -> CurvePoint {
+        CurvePoint {
+            updates,
+            transitions: 10 * updates,
+            episodes: 100,
+            success,
+            spl,
+            snapshot: PathBuf::from(format!("q-{updates}")),
+        }
+    }
+
+    #[test]
+    fn the_best_snapshot_has_the_highest_spl_then_success_then_fewer_updates() {
+        let mut c = BTreeMap::new();
+        for p in [
+            point(100, 0.3, 0.10),
+            point(200, 0.4, 0.20),
+            point(300, 0.5, 0.20),
+            point(400, 0.5, 0.20),
+            point(500, 0.6, 0.15),
+        ] {
+            c.insert(p.updates, p);
+        }
+        assert_eq!(best(&c).unwrap().updates, 300);
+        assert!(best(&BTreeMap::new()).is_none());
+    }
+
+    #[test]
+    fn only_listed_snapshots_whose_file_exists_count_and_the_curve_reads_back() {
+        let root = std::env::temp_dir().join(format!("launch-val-{}", std::process::id()));
+        let dir = RunDir::new(&root);
+        std::fs::create_dir_all(snapshots_dir(&dir)).unwrap();
+        std::fs::write(snapshot_path(&dir, 10), b"x").unwrap();
+        std::fs::write(
+            root.join("learner").join("snapshots.jsonl"),
+            "{\"updates\":10,\"transitions\":55}\n{\"updates\":20,\"transitions\":99}\n",
+        )
+        .unwrap();
+        let s = snapshots(&dir);
+        assert_eq!(s.len(), 1, "the file of 20 is missing: {s:?}");
+        assert_eq!(s[&10].1, 55);
+        std::fs::create_dir_all(validation_dir(&dir)).unwrap();
+        let p = point(10, 0.5, 0.25);
+        append_line(
+            &validation_dir(&dir).join("curve.jsonl"),
+            &serde_json::to_string(&p).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(curve(&dir)[&10], p);
+        write_outputs(&dir).unwrap();
+        assert!(dir.plots_dir().join("validation.png").is_file());
+        let b: CurvePoint = serde_json::from_str(
+            &std::fs::read_to_string(validation_dir(&dir).join("best.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(b, p);
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+}

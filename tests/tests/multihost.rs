@@ -1,0 +1,460 @@
+//! A run across two "hosts" on this one machine, with the real binaries: the head (`launch
+//! train` with a bridge listening on 127.0.0.1) and an actor host (`launch actors`), each
+//! with its own iceoryx2 prefix so they share no shared-memory file, Zenoh only over
+//! 127.0.0.1. Remote actors' transitions reach the learner and every one is counted
+//! (received or lost), weights reach the remote actors, a SIGKILLed bridge is restarted and
+//! reconnects while training goes on, a peer with wrong credentials is refused, an actor
+//! host (local or served completions) ends with the head's learner, and no files are left in
+//! /dev/shm.
+//!
+//! Each test has its own prefixes and port, one compute thread per process, a run file
+//! derived from configs/smoke.toml, and a watchdog per launch (no test asserts a time).
+
+use std::collections::BTreeMap;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use sscnav_common::completion::{CompletionConfig, CompletionNets};
+use sscnav_common::ipc::RunPrefix;
+use sscnav_common::nets::{ConvBackend, Preset};
+use sscnav_tests::{Watchdog, bin_path, jsonl, kill, temp_dir};
+
+const WATCHDOG: Duration = Duration::from_secs(1200);
+const SMOKE: &str = include_str!("../../configs/smoke.toml");
+
+fn set(text: &mut String, key_line: &str, new_line: &str) {
+    assert!(
+        text.contains(key_line),
+        "smoke.toml has no line {key_line:?}"
+    );
+    *text = text.replacen(key_line, new_line, 1);
+}
+
+/// A free TCP port on 127.0.0.1 (bound once, then released for the head to take).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// The shared run file: smoke.toml with no actor on the head, a `[hosts]` section on
+/// 127.0.0.1 and the given budget.
+fn run_file(root: &Path, name: &str, port: u16, total_updates: u64) -> PathBuf {
+    let weights = root.join("completion.safetensors");
+    let cfg = CompletionConfig {
+        preset: Preset::Default,
+        cells: 64,
+        backend: ConvBackend::Fast,
+    };
+    let (nets, varmap) = CompletionNets::init(&cfg).unwrap();
+    nets.save(&varmap, &weights, &BTreeMap::new()).unwrap();
+    let mut text = SMOKE.to_string();
+    set(&mut text, "name = \"smoke\"", &format!("name = \"{name}\""));
+    set(&mut text, "count = 2", "count = 0");
+    set(
+        &mut text,
+        "total_updates = 40",
+        &format!("total_updates = {total_updates}"),
+    );
+    set(
+        &mut text,
+        "weights = \"weights/completion-default.safetensors\"",
+        &format!("weights = {:?}", weights.display().to_string()),
+    );
+    let episodes = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/episodes/test.json");
+    set(
+        &mut text,
+        "eval_episodes = \"data/episodes/test.json\"",
+        &format!("eval_episodes = {:?}", episodes.display().to_string()),
+    );
+    text.push_str(&format!(
+        "\n[hosts]\nhead = \"tcp/127.0.0.1:{port}\"\ncompression = false\n"
+    ));
+    let path = root.join("run.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// One launch process (head or actor host) of a test.
+struct Host {
+    run_dir: PathBuf,
+    prefix: RunPrefix,
+    child: Option<Child>,
+    watchdog: Option<Watchdog>,
+    output: PathBuf,
+}
+
+impl Host {
+    /// Start `launch ARGS… --run-dir DIR --prefix P --quiet` in its own process group.
+    fn start(root: &Path, name: &str, args: &[&str]) -> Host {
+        let run_dir = root.join(name);
+        let prefix = RunPrefix::unique(name);
+        let output = root.join(format!("{name}-output.txt"));
+        let out = std::fs::File::create(&output).unwrap();
+        let child = Command::new(bin_path("launch").unwrap())
+            .args(args)
+            .arg("--run-dir")
+            .arg(&run_dir)
+            .args(["--prefix", prefix.as_str(), "--quiet"])
+            .env("RAYON_NUM_THREADS", "1")
+            .stdin(Stdio::null())
+            .stdout(Stdio::from(out.try_clone().unwrap()))
+            .stderr(Stdio::from(out))
+            .process_group(0)
+            .spawn()
+            .unwrap();
+        Host {
+            watchdog: Some(Watchdog::arm(child.id(), WATCHDOG)),
+            child: Some(child),
+            run_dir,
+            prefix,
+            output,
+        }
+    }
+
+    /// A host with no process (the other side of a wait on one host).
+    fn idle(root: &Path) -> Host {
+        Host {
+            run_dir: root.join("none"),
+            prefix: RunPrefix::unique("mhnone"),
+            child: None,
+            watchdog: None,
+            output: root.join("none.txt"),
+        }
+    }
+
+    /// Wait until the head's bridge listens (its credentials exist for the actor hosts).
+    fn wait_listening(&mut self, root: &Path) {
+        let credentials = self.run_dir.join("bridge-credentials");
+        self.wait_until(
+            &mut Host::idle(root),
+            "the head's bridge listening",
+            |h, _| credentials.is_file() && h.log("bridge").contains("listening on"),
+        );
+    }
+
+    fn output(&self) -> String {
+        let text = std::fs::read_to_string(&self.output).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        lines[lines.len().saturating_sub(40)..].join("\n")
+    }
+
+    fn log(&self, process: &str) -> String {
+        std::fs::read_to_string(self.run_dir.join("logs").join(format!("{process}.log")))
+            .unwrap_or_default()
+    }
+
+    fn events(&self) -> Vec<Value> {
+        jsonl(&self.run_dir.join("launch.jsonl"))
+    }
+
+    fn spawns_of(&self, process: &str) -> Vec<Value> {
+        self.events()
+            .into_iter()
+            .filter(|e| e["event"] == "spawn" && e["process"] == process)
+            .collect()
+    }
+
+    fn processes(&self) -> Vec<Value> {
+        std::fs::read_to_string(self.run_dir.join("processes.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<Vec<Value>>(&t).ok())
+            .unwrap_or_default()
+    }
+
+    fn of_kind(&self, kind: &str) -> Vec<Value> {
+        self.processes()
+            .into_iter()
+            .filter(|p| p["kind"] == kind)
+            .collect()
+    }
+
+    /// The newest learner heartbeat's field (the highest value seen).
+    fn learner(&self, field: &str) -> u64 {
+        self.of_kind("learner")
+            .iter()
+            .filter_map(|p| p[field].as_u64())
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Poll until `cond` holds; panics if this launch (or `other`) exits first.
+    fn wait_until(
+        &mut self,
+        other: &mut Host,
+        what: &str,
+        mut cond: impl FnMut(&Host, &Host) -> bool,
+    ) {
+        loop {
+            if cond(self, other) {
+                return;
+            }
+            for h in [&mut *self, &mut *other] {
+                if let Some(c) = h.child.as_mut()
+                    && let Some(status) = c.try_wait().unwrap()
+                {
+                    panic!(
+                        "{} exited ({status}) before {what}; its output:\n{}\nbridge log:\n{}",
+                        h.run_dir.display(),
+                        h.output(),
+                        h.log("bridge")
+                    );
+                }
+            }
+            std::thread::sleep(Duration::from_millis(200));
+        }
+    }
+
+    fn sigint(&self) {
+        kill(&self.child.as_ref().unwrap().id().to_string(), "INT");
+    }
+
+    fn wait_exit(&mut self) -> ExitStatus {
+        let status = self.child.as_mut().unwrap().wait().unwrap();
+        assert!(
+            !self.watchdog.as_ref().is_some_and(Watchdog::fired),
+            "watchdog fired; output:\n{}",
+            self.output()
+        );
+        self.watchdog = None;
+        self.child = None;
+        status
+    }
+
+    /// The `transitions` accounting of this launch's `stopped` event.
+    fn accounting(&self) -> Value {
+        self.events()
+            .into_iter()
+            .rev()
+            .find(|e| e["event"] == "stopped")
+            .map(|e| e["transitions"].clone())
+            .unwrap_or(Value::Null)
+    }
+
+    fn assert_clean(&self) {
+        let left = sscnav_common::ipc::node::run_files(&self.prefix).unwrap();
+        assert!(
+            left.is_empty(),
+            "files of prefix {} remain: {left:?}",
+            self.prefix
+        );
+    }
+}
+
+impl Drop for Host {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.child.take() {
+            kill(&format!("-{}", child.id()), "KILL");
+            let _ = child.wait();
+        }
+        self.watchdog = None;
+        let _ = sscnav_common::ipc::remove_run_files(&self.prefix);
+    }
+}
+
+/// The remote actors' ids as the head sees them (forwarded heartbeats).
+fn remote_actor_ids(head: &Host) -> Vec<u64> {
+    let mut ids: Vec<u64> = head
+        .of_kind("actor")
+        .iter()
+        .filter_map(|p| p["id"].as_u64())
+        .collect();
+    ids.sort_unstable();
+    ids.dedup();
+    ids
+}
+
+#[test]
+fn remote_actors_feed_the_learner_every_transition_is_counted_and_a_killed_bridge_reconnects() {
+    let root = temp_dir("multihost-feed").unwrap();
+    let port = free_port();
+    let rf = run_file(&root, "mhfeed", port, 1_000_000);
+    let rfs = rf.to_str().unwrap();
+    let mut head = Host::start(&root, "head", &["train", rfs, "--sample-s", "0.5"]);
+    head.wait_listening(&root);
+    let credentials = head.run_dir.join("bridge-credentials");
+    let cred = credentials.to_str().unwrap().to_string();
+    let mut remote = Host::start(
+        &root,
+        "remote",
+        &[
+            "actors",
+            rfs,
+            "--credentials",
+            &cred,
+            "--count",
+            "2",
+            "--first-id",
+            "10",
+        ],
+    );
+    // Transitions of both remote actors train the learner; the remote actors act with the
+    // learner's broadcast weights (their heartbeats carry the weights' update counter).
+    head.wait_until(
+        &mut remote,
+        "remote transitions reached the learner",
+        |h, r| {
+            remote_actor_ids(h) == vec![10, 11]
+                && h.learner("transitions") > 40
+                && h.learner("updates") >= 5
+                && r.of_kind("actor").iter().any(|p| {
+                    p["updates"]
+                        .as_u64()
+                        .is_some_and(|u| u != u64::MAX && u > 0)
+                })
+        },
+    );
+    assert_ne!(
+        head.processes()
+            .iter()
+            .find(|p| p["kind"] == "actor")
+            .and_then(|p| p["pid"].as_u64()),
+        None
+    );
+
+    // SIGKILL the actor host's bridge: its launch restarts it, it reconnects, training goes on.
+    let victim = remote.spawns_of("bridge")[0]["pid"].as_u64().unwrap();
+    let before = head.learner("transitions");
+    kill(&victim.to_string(), "KILL");
+    let before_updates = head.learner("updates");
+    head.wait_until(
+        &mut remote,
+        "the restarted bridge forwarding again",
+        |h, r| {
+            r.spawns_of("bridge").len() >= 2
+                && h.learner("transitions") > before + 60
+                && h.learner("updates") > before_updates + 5
+        },
+    );
+    // The transitions published while no bridge listened are counted lost by the learner.
+    head.wait_until(&mut remote, "the gap counted as lost", |h, _| {
+        h.learner("lost") > 0
+    });
+
+    // Stop the actor host first: then every transition its actors published must be
+    // received or counted lost by the learner.
+    remote.sigint();
+    assert!(remote.wait_exit().success(), "{}", remote.output());
+    let published = remote.accounting()["published"].as_u64().unwrap();
+    assert!(published > 100, "{}", remote.accounting());
+    let mut last = (0, 0);
+    let mut stable_since = Instant::now();
+    loop {
+        let now = (head.learner("transitions"), head.learner("lost"));
+        if now != last {
+            last = now;
+            stable_since = Instant::now();
+        } else if stable_since.elapsed() > Duration::from_secs(4) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(250));
+    }
+    head.sigint();
+    assert!(head.wait_exit().success(), "{}", head.output());
+    let acc = head.accounting();
+    assert_eq!(acc["published"].as_u64(), Some(published), "head {acc}");
+    assert_eq!(
+        acc["unaccounted"], 0,
+        "every remote transition received or lost: {acc}"
+    );
+    assert!(acc["lost"].as_u64().unwrap() > 0, "{acc}");
+    head.assert_clean();
+    remote.assert_clean();
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn wrong_credentials_are_refused_and_an_actor_host_ends_with_the_head() {
+    let root = temp_dir("multihost-auth").unwrap();
+    let port = free_port();
+    let rf = run_file(&root, "mhauth", port, 30);
+    let rfs = rf.to_str().unwrap();
+    let mut head = Host::start(&root, "head", &["train", rfs, "--sample-s", "0.5"]);
+    head.wait_listening(&root);
+    let credentials = head.run_dir.join("bridge-credentials");
+    let (user, password) = {
+        let t = std::fs::read_to_string(&credentials).unwrap();
+        let (u, p) = t.trim().split_once(':').unwrap();
+        (u.to_string(), p.to_string())
+    };
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    for (case, text) in [
+        ("wrong password", format!("{user}:{password}x\n")),
+        ("unknown user", format!("intruder:{password}\n")),
+    ] {
+        let file = root.join("wrong-credentials");
+        std::fs::write(&file, text).unwrap();
+        let prefix = RunPrefix::unique("mhwrong");
+        let out = Command::new(bin_path("launch").unwrap())
+            .args(["bridge", "--side", "actors", "--run", "mhauth", "--prefix"])
+            .arg(prefix.as_str())
+            .args(["--endpoint", &endpoint, "--credentials"])
+            .arg(&file)
+            .env("RAYON_NUM_THREADS", "1")
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success(),
+            "{case}: the bridge was let in: {stderr}"
+        );
+        assert!(
+            stderr.contains("could not connect to the head at")
+                && stderr.contains(&endpoint)
+                && !stderr.contains(&password),
+            "{case}: {stderr}"
+        );
+        let _ = sscnav_common::ipc::remove_run_files(&prefix);
+    }
+    assert_eq!(head.learner("transitions"), 0, "nothing came in");
+
+    // The right credentials: the actor host (with a completion server of its own) trains
+    // the head's learner to its budget and ends by itself when the learner does.
+    let cred = credentials.to_str().unwrap().to_string();
+    let mut remote = Host::start(
+        &root,
+        "remote",
+        &[
+            "actors",
+            rfs,
+            "--credentials",
+            &cred,
+            "--count",
+            "1",
+            "--first-id",
+            "3",
+            "--actor-completion",
+            "served",
+        ],
+    );
+    assert!(head.wait_exit().success(), "{}", head.output());
+    assert!(
+        remote.wait_exit().success(),
+        "{}\n{}",
+        remote.output(),
+        remote.log("bridge")
+    );
+    assert!(
+        remote
+            .events()
+            .iter()
+            .any(|e| e["event"] == "stopped" && e["reason"] == "finished"),
+        "the actor host ended with the learner: {}",
+        remote.output()
+    );
+    let acc = head.accounting();
+    assert!(acc["received"].as_u64().unwrap() > 0, "{acc}");
+    assert!(
+        remote.log("completion-server").contains("serving"),
+        "{}",
+        remote.log("completion-server")
+    );
+    head.assert_clean();
+    remote.assert_clean();
+    let _ = std::fs::remove_dir_all(&root);
+}
