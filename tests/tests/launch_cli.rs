@@ -805,5 +805,59 @@ fn a_run_with_a_validation_section_writes_its_curve_and_chooses_a_snapshot() {
         .join("results.jsonl");
     assert_eq!(jsonl(&evaluated).len(), 3);
     assert!(report.join("curves.png").is_file());
+    // The committed record of the run: with the run directory's snapshots gone, the report
+    // on the record alone evaluates the same snapshot to the same episodes.
+    let record = run.root.join("record");
+    let launch = |args: &[&std::ffi::OsStr]| {
+        let out = Command::new(bin_path("launch").unwrap())
+            .args(args)
+            .env("RAYON_NUM_THREADS", "1")
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    launch(&[
+        "export-run".as_ref(),
+        run.run_dir.as_os_str(),
+        "--out".as_ref(),
+        record.as_os_str(),
+    ]);
+    let config = std::fs::read_to_string(record.join("config.toml")).unwrap();
+    assert!(
+        !config.contains(run.root.to_str().unwrap()) && config.contains("weights = \"../"),
+        "{config}"
+    );
+    std::fs::rename(
+        run.run_dir.join("learner").join("snapshots"),
+        run.root.join("moved-snapshots"),
+    )
+    .unwrap();
+    let report2 = run.root.join("report2");
+    launch(&[
+        "report".as_ref(),
+        record.as_os_str(),
+        "--out".as_ref(),
+        report2.as_os_str(),
+        "--episodes".as_ref(),
+        test_eps.as_os_str(),
+        "--baselines".as_ref(),
+        "".as_ref(),
+        "--limit".as_ref(),
+        "3".as_ref(),
+    ]);
+    let outcome = |p: &Path| -> Vec<(bool, f64)> {
+        jsonl(p)
+            .iter()
+            .map(|r| (r["success"].as_bool().unwrap(), r["spl"].as_f64().unwrap()))
+            .collect()
+    };
+    let again = record
+        .join(format!("test-test-u{best_updates}"))
+        .join("results.jsonl");
+    assert_eq!(outcome(&again), outcome(&evaluated));
     run.assert_clean();
 }

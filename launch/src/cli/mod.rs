@@ -6,6 +6,7 @@ pub mod bench_bridge;
 pub mod bench_probe;
 pub mod bridge;
 pub mod eval;
+pub mod export_run;
 pub mod report;
 pub mod status;
 pub mod train;
@@ -47,6 +48,9 @@ pub enum Command {
     /// The Table I comparison of trained runs (each's validation-chosen snapshot) beside the
     /// baselines on held-out episodes, with bootstrap intervals, and every run's curve.
     Report(report::Args),
+    /// Copy a trained run's record (relative run file, validation curve, the chosen
+    /// snapshot, metrics, plots) into a small directory that can be committed and reported.
+    ExportRun(export_run::Args),
     /// Print a run's progress from its run directory.
     Status(status::Args),
     /// Benchmark the distributed system with the learner training: env steps/s, learner
@@ -77,6 +81,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Status(a) => status::run(a),
         Command::Report(a) => report::run(a),
         Command::Validate(a) => validate::run(a),
+        Command::ExportRun(a) => export_run::run(a),
         Command::Bench(a) => bench::run(a),
         Command::BenchBridge(a) => bench_bridge::run(a),
         Command::BenchProbe(a) => bench_probe::run(a),

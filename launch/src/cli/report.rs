@@ -223,7 +223,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .root()
                 .join(format!("test-{stem}-u{}", r.best.updates));
             let config = r.config.display().to_string();
-            let weights = r.best.snapshot.display().to_string();
+            let weights = crate::cli::export_run::snapshot_file(&r.dir, &r.best)
+                .display()
+                .to_string();
             let res = eval(
                 &args,
                 &[
@@ -245,7 +247,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .or_default()
                 .push((r.seed, res));
         }
-        for (i, b) in args.baselines.iter().enumerate() {
+        for (i, b) in args.baselines.iter().filter(|b| !b.is_empty()).enumerate() {
             let out = args.out.join("baselines").join(format!("{b}-{stem}"));
             let res = eval(&args, &["--agent", b], &episodes, &out)?;
             rows.insert((100 + i, b.clone()), vec![(0, res)]);
