@@ -769,22 +769,30 @@ fn a_run_with_a_validation_section_writes_its_curve_and_chooses_a_snapshot() {
     // The report evaluates the chosen snapshot on held-out episodes beside a baseline.
     let report = run.root.join("report");
     let test_eps = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/episodes/test.json");
-    let out = Command::new(bin_path("launch").unwrap())
-        .arg("report")
-        .arg(&run.run_dir)
-        .arg("--out")
-        .arg(&report)
-        .arg("--episodes")
-        .arg(&test_eps)
-        .args(["--baselines", "random", "--limit", "3"])
-        .env("RAYON_NUM_THREADS", "1")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let launch = |args: &[&std::ffi::OsStr]| {
+        let out = Command::new(bin_path("launch").unwrap())
+            .args(args)
+            .env("RAYON_NUM_THREADS", "1")
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    launch(&[
+        "report".as_ref(),
+        run.run_dir.as_os_str(),
+        "--out".as_ref(),
+        report.as_os_str(),
+        "--episodes".as_ref(),
+        test_eps.as_os_str(),
+        "--baselines".as_ref(),
+        "random".as_ref(),
+        "--limit".as_ref(),
+        "3".as_ref(),
+    ]);
     let table = std::fs::read_to_string(report.join("table-test.md")).unwrap();
     let row = |name: &str| {
         table
@@ -808,18 +816,6 @@ fn a_run_with_a_validation_section_writes_its_curve_and_chooses_a_snapshot() {
     // The committed record of the run: with the run directory's snapshots gone, the report
     // on the record alone evaluates the same snapshot to the same episodes.
     let record = run.root.join("record");
-    let launch = |args: &[&std::ffi::OsStr]| {
-        let out = Command::new(bin_path("launch").unwrap())
-            .args(args)
-            .env("RAYON_NUM_THREADS", "1")
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    };
     launch(&[
         "export-run".as_ref(),
         run.run_dir.as_os_str(),
