@@ -13,6 +13,7 @@
 //! | [`nets`] | candle networks (completion, Q) and fast CPU convolution / norm / pool ops |
 //! | [`runfile`] | the TOML run file of a distributed run: sections, validation, errors naming the key |
 //! | [`scene`] | procedural houses: generation, JSON, OBJ export, statistics |
+//! | [`segmentation`] | the RGB-D segmentation network (ACNet-style), labelled frames from a split's houses, the network as a pixel labeler |
 //! | [`stop`] | the stop checker: 4 in-place views, target pixels within 1 m |
 //! | [`nav`] | navigability grid, geodesic distance fields, shortest paths, agent motion |
 //! | [`task`] | ObjectNav episodes and splits, sampling, reward, success and SPL, the environment |
@@ -31,6 +32,7 @@ pub mod nets;
 pub mod render;
 pub mod runfile;
 pub mod scene;
+pub mod segmentation;
 pub mod stop;
 pub mod task;
 pub mod threads;

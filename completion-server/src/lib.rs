@@ -19,6 +19,7 @@ pub mod cli;
 pub mod evaluation;
 pub mod netbench;
 pub mod prior;
+pub mod segmentation;
 pub mod serve;
 pub mod training;
 

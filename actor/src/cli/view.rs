@@ -87,6 +87,11 @@ pub struct Args {
     /// Top-down resolution in pixels per metre.
     #[arg(long, default_value_t = 40.0)]
     pub px_per_m: f32,
+    /// Segmentation network (`completion-server train-segmentation`'s weights.safetensors,
+    /// for frames of `--width × --height`): also write its prediction (`predicted.png`) and
+    /// its per-pixel errors against the ground truth (`errors.png`: white = wrong).
+    #[arg(long)]
+    pub segmentation: Option<PathBuf>,
 }
 
 /// The most informative of 16 headings at a spot: the one whose low-resolution view shows the
@@ -214,6 +219,59 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         path.display(),
         names.join(", ")
     );
+    if let Some(weights) = &args.segmentation {
+        write_prediction(weights, &camera, &frame, &table, &args.out)?;
+    }
+    Ok(())
+}
+
+/// `predicted.png` and `errors.png` of the segmentation network on `frame`.
+fn write_prediction(
+    weights: &std::path::Path,
+    camera: &Camera,
+    frame: &Frame,
+    table: &[Option<sscnav_common::labels::Category>],
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
+    use sscnav_common::segmentation::{IGNORE_LABEL, SegConfig, SegNet, labels_of};
+    let cfg = SegConfig::new(camera.width, camera.height, Default::default());
+    let (net, _vm) = SegNet::load(&cfg, weights)
+        .with_context(|| format!("loading the segmentation network {}", weights.display()))?;
+    let pred = net
+        .predict(camera, &[frame])?
+        .pop()
+        .context("the network returned no prediction")?;
+    let path = out.join("predicted.png");
+    viz::save_png(
+        &viz::channel_image(frame.width, frame.height, &pred)?,
+        &path,
+    )?;
+    let truth = labels_of(frame, table);
+    let (mut wrong, mut scored) = (0usize, 0usize);
+    let errors: Vec<u8> = truth
+        .iter()
+        .zip(&pred)
+        .map(|(&t, &p)| {
+            if t == IGNORE_LABEL {
+                return 0;
+            }
+            scored += 1;
+            wrong += usize::from(t != p);
+            if t != p { 255 } else { 0 }
+        })
+        .collect();
+    let img = image::RgbImage::from_fn(frame.width as u32, frame.height as u32, |x, y| {
+        let v = errors[y as usize * frame.width + x as usize];
+        image::Rgb([v, v, v])
+    });
+    let epath = out.join("errors.png");
+    viz::save_png(&img, &epath)?;
+    tracing::info!(
+        "wrote {} and {} ({wrong} of {scored} labelled pixels wrong, {:.1} %)",
+        path.display(),
+        epath.display(),
+        100.0 * wrong as f64 / scored.max(1) as f64
+    );
     Ok(())
 }
 
@@ -240,6 +298,7 @@ mod tests {
             width: 64,
             height: 48,
             px_per_m: 20.0,
+            segmentation: None,
         };
         run(args).unwrap();
         for name in ["topdown.png", "rgb.png", "depth.png", "semantic.png"] {
@@ -272,6 +331,13 @@ mod tests {
             .fold(0.0f32, f32::max);
         let room = house.room_at(pose.position[0], pose.position[2]).unwrap();
         assert_eq!(room.rect.area(), largest);
+        // An (untrained) segmentation network for 32×24 frames: its prediction and errors.
+        use sscnav_common::segmentation::{SegConfig, SegNet};
+        std::fs::create_dir_all(&out).unwrap();
+        let weights = out.join("seg.safetensors");
+        let (net, vm) =
+            SegNet::init_seeded(&SegConfig::new(32, 24, Default::default()), 1).unwrap();
+        net.save(&vm, &weights, &Default::default()).unwrap();
         let args = Args {
             house: choice,
             out: out.clone(),
@@ -281,9 +347,14 @@ mod tests {
             width: 32,
             height: 24,
             px_per_m: 10.0,
+            segmentation: Some(weights),
         };
         run(args).unwrap();
         assert!(out.join("semantic.png").is_file() && out.join("topdown.png").is_file());
+        for name in ["predicted.png", "errors.png"] {
+            let img = image::open(out.join(name)).unwrap();
+            assert_eq!((img.width(), img.height()), (32, 24), "{name}");
+        }
         std::fs::remove_dir_all(&out).unwrap();
     }
 

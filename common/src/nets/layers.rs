@@ -135,6 +135,16 @@ impl Conv {
         &self.cfg
     }
 
+    /// The weight (o, c, k, k).
+    pub fn weight(&self) -> &Tensor {
+        &self.weight
+    }
+
+    /// The bias (o), if the layer has one.
+    pub fn bias(&self) -> Option<&Tensor> {
+        self.bias.as_ref()
+    }
+
     /// The layer on a network input: a structured input takes the exact sparse path
     /// ([`conv_input`]) on the fast backend; the stock backend convolves its dense expansion.
     pub fn forward_input(&self, x: &NetInput) -> Result<Tensor> {

@@ -125,6 +125,16 @@ pub fn semantic_image(frame: &Frame, table: &[Option<Category>]) -> Result<RgbIm
     ))
 }
 
+/// Per-pixel map channels (`0..40` a category, anything else no label) of a `width × height`
+/// image in the mpcat40 palette, unlabelled pixels black.
+pub fn channel_image(width: usize, height: usize, channels: &[u8]) -> Result<RgbImage, VizError> {
+    check("channels", channels.len(), width * height)?;
+    Ok(RgbImage::from_fn(width as u32, height as u32, |x, y| {
+        let c = channels[y as usize * width + x as usize];
+        Rgb(Category::from_channel(usize::from(c)).map_or(NO_HIT_COLOR, |c| c.color()))
+    }))
+}
+
 /// A top-down picture of a house with its world ↔ pixel mapping (image `x` = world `x`,
 /// image `y` = world `z`, so heading 0 points up).
 #[derive(Debug, Clone)]

@@ -4,11 +4,14 @@ use clap::{Parser, Subcommand};
 
 pub mod bench_conv;
 pub mod bench_nets;
+pub mod bench_segmentation;
 pub mod bench_serve;
 pub mod eval;
+pub mod eval_segmentation;
 pub mod request;
 pub mod serve;
 pub mod train;
+pub mod train_segmentation;
 pub mod tune_prior;
 
 /// sscnav-rs completion server: map completion / confidence networks and their tools.
@@ -31,10 +34,16 @@ pub enum Command {
     BenchNets(bench_nets::Args),
     /// Time one convolution layer, forward and backward (GFLOP/s).
     BenchConv(bench_conv::Args),
+    /// Time the segmentation network: inference per frame and a training step, fast vs candle.
+    BenchSegmentation(bench_segmentation::Args),
     /// Train the completion network (stage 1; resumable).
     TrainCompletion(train::Args),
     /// Train the confidence network with the completion frozen (stage 2; resumable).
     TrainConfidence(train::Args),
+    /// Train the RGB-D segmentation network on frames of the training houses (resumable).
+    TrainSegmentation(train_segmentation::Args),
+    /// Evaluate the segmentation network on held-out houses (IoU per class, mIoU, time).
+    EvalSegmentation(eval_segmentation::Args),
     /// Choose the logit adjustment τ on training houses; write the adjusted weights.
     TunePrior(tune_prior::Args),
     /// Evaluate completion (IoU vs baselines) and confidence (ECE, AUROC vs binary).
@@ -52,8 +61,11 @@ pub fn dispatch(command: Command) -> anyhow::Result<()> {
     match command {
         Command::BenchNets(args) => bench_nets::run(args),
         Command::BenchConv(args) => bench_conv::run(args),
+        Command::BenchSegmentation(args) => bench_segmentation::run(args),
         Command::TrainCompletion(args) => train::run(crate::training::Stage::Completion, args),
         Command::TrainConfidence(args) => train::run(crate::training::Stage::Confidence, args),
+        Command::TrainSegmentation(args) => train_segmentation::run(args),
+        Command::EvalSegmentation(args) => eval_segmentation::run(args),
         Command::TunePrior(args) => tune_prior::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Serve(args) => serve::run(args),
