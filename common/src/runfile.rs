@@ -9,7 +9,8 @@
 //! seed = 0                  # every random choice of the run flows from it
 //! preset = "default"        # default (64² maps, [16,32,64,64]) | paper (128², [32,64,128,128])
 //! variant = "sscnav"        # sscnav | cf | f | bc | sa
-//! segmentation = "gt"       # gt (G+); estimated segmentation later
+//! segmentation = "gt"       # gt (G+) | estimated (needs segmentation_weights)
+//! # segmentation_weights = "weights/segmentation-default.safetensors"
 //!
 //! [houses]
 //! size = "default"          # default (8 rooms) | large (Matterport3D scale, its own splits)
@@ -127,8 +128,12 @@ pub struct RunSection {
     pub preset: Preset,
     /// Navigation variant.
     pub variant: Variant,
-    /// Segmentation of the observed map: `"gt"` (ground truth, the paper's G+).
-    pub segmentation: String,
+    /// Per-pixel semantics of the agents' maps and stop checker: `"gt"` (ground truth, the
+    /// paper's G+) or `"estimated"` (the segmentation network of `segmentation_weights`).
+    pub segmentation: crate::segmentation::Segmentation,
+    /// `estimated`: the segmentation network (relative paths as for the other files).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub segmentation_weights: Option<PathBuf>,
 }
 
 /// `[houses]`.
@@ -357,12 +362,23 @@ impl RunFile {
                 "1–24 characters from [A-Za-z0-9_-]",
             );
         }
-        if self.run.segmentation != "gt" {
-            return bad(
-                "run.segmentation",
-                format!("{:?}", self.run.segmentation),
-                "\"gt\" (estimated segmentation is not implemented yet)",
-            );
+        use crate::segmentation::Segmentation;
+        match (self.run.segmentation, &self.run.segmentation_weights) {
+            (Segmentation::Estimated, None) => {
+                return bad(
+                    "run.segmentation_weights",
+                    "nothing".into(),
+                    "the segmentation network's weights file (run.segmentation = \"estimated\")",
+                );
+            }
+            (Segmentation::Gt, Some(w)) => {
+                return bad(
+                    "run.segmentation_weights",
+                    format!("{:?}", w.display().to_string()),
+                    "no weights with run.segmentation = \"gt\" (only \"estimated\" uses them)",
+                );
+            }
+            _ => {}
         }
         let split = crate::task::Split::Train.seeds_for(self.houses.size);
         match parse_seed_range(&self.houses.train) {
@@ -608,6 +624,43 @@ max_batch = 8
         .unwrap_err()
         .to_string();
         assert!(err.contains("variant") && err.contains("xyz"), "{err}");
+    }
+
+    #[test]
+    fn estimated_segmentation_needs_its_weights_and_only_it_takes_them() {
+        use crate::segmentation::Segmentation;
+        let est = |extra: &str| {
+            EXAMPLE.replace(
+                "segmentation = \"gt\"",
+                &format!("segmentation = \"estimated\"{extra}"),
+            )
+        };
+        let err = RunFile::parse(&est(""), p()).unwrap_err().to_string();
+        assert!(err.contains("run.segmentation_weights"), "{err}");
+        let rf =
+            RunFile::parse(&est("\nsegmentation_weights = \"w/seg.safetensors\""), p()).unwrap();
+        assert_eq!(rf.run.segmentation, Segmentation::Estimated);
+        assert_eq!(
+            rf.run.segmentation_weights.as_deref(),
+            Some(Path::new("w/seg.safetensors"))
+        );
+        assert_eq!(RunFile::parse(&rf.to_toml(), p()).unwrap(), rf);
+        let gt_with = EXAMPLE.replace(
+            "segmentation = \"gt\"",
+            "segmentation = \"gt\"\nsegmentation_weights = \"w.safetensors\"",
+        );
+        let err = RunFile::parse(&gt_with, p()).unwrap_err().to_string();
+        assert!(
+            err.contains("run.segmentation_weights") && err.contains("w.safetensors"),
+            "{err}"
+        );
+        let err = RunFile::parse(
+            &EXAMPLE.replace("segmentation = \"gt\"", "segmentation = \"rednet\""),
+            p(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("rednet") && err.contains("estimated"), "{err}");
     }
 
     #[test]

@@ -218,6 +218,25 @@ impl StopChecker {
         Ok(count)
     }
 
+    /// The decision from the 4 views' counts.
+    fn decide(&self, poses: &[Pose; VIEWS], view_pixels: [usize; VIEWS]) -> StopDecision {
+        let mut best_view = 0;
+        for k in 1..VIEWS {
+            if view_pixels[k] > view_pixels[best_view] {
+                best_view = k;
+            }
+        }
+        let pixels = view_pixels[best_view];
+        StopDecision {
+            stop: pixels as f32 > self.threshold,
+            best_view,
+            best_heading: poses[best_view].heading,
+            pixels,
+            view_pixels,
+            threshold: self.threshold,
+        }
+    }
+
     /// Run the checker at `pose` for `target`: render the 4 views of
     /// [`look_around`] (0°, 90°, 180°, 270° added to the heading), label them, count.
     pub fn check(
@@ -227,14 +246,55 @@ impl StopChecker {
         target: Category,
         labeler: &mut dyn PixelLabeler,
     ) -> Result<StopDecision, StopError> {
+        self.look(renderer, pose, target, labeler, None, false)
+    }
+
+    /// [`check`](Self::check)'s decision with as few labelled views as it takes, for a
+    /// labeler that costs (a network): `first`, the depth and labels of the view at `pose`
+    /// itself when the caller has them (the agent's own frame, rendered by the same renderer
+    /// and camera), stands for view 0 instead of rendering and labelling it again; and the
+    /// views after the first one that passes are not rendered (the decision is stop whatever
+    /// they show). `stop` is always `check`'s; a view not looked at counts 0.
+    ///
+    /// (A gate on the pixels within the radius regardless of label would be exact too, but
+    /// never fires with the agent's camera: pitched 30° down, every view sees the floor from
+    /// 0.53 m on, hundreds of pixels within 1 m.)
+    pub fn check_pruned(
+        &mut self,
+        renderer: &dyn ViewRenderer,
+        pose: &Pose,
+        target: Category,
+        labeler: &mut dyn PixelLabeler,
+        first: Option<(&[f32], &[Option<Category>])>,
+    ) -> Result<StopDecision, StopError> {
+        self.look(renderer, pose, target, labeler, first, true)
+    }
+
+    /// The views of a check: `first` for view 0 if given; the others rendered and labelled,
+    /// none after a passing one when `until_pass`.
+    fn look(
+        &mut self,
+        renderer: &dyn ViewRenderer,
+        pose: &Pose,
+        target: Category,
+        labeler: &mut dyn PixelLabeler,
+        first: Option<(&[f32], &[Option<Category>])>,
+        until_pass: bool,
+    ) -> Result<StopDecision, StopError> {
         let camera = *self.projector.camera();
         let rgb = labeler.needs_rgb();
         let mut view_pixels = [0usize; VIEWS];
         let poses = look_around(pose);
+        if let Some((depth, labels)) = first {
+            view_pixels[0] = self.count_near(&poses[0], depth, labels, target)?;
+        }
         let mut frame = std::mem::take(&mut self.frame);
         let mut labels = std::mem::take(&mut self.labels);
         let mut result = Ok(());
-        for (k, vp) in poses.iter().enumerate() {
+        for (k, vp) in poses.iter().enumerate().skip(usize::from(first.is_some())) {
+            if until_pass && view_pixels.iter().any(|&c| c as f32 > self.threshold) {
+                break;
+            }
             renderer.render_view(&camera, vp, &mut frame, rgb);
             labeler.label(&frame, &mut labels);
             match self.count_near(vp, &frame.depth, &labels, target) {
@@ -248,21 +308,7 @@ impl StopChecker {
         self.frame = frame;
         self.labels = labels;
         result?;
-        let mut best_view = 0;
-        for k in 1..VIEWS {
-            if view_pixels[k] > view_pixels[best_view] {
-                best_view = k;
-            }
-        }
-        let pixels = view_pixels[best_view];
-        Ok(StopDecision {
-            stop: pixels as f32 > self.threshold,
-            best_view,
-            best_heading: poses[best_view].heading,
-            pixels,
-            view_pixels,
-            threshold: self.threshold,
-        })
+        Ok(self.decide(&poses, view_pixels))
     }
 }
 
@@ -484,5 +530,84 @@ mod tests {
             assert_eq!(house.instances_of(absent).count(), 0);
             assert!(!stop.check(&raster, &pose, absent, &mut gt).unwrap().stop);
         }
+    }
+
+    /// The pruned check decides as the full one: on a grid of poses of a generated house,
+    /// for the ground truth, a labeler calling every pixel the target and one labelling by
+    /// pixel parity, with and without the agent's own frame standing for view 0; and it
+    /// labels fewer views (none after a passing one).
+    #[test]
+    fn the_pruned_check_decides_as_the_full_check() {
+        let (house, near) = near_generated(Category::Bed, 0.5);
+        let table = house.instance_categories();
+        let raster = Rasterizer::new(&house);
+        let camera = Camera::habitat(80, 60);
+        let (mut full, mut pruned) = (StopChecker::new(&camera), StopChecker::new(&camera));
+        let counted = std::cell::Cell::new(0usize);
+        let mut frame = Frame::new(&camera);
+        let (mut stops, mut poses) = (0, 0);
+        let (mut full_labels, mut pruned_labels) = (0, 0);
+        let grid = crate::nav::NavGrid::build(&house, crate::nav::AGENT_RADIUS);
+        let (cx, cz) = (near.position[0], near.position[2]);
+        for i in -6..=6 {
+            for j in -6..=6 {
+                let (x, z) = (cx + 0.25 * i as f32, cz + 0.25 * j as f32);
+                if !grid.is_navigable_xz(x, z) {
+                    continue;
+                }
+                let pose = Pose::new(x, z, 0.7 * (i + 2 * j) as f32);
+                poses += 1;
+                for kind in 0..3 {
+                    let mut label = |f: &Frame| -> Vec<Option<Category>> {
+                        counted.set(counted.get() + 1);
+                        match kind {
+                            0 => f.categories(&table),
+                            1 => vec![Some(Category::Bed); f.len()],
+                            _ => (0..f.len())
+                                .map(|p| (p % 2 == 0).then_some(Category::Bed))
+                                .collect(),
+                        }
+                    };
+                    let d = full
+                        .check(&raster, &pose, Category::Bed, &mut label)
+                        .unwrap();
+                    let before = counted.get();
+                    let p = pruned
+                        .check_pruned(&raster, &pose, Category::Bed, &mut label, None)
+                        .unwrap();
+                    pruned_labels += counted.get() - before;
+                    full_labels += VIEWS;
+                    raster.render(&camera, &pose, &mut frame, false);
+                    let own = label(&frame);
+                    let q = pruned
+                        .check_pruned(
+                            &raster,
+                            &pose,
+                            Category::Bed,
+                            &mut label,
+                            Some((&frame.depth, &own)),
+                        )
+                        .unwrap();
+                    assert_eq!(
+                        (d.stop, p.stop, q.stop),
+                        (d.stop, d.stop, d.stop),
+                        "{pose:?} {kind}"
+                    );
+                    assert_eq!(
+                        q.view_pixels[0], d.view_pixels[0],
+                        "view 0 from the own frame"
+                    );
+                    stops += usize::from(d.stop);
+                }
+            }
+        }
+        assert!(
+            poses > 20 && stops > 0 && stops < 3 * poses,
+            "{poses} poses, {stops} stops"
+        );
+        assert!(
+            pruned_labels < full_labels,
+            "{pruned_labels} views labelled of {full_labels}"
+        );
     }
 }

@@ -151,6 +151,9 @@ pub fn resolved_run_file(rf: &RunFile, run_file: &Path) -> anyhow::Result<RunFil
     if let Some(v) = out.validation.as_mut() {
         v.episodes = absolute(&rf.resolve(run_file, &v.episodes))?;
     }
+    if let Some(w) = &rf.run.segmentation_weights {
+        out.run.segmentation_weights = Some(absolute(&rf.resolve(run_file, w))?);
+    }
     Ok(out)
 }
 

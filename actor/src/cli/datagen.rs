@@ -12,7 +12,7 @@
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
-use sscnav_common::dataset::{DatagenConfig, Segmentation, ShardEvent, write_dataset};
+use sscnav_common::dataset::{DatagenConfig, SegWeights, Segmentation, ShardEvent, write_dataset};
 use sscnav_common::task::Split;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -47,9 +47,15 @@ pub struct Args {
     /// Camera height in pixels.
     #[arg(long, default_value_t = 120)]
     pub height: usize,
-    /// Per-pixel labels: only `gt` (ground-truth segmentation) is implemented.
+    /// Per-pixel labels of the input maps: `gt` (ground truth) or `estimated` (the
+    /// segmentation network of --segmentation-weights); the completion's target map always
+    /// has true labels.
     #[arg(long, default_value = "gt")]
     pub segmentation: Segmentation,
+    /// `estimated`: the segmentation network (`completion-server train-segmentation`'s
+    /// weights.safetensors).
+    #[arg(long, default_value = "weights/segmentation-default.safetensors")]
+    pub segmentation_weights: PathBuf,
     /// Forward moves per exploration episode.
     #[arg(long, default_value_t = 40)]
     pub steps_per_episode: usize,
@@ -67,6 +73,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     cfg.house_size = args.house_size;
     cfg.seed = args.seed;
     cfg.segmentation = args.segmentation;
+    if args.segmentation == Segmentation::Estimated {
+        cfg.segmentation_weights = Some(SegWeights::of(&args.segmentation_weights)?);
+    }
     cfg.steps_per_episode = args.steps_per_episode;
     cfg.samples_per_episode = args.samples_per_episode;
     cfg.validate()?;

@@ -3,7 +3,9 @@
 
 use super::guide_args::GuideArgs;
 use crate::agents::dqn::DqnSpec;
+use crate::eval::semantics::SemanticsSpec;
 use crate::eval::{EvalConfig, EvalError, evaluate, evaluate_with};
+use sscnav_common::segmentation::Segmentation;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -46,6 +48,15 @@ pub struct Args {
     /// Step limit (default: the run file's, else 500).
     #[arg(long)]
     pub max_steps: Option<u32>,
+    /// Per-pixel semantics of the agent and the stop checker: gt (ground truth, G+) or
+    /// estimated (the segmentation network of --segmentation-weights). Default: the run
+    /// file's `run.segmentation`, else gt.
+    #[arg(long)]
+    pub segmentation: Option<Segmentation>,
+    /// The segmentation network for `estimated` (default: the run file's
+    /// `run.segmentation_weights`, else weights/segmentation-default.safetensors).
+    #[arg(long)]
+    pub segmentation_weights: Option<PathBuf>,
     /// Worker threads (one house each at a time).
     #[arg(long, default_value_t = 1)]
     pub jobs: usize,
@@ -53,6 +64,9 @@ pub struct Args {
     #[arg(long)]
     pub quiet: bool,
 }
+
+/// The segmentation network `estimated` uses when nothing else names one.
+pub const DEFAULT_SEGMENTATION_WEIGHTS: &str = "weights/segmentation-default.safetensors";
 
 /// The DQN agent's results depend on its weights and run file (their contents'
 /// fingerprints), the guided agents' on their parameters and networks; empty for the other
@@ -81,6 +95,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let a = rf.as_ref().map(|r| &r.actors);
     let identity = dqn_identity(&args)?;
+    let semantics = SemanticsSpec::new(
+        args.segmentation
+            .or(rf.as_ref().map(|r| r.run.segmentation))
+            .unwrap_or_default(),
+        args.segmentation_weights
+            .clone()
+            .or(rf
+                .as_ref()
+                .zip(args.run_file.as_ref())
+                .and_then(|(r, path)| {
+                    r.run
+                        .segmentation_weights
+                        .as_ref()
+                        .map(|w| r.resolve(path, w))
+                }))
+            .unwrap_or_else(|| PathBuf::from(DEFAULT_SEGMENTATION_WEIGHTS)),
+    );
     let cfg = EvalConfig {
         agent: args.agent,
         episodes: args.episodes,
@@ -96,6 +127,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         jobs: args.jobs,
         progress: !args.quiet,
         identity,
+        semantics,
     };
     let summary = if let Some(kind) = GuideArgs::guidance(&cfg.agent) {
         // Fail before any episode runs if the networks do not load.
@@ -127,6 +159,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         evaluate(&cfg)?
     };
     println!("{}", summary.table.markdown());
+    let (stops, false_stops) = crate::eval::results::false_stops(&summary.results);
+    println!(
+        "stop checker: ended {stops} episodes, {false_stops} of them short of success (false-stop rate {:.3})",
+        false_stops as f64 / stops.max(1) as f64
+    );
     println!(
         "{} episodes ({} resumed from {}), {:.1} s; results in {}",
         summary.results.len(),

@@ -5,6 +5,7 @@
 //! |---|---|
 //! | [`runner`] | [`run_episode`](runner::run_episode): one episode, any [`Agent`](crate::agents::Agent) |
 //! | [`stop_rule`] | the stop checker the runner calls every step |
+//! | [`semantics`] | ground-truth or estimated (network) labels for the percept and the checker |
 //! | [`results`] | [`EpisodeResult`](results::EpisodeResult), the resumable JSON-lines file |
 //! | [`table`] | success / SPL per category and on average, markdown and CSV |
 //!
@@ -16,6 +17,7 @@
 pub mod bootstrap;
 pub mod results;
 pub mod runner;
+pub mod semantics;
 pub mod stop_rule;
 pub mod table;
 
@@ -52,6 +54,8 @@ pub struct EvalConfig {
     pub jobs: usize,
     /// Show a progress bar.
     pub progress: bool,
+    /// Per-pixel semantics of the agent and the stop checker (ground truth or estimated).
+    pub semantics: semantics::SemanticsSpec,
     /// What else decides the results (the DQN agent: its weights and run file, by content);
     /// recorded in `eval.json` with the settings above, so a resumed run never mixes in
     /// results of another evaluation.
@@ -87,6 +91,15 @@ impl EvalIdentity {
         let bytes = std::fs::read(&cfg.episodes).map_err(|e| {
             EvalError::Config(format!("episode file {}: {e}", cfg.episodes.display()))
         })?;
+        let seg = cfg
+            .semantics
+            .identity()
+            .map_err(|e| EvalError::Config(format!("{e:#}")))?;
+        let identity = [cfg.identity.as_str(), seg.as_str()]
+            .into_iter()
+            .filter(|s| !s.is_empty())
+            .collect::<Vec<_>>()
+            .join("+");
         Ok(EvalIdentity {
             agent: cfg.agent.clone(),
             episodes_fingerprint: fingerprint(&bytes),
@@ -94,7 +107,7 @@ impl EvalIdentity {
             width: cfg.width,
             height: cfg.height,
             max_steps: cfg.max_steps,
-            identity: cfg.identity.clone(),
+            identity,
         })
     }
 
@@ -276,8 +289,13 @@ pub fn evaluate_with(
     }
     let mut env_cfg = EnvConfig::new(cfg.width, cfg.height);
     env_cfg.max_steps = cfg.max_steps;
-    env_cfg.render_rgb = false;
+    env_cfg.render_rgb = cfg.semantics.needs_rgb();
     let episodes = load_and_check(&cfg.episodes, cfg.limit, &env_cfg)?;
+    let semantics = cfg
+        .semantics
+        .load(&env_cfg.camera)
+        .map_err(|e| EvalError::Config(format!("{e:#}")))?;
+    let semantics = &semantics;
     std::fs::create_dir_all(&cfg.out).map_err(|source| EvalError::Out {
         path: cfg.out.display().to_string(),
         source,
@@ -349,7 +367,7 @@ pub fn evaluate_with(
                             return Ok(());
                         };
                         let mut env = Env::for_house(seed, env_cfg.clone());
-                        let mut stop = stop_rule::StopRule::new(&env);
+                        let mut stop = stop_rule::StopRule::with_semantics(&env, semantics);
                         for ep in eps {
                             let r = runner::run_episode(
                                 &mut env,

@@ -47,6 +47,15 @@ pub struct EpisodeResult {
     pub stop_reason: StopReason,
 }
 
+/// Episodes the stop checker ended, and how many of them short of success (a false stop:
+/// the checker saw the target within 1 m where the episode's success rule did not agree).
+pub fn false_stops(results: &[EpisodeResult]) -> (usize, usize) {
+    results
+        .iter()
+        .filter(|r| r.stop_reason == StopReason::StopChecker)
+        .fold((0, 0), |(n, f), r| (n + 1, f + usize::from(!r.success)))
+}
+
 /// Errors reading or writing results.
 #[derive(Debug, thiserror::Error)]
 pub enum ResultsError {

@@ -49,7 +49,7 @@ pub fn ground_truth_labels(
 }
 
 /// Run one episode to its end. `env` must be the episode's house; `stop` that house's stop
-/// rule. `observer` sees every step.
+/// rule, whose semantics label the agent's frames too. `observer` sees every step.
 pub fn run_episode(
     env: &mut Env,
     stop: &mut StopRule,
@@ -58,7 +58,6 @@ pub fn run_episode(
     run_seed: u64,
     observer: &mut dyn FnMut(&StepRecord<'_>, &dyn Agent),
 ) -> Result<EpisodeResult, TaskError> {
-    let table = env.house().instance_categories();
     let category = episode.category()?;
     let mut obs = env.reset(episode)?;
     agent.reset(&EpisodeStart {
@@ -70,11 +69,14 @@ pub fn run_episode(
     let privileged = agent.access() == Access::Privileged;
     let mut labels = Vec::new();
     let mut last_info: Option<StepInfo> = None;
+    let failed = |e: &dyn std::fmt::Display| {
+        TaskError::Env(format!("episode '{}': {e}", episode.episode_id))
+    };
     loop {
-        ground_truth_labels(&obs, &table, &mut labels);
+        stop.label(&obs, &mut labels).map_err(|e| failed(&e))?;
         let verdict = stop
-            .check(env, &obs.pose, category)
-            .map_err(|e| TaskError::Env(format!("episode '{}': {e}", episode.episode_id)))?;
+            .check_observed(env, &obs, &labels, category)
+            .map_err(|e| failed(&e))?;
         let (action, reason) = if verdict.stop {
             (Action::Stop, StopReason::StopChecker)
         } else {
@@ -102,7 +104,8 @@ pub fn run_episode(
             } else {
                 StopReason::StepLimit
             };
-            ground_truth_labels(&step.observation, &table, &mut labels);
+            stop.label(&step.observation, &mut labels)
+                .map_err(|e| failed(&e))?;
             observer(
                 &StepRecord {
                     obs: &step.observation,

@@ -1,21 +1,29 @@
-//! The stop checker as the runner calls it: every step, from the agent's current pose, with
-//! ground-truth semantics — [`sscnav_common::stop::StopChecker`] (the paper's rule, III-B: 4
-//! in-place views, stop if one has more than `5000 · (w·h) / (480·640)` target pixels within
-//! 1 m of the agent on the floor plane).
+//! The stop checker as the runner calls it: every step, from the agent's current pose —
+//! [`sscnav_common::stop::StopChecker`] (the paper's rule, III-B: 4 in-place views, stop if
+//! one has more than `5000 · (w·h) / (480·640)` target pixels within 1 m of the agent on the
+//! floor plane) — with the run's [`Semantics`], which label the agent's own frames too
+//! ([`StopRule::label`]), so the map and the checker see the same segmentation.
 //!
-//! A distance gate makes the check cheap without changing any decision: with ground-truth
-//! labels every target pixel is a point on a target instance, whose floor-plane position lies
-//! inside that instance's footprint, so no target pixel can be within
-//! [`STOP_RADIUS_M`](sscnav_common::stop::STOP_RADIUS_M) of an agent farther than that from every target footprint; the four
-//! renders are skipped there. (A learned labeler will need the gate off.)
+//! Ground truth: a distance gate makes the check cheap without changing any decision: every
+//! target pixel is a point on a target instance, whose floor-plane position lies inside that
+//! instance's footprint, so no target pixel can be within
+//! [`STOP_RADIUS_M`](sscnav_common::stop::STOP_RADIUS_M) of an agent farther than that from
+//! every target footprint; the four renders are skipped there.
+//!
+//! Estimated: a network can call any pixel the target, so there is no such gate; instead
+//! ([`StopChecker::check_pruned`]) view 0 is the agent's own frame, already segmented for
+//! its percept ([`StopRule::check_observed`]), and no view is segmented after one passes:
+//! 3 network calls a step besides the percept's, 2 fewer than rendering the checker afresh.
 
+use super::semantics::Semantics;
 use sscnav_common::geom::Pose;
 use sscnav_common::labels::Category;
-use sscnav_common::nav::InstanceGoal;
-use sscnav_common::render::Rasterizer;
-use sscnav_common::stop::{GroundTruthLabeler, StopChecker, StopError};
-use sscnav_common::task::Env;
+use sscnav_common::nav::{InstanceGoal, look_around};
+use sscnav_common::render::{Frame, Rasterizer};
+use sscnav_common::segmentation::{NetLabeler, SegError};
+use sscnav_common::stop::{GroundTruthLabeler, PixelLabeler, StopChecker, StopError};
 use sscnav_common::task::metrics::distance_to_instances;
+use sscnav_common::task::{Env, Observation};
 use std::collections::HashMap;
 
 /// What the stop checker decided.
@@ -29,23 +37,64 @@ pub struct StopVerdict {
     pub threshold: f32,
 }
 
-/// The stop checker of one house: its renderer, label table and target instances.
+/// Errors of the stop rule: the checker's, or the segmentation network's.
+#[derive(Debug, thiserror::Error)]
+pub enum StopRuleError {
+    /// The checker refused a buffer.
+    #[error(transparent)]
+    Stop(#[from] StopError),
+    /// The segmentation network failed on a frame.
+    #[error(transparent)]
+    Segmentation(#[from] SegError),
+}
+
+/// The network as the checker's labeler, keeping the first error (the checker's labeler
+/// trait has no error path).
+struct NetViews<'a> {
+    net: &'a NetLabeler,
+    error: Option<SegError>,
+}
+
+impl PixelLabeler for NetViews<'_> {
+    fn needs_rgb(&self) -> bool {
+        true
+    }
+
+    fn label(&mut self, frame: &Frame, out: &mut Vec<Option<Category>>) {
+        if let Err(e) = self.net.categories(frame, out) {
+            out.clear();
+            out.resize(frame.depth.len(), None);
+            self.error.get_or_insert(e);
+        }
+    }
+}
+
+/// The stop checker of one house with the run's semantics: its renderer, label table and
+/// target instances.
 #[derive(Debug)]
 pub struct StopRule {
     checker: StopChecker,
     raster: Rasterizer,
     table: Vec<Option<Category>>,
     instances: HashMap<Category, Vec<InstanceGoal>>,
+    semantics: Semantics,
 }
 
 impl StopRule {
-    /// The paper's rule for the environment's house and camera.
+    /// The paper's rule for the environment's house and camera, ground-truth semantics.
     pub fn new(env: &Env) -> StopRule {
+        StopRule::with_semantics(env, &Semantics::GroundTruth)
+    }
+
+    /// The rule with `semantics` (an `estimated` network must take the camera's frames, and
+    /// the environment must render colour).
+    pub fn with_semantics(env: &Env, semantics: &Semantics) -> StopRule {
         StopRule {
             checker: StopChecker::new(&env.config().camera),
             raster: Rasterizer::new(env.house()),
             table: env.house().instance_categories(),
             instances: HashMap::new(),
+            semantics: semantics.clone(),
         }
     }
 
@@ -54,31 +103,84 @@ impl StopRule {
         self.checker.threshold()
     }
 
+    /// The semantics of an observation (the agent's percept), one label per pixel.
+    pub fn label(
+        &mut self,
+        obs: &Observation,
+        out: &mut Vec<Option<Category>>,
+    ) -> Result<(), SegError> {
+        match &self.semantics {
+            Semantics::GroundTruth => {
+                super::runner::ground_truth_labels(obs, &self.table, out);
+                Ok(())
+            }
+            Semantics::Estimated(net) => net.categories(obs, out),
+        }
+    }
+
     /// Check at `pose` for `target`.
     pub fn check(
         &mut self,
         env: &Env,
         pose: &Pose,
         target: Category,
-    ) -> Result<StopVerdict, StopError> {
-        let instances = self
-            .instances
-            .entry(target)
-            .or_insert_with(|| InstanceGoal::of_category(env.house(), target));
+    ) -> Result<StopVerdict, StopRuleError> {
+        self.check_with(env, pose, target, None)
+    }
+
+    /// Check at the observation's pose, its depth and `labels` ([`label`](Self::label) of
+    /// it) standing for the first view (the same frame: same pose, renderer and camera).
+    pub fn check_observed(
+        &mut self,
+        env: &Env,
+        obs: &Observation,
+        labels: &[Option<Category>],
+        target: Category,
+    ) -> Result<StopVerdict, StopRuleError> {
+        let own = look_around(&obs.pose)[0] == obs.pose;
+        let first = own.then_some((obs.depth.as_slice(), labels));
+        self.check_with(env, &obs.pose, target, first)
+    }
+
+    fn check_with(
+        &mut self,
+        env: &Env,
+        pose: &Pose,
+        target: Category,
+        first: Option<(&[f32], &[Option<Category>])>,
+    ) -> Result<StopVerdict, StopRuleError> {
         let threshold = self.checker.threshold();
-        if distance_to_instances(instances, pose.xz()) > self.checker.radius_m() {
-            return Ok(StopVerdict {
-                stop: false,
-                pixels: 0,
-                threshold,
-            });
-        }
-        let d = self.checker.check(
-            &self.raster,
-            pose,
-            target,
-            &mut GroundTruthLabeler { table: &self.table },
-        )?;
+        let d = match &self.semantics {
+            Semantics::GroundTruth => {
+                let instances = self
+                    .instances
+                    .entry(target)
+                    .or_insert_with(|| InstanceGoal::of_category(env.house(), target));
+                if distance_to_instances(instances, pose.xz()) > self.checker.radius_m() {
+                    return Ok(StopVerdict {
+                        stop: false,
+                        pixels: 0,
+                        threshold,
+                    });
+                }
+                self.checker.check(
+                    &self.raster,
+                    pose,
+                    target,
+                    &mut GroundTruthLabeler { table: &self.table },
+                )?
+            }
+            Semantics::Estimated(net) => {
+                let mut views = NetViews { net, error: None };
+                let d = self
+                    .checker
+                    .check_pruned(&self.raster, pose, target, &mut views, first)?;
+                if let Some(e) = views.error {
+                    return Err(e.into());
+                }
+                d
+            }
+        };
         Ok(StopVerdict {
             stop: d.stop,
             pixels: d.pixels,

@@ -40,6 +40,7 @@ fn config(agent: &str, n: usize, out: PathBuf) -> EvalConfig {
         jobs: 1,
         progress: false,
         identity: String::new(),
+        semantics: Default::default(),
     }
 }
 
@@ -245,6 +246,19 @@ fn table_averages_over_episodes_and_over_categories() {
     assert!(t.avg_categories.interval.is_none());
     assert_eq!(csv.lines().count(), 1 + 7 + 2);
     assert_eq!(Score::of(&[]), Score::default());
+}
+
+#[test]
+fn false_stops_are_checker_stops_short_of_success() {
+    let mut rs = vec![
+        result("table", true, 0.5),
+        result("table", false, 0.0),
+        result("bed", false, 0.0),
+        result("bed", false, 0.0),
+    ];
+    rs[3].stop_reason = StopReason::StepLimit;
+    assert_eq!(super::results::false_stops(&rs), (3, 2));
+    assert_eq!(super::results::false_stops(&[]), (0, 0));
 }
 
 #[test]

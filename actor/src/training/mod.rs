@@ -46,6 +46,7 @@ use sscnav_common::task::{Action, Env, EnvConfig, SamplerConfig, sample_episodes
 use crate::agents::dqn::{self, Decision, DqnAgent, Exploration};
 use crate::eval::results::StopReason;
 use crate::eval::runner::run_episode;
+use crate::eval::semantics::SemanticsSpec;
 use crate::eval::stop_rule::StopRule;
 use ports::{ActorPorts, IpcWeights, TransitionMeta};
 
@@ -250,7 +251,17 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
 
     let mut env_cfg = EnvConfig::new(a.camera_width, a.camera_height);
     env_cfg.max_steps = a.max_episode_steps;
-    env_cfg.render_rgb = false;
+    let semantics = SemanticsSpec::new(
+        rf.run.segmentation,
+        rf.run
+            .segmentation_weights
+            .as_ref()
+            .map(|w| rf.resolve(&opts.run_file_path, w))
+            .unwrap_or_default(),
+    )
+    .load(&env_cfg.camera)
+    .context("loading the run's segmentation")?;
+    env_cfg.render_rgb = semantics.needs_rgb();
     let mut house: Option<(u64, Env, StopRule)> = None;
     let mut results = std::fs::OpenOptions::new()
         .create(true)
@@ -276,7 +287,7 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
         let house_seed = house_id.seed;
         if house.as_ref().map(|h| h.0) != Some(house_seed) {
             let env = Env::for_house(house_id, env_cfg.clone());
-            let stop = StopRule::new(&env);
+            let stop = StopRule::with_semantics(&env, &semantics);
             house = Some((house_seed, env, stop));
         }
         let Some((_, env, stop)) = house.as_mut() else {

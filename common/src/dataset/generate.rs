@@ -14,6 +14,8 @@ use crate::mapping::{MapConfig, PixelLabels, PointCloud, Projector, TopDownMap, 
 use crate::nav::{AGENT_RADIUS, NavGrid, STEP_SIZE, move_forward};
 use crate::render::{Camera, Frame, Rasterizer};
 use crate::scene::{House, HouseId, HouseSize};
+pub use crate::segmentation::Segmentation;
+use crate::segmentation::{NetLabeler, SegConfig, SegNet};
 use crate::task::Split;
 use crate::task::sampling::in_valid_room;
 use rand::seq::SliceRandom;
@@ -21,27 +23,6 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
-
-/// Where per-pixel labels come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Segmentation {
-    /// Ground truth: the house's instance → category table.
-    Gt,
-}
-
-impl FromStr for Segmentation {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s.trim().to_ascii_lowercase().as_str() {
-            "gt" => Ok(Segmentation::Gt),
-            other => Err(format!(
-                "segmentation '{other}' is not available (only 'gt', ground-truth labels, is implemented)"
-            )),
-        }
-    }
-}
 
 /// Per-pixel labels of rendered frames, the seam where an estimated segmentation plugs in.
 pub trait LabelSource {
@@ -99,8 +80,54 @@ pub struct DatagenConfig {
     pub steps_per_episode: usize,
     /// Samples taken along one episode's trajectory.
     pub samples_per_episode: usize,
-    /// Label source.
+    /// Label source of the input maps (the completion's ground truth always has true labels).
     pub segmentation: Segmentation,
+    /// `estimated`: the segmentation network that labels the input maps (absent for `gt`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub segmentation_weights: Option<SegWeights>,
+}
+
+/// The segmentation network of an `estimated` dataset: its file and the FNV-1a 64
+/// fingerprint of the file's bytes, checked when a shard is generated.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct SegWeights {
+    /// Weights file (`completion-server train-segmentation`'s `weights.safetensors`).
+    pub path: PathBuf,
+    /// Fingerprint of its bytes (16 hex digits).
+    pub fingerprint: String,
+}
+
+impl SegWeights {
+    /// The network at `path`, fingerprinted now.
+    pub fn of(path: &Path) -> Result<SegWeights, DatasetError> {
+        let bytes = std::fs::read(path).map_err(|e| {
+            DatasetError::Config(format!("segmentation weights {}: {e}", path.display()))
+        })?;
+        let mut h = Fnv1a64::new();
+        h.update(&bytes);
+        Ok(SegWeights {
+            path: path.to_path_buf(),
+            fingerprint: format!("{:016x}", h.finish()),
+        })
+    }
+
+    /// Load the network for `camera`'s frames, checking the file is the fingerprinted one.
+    pub fn load(&self, camera: &Camera) -> Result<NetLabeler, DatasetError> {
+        let now = SegWeights::of(&self.path)?;
+        if now.fingerprint != self.fingerprint {
+            return Err(DatasetError::Config(format!(
+                "segmentation weights {}: fingerprint {} but the dataset was made with {}",
+                self.path.display(),
+                now.fingerprint,
+                self.fingerprint
+            )));
+        }
+        let cfg = SegConfig::new(camera.width, camera.height, Default::default());
+        let (net, _) = SegNet::load(&cfg, &self.path).map_err(|e| {
+            DatasetError::Config(format!("segmentation weights {}: {e}", self.path.display()))
+        })?;
+        NetLabeler::new(net, *camera).map_err(|e| DatasetError::Config(e.to_string()))
+    }
 }
 
 impl DatagenConfig {
@@ -129,6 +156,7 @@ impl DatagenConfig {
             steps_per_episode: 40,
             samples_per_episode: 8,
             segmentation: Segmentation::Gt,
+            segmentation_weights: None,
         })
     }
 
@@ -161,6 +189,18 @@ impl DatagenConfig {
                 "{} steps per episode give fewer views than the map history {}",
                 self.steps_per_episode, self.map.history
             ));
+        }
+        match (self.segmentation, &self.segmentation_weights) {
+            (Segmentation::Estimated, None) => {
+                return bad("segmentation 'estimated' needs the network's weights".into());
+            }
+            (Segmentation::Gt, Some(w)) => {
+                return bad(format!(
+                    "segmentation 'gt' with segmentation weights {} (only 'estimated' uses them)",
+                    w.path.display()
+                ));
+            }
+            _ => {}
         }
         if self.samples_per_episode == 0
             || self.samples_per_episode > self.steps_per_episode + 2 - self.map.history
@@ -252,6 +292,10 @@ pub fn shard_samples(cfg: &DatagenConfig, k: usize) -> Result<Vec<super::Sample>
     let h = cfg.map.history;
     let mut out = Vec::with_capacity(count);
     let mut map = TopDownMap::unknown(cfg.map.cells);
+    let net = match &cfg.segmentation_weights {
+        Some(w) if cfg.segmentation == Segmentation::Estimated => Some(w.load(&camera)?),
+        _ => None,
+    };
     while out.len() < count {
         let house_seed = rng.random_range(seeds.clone());
         let house = HouseId::new(cfg.house_size, house_seed).generate();
@@ -262,24 +306,32 @@ pub fn shard_samples(cfg: &DatagenConfig, k: usize) -> Result<Vec<super::Sample>
         };
         let poses = random_walk(&grid, start, cfg.steps_per_episode, &mut rng);
         let raster = Rasterizer::new(&house);
-        let mut labels: Box<dyn LabelSource> = match cfg.segmentation {
-            Segmentation::Gt => Box::new(GtLabels::new(&house)),
-        };
+        let mut truth = GtLabels::new(&house);
         let mut clouds = Vec::with_capacity(poses.len());
+        let mut estimated_clouds = Vec::with_capacity(poses.len());
         for pose in &poses {
-            raster.render(&camera, pose, &mut frame, false);
-            let mut cloud = PointCloud::new();
-            projector
-                .project(
-                    pose,
-                    &frame.depth,
-                    labels.labels(&frame),
-                    &cfg.map,
-                    &mut cloud,
-                )
-                .map_err(|e| DatasetError::Config(e.to_string()))?;
-            clouds.push(cloud);
+            raster.render(&camera, pose, &mut frame, net.is_some());
+            let project = |labels: PixelLabels<'_>| -> Result<PointCloud, DatasetError> {
+                let mut cloud = PointCloud::new();
+                projector
+                    .project(pose, &frame.depth, labels, &cfg.map, &mut cloud)
+                    .map_err(|e| DatasetError::Config(e.to_string()))?;
+                Ok(cloud)
+            };
+            clouds.push(project(truth.labels(&frame))?);
+            if let Some(net) = &net {
+                let ch = net
+                    .channels(&frame)
+                    .map_err(|e| DatasetError::Config(e.to_string()))?;
+                estimated_clouds.push(project(PixelLabels::Channels(&ch))?);
+            }
         }
+        // Input maps from the estimated labels when there are some, the truth from true ones.
+        let inputs_from = if net.is_some() {
+            &estimated_clouds
+        } else {
+            &clouds
+        };
         // Sample times: distinct, each with a full history of recent views.
         let mut times: Vec<usize> = (h - 1..poses.len()).collect();
         times.shuffle(&mut rng);
@@ -295,7 +347,7 @@ pub fn shard_samples(cfg: &DatagenConfig, k: usize) -> Result<Vec<super::Sample>
                 recent.truncate(h - remove);
                 recent.sort_unstable();
                 aggregate(
-                    recent.iter().map(|&i| &clouds[i]),
+                    recent.iter().map(|&i| &inputs_from[i]),
                     &poses[t],
                     &cfg.map,
                     &mut map,

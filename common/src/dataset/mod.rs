@@ -17,7 +17,7 @@ pub mod generate;
 pub mod reader;
 
 pub use generate::{
-    DatagenConfig, LabelSource, Segmentation, ShardEvent, encode_shard, shard_samples,
+    DatagenConfig, LabelSource, SegWeights, Segmentation, ShardEvent, encode_shard, shard_samples,
     write_dataset,
 };
 pub use reader::Dataset;

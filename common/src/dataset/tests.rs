@@ -267,14 +267,59 @@ fn inputs_are_subsets_of_the_ground_truth() {
 }
 
 #[test]
-fn only_ground_truth_segmentation_is_accepted() {
+fn segmentation_names_and_settings_are_checked() {
     assert_eq!("gt".parse::<Segmentation>(), Ok(Segmentation::Gt));
+    assert_eq!(
+        "Estimated".parse::<Segmentation>(),
+        Ok(Segmentation::Estimated)
+    );
     let err = "rednet".parse::<Segmentation>().unwrap_err();
     assert!(err.contains("rednet") && err.contains("gt"), "{err}");
     assert!(DatagenConfig::new("huge", 1, 1).is_err());
     let mut cfg = small(1, 1);
     cfg.split = "nope".into();
     assert!(cfg.validate().is_err());
+    let mut cfg = small(1, 1);
+    cfg.segmentation = Segmentation::Estimated;
+    let err = cfg.validate().unwrap_err().to_string();
+    assert!(
+        err.contains("estimated") && err.contains("weights"),
+        "{err}"
+    );
+}
+
+/// `estimated`: the input maps are the network's, the completion's target stays the truth
+/// (the same houses, poses and target maps as the `gt` dataset of the same settings); a
+/// changed weights file is refused by its fingerprint.
+#[test]
+fn estimated_inputs_come_from_the_network_and_the_target_stays_true() {
+    use crate::segmentation::{SegConfig, SegNet};
+    let mut cfg = small(4, 4);
+    let truth = shard_samples(&cfg, 0).unwrap();
+    let dir = tmp("seg-weights");
+    std::fs::create_dir_all(&*dir).unwrap();
+    let w = dir.join("seg.safetensors");
+    let (net, vm) = SegNet::init_seeded(&SegConfig::new(48, 36, Default::default()), 3).unwrap();
+    net.save(&vm, &w, &Default::default()).unwrap();
+    cfg.segmentation = Segmentation::Estimated;
+    cfg.segmentation_weights = Some(SegWeights::of(&w).unwrap());
+    let est = shard_samples(&cfg, 0).unwrap();
+    assert_eq!(truth.len(), est.len());
+    for (a, b) in truth.iter().zip(&est) {
+        assert_eq!(a.house_seed, b.house_seed);
+        assert!(a.gt == b.gt, "the target map is the true one");
+    }
+    assert!(
+        truth.iter().zip(&est).any(|(a, b)| a.inputs != b.inputs),
+        "an untrained network labels differently from the truth"
+    );
+    assert_eq!(shard_samples(&cfg, 0).unwrap().len(), est.len());
+    std::fs::write(&w, b"not the network").unwrap();
+    let err = shard_samples(&cfg, 0).unwrap_err().to_string();
+    assert!(
+        err.contains("fingerprint") && err.contains("seg.safetensors"),
+        "{err}"
+    );
 }
 
 #[test]

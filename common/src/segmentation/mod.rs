@@ -14,7 +14,7 @@ pub mod score;
 mod tests;
 
 pub use frames::{FrameSource, LabeledFrame, labels_of};
-pub use net::{SegConfig, SegInput, SegNet, encode};
+pub use net::{RgbdImage, SegConfig, SegInput, SegNet, encode};
 pub use score::Confusion;
 
 use crate::labels::{Category, NUM_CATEGORIES};
@@ -42,9 +42,50 @@ pub enum SegError {
     Candle(#[from] candle_core::Error),
 }
 
+/// Where per-pixel semantics come from (a run file's `run.segmentation`, `actor eval
+/// --segmentation`, `actor datagen --segmentation`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Segmentation {
+    /// Ground truth: the house's instance → category table (the paper's G+).
+    #[default]
+    Gt,
+    /// Estimated: the segmentation network on each RGB-D frame.
+    Estimated,
+}
+
+impl Segmentation {
+    /// The name in run files and on command lines.
+    pub fn name(self) -> &'static str {
+        match self {
+            Segmentation::Gt => "gt",
+            Segmentation::Estimated => "estimated",
+        }
+    }
+}
+
+impl std::fmt::Display for Segmentation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Segmentation {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "gt" => Ok(Segmentation::Gt),
+            "estimated" => Ok(Segmentation::Estimated),
+            other => Err(format!(
+                "segmentation '{other}' is not known (expected 'gt', ground-truth labels, or 'estimated', the segmentation network)"
+            )),
+        }
+    }
+}
+
 /// The segmentation network as a [`crate::stop::PixelLabeler`]: each frame (with colour) is
 /// labelled by the network; pixels without depth get no label.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct NetLabeler {
     net: SegNet,
     camera: Camera,
@@ -64,9 +105,26 @@ impl NetLabeler {
     }
 
     /// Labels of one frame as map channels ([`IGNORE_LABEL`] where there is no depth).
-    pub fn channels(&self, frame: &Frame) -> Result<Vec<u8>, SegError> {
+    pub fn channels<F: RgbdImage>(&self, frame: &F) -> Result<Vec<u8>, SegError> {
         let mut out = self.net.predict(&self.camera, &[frame])?;
         Ok(out.pop().unwrap_or_default())
+    }
+
+    /// Labels of one frame as categories (`None` where there is no depth), into `out`.
+    pub fn categories<F: RgbdImage>(
+        &self,
+        frame: &F,
+        out: &mut Vec<Option<Category>>,
+    ) -> Result<(), SegError> {
+        let ch = self.channels(frame)?;
+        out.clear();
+        out.extend(ch.iter().map(|&c| Category::from_channel(usize::from(c))));
+        Ok(())
+    }
+
+    /// The camera whose frames it labels.
+    pub fn camera(&self) -> &Camera {
+        &self.camera
     }
 }
 
@@ -78,13 +136,10 @@ impl crate::stop::PixelLabeler for NetLabeler {
     /// Labels of `frame`; a frame the network cannot take (no colour, another size) is
     /// labelled nowhere and the error is logged (the trait has no error path).
     fn label(&mut self, frame: &Frame, out: &mut Vec<Option<Category>>) {
-        out.clear();
-        match self.channels(frame) {
-            Ok(ch) => out.extend(ch.iter().map(|&c| Category::from_channel(usize::from(c)))),
-            Err(e) => {
-                tracing::error!("segmentation failed, frame left unlabelled: {e}");
-                out.resize(frame.depth.len(), None);
-            }
+        if let Err(e) = self.categories(frame, out) {
+            tracing::error!("segmentation failed, frame left unlabelled: {e}");
+            out.clear();
+            out.resize(frame.depth.len(), None);
         }
     }
 }

@@ -131,9 +131,44 @@ fn ray_heights(camera: &Camera) -> Vec<f32> {
         .collect()
 }
 
+/// An RGB-D image the network can read: a rendered [`Frame`] or an agent's
+/// [`Observation`](crate::task::Observation) (both with colour).
+pub trait RgbdImage {
+    /// Width and height in pixels.
+    fn size(&self) -> (usize, usize);
+    /// Z-depth per pixel (metres, 0 = no hit).
+    fn depth(&self) -> &[f32];
+    /// sRGB, 3 bytes per pixel (empty when colour was not rendered).
+    fn rgb(&self) -> &[u8];
+}
+
+impl RgbdImage for Frame {
+    fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+    fn depth(&self) -> &[f32] {
+        &self.depth
+    }
+    fn rgb(&self) -> &[u8] {
+        &self.rgb
+    }
+}
+
+impl RgbdImage for crate::task::Observation {
+    fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+    fn depth(&self) -> &[f32] {
+        &self.depth
+    }
+    fn rgb(&self) -> &[u8] {
+        &self.rgb
+    }
+}
+
 /// Encode frames (each with colour) into the network's input for `cfg`; `camera` is the one
 /// that rendered them (its size must be `cfg`'s).
-pub fn encode(cfg: &SegConfig, camera: &Camera, frames: &[&Frame]) -> Result<SegInput> {
+pub fn encode<F: RgbdImage>(cfg: &SegConfig, camera: &Camera, frames: &[&F]) -> Result<SegInput> {
     let (w, h) = (cfg.width, cfg.height);
     if camera.width != w || camera.height != h {
         candle_core::bail!(
@@ -150,13 +185,12 @@ pub fn encode(cfg: &SegConfig, camera: &Camera, frames: &[&Frame]) -> Result<Seg
     let mut geo = vec![0f32; frames.len() * 3 * plane];
     for (b, f) in frames.iter().enumerate() {
         let n = w * h;
-        if f.width != w || f.height != h || f.depth.len() != n || f.rgb.len() != 3 * n {
+        let ((fw, fh), depth, colour) = (f.size(), f.depth(), f.rgb());
+        if fw != w || fh != h || depth.len() != n || colour.len() != 3 * n {
             candle_core::bail!(
-                "segmentation input: frame {b} is {}×{} with {} depth and {} colour values, expected {w}×{h} with {n} and {}",
-                f.width,
-                f.height,
-                f.depth.len(),
-                f.rgb.len(),
+                "segmentation input: frame {b} is {fw}×{fh} with {} depth and {} colour values, expected {w}×{h} with {n} and {}",
+                depth.len(),
+                colour.len(),
                 3 * n
             );
         }
@@ -169,9 +203,9 @@ pub fn encode(cfg: &SegConfig, camera: &Camera, frames: &[&Frame]) -> Result<Seg
                 let i = r * w + c;
                 let o = (r + top) * pw + c + left;
                 for k in 0..3 {
-                    rs[k * plane + o] = f32::from(f.rgb[3 * i + k]) / 255.0 - 0.5;
+                    rs[k * plane + o] = f32::from(colour[3 * i + k]) / 255.0 - 0.5;
                 }
-                let z = f.depth[i];
+                let z = depth[i];
                 if z > 0.0 {
                     gs[o] = z / GEO_SCALE_M;
                     gs[plane + o] = (camera.height_m + z * ray_y) / GEO_SCALE_M;
@@ -401,13 +435,13 @@ impl SegNet {
 
     /// Per-pixel labels (map channel `0..40`; [`super::IGNORE_LABEL`] where the frame has no
     /// depth) of frames rendered by `camera`, inference mode.
-    pub fn predict(&self, camera: &Camera, frames: &[&Frame]) -> Result<Vec<Vec<u8>>> {
+    pub fn predict<F: RgbdImage>(&self, camera: &Camera, frames: &[&F]) -> Result<Vec<Vec<u8>>> {
         let x = encode(&self.cfg, camera, frames)?;
         let mut out = crate::threads::on_compute_pool(|| {
             self.head_argmax(&self.features(&x, NormMode::Running, |_| {})?)
         })?;
         for (labels, f) in out.iter_mut().zip(frames) {
-            for (l, &d) in labels.iter_mut().zip(&f.depth) {
+            for (l, &d) in labels.iter_mut().zip(f.depth()) {
                 if d <= 0.0 {
                     *l = super::IGNORE_LABEL;
                 }

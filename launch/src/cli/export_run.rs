@@ -90,6 +90,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(v) = rf_out.validation.as_mut() {
         v.episodes = rel_key(&out_abs, "validation.episodes", &v.episodes)?;
     }
+    if let Some(w) = &rf.run.segmentation_weights {
+        rf_out.run.segmentation_weights = Some(rel_key(&out_abs, "run.segmentation_weights", w)?);
+    }
     let header = format!(
         "# The record of run {} (`launch export-run`): paths relative to this directory.\n",
         rf.run.name
