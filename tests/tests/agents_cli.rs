@@ -271,3 +271,83 @@ fn episode_view_shows_the_guided_agents_belief_completion_and_confidence() {
     // Four more panels: target belief, completion, confidence, the goal's probability.
     assert!(widths[1] > widths[0] + 3 * 60, "{widths:?}");
 }
+
+/// `--segmentation estimated` as a user runs it: `actor eval` with the network's labels
+/// prints the stop checker's false-stop rate, `actor episode-view` adds the network's
+/// labels as a panel (a wider frame than with ground truth), and a missing weights file is
+/// refused naming it.
+#[test]
+fn estimated_semantics_run_from_the_command_line() {
+    use sscnav_common::segmentation::{SegConfig, SegNet};
+    let dir = temp_dir("estimated-cli").unwrap();
+    let w = dir.join("seg.safetensors");
+    let (net, vm) = SegNet::init_seeded(&SegConfig::new(80, 60, Default::default()), 1).unwrap();
+    net.save(&vm, &w, &Default::default()).unwrap();
+    let eval = |weights: &Path, out: &str| {
+        actor(&[
+            "eval",
+            "--agent",
+            "frontier",
+            "--episodes",
+            TEST_FILE,
+            "--out",
+            s(&dir.join(out)),
+            "--limit",
+            "1",
+            "--width",
+            "80",
+            "--height",
+            "60",
+            "--max-steps",
+            "30",
+            "--segmentation",
+            "estimated",
+            "--segmentation-weights",
+            s(weights),
+            "--quiet",
+        ])
+    };
+    let o = eval(&w, "eval");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("false-stop rate"), "{stdout}");
+    let o = eval(&dir.join("missing.safetensors"), "eval-missing");
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("missing.safetensors"));
+    let width = |seg: &str| {
+        let out = dir.join(format!("view-{seg}"));
+        let o = actor(&[
+            "episode-view",
+            "--agent",
+            "random",
+            "--episodes",
+            TEST_FILE,
+            "--index",
+            "0",
+            "--out",
+            s(&out),
+            "--width",
+            "80",
+            "--height",
+            "60",
+            "--max-steps",
+            "3",
+            "--panel-height",
+            "60",
+            "--segmentation",
+            seg,
+            "--segmentation-weights",
+            s(&w),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        image::open(out.join("path.png")).unwrap();
+        use image::AnimationDecoder;
+        let gif = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(
+            std::fs::File::open(out.join("episode.gif")).unwrap(),
+        ))
+        .unwrap();
+        let first = gif.into_frames().next().unwrap().unwrap();
+        first.buffer().width()
+    };
+    assert!(width("estimated") > width("gt"));
+}

@@ -24,7 +24,7 @@ use sscnav_common::nets::{ConvBackend, InputPath, Preset};
 use sscnav_common::runfile::Variant;
 use sscnav_common::task::{Env, EnvConfig, EpisodeFile};
 
-use crate::eval::runner::ground_truth_labels;
+use crate::eval::semantics::SemanticsSpec;
 use crate::eval::stop_rule::StopRule;
 
 /// Arguments of `actor bench run`.
@@ -69,6 +69,14 @@ pub struct RunArgs {
     /// bench-bridge`.
     #[arg(long)]
     pub save_states: Option<PathBuf>,
+    /// Per-pixel semantics: gt, or estimated (the segmentation network of
+    /// --segmentation-weights on the agent's frame and the stop checker's views; its time is
+    /// the "segmentation" row and part of the stop checker's).
+    #[arg(long, default_value = "gt")]
+    pub segmentation: sscnav_common::segmentation::Segmentation,
+    /// The segmentation network for `estimated`.
+    #[arg(long, default_value = super::eval::DEFAULT_SEGMENTATION_WEIGHTS)]
+    pub segmentation_weights: PathBuf,
 }
 
 fn parse_variant(s: &str) -> anyhow::Result<Variant> {
@@ -125,10 +133,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     qnet_dense.set_input_path(InputPath::Dense);
     let actions = qcfg.actions();
     let mut env_cfg = EnvConfig::new(args.width, args.height);
-    env_cfg.render_rgb = false;
+    let semantics = SemanticsSpec::new(args.segmentation, args.segmentation_weights.clone())
+        .load(&env_cfg.camera)?;
+    env_cfg.render_rgb = semantics.needs_rgb();
     let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "1".into());
-    // s per stage: env, stop, map, completion, state + Q; fast and dense reference.
-    let mut t = [0f64; 5];
+    // s per stage: env, segmentation, stop, map, completion, state + Q; fast and dense
+    // reference.
+    let mut t = [0f64; 6];
     let mut td = [0f64; 2];
     let mut steps = 0usize;
     let mut states: Vec<CompactState> = Vec::new();
@@ -138,24 +149,25 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             .house_id()
             .with_context(|| format!("episode {}: not a generated house", ep.episode_id))?;
         let mut env = Env::for_house(seed, env_cfg.clone());
-        let mut stop = StopRule::new(&env);
-        let table = env.house().instance_categories();
+        let mut stop = StopRule::with_semantics(&env, &semantics);
         let goal = ep.category()?;
         let mut obs = env.reset(ep)?;
         let mut mapper = EgoMapper::new(map, &env.config().camera)?;
         let mut observed = sscnav_common::mapping::TopDownMap::unknown(cells);
         for _ in 0..args.steps {
             let c = Instant::now();
-            let verdict = stop.check(&env, &obs.pose, goal)?;
+            stop.label(&obs, &mut labels)?;
             t[1] += c.elapsed().as_secs_f64();
+            let c = Instant::now();
+            let verdict = stop.check_observed(&env, &obs, &labels, goal)?;
+            t[2] += c.elapsed().as_secs_f64();
             if verdict.stop {
                 break;
             }
             let c = Instant::now();
-            ground_truth_labels(&obs, &table, &mut labels);
             mapper.push(&obs.pose, &obs.depth, PixelLabels::Categories(&labels))?;
             mapper.map_into(&obs.pose, &mut observed);
-            t[2] += c.elapsed().as_secs_f64();
+            t[3] += c.elapsed().as_secs_f64();
             let c = Instant::now();
             let completion = match completer.as_mut() {
                 Some(cm) => {
@@ -164,7 +176,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 }
                 None => None,
             };
-            t[3] += c.elapsed().as_secs_f64();
+            t[4] += c.elapsed().as_secs_f64();
             if let Some(cm) = completer_dense.as_mut() {
                 let c = Instant::now();
                 std::hint::black_box(cm.complete_maps(&observed.labels, 1)?);
@@ -185,7 +197,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             let state = build()?;
             let q = qnet.q_of_state(&state)?;
             let action = actions.to_env_action(argmax(&q), &obs.pose, &map)?;
-            t[4] += c.elapsed().as_secs_f64();
+            t[5] += c.elapsed().as_secs_f64();
             let c = Instant::now();
             let state_d = build()?;
             std::hint::black_box(argmax(&qnet_dense.q_of_state(&state_d)?));
@@ -217,16 +229,17 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     let per = |x: f64| 1e3 * x / steps as f64;
     let total: f64 = t.iter().sum();
-    let total_d = t[0] + t[1] + t[2] + td[0] + td[1];
+    let total_d = t[0] + t[1] + t[2] + t[3] + td[0] + td[1];
     println!(
-        "# One actor step, {} {}², {}×{} camera, {} thread(s), {steps} steps over {} episodes, confidence input {}\n",
+        "# One actor step, {} {}², {}×{} camera, {} thread(s), {steps} steps over {} episodes, confidence input {}, {} semantics\n",
         sscnav_common::dqn::qnet::preset_name(args.preset),
         cells,
         args.width,
         args.height,
         threads,
         episodes.len(),
-        args.confidence_input.name()
+        args.confidence_input.name(),
+        args.segmentation
     );
     println!(
         "Network stages on the exact sparse input layers (fast) and on the dense reference (the \
@@ -234,9 +247,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     );
     println!("| stage | dense reference ms / step | fast ms / step | fast share | speed-up |");
     println!("|---|---:|---:|---:|---:|");
-    let dense_of = [t[0], t[1], t[2], td[0], td[1]];
+    let dense_of = [t[0], t[1], t[2], t[3], td[0], td[1]];
     for ((name, x), d) in [
         "env step (render, motion, reward)",
+        "segmentation of the agent's frame",
         "stop checker",
         "egocentric map (5 frames)",
         "completion + confidence (batch 1)",

@@ -1,18 +1,20 @@
 //! `actor episode-view`: one episode with one agent, as pictures: the walked path on the
 //! house top-down (`path.png`: start blue, end yellow, path red, as the paper's Fig. 5), an
 //! animated GIF (`episode.gif`) of the first-person colour view beside the depth and semantic
-//! views, the egocentric 6 m × 6 m semantic map of the last 5 frames
-//! ([`EgoMapper`], ground-truth labels) and the agent's own pictures (the frontier agent's
+//! views (with `--segmentation estimated` the network's labels beside the truth), the
+//! egocentric 6 m × 6 m semantic map of the last 5 frames ([`EgoMapper`], the agent's labels) and the agent's own pictures (the frontier agent's
 //! allocentric map; the DQN agent's observed map, completion, confidence and Q values), and
 //! `result.json`. The frame is a row of [`Panel`]s.
 
 use crate::agents::make_agent;
 use crate::eval::runner::run_episode;
+use crate::eval::semantics::SemanticsSpec;
 use crate::eval::stop_rule::StopRule;
 use anyhow::Context;
 use nalgebra::Vector2;
 use sscnav_common::mapping::{EgoMapper, MapConfig, PixelLabels};
 use sscnav_common::render::Frame;
+use sscnav_common::segmentation::IGNORE_LABEL;
 use sscnav_common::task::{Action, Env, EnvConfig, EpisodeFile, TaskError};
 use sscnav_common::viz::{
     self,
@@ -78,6 +80,13 @@ pub struct Args {
     /// Height of the GIF's panels, pixels.
     #[arg(long, default_value_t = 240)]
     pub panel_height: u32,
+    /// Per-pixel semantics of the agent, its map and the stop checker: gt, or estimated (the
+    /// network of --segmentation-weights; adds a "segmentation" panel of its labels).
+    #[arg(long, default_value = "gt")]
+    pub segmentation: sscnav_common::segmentation::Segmentation,
+    /// The segmentation network for `estimated`.
+    #[arg(long, default_value = super::eval::DEFAULT_SEGMENTATION_WEIGHTS)]
+    pub segmentation_weights: PathBuf,
 }
 
 fn action_text(a: Option<Action>) -> String {
@@ -141,8 +150,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?;
     let mut cfg = EnvConfig::new(args.width, args.height);
     cfg.max_steps = args.max_steps;
+    let spec = SemanticsSpec::new(args.segmentation, args.segmentation_weights.clone());
+    let semantics = spec.load(&cfg.camera)?;
+    let estimated = semantics.needs_rgb();
     let mut env = Env::for_house(seed, cfg);
-    let mut stop = StopRule::new(&env);
+    let mut stop = StopRule::with_semantics(&env, &semantics);
     let table = env.house().instance_categories();
     let mut positions: Vec<Vector2<f32>> = Vec::new();
     let mut frames = Vec::new();
@@ -158,10 +170,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &mut |rec, agent| {
             positions.push(rec.obs.pose.xz());
             let last = rec.action.is_none();
-            let labels = PixelLabels::Instances {
-                ids: &rec.obs.semantic,
-                table: &table,
-            };
+            let labels = PixelLabels::Categories(rec.labels);
             if let Err(e) = ego.push(&rec.obs.pose, &rec.obs.depth, labels) {
                 render_err.get_or_insert(e.into());
             }
@@ -180,8 +189,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     Panel::new("rgb", viz::frame_rgb(&frame)?),
                     Panel::new("depth", viz::depth_image(&frame, 5.0)?),
                     Panel::new("semantic", viz::semantic_image(&frame, &table)?),
-                    Panel::new("ego map", ego.map(&rec.obs.pose).to_image(4)),
                 ];
+                if estimated {
+                    let channels: Vec<u8> = rec
+                        .labels
+                        .iter()
+                        .map(|c| c.map_or(IGNORE_LABEL, |c| c as u8))
+                        .collect();
+                    let img = viz::channel_image(frame.width, frame.height, &channels)?;
+                    p.push(Panel::new("segmentation", img));
+                }
+                p.push(Panel::new("ego map", ego.map(&rec.obs.pose).to_image(4)));
                 for (title, img) in agent.debug_images() {
                     p.push(Panel::new(title, img));
                 }
