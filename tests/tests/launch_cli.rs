@@ -857,3 +857,84 @@ fn a_run_with_a_validation_section_writes_its_curve_and_chooses_a_snapshot() {
     assert_eq!(outcome(&again), outcome(&evaluated));
     run.assert_clean();
 }
+
+/// A run with estimated semantics: the actor segments its frames with the run's network
+/// (a missing network stops the run before any step, naming the file), the run trains and
+/// chooses a snapshot, and the report puts it and the baseline with the same network in rows
+/// of their own.
+#[test]
+fn a_run_with_estimated_semantics_trains_and_reports_its_own_rows() {
+    use sscnav_common::segmentation::{SegConfig, SegNet};
+    let mut run = Run::new("estseg", 1, 20);
+    let seg = run.root.join("seg.safetensors");
+    let val = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/episodes/val.json");
+    let mut text = std::fs::read_to_string(&run.run_file).unwrap();
+    set(
+        &mut text,
+        "segmentation = \"gt\"",
+        &format!(
+            "segmentation = \"estimated\"\nsegmentation_weights = {:?}",
+            seg.display().to_string()
+        ),
+    );
+    text.push_str(&format!(
+        "\n[validation]\nepisodes = {:?}\nevery_updates = 10\ncount = 2\nmax_steps = 8\n",
+        val.display().to_string()
+    ));
+    std::fs::write(&run.run_file, text).unwrap();
+    let out = Command::new(bin_path("actor").unwrap())
+        .args(["run", "--run-file", run.run_file.to_str().unwrap()])
+        .args([
+            "--run-dir",
+            run.run_dir.to_str().unwrap(),
+            "--prefix",
+            "estseg-missing",
+        ])
+        .args(["--actor-id", "0"])
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("seg.safetensors"),
+        "{err}"
+    );
+    let (net, vm) = SegNet::init_seeded(&SegConfig::new(64, 48, ConvBackend::Fast), 2).unwrap();
+    net.save(&vm, &seg, &BTreeMap::new()).unwrap();
+    run.start();
+    let status = run.wait_exit();
+    assert!(status.success(), "{status}\n{}", run.launch_output());
+    let curve = jsonl(&run.run_dir.join("validation").join("curve.jsonl"));
+    assert_eq!(curve.len(), 2, "{curve:?}");
+    let report = run.root.join("report");
+    let test_eps = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/episodes/test.json");
+    let out = Command::new(bin_path("launch").unwrap())
+        .args(["report", run.run_dir.to_str().unwrap(), "--out"])
+        .arg(&report)
+        .arg("--episodes")
+        .arg(&test_eps)
+        .args(["--baselines", "random", "--limit", "2"])
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let table = std::fs::read_to_string(report.join("table-test.md")).unwrap();
+    for row in [
+        "| SSCNav (estimated seg.) | 7 |",
+        "| random |",
+        "| random (estimated seg.) |",
+    ] {
+        assert!(table.contains(row), "no {row} in {table}");
+    }
+    let eval_json = report
+        .join("baselines")
+        .join("random-test-estimated")
+        .join("eval.json");
+    let recorded = std::fs::read_to_string(&eval_json).unwrap();
+    assert!(recorded.contains("segmentation=estimated"), "{recorded}");
+    run.assert_clean();
+}

@@ -2,9 +2,8 @@
 //! the stop checker alike: `gt`, the house's instance → category table (the paper's G+), or
 //! `estimated`, the segmentation network on each RGB-D frame (the paper's main rows).
 
-use sscnav_common::dataset::SegWeights;
 use sscnav_common::render::Camera;
-use sscnav_common::segmentation::{NetLabeler, Segmentation};
+use sscnav_common::segmentation::{NetLabeler, SegWeights, Segmentation};
 use std::path::PathBuf;
 
 /// What decides the semantics of a run: the kind and, for `estimated`, the network's file.

@@ -160,6 +160,22 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
     let episodes_path = dir.join("episodes.jsonl");
     let mut totals = resume_counters(&episodes_path)?;
     let stop_flag = Arc::new(AtomicBool::new(false));
+    // The environment and semantics first: a missing segmentation network is named before
+    // the actor waits for anyone.
+    let a = &rf.actors;
+    let mut env_cfg = EnvConfig::new(a.camera_width, a.camera_height);
+    env_cfg.max_steps = a.max_episode_steps;
+    let semantics = SemanticsSpec::new(
+        rf.run.segmentation,
+        rf.run
+            .segmentation_weights
+            .as_ref()
+            .map(|w| rf.resolve(&opts.run_file_path, w))
+            .unwrap_or_default(),
+    )
+    .load(&env_cfg.camera)
+    .context("loading the run's segmentation")?;
+    env_cfg.render_rgb = semantics.needs_rgb();
     let completer = match opts.completion {
         CompletionMode::Local => dqn::local_completer(rf, &opts.run_file_path)?,
         CompletionMode::Served => match dqn::served_completer(
@@ -181,7 +197,6 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
     let qnet = sscnav_common::dqn::qnet::QNet::new(&qcfg, rf.run.seed)?;
     let (mut ports, weights_sub) = ActorPorts::open(&opts.prefix, &rf.run.name, k, qcfg.cells)?;
     let (tx, rx) = std::sync::mpsc::channel::<Decision>();
-    let a = &rf.actors;
     let mut agent = DqnAgent::new(
         qnet,
         dqn::map_config(rf),
@@ -249,19 +264,6 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
         );
     }
 
-    let mut env_cfg = EnvConfig::new(a.camera_width, a.camera_height);
-    env_cfg.max_steps = a.max_episode_steps;
-    let semantics = SemanticsSpec::new(
-        rf.run.segmentation,
-        rf.run
-            .segmentation_weights
-            .as_ref()
-            .map(|w| rf.resolve(&opts.run_file_path, w))
-            .unwrap_or_default(),
-    )
-    .load(&env_cfg.camera)
-    .context("loading the run's segmentation")?;
-    env_cfg.render_rgb = semantics.needs_rgb();
     let mut house: Option<(u64, Env, StopRule)> = None;
     let mut results = std::fs::OpenOptions::new()
         .create(true)

@@ -14,8 +14,8 @@ use crate::mapping::{MapConfig, PixelLabels, PointCloud, Projector, TopDownMap, 
 use crate::nav::{AGENT_RADIUS, NavGrid, STEP_SIZE, move_forward};
 use crate::render::{Camera, Frame, Rasterizer};
 use crate::scene::{House, HouseId, HouseSize};
+pub use crate::segmentation::SegWeights;
 pub use crate::segmentation::Segmentation;
-use crate::segmentation::{NetLabeler, SegConfig, SegNet};
 use crate::task::Split;
 use crate::task::sampling::in_valid_room;
 use rand::seq::SliceRandom;
@@ -85,49 +85,6 @@ pub struct DatagenConfig {
     /// `estimated`: the segmentation network that labels the input maps (absent for `gt`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub segmentation_weights: Option<SegWeights>,
-}
-
-/// The segmentation network of an `estimated` dataset: its file and the FNV-1a 64
-/// fingerprint of the file's bytes, checked when a shard is generated.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct SegWeights {
-    /// Weights file (`completion-server train-segmentation`'s `weights.safetensors`).
-    pub path: PathBuf,
-    /// Fingerprint of its bytes (16 hex digits).
-    pub fingerprint: String,
-}
-
-impl SegWeights {
-    /// The network at `path`, fingerprinted now.
-    pub fn of(path: &Path) -> Result<SegWeights, DatasetError> {
-        let bytes = std::fs::read(path).map_err(|e| {
-            DatasetError::Config(format!("segmentation weights {}: {e}", path.display()))
-        })?;
-        let mut h = Fnv1a64::new();
-        h.update(&bytes);
-        Ok(SegWeights {
-            path: path.to_path_buf(),
-            fingerprint: format!("{:016x}", h.finish()),
-        })
-    }
-
-    /// Load the network for `camera`'s frames, checking the file is the fingerprinted one.
-    pub fn load(&self, camera: &Camera) -> Result<NetLabeler, DatasetError> {
-        let now = SegWeights::of(&self.path)?;
-        if now.fingerprint != self.fingerprint {
-            return Err(DatasetError::Config(format!(
-                "segmentation weights {}: fingerprint {} but the dataset was made with {}",
-                self.path.display(),
-                now.fingerprint,
-                self.fingerprint
-            )));
-        }
-        let cfg = SegConfig::new(camera.width, camera.height, Default::default());
-        let (net, _) = SegNet::load(&cfg, &self.path).map_err(|e| {
-            DatasetError::Config(format!("segmentation weights {}: {e}", self.path.display()))
-        })?;
-        NetLabeler::new(net, *camera).map_err(|e| DatasetError::Config(e.to_string()))
-    }
 }
 
 impl DatagenConfig {
@@ -293,7 +250,10 @@ pub fn shard_samples(cfg: &DatagenConfig, k: usize) -> Result<Vec<super::Sample>
     let mut out = Vec::with_capacity(count);
     let mut map = TopDownMap::unknown(cfg.map.cells);
     let net = match &cfg.segmentation_weights {
-        Some(w) if cfg.segmentation == Segmentation::Estimated => Some(w.load(&camera)?),
+        Some(w) if cfg.segmentation == Segmentation::Estimated => Some(
+            w.load(&camera)
+                .map_err(|e| DatasetError::Config(e.to_string()))?,
+        ),
         _ => None,
     };
     while out.len() < count {

@@ -40,6 +40,63 @@ pub enum SegError {
     /// A tensor operation failed.
     #[error("segmentation network: {0}")]
     Candle(#[from] candle_core::Error),
+    /// A weights file cannot be read, is not the fingerprinted one, or does not load.
+    #[error("segmentation weights {path}: {detail}")]
+    Weights {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong.
+        detail: String,
+    },
+}
+
+/// A segmentation network's weights file and the FNV-1a 64 fingerprint of its bytes: what a
+/// dataset or an evaluation records of the network that labelled it, checked on load.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct SegWeights {
+    /// Weights file (`completion-server train-segmentation`'s `weights.safetensors`).
+    pub path: std::path::PathBuf,
+    /// Fingerprint of its bytes (16 hex digits).
+    pub fingerprint: String,
+}
+
+impl SegWeights {
+    /// The network at `path`, fingerprinted now.
+    pub fn of(path: &std::path::Path) -> Result<SegWeights, SegError> {
+        let bytes = std::fs::read(path).map_err(|e| SegError::Weights {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        })?;
+        let mut h = crate::dataset::Fnv1a64::new();
+        h.update(&bytes);
+        Ok(SegWeights {
+            path: path.to_path_buf(),
+            fingerprint: format!("{:016x}", h.finish()),
+        })
+    }
+
+    /// Load the network for `camera`'s frames, checking the file is the fingerprinted one.
+    pub fn load(&self, camera: &Camera) -> Result<NetLabeler, SegError> {
+        let now = SegWeights::of(&self.path)?;
+        let bad = |detail: String| SegError::Weights {
+            path: self.path.clone(),
+            detail,
+        };
+        if now.fingerprint != self.fingerprint {
+            return Err(bad(format!(
+                "fingerprint {} but {} was recorded",
+                now.fingerprint, self.fingerprint
+            )));
+        }
+        let cfg = SegConfig::new(camera.width, camera.height, Default::default());
+        let (net, _) = SegNet::load(&cfg, &self.path).map_err(|e| {
+            bad(format!(
+                "{e} (the camera renders {}×{} frames)",
+                camera.width, camera.height
+            ))
+        })?;
+        NetLabeler::new(net, *camera)
+    }
 }
 
 /// Where per-pixel semantics come from (a run file's `run.segmentation`, `actor eval

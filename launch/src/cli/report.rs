@@ -5,6 +5,10 @@
 //! default) run on the same episodes into `DIR/baselines/`. Runs of one variant (seeds) are
 //! pooled: the cell is the mean over their episodes, its 95 % interval a bootstrap over
 //! seeds and, within each drawn seed, over episodes (over episodes alone for one seed).
+//! The baselines run with the runs' camera and step limit (runs that differ in them are
+//! refused). Runs with estimated semantics (`run.segmentation = "estimated"`) are rows of their own
+//! ("SSCNav (estimated seg.)"), and the baselines then run with the same network too
+//! (`DIR/baselines/<agent>-<episodes>-estimated/`) beside their ground-truth rows.
 //! Writes `DIR/table-<episodes>.md` per episode file and `DIR/curves.png` (every run's
 //! validation SPL against updates).
 
@@ -19,6 +23,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sscnav_common::labels::TARGETS;
 use sscnav_common::runfile::RunFile;
+use sscnav_common::segmentation::Segmentation;
 use sscnav_common::viz::plot::LinePlot;
 use sscnav_common::viz::save_png;
 
@@ -66,6 +71,20 @@ struct RunInfo {
     variant: String,
     seed: u64,
     best: CurvePoint,
+    /// The run's semantics (`estimated`: with its network, resolved).
+    semantics: Segmentation,
+    seg_weights: Option<PathBuf>,
+    /// Camera width, height and step limit of its episodes (the baselines run with them).
+    episode_settings: (usize, usize, u32),
+}
+
+/// A row's name: the variant, marked when its semantics are estimated (the paper's main rows;
+/// G+ rows carry the plain name).
+fn row_name(name: &str, semantics: Segmentation) -> String {
+    match semantics {
+        Segmentation::Gt => name.to_string(),
+        Segmentation::Estimated => format!("{name} (estimated seg.)"),
+    }
 }
 
 fn run_info(path: &Path) -> anyhow::Result<RunInfo> {
@@ -86,12 +105,23 @@ fn run_info(path: &Path) -> anyhow::Result<RunInfo> {
     })?;
     let best: CurvePoint = serde_json::from_str(&text)
         .with_context(|| format!("{}: not a validation point", best_path.display()))?;
+    let seg_weights = match &rf.run.segmentation_weights {
+        Some(w) => Some(absolute(&rf.resolve(&config, w))?),
+        None => None,
+    };
     Ok(RunInfo {
         dir,
         config,
         variant: rf.run.variant.paper_name().to_string(),
         seed: rf.run.seed,
         best,
+        semantics: rf.run.segmentation,
+        seg_weights,
+        episode_settings: (
+            rf.actors.camera_width,
+            rf.actors.camera_height,
+            rf.actors.max_episode_steps,
+        ),
     })
 }
 
@@ -201,6 +231,45 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .iter()
         .map(|p| run_info(p))
         .collect::<anyhow::Result<_>>()?;
+    // One segmentation network at most among the runs.
+    let mut nets: Vec<&PathBuf> = runs.iter().filter_map(|r| r.seg_weights.as_ref()).collect();
+    nets.dedup();
+    anyhow::ensure!(
+        nets.len() <= 1,
+        "runs with estimated semantics use different segmentation networks ({}): report them separately",
+        nets.iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    // The baselines see the runs' camera and step limit.
+    let (width, height, max_steps) = runs[0].episode_settings;
+    if let Some(other) = runs
+        .iter()
+        .find(|r| r.episode_settings != runs[0].episode_settings)
+    {
+        anyhow::bail!(
+            "{} and {} differ in camera size or step limit ({:?} vs {:?}: width, height, max steps): report them separately",
+            runs[0].dir.root().display(),
+            other.dir.root().display(),
+            runs[0].episode_settings,
+            other.episode_settings
+        );
+    }
+    let episode_args = [
+        "--width".to_string(),
+        width.to_string(),
+        "--height".into(),
+        height.to_string(),
+        "--max-steps".into(),
+        max_steps.to_string(),
+    ];
+    // Ground-truth baselines always; with estimated runs, the baselines with their network too.
+    let mut baseline_semantics = vec![Segmentation::Gt];
+    if let Some(&w) = nets.first() {
+        baseline_semantics.push(Segmentation::Estimated);
+        tracing::info!("estimated-semantics baselines with {}", w.display());
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     for episodes in &args.episodes {
@@ -243,14 +312,31 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .iter()
                 .position(|v| *v == r.variant)
                 .unwrap_or(order.len());
-            rows.entry((rank, r.variant.clone()))
+            let rank = 2 * rank + usize::from(r.semantics == Segmentation::Estimated);
+            rows.entry((rank, row_name(&r.variant, r.semantics)))
                 .or_default()
                 .push((r.seed, res));
         }
         for (i, b) in args.baselines.iter().filter(|b| !b.is_empty()).enumerate() {
-            let out = args.out.join("baselines").join(format!("{b}-{stem}"));
-            let res = eval(&args, &["--agent", b], &episodes, &out)?;
-            rows.insert((100 + i, b.clone()), vec![(0, res)]);
+            for (j, &sem) in baseline_semantics.iter().enumerate() {
+                let (dir, seg_args) = match (sem, nets.first()) {
+                    (Segmentation::Estimated, Some(w)) => (
+                        format!("{b}-{stem}-estimated"),
+                        vec![
+                            "--segmentation".to_string(),
+                            "estimated".into(),
+                            "--segmentation-weights".into(),
+                            w.display().to_string(),
+                        ],
+                    ),
+                    _ => (format!("{b}-{stem}"), Vec::new()),
+                };
+                let out = args.out.join("baselines").join(dir);
+                let mut agent_args = vec!["--agent", b.as_str()];
+                agent_args.extend(seg_args.iter().chain(&episode_args).map(String::as_str));
+                let res = eval(&args, &agent_args, &episodes, &out)?;
+                rows.insert((100 + 2 * i + j, row_name(b, sem)), vec![(0, res)]);
+            }
         }
         let mut md = format!(
             "# Table I on {}{}\n\nSuccess rate / SPL with bootstrap 95 % intervals (runs of one variant pooled: seeds, then episodes resampled). Runs: {}.\n\n| Model | seeds |",
