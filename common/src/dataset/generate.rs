@@ -24,7 +24,8 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
-/// Per-pixel labels of rendered frames, the seam where an estimated segmentation plugs in.
+/// Per-pixel labels of rendered frames (the ground truth of a dataset; an `estimated`
+/// dataset's inputs are labelled by the network, [`SegWeights::load`]).
 pub trait LabelSource {
     /// Labels of one frame.
     fn labels<'a>(&'a mut self, frame: &'a Frame) -> PixelLabels<'a>;
