@@ -69,6 +69,20 @@ impl Confusion {
         Some(tp as f64 / (truth + predicted - tp) as f64)
     }
 
+    /// Precision of class `c`: `tp / (tp + fp)`, the share of pixels predicted `c` that are
+    /// `c` (`None` when nothing is predicted `c`). False positives of a target are what
+    /// makes the stop checker stop falsely.
+    pub fn precision(&self, c: usize) -> Option<f64> {
+        let predicted: u64 = (0..SEG_CLASSES).map(|t| self.cell(t, c)).sum();
+        (predicted > 0).then(|| self.cell(c, c) as f64 / predicted as f64)
+    }
+
+    /// Recall of class `c`: `tp / (tp + fn)` (`None` when the class never occurs).
+    pub fn recall(&self, c: usize) -> Option<f64> {
+        let truth = self.truth_pixels(c);
+        (truth > 0).then(|| self.cell(c, c) as f64 / truth as f64)
+    }
+
     /// Mean IoU over the classes that occur in the truth (`None` before any pixel).
     pub fn mean_iou(&self) -> Option<f64> {
         let v: Vec<f64> = (0..SEG_CLASSES).filter_map(|c| self.iou(c)).collect();
@@ -107,6 +121,11 @@ mod tests {
         assert_eq!(m.iou(3), None);
         assert_eq!(m.mean_iou(), Some((2.0 / 3.0 + 0.5) / 2.0));
         assert_eq!(m.pixel_accuracy(), Some(3.0 / 4.0));
+        // Precision: class 1 predicted 2 times, both right; class 2 predicted twice, once
+        // right. Recall: class 1 2 of 3, class 2 1 of 1; class 3 neither predicted nor true.
+        assert_eq!((m.precision(1), m.recall(1)), (Some(1.0), Some(2.0 / 3.0)));
+        assert_eq!((m.precision(2), m.recall(2)), (Some(0.5), Some(1.0)));
+        assert_eq!((m.precision(3), m.recall(3)), (None, None));
         let err = m.add(&[1], &[1, 2]).unwrap_err();
         assert!(err.contains("1 pixels, prediction 2"), "{err}");
     }

@@ -52,9 +52,12 @@ pub struct Args {
     /// Stop after this many steps (checkpoint written); the same command continues.
     #[arg(long)]
     pub stop_after: Option<u64>,
-    /// Weight the loss per class by inverse square-root frequency.
+    /// Weight the loss per class by inverse frequency to the power --class-weight-power.
     #[arg(long)]
     pub class_weights: bool,
+    /// Exponent of the class weights (0.5: inverse square root).
+    #[arg(long, default_value_t = 0.5)]
+    pub class_weight_power: f64,
 }
 
 /// Train.
@@ -74,6 +77,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         val_frames: a.val_frames,
         stop_after: a.stop_after,
         class_weights: a.class_weights,
+        class_weight_power: a.class_weight_power,
     })?;
     println!("{}", path.display());
     Ok(())

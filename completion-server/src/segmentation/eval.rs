@@ -49,6 +49,12 @@ pub struct ClassScore {
     pub pixels: u64,
     /// Intersection over union.
     pub iou: f64,
+    /// Share of the pixels predicted as the class that are the class (0 when none is).
+    #[serde(default)]
+    pub precision: f64,
+    /// Share of the class's pixels predicted as it.
+    #[serde(default)]
+    pub recall: f64,
 }
 
 /// What `eval.json` holds.
@@ -83,10 +89,13 @@ pub struct SegEvalReport {
 }
 
 fn score(conf: &Confusion, c: Category) -> Option<ClassScore> {
-    conf.iou(c as usize).map(|iou| ClassScore {
+    let k = c as usize;
+    conf.iou(k).map(|iou| ClassScore {
         category: c.name().to_string(),
-        pixels: conf.truth_pixels(c as usize),
+        pixels: conf.truth_pixels(k),
         iou,
+        precision: conf.precision(k).unwrap_or(0.0),
+        recall: conf.recall(k).unwrap_or(0.0),
     })
 }
 
@@ -96,7 +105,7 @@ pub fn table(r: &SegEvalReport) -> String {
         "# Segmentation on {} frames of {} houses ({}×{}, seed {})\n\n\
          mIoU **{:.3}** over {} classes that occur, targets' mIoU **{:.3}**, pixel accuracy {:.3}; \
          inference {:.2} ms / frame (median, batch 1, {} thread(s)).\n\n\
-         | category | pixels | IoU |\n|---|---:|---:|\n",
+         | category | pixels | IoU | precision | recall |\n|---|---:|---:|---:|---:|\n",
         r.frames,
         r.split,
         r.width,
@@ -115,7 +124,10 @@ pub fn table(r: &SegEvalReport) -> String {
         } else {
             ""
         };
-        s += &format!("| {}{mark} | {} | {:.3} |\n", c.category, c.pixels, c.iou);
+        s += &format!(
+            "| {}{mark} | {} | {:.3} | {:.3} | {:.3} |\n",
+            c.category, c.pixels, c.iou, c.precision, c.recall
+        );
     }
     s
 }

@@ -78,6 +78,9 @@ pub struct SegTrainOptions {
     pub stop_after: Option<u64>,
     /// Weight the loss per class by inverse square-root frequency.
     pub class_weights: bool,
+    /// Exponent `p` of the class weights `w_c ∝ (f_c + 1e-4)^(-p)` (0.5: inverse square
+    /// root; smaller weighs rare classes less, trading their recall for precision).
+    pub class_weight_power: f64,
 }
 
 impl SegTrainOptions {
@@ -106,6 +109,10 @@ impl SegTrainOptions {
             ("steps".into(), self.steps.to_string()),
             ("step".into(), step.to_string()),
             ("class_weights".into(), self.class_weights.to_string()),
+            (
+                "class_weight_power".into(),
+                self.class_weight_power.to_string(),
+            ),
         ])
     }
 }
@@ -120,9 +127,9 @@ pub fn make_frames(
         .with_context(|| format!("rendering frames {first}..{}", first + count as u64))
 }
 
-/// Class weights `w_c ∝ (f_c + 1e-4)^(-1/2)` from the labelled pixels of `frames`,
+/// Class weights `w_c ∝ (f_c + 1e-4)^(-power)` from the labelled pixels of `frames`,
 /// normalised so that the frequency-weighted mean is 1, capped at 50.
-pub fn class_weights(frames: &[LabeledFrame]) -> Vec<f64> {
+pub fn class_weights(frames: &[LabeledFrame], power: f64) -> Vec<f64> {
     let mut counts = vec![0u64; SEG_CLASSES];
     for f in frames {
         for &l in &f.labels {
@@ -133,7 +140,7 @@ pub fn class_weights(frames: &[LabeledFrame]) -> Vec<f64> {
     }
     let total = counts.iter().sum::<u64>().max(1) as f64;
     let freq: Vec<f64> = counts.iter().map(|&c| c as f64 / total).collect();
-    let raw: Vec<f64> = freq.iter().map(|&f| (f + 1e-4).powf(-0.5)).collect();
+    let raw: Vec<f64> = freq.iter().map(|&f| (f + 1e-4).powf(-power)).collect();
     let mean = freq
         .iter()
         .zip(&raw)
@@ -296,7 +303,8 @@ pub fn train(opts: &SegTrainOptions) -> anyhow::Result<PathBuf> {
     let mut adam = Adam::new(&varmap, &prefix, adam_cfg)?;
     let src = opts.train_frames();
     let weights = if opts.class_weights {
-        let w = class_weights(&make_frames(&src, u64::MAX / 2, WEIGHT_FRAMES as usize)?);
+        let frames = make_frames(&src, u64::MAX / 2, WEIGHT_FRAMES as usize)?;
+        let w = class_weights(&frames, opts.class_weight_power);
         tracing::info!(
             "class weights: {}",
             w.iter()

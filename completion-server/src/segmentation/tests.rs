@@ -17,7 +17,39 @@ fn opts(out: &Path, steps: u64) -> SegTrainOptions {
         val_frames: 4,
         stop_after: None,
         class_weights: true,
+        class_weight_power: 0.5,
     }
+}
+
+/// Rarer classes weigh more, the more so the larger the power; power 0 weighs all alike;
+/// the frequency-weighted mean is 1.
+#[test]
+fn class_weights_follow_the_power_of_the_frequencies() {
+    use sscnav_common::geom::Pose;
+    use sscnav_common::render::{Camera, Frame};
+    // Class 0 on 90 pixels, class 1 on 10, and 5 unlabelled.
+    let mut labels = vec![0u8; 90];
+    labels.extend([1u8; 10]);
+    labels.extend([sscnav_common::segmentation::IGNORE_LABEL; 5]);
+    let f = LabeledFrame {
+        frame: Frame::new(&Camera::habitat(105, 1)),
+        labels,
+        house_seed: 0,
+        pose: Pose::new(0.0, 0.0, 0.0),
+    };
+    let frames = [f];
+    let mean = |w: &[f64]| 0.9 * w[0] + 0.1 * w[1];
+    let half = class_weights(&frames, 0.5);
+    let quarter = class_weights(&frames, 0.25);
+    assert!((mean(&half) - 1.0).abs() < 1e-9 && (mean(&quarter) - 1.0).abs() < 1e-9);
+    let ratio = |w: &[f64]| w[1] / w[0];
+    assert!((ratio(&half) - ((0.9f64 + 1e-4) / (0.1 + 1e-4)).sqrt()).abs() < 1e-9);
+    assert!(1.0 < ratio(&quarter) && ratio(&quarter) < ratio(&half));
+    assert!(
+        class_weights(&frames, 0.0)[..2]
+            .iter()
+            .all(|w| (w - 1.0).abs() < 1e-9)
+    );
 }
 
 fn tmp(name: &str) -> PathBuf {
