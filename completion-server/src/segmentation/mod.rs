@@ -39,7 +39,7 @@ use sscnav_common::segmentation::{
 };
 use sscnav_common::task::Split;
 
-use crate::training::lr_at;
+use crate::training::{lr_at, truncate_metrics};
 
 /// Training frames the class frequencies are counted on.
 const WEIGHT_FRAMES: u64 = 256;
@@ -233,23 +233,6 @@ pub fn validate(
         }
     }
     Ok((loss / n.max(1) as f64, conf))
-}
-
-fn truncate_metrics(path: &Path, step: u64) -> anyhow::Result<()> {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Ok(());
-    };
-    let kept: String = text
-        .lines()
-        .filter(|l| {
-            serde_json::from_str::<SegMetricsLine>(l)
-                .map(|m| m.step <= step)
-                .unwrap_or(false)
-        })
-        .map(|l| format!("{l}\n"))
-        .collect();
-    checkpoint::write_atomic(path, kept.as_bytes())?;
-    Ok(())
 }
 
 fn plot(metrics: &Path, png: &Path) -> anyhow::Result<()> {

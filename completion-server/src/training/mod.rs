@@ -269,16 +269,21 @@ fn meta(opts: &TrainOptions, cells: usize, step: u64) -> BTreeMap<String, String
     ])
 }
 
-/// Keep only the metric lines of steps ≤ `step` (after resuming from a checkpoint written
-/// at `step`), so the file never holds the same step twice.
-fn truncate_metrics(path: &Path, step: u64) -> anyhow::Result<()> {
+/// Keep only the lines of a `metrics.jsonl` of steps ≤ `step` (after resuming from a
+/// checkpoint written at `step`), so the file never holds the same step twice; any JSON line
+/// with a `step` field counts (completion and segmentation runs alike). Atomic.
+pub(crate) fn truncate_metrics(path: &Path, step: u64) -> anyhow::Result<()> {
+    #[derive(serde::Deserialize)]
+    struct Step {
+        step: u64,
+    }
     let Ok(text) = std::fs::read_to_string(path) else {
         return Ok(());
     };
     let kept: String = text
         .lines()
         .filter(|l| {
-            serde_json::from_str::<MetricsLine>(l)
+            serde_json::from_str::<Step>(l)
                 .map(|m| m.step <= step)
                 .unwrap_or(false)
         })
