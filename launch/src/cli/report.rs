@@ -9,7 +9,8 @@
 //! refused). Runs with estimated semantics (`run.segmentation = "estimated"`) are rows of their own
 //! ("SSCNav (estimated seg.)"), and the baselines then run with the same network too
 //! (`DIR/baselines/<agent>-<episodes>-estimated/`) beside their ground-truth rows.
-//! Writes `DIR/table-<episodes>.md` per episode file and `DIR/curves.png` (every run's
+//! Writes `DIR/table-<episodes>.md` per episode file (with each row's stop-checker false-stop
+//! rate) and `DIR/curves.png` (every run's
 //! validation SPL against updates).
 
 use std::collections::BTreeMap;
@@ -378,6 +379,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 md += &format!(" {} |", cell(&groups, Some(t.name())));
             }
             md += &format!(" {} |\n", cell(&groups, None));
+        }
+        md += "\nThe stop checker per row: episodes it ended, and its false stops (ended short of success).\n\n| Model | checker stops | false stops | false-stop rate |\n|---|---:|---:|---:|\n";
+        for ((_, name), seeds) in &rows {
+            let all: Vec<EpisodeResult> = seeds.iter().flat_map(|(_, r)| r.clone()).collect();
+            let (stops, false_stops) = actor::eval::results::false_stops(&all);
+            md += &format!(
+                "| {name} | {stops} | {false_stops} | {:.3} |\n",
+                false_stops as f64 / stops.max(1) as f64
+            );
         }
         let path = args.out.join(format!("table-{stem}.md"));
         write_atomic(&path, &md)?;
