@@ -42,6 +42,10 @@ pub struct Args {
     /// Also print the inference time of each stage of the network (fast backend, batch 1).
     #[arg(long)]
     pub stages: bool,
+    /// Also time inference with this many frames per call (ms per frame, fast backend;
+    /// the stop checker's 3 other views would be one such call).
+    #[arg(long)]
+    pub infer_batch: Option<usize>,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -103,11 +107,42 @@ pub fn run(a: Args) -> Result<()> {
             out += &format!("| {size} | {backend:?} | {inf:.2} | {step} |\n");
         }
     }
+    if let Some(n) = a.infer_batch {
+        out += &batch_table(&a, &src, n)?;
+    }
     if a.stages {
         out += &stage_table(&a, &src, &frames)?;
     }
     print!("{out}");
     Ok(())
+}
+
+/// Inference ms per frame at batch 1 and at batch `n`, alternating on the same frames
+/// (the shipped size, fast backend).
+fn batch_table(a: &Args, src: &FrameSource, n: usize) -> Result<String> {
+    if n == 0 {
+        bail!("--infer-batch must be at least 1");
+    }
+    let cfg = SegConfig::new(a.width, a.height, ConvBackend::Fast);
+    let (net, _vm) = SegNet::init_seeded(&cfg, 0)?;
+    let frames = make_frames(src, 1000, n * a.frames.max(1))?;
+    let (mut one, mut many) = (Vec::new(), Vec::new());
+    for chunk in frames.chunks(n) {
+        let imgs: Vec<_> = chunk.iter().map(|f| &f.frame).collect();
+        let t = Instant::now();
+        for f in &imgs {
+            net.predict(&src.camera, &[*f])?;
+        }
+        one.push(t.elapsed().as_secs_f64() * 1e3 / n as f64);
+        let t = Instant::now();
+        net.predict(&src.camera, &imgs)?;
+        many.push(t.elapsed().as_secs_f64() * 1e3 / n as f64);
+    }
+    let (one, many) = (median(one), median(many));
+    Ok(format!(
+        "\n| inference, fast | ms / frame |\n|---|---:|\n| batch 1 | {one:.2} |\n| batch {n} | {many:.2} ({:.2}× batch 1's time) |\n",
+        many / one
+    ))
 }
 
 /// Median ms of each stage of an inference (first size, fast backend).
