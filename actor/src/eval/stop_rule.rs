@@ -13,7 +13,8 @@
 //! Estimated: a network can call any pixel the target, so there is no such gate; instead
 //! ([`StopChecker::check_pruned`]) view 0 is the agent's own frame, already segmented for
 //! its percept ([`StopRule::check_observed`]), and no view is segmented after one passes:
-//! 3 network calls a step besides the percept's, 2 fewer than rendering the checker afresh.
+//! at most 3 network calls a step besides the percept's (4 if the checker segmented all its
+//! views afresh).
 
 use super::semantics::Semantics;
 use sscnav_common::geom::Pose;
