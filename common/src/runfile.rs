@@ -362,23 +362,27 @@ impl RunFile {
                 "1–24 characters from [A-Za-z0-9_-]",
             );
         }
-        use crate::segmentation::Segmentation;
-        match (self.run.segmentation, &self.run.segmentation_weights) {
-            (Segmentation::Estimated, None) => {
+        use crate::segmentation::WeightsMismatch;
+        match self
+            .run
+            .segmentation
+            .check_weights(self.run.segmentation_weights.as_deref())
+        {
+            Err(WeightsMismatch::Missing) => {
                 return bad(
                     "run.segmentation_weights",
                     "nothing".into(),
                     "the segmentation network's weights file (run.segmentation = \"estimated\")",
                 );
             }
-            (Segmentation::Gt, Some(w)) => {
+            Err(WeightsMismatch::Unused(w)) => {
                 return bad(
                     "run.segmentation_weights",
                     format!("{:?}", w.display().to_string()),
                     "no weights with run.segmentation = \"gt\" (only \"estimated\" uses them)",
                 );
             }
-            _ => {}
+            Ok(()) => {}
         }
         let split = crate::task::Split::Train.seeds_for(self.houses.size);
         match parse_seed_range(&self.houses.train) {

@@ -224,3 +224,54 @@ fn frontier_agent_turns_round_first_then_walks() {
     }
     assert!(!agent.debug_images().is_empty());
 }
+
+/// A target that the episode does not end at (a false sighting, or one the stop checker
+/// cannot confirm) is given up even when every step toward it slides the agent back off its
+/// cell: the agent here cycles through three poses next to the bed, as seen with estimated
+/// semantics, and must leave the approach within a few cycles.
+#[test]
+fn frontier_agent_gives_up_a_target_it_circles_without_the_episode_ending() {
+    let house = test_scene::room();
+    let table = house.instance_categories();
+    let cam = Camera::habitat(80, 60);
+    let raster = Rasterizer::new(&house);
+    let cfg = frontier::FrontierConfig::default();
+    let mut agent = frontier::FrontierAgent::new(cfg);
+    agent.reset(&start(1, cam));
+    let pi = std::f32::consts::PI;
+    // The bed lies at z ≥ 2.9 (goal radius 0.8): the first and third poses are next to it,
+    // the second 0.9 m from it.
+    let cycle = [
+        Pose::new(1.1, 2.3, pi),
+        Pose::new(1.1, 2.0, pi),
+        Pose::new(1.2, 2.15, pi),
+    ];
+    let mut modes = Vec::new();
+    for k in 0..3 + 3 * 8 {
+        let pose = cycle[k % 3];
+        let mut frame = Frame::new(&cam);
+        raster.render(&cam, &pose, &mut frame, false);
+        let mut obs = observation(pose, 80, 60);
+        obs.depth = frame.depth.clone();
+        obs.semantic = frame.instance.clone();
+        let labels = frame.categories(&table);
+        agent.act(
+            &Percept {
+                obs: &obs,
+                labels: &labels,
+            },
+            None,
+        );
+        modes.push(agent.mode());
+    }
+    let after_scan = &modes[3..];
+    assert_eq!(after_scan[0], frontier::Mode::Approach, "{modes:?}");
+    let left = after_scan
+        .iter()
+        .position(|&m| m != frontier::Mode::Approach)
+        .unwrap_or_else(|| panic!("never gave the bed up: {modes:?}"));
+    assert!(
+        left <= cfg.approach_steps as usize + 1,
+        "gave it up after {left} steps next to it: {modes:?}"
+    );
+}

@@ -16,6 +16,7 @@ use crate::render::{Camera, Frame, Rasterizer};
 use crate::scene::{House, HouseId, HouseSize};
 pub use crate::segmentation::SegWeights;
 pub use crate::segmentation::Segmentation;
+use crate::segmentation::WeightsMismatch;
 use crate::task::Split;
 use crate::task::sampling::in_valid_room;
 use rand::seq::SliceRandom;
@@ -148,17 +149,18 @@ impl DatagenConfig {
                 self.steps_per_episode, self.map.history
             ));
         }
-        match (self.segmentation, &self.segmentation_weights) {
-            (Segmentation::Estimated, None) => {
+        let weights = self.segmentation_weights.as_ref().map(|w| w.path.as_path());
+        match self.segmentation.check_weights(weights) {
+            Err(WeightsMismatch::Missing) => {
                 return bad("segmentation 'estimated' needs the network's weights".into());
             }
-            (Segmentation::Gt, Some(w)) => {
+            Err(WeightsMismatch::Unused(w)) => {
                 return bad(format!(
                     "segmentation 'gt' with segmentation weights {} (only 'estimated' uses them)",
-                    w.path.display()
+                    w.display()
                 ));
             }
-            _ => {}
+            Ok(()) => {}
         }
         if self.samples_per_episode == 0
             || self.samples_per_episode > self.steps_per_episode + 2 - self.map.history

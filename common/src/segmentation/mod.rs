@@ -119,6 +119,25 @@ impl Segmentation {
             Segmentation::Estimated => "estimated",
         }
     }
+
+    /// Whether `weights` goes with this kind: `estimated` needs a network, `gt` takes none.
+    pub fn check_weights(self, weights: Option<&std::path::Path>) -> Result<(), WeightsMismatch> {
+        match (self, weights) {
+            (Segmentation::Estimated, None) => Err(WeightsMismatch::Missing),
+            (Segmentation::Gt, Some(w)) => Err(WeightsMismatch::Unused(w.to_path_buf())),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// A segmentation kind and a weights file that do not go together
+/// ([`Segmentation::check_weights`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum WeightsMismatch {
+    /// `estimated` without the network's weights.
+    Missing,
+    /// `gt` with a weights file, which only `estimated` uses.
+    Unused(std::path::PathBuf),
 }
 
 impl std::fmt::Display for Segmentation {

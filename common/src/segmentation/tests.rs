@@ -192,3 +192,19 @@ fn the_fused_head_gives_the_arg_max_of_the_logits() {
         3 * 40 * 30
     );
 }
+
+#[test]
+fn segmentation_kind_and_weights_must_agree() {
+    use super::{Segmentation, WeightsMismatch};
+    let w = std::path::Path::new("net.safetensors");
+    assert_eq!(Segmentation::Gt.check_weights(None), Ok(()));
+    assert_eq!(Segmentation::Estimated.check_weights(Some(w)), Ok(()));
+    assert_eq!(
+        Segmentation::Estimated.check_weights(None),
+        Err(WeightsMismatch::Missing)
+    );
+    assert_eq!(
+        Segmentation::Gt.check_weights(Some(w)),
+        Err(WeightsMismatch::Unused(w.to_path_buf()))
+    );
+}

@@ -234,6 +234,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .collect::<anyhow::Result<_>>()?;
     // One segmentation network at most among the runs.
     let mut nets: Vec<&PathBuf> = runs.iter().filter_map(|r| r.seg_weights.as_ref()).collect();
+    nets.sort();
     nets.dedup();
     anyhow::ensure!(
         nets.len() <= 1,

@@ -271,17 +271,30 @@ impl FrontierAgent {
         let plan = plan::plan(map, here, |i, _| map.near_target(i) && !blacklist[i])?;
         self.mode = Mode::Approach;
         self.goal_cell = plan.cells.last().copied();
-        if plan.cells.len() > 1 {
+        // Next to a target (within `reached_m`, straight line, of the cell the plan goes to)
+        // and the episode goes on: count the step, wherever the last move took the agent, so
+        // that stepping toward the target and sliding back off it (a 3-step cycle with a
+        // falsely seen target) does not start the count again; give the target up after
+        // `approach_steps` such steps.
+        let goal = map.center_of(*plan.cells.last()?);
+        let at = map.center_of(here);
+        let near = (goal[0] - at[0]).hypot(goal[1] - at[1]) <= self.cfg.reached_m + 1e-3;
+        if near {
+            self.at_target_steps += 1;
+            if self.at_target_steps > self.cfg.approach_steps {
+                tracing::debug!(
+                    cell = here,
+                    "frontier agent next to a target without the episode ending: giving it up"
+                );
+                self.at_target_steps = 0;
+                self.blacklist_around(here, self.cfg.goal_radius_m + 0.7);
+                return None;
+            }
+        } else {
             self.at_target_steps = 0;
-            return Some(self.walk(plan));
         }
-        // Next to a target and the episode goes on: step toward the target itself a few
-        // times, then give it up.
-        self.at_target_steps += 1;
-        if self.at_target_steps > self.cfg.approach_steps {
-            self.at_target_steps = 0;
-            self.blacklist_around(here, self.cfg.goal_radius_m + 0.7);
-            return None;
+        if plan.cells.len() > 1 {
+            return Some(self.walk(plan));
         }
         let p = map.center_of(here);
         let nearest = map.target_cells().min_by(|&a, &b| {
@@ -454,11 +467,26 @@ impl Agent for FrontierAgent {
         };
         if let Some(a) = self.approach_target(here) {
             self.committed = None;
+            tracing::trace!(
+                step = self.steps,
+                here,
+                goal = ?self.goal_cell,
+                plan = self.plan.as_ref().map_or(0, |p| p.cells.len()),
+                at_target = self.at_target_steps,
+                "frontier agent approaches a target"
+            );
             return a;
         }
         self.at_target_steps = 0;
         if let Some(a) = self.explore(here) {
             self.rescans = 0;
+            tracing::trace!(
+                step = self.steps,
+                here,
+                goal = ?self.goal_cell,
+                plan = self.plan.as_ref().map_or(0, |p| p.cells.len()),
+                "frontier agent explores"
+            );
             return a;
         }
         self.plan = None;
