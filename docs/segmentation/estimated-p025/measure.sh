@@ -2,12 +2,15 @@
 # Measurements of estimated semantics (issue #16) with the retrained network
 # weights/segmentation-p025.safetensors (session 14): the actor step's cost, Fig. 5's two columns
 # (the G+ completion on test inputs mapped from true vs estimated labels) and the frontier agent
-# with its stop checker's false stops on the first 100 test episodes. 1 thread a step, so that
+# with its stop checker's false stops on the first 100 test episodes (frontier-estimated-before-fix*:
+# the frontier step with the agent of commit a90e34c, before its approach-count fix). 1 thread a step, so that
 # it can share the 2 cores with a training run. Run from the repo root.
 set -euo pipefail
 B=./target/release
 O=${1:-runs/seg-p025}
-W=weights/segmentation-p025.safetensors
+# The p025 network (fingerprint a6d9ee2c97d3c862): weights/segmentation-p025.safetensors when
+# these records were made, weights/segmentation-default.safetensors since (the same file).
+W=weights/segmentation-default.safetensors
 mkdir -p $O
 $B/actor --threads 1 bench run --segmentation gt > $O/bench-gt.md
 $B/actor --threads 1 bench run --segmentation estimated --segmentation-weights $W > $O/bench-estimated.md

@@ -3,7 +3,7 @@
 set -euo pipefail
 B=./target/release
 O=runs/seg-wiring
-W=weights/segmentation-default.safetensors
+W=weights/segmentation-default.safetensors  # then the session-12 network, fingerprint 554e5309b4935bd1 (git show a90e34c:weights/segmentation-default.safetensors)
 $B/actor --threads 1 datagen --out $O/data/test --samples 2000 --split test --seed 2 > $O/datagen-test-gt.log
 $B/actor --threads 1 datagen --out $O/data/test-est --samples 2000 --split test --seed 2 \
    --segmentation estimated --segmentation-weights $W > $O/datagen-test-est.log
