@@ -181,6 +181,29 @@ fn plans_go_around_obstacles_and_reach_frontiers() {
     assert!(plan::plan(&map, from, |i, _| i == map.index_of(1.9, 1.9).unwrap()).is_none());
 }
 
+/// The agent's action at `pose` in the test room, seen by an 80×60 camera with true labels.
+fn act_in_room(
+    agent: &mut dyn Agent,
+    raster: &Rasterizer,
+    table: &[Option<Category>],
+    pose: Pose,
+) -> Action {
+    let cam = Camera::habitat(80, 60);
+    let mut frame = Frame::new(&cam);
+    raster.render(&cam, &pose, &mut frame, false);
+    let mut obs = observation(pose, 80, 60);
+    obs.depth = frame.depth.clone();
+    obs.semantic = frame.instance.clone();
+    let labels = frame.categories(table);
+    agent.act(
+        &Percept {
+            obs: &obs,
+            labels: &labels,
+        },
+        None,
+    )
+}
+
 #[test]
 fn frontier_agent_turns_round_first_then_walks() {
     let house = test_scene::room();
@@ -194,19 +217,7 @@ fn frontier_agent_turns_round_first_then_walks() {
     });
     let mut pose = Pose::new(3.0, 1.2, 0.0);
     for k in 0..5 {
-        let mut frame = Frame::new(&cam);
-        raster.render(&cam, &pose, &mut frame, false);
-        let mut obs = observation(pose, 80, 60);
-        obs.depth = frame.depth.clone();
-        obs.semantic = frame.instance.clone();
-        let labels = frame.categories(&table);
-        let a = agent.act(
-            &Percept {
-                obs: &obs,
-                labels: &labels,
-            },
-            None,
-        );
+        let a = act_in_room(&mut agent, &raster, &table, pose);
         let Action::MoveToward { x, z } = a else {
             panic!("step {k}: {a:?}");
         };
@@ -248,20 +259,7 @@ fn frontier_agent_gives_up_a_target_it_circles_without_the_episode_ending() {
     ];
     let mut modes = Vec::new();
     for k in 0..3 + 3 * 8 {
-        let pose = cycle[k % 3];
-        let mut frame = Frame::new(&cam);
-        raster.render(&cam, &pose, &mut frame, false);
-        let mut obs = observation(pose, 80, 60);
-        obs.depth = frame.depth.clone();
-        obs.semantic = frame.instance.clone();
-        let labels = frame.categories(&table);
-        agent.act(
-            &Percept {
-                obs: &obs,
-                labels: &labels,
-            },
-            None,
-        );
+        act_in_room(&mut agent, &raster, &table, cycle[k % 3]);
         modes.push(agent.mode());
     }
     let after_scan = &modes[3..];
