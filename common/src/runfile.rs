@@ -758,6 +758,72 @@ max_batch = 8
     }
 
     #[test]
+    fn the_estimated_table1_run_files_differ_from_their_g_plus_twins_only_in_semantics() {
+        use crate::segmentation::Segmentation;
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/table1");
+        let dir = root.join("estimated");
+        let mut n = 0;
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let f = e.unwrap().path();
+            if f.extension().is_none_or(|e| e != "toml") {
+                continue;
+            }
+            n += 1;
+            let twin = root.join(f.file_name().unwrap());
+            let (mut est, mut gt) = (RunFile::load(&f).unwrap(), RunFile::load(&twin).unwrap());
+            assert_eq!(
+                est.run.segmentation,
+                Segmentation::Estimated,
+                "{}",
+                f.display()
+            );
+            assert_eq!(gt.run.segmentation, Segmentation::Gt, "{}", twin.display());
+            // The files they name exist and are the ones of the twin where they should be.
+            let file = |rf: &RunFile, at: &Path, p: &Path| {
+                std::fs::canonicalize(rf.resolve(at, p))
+                    .unwrap_or_else(|e| panic!("{} names {}: {e}", at.display(), p.display()))
+            };
+            let seg = est.run.segmentation_weights.clone().unwrap();
+            assert!(file(&est, &f, &seg).ends_with("weights/segmentation-default.safetensors"));
+            assert!(
+                file(&est, &f, &est.completion.weights)
+                    .ends_with("weights/completion-seg.safetensors")
+            );
+            for (a, b) in [
+                (
+                    est.houses.eval_episodes.clone(),
+                    gt.houses.eval_episodes.clone(),
+                ),
+                (
+                    est.validation.as_ref().unwrap().episodes.clone(),
+                    gt.validation.as_ref().unwrap().episodes.clone(),
+                ),
+            ] {
+                assert_eq!(file(&est, &f, &a), file(&gt, &twin, &b), "{}", f.display());
+            }
+            assert_eq!((est.actors.count, gt.actors.count), (2, 1));
+            // Everything else is identical.
+            for rf in [&mut est, &mut gt] {
+                rf.run.name.clear();
+                rf.run.segmentation = Segmentation::Gt;
+                rf.run.segmentation_weights = None;
+                rf.completion.weights = PathBuf::new();
+                rf.houses.eval_episodes = PathBuf::new();
+                rf.validation.as_mut().unwrap().episodes = PathBuf::new();
+                rf.actors.count = 0;
+            }
+            assert_eq!(
+                est,
+                gt,
+                "{} differs from {} in more",
+                f.display(),
+                twin.display()
+            );
+        }
+        assert_eq!(n, 2, "SSCNav and -CF with estimated semantics");
+    }
+
+    #[test]
     fn large_houses_train_on_their_own_split() {
         use crate::scene::{HouseId, HouseSize};
         let large = EXAMPLE.replace("size = \"default\"", "size = \"large\"");
