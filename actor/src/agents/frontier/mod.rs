@@ -296,11 +296,10 @@ impl FrontierAgent {
         if plan.cells.len() > 1 {
             return Some(self.walk(plan));
         }
-        let p = map.center_of(here);
         let nearest = map.target_cells().min_by(|&a, &b| {
             let d = |i: usize| {
                 let c = map.center_of(i);
-                (c[0] - p[0]).powi(2) + (c[1] - p[1]).powi(2)
+                (c[0] - at[0]).powi(2) + (c[1] - at[1]).powi(2)
             };
             d(a).total_cmp(&d(b))
         })?;
