@@ -4,7 +4,7 @@
 use super::guide_args::GuideArgs;
 use crate::agents::dqn::DqnSpec;
 use crate::eval::semantics::SemanticsSpec;
-use crate::eval::{EvalConfig, EvalError, evaluate, evaluate_with};
+use crate::eval::{EvalConfig, EvalError, EvalSummary, evaluate, evaluate_with};
 use sscnav_common::segmentation::Segmentation;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -86,9 +86,30 @@ fn dqn_identity(args: &Args) -> anyhow::Result<String> {
     Ok(parts.join("+"))
 }
 
-/// Run `actor eval`.
+/// Run `actor eval`: evaluate, then print the table and the stop checker's record.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let start = Instant::now();
+    let (summary, out) = evaluate_args(args)?;
+    println!("{}", summary.table.markdown());
+    let (stops, false_stops) = crate::eval::results::false_stops(&summary.results);
+    println!(
+        "stop checker: ended {stops} episodes, {false_stops} of them short of success (false-stop rate {:.3})",
+        false_stops as f64 / stops.max(1) as f64
+    );
+    println!(
+        "{} episodes ({} resumed from {}), {:.1} s; results in {}",
+        summary.results.len(),
+        summary.resumed,
+        out.join("results.jsonl").display(),
+        start.elapsed().as_secs_f64(),
+        out.display()
+    );
+    Ok(())
+}
+
+/// Evaluate as `actor eval` does (results written to `args.out`, resumable), printing
+/// nothing; returns the summary and the output directory.
+pub fn evaluate_args(args: Args) -> anyhow::Result<(EvalSummary, PathBuf)> {
     let rf = match &args.run_file {
         Some(p) => Some(sscnav_common::runfile::RunFile::load(p)?),
         None => None,
@@ -158,19 +179,5 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         evaluate(&cfg)?
     };
-    println!("{}", summary.table.markdown());
-    let (stops, false_stops) = crate::eval::results::false_stops(&summary.results);
-    println!(
-        "stop checker: ended {stops} episodes, {false_stops} of them short of success (false-stop rate {:.3})",
-        false_stops as f64 / stops.max(1) as f64
-    );
-    println!(
-        "{} episodes ({} resumed from {}), {:.1} s; results in {}",
-        summary.results.len(),
-        summary.resumed,
-        cfg.out.join("results.jsonl").display(),
-        start.elapsed().as_secs_f64(),
-        cfg.out.display()
-    );
-    Ok(())
+    Ok((summary, cfg.out))
 }

@@ -7,6 +7,7 @@ pub mod bench_agents;
 pub mod bench_run;
 pub mod bench_world;
 pub mod datagen;
+pub mod demo;
 pub mod episode_view;
 pub mod episodes;
 pub mod eval;
@@ -39,6 +40,9 @@ pub enum Command {
     View(view::Args),
     /// Scene-completion training data: shards of ground-truth maps and partial inputs.
     Datagen(datagen::Args),
+    /// The README's main job: the shipped SSCNav agent on the test episodes beside the
+    /// baselines (Table I rows side by side) and one episode's figures.
+    Demo(demo::Args),
     /// Performance benchmarks (markdown tables).
     Bench(bench::Args),
     /// Evaluate an agent on an episode file (results per episode, Table I summary).
@@ -60,6 +64,7 @@ pub fn dispatch(command: Command, threads: Option<usize>) -> anyhow::Result<()> 
         Command::View(args) => view::run(args),
         Command::Bench(args) => bench::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Demo(args) => demo::run(args),
         Command::EpisodeView(args) => episode_view::run(args),
         Command::Datagen(args) => datagen::run(args),
     }

@@ -60,6 +60,14 @@ impl Score {
     }
 }
 
+/// `bed` → `Bed`.
+fn title_case(s: &str) -> String {
+    let mut c = s.chars();
+    c.next()
+        .map(|f| f.to_uppercase().collect::<String>() + c.as_str())
+        .unwrap_or_default()
+}
+
 /// The table of one run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Table {
@@ -106,15 +114,9 @@ impl Table {
 
     /// Markdown: the Table I row, then the episode counts and the per-category mean.
     pub fn markdown(&self) -> String {
-        let title = |s: &str| {
-            let mut c = s.chars();
-            c.next()
-                .map(|f| f.to_uppercase().collect::<String>() + c.as_str())
-                .unwrap_or_default()
-        };
         let mut out = String::from("| Model |");
         for (name, _) in &self.categories {
-            out += &format!(" {} |", title(name));
+            out += &format!(" {} |", title_case(name));
         }
         out += " Avg |\n|---|";
         out += &"---|".repeat(self.categories.len() + 1);
@@ -138,6 +140,34 @@ impl Table {
             self.avg_categories.cell(),
             bootstrap::RESAMPLES
         );
+        out
+    }
+
+    /// Several tables as the rows of one (for agents side by side on the same episodes):
+    /// success / SPL per category and on average (over episodes), the average's bootstrap
+    /// 95 % intervals and the episode count.
+    pub fn side_by_side(tables: &[Table]) -> String {
+        let mut out = String::from("| Model |");
+        if let Some(first) = tables.first() {
+            for (name, _) in &first.categories {
+                out += &format!(" {} |", title_case(name));
+            }
+        }
+        out += " Avg | Avg 95 % interval | episodes |\n|---|";
+        out += &"---|".repeat(tables.first().map_or(0, |t| t.categories.len()) + 3);
+        for t in tables {
+            out += &format!("\n| {} |", t.model);
+            for (_, s) in &t.categories {
+                out += &format!(" {} |", s.cell());
+            }
+            out += &format!(
+                " {} | {} | {} |",
+                t.avg_episodes.cell(),
+                t.avg_episodes.interval_cell(),
+                t.avg_episodes.episodes
+            );
+        }
+        out.push('\n');
         out
     }
 

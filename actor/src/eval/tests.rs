@@ -249,6 +249,43 @@ fn table_averages_over_episodes_and_over_categories() {
 }
 
 #[test]
+fn side_by_side_puts_each_agent_on_its_own_row_of_the_same_columns() {
+    let a = Table::new(
+        "sscnav",
+        &[result("table", true, 0.5), result("bed", false, 0.0)],
+    );
+    let b = Table::new(
+        "frontier",
+        &[result("table", true, 1.0), result("bed", true, 0.5)],
+    );
+    let md = Table::side_by_side(&[a, b]);
+    let lines: Vec<&str> = md.lines().collect();
+    assert_eq!(lines.len(), 4, "{md}");
+    assert!(
+        lines[0].starts_with("| Model | Bed | Counter |")
+            && lines[0].ends_with("| Avg | Avg 95 % interval | episodes |"),
+        "{md}"
+    );
+    assert_eq!(lines[1].matches("---|").count(), 1 + 7 + 3, "{md}");
+    assert!(lines[2].starts_with("| sscnav | 0.000/0.000 | – |"), "{md}");
+    assert!(
+        lines[2].ends_with("| 0.500/0.250 | [0.000, 1.000]/[0.000, 0.500] | 2 |"),
+        "{md}"
+    );
+    assert!(
+        lines[3].starts_with("| frontier | 1.000/0.500 |") && lines[3].contains("| 1.000/0.750 |"),
+        "{md}"
+    );
+    for l in &lines {
+        assert_eq!(
+            l.matches('|').count(),
+            lines[0].matches('|').count(),
+            "{md}"
+        );
+    }
+}
+
+#[test]
 fn false_stops_are_checker_stops_short_of_success() {
     let mut rs = vec![
         result("table", true, 0.5),
