@@ -369,7 +369,7 @@ impl Agent for DqnAgent {
             }
         }
         if self.last_q.len() == n * n {
-            out.push(("Q".to_string(), heat(&self.last_q, n)));
+            out.push(("Q values".to_string(), heat(&self.last_q, n)));
         }
         out
     }
