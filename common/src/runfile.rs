@@ -40,6 +40,7 @@
 //! checkpoint_every = 250    # updates between checkpoints
 //! total_updates = 20000     # the run's budget
 //! updates_per_transition = 0.25
+//! # n_step = 1              # steps of the return before bootstrapping (1: the paper's)
 //!
 //! [completion]
 //! weights = "weights/completion-default.safetensors"
@@ -174,6 +175,9 @@ pub struct ActorsSection {
     pub weights_poll_steps: u32,
 }
 
+/// Longest n-step return a run file may ask for.
+pub const MAX_N_STEP: u32 = 32;
+
 /// `[learner]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -200,6 +204,20 @@ pub struct LearnerSection {
     pub total_updates: u64,
     /// Updates per received transition (the replay ratio).
     pub updates_per_transition: f64,
+    /// Steps of the return before the target bootstraps (`r_t + … + γ^{n−1} r_{t+n−1} +
+    /// γ^n Q(s_{t+n})`, [`crate::dqn::replay::ReplayBuffer::get_n`]): 1, the paper's one-step
+    /// double DQN, when absent (and then not written, so older run files stay as they are).
+    #[serde(default = "one_step", skip_serializing_if = "is_one_step")]
+    pub n_step: u32,
+}
+
+fn one_step() -> u32 {
+    1
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)]
+fn is_one_step(n: &u32) -> bool {
+    *n == 1
 }
 
 /// `[completion]`.
@@ -492,6 +510,13 @@ impl RunFile {
                 ),
             );
         }
+        if !(1..=MAX_N_STEP).contains(&l.n_step) {
+            return bad(
+                "learner.n_step",
+                l.n_step.to_string(),
+                &format!("1..={MAX_N_STEP}"),
+            );
+        }
         if !(l.updates_per_transition > 0.0 && l.updates_per_transition <= 64.0) {
             return bad(
                 "learner.updates_per_transition",
@@ -586,6 +611,19 @@ max_batch = 8
         assert_eq!(rf.train_seeds(), 0..200);
         assert_eq!(rf.map_cells(), 64);
         assert_eq!(RunFile::parse(&rf.to_toml(), p()).unwrap(), rf);
+        // n_step: 1 when absent and then not written; another value round-trips.
+        assert_eq!(rf.learner.n_step, 1);
+        assert!(!rf.to_toml().contains("n_step"));
+        let three = RunFile::parse(
+            &EXAMPLE.replace(
+                "updates_per_transition = 0.25",
+                "updates_per_transition = 0.25\nn_step = 3",
+            ),
+            p(),
+        )
+        .unwrap();
+        assert_eq!(three.learner.n_step, 3);
+        assert_eq!(RunFile::parse(&three.to_toml(), p()).unwrap(), three);
     }
 
     #[test]
@@ -615,6 +653,16 @@ max_batch = 8
                 "actors.epsilon_end",
             ),
             ("name = \"sscnav-default\"", "name = \"a b\"", "run.name"),
+            (
+                "updates_per_transition = 0.25",
+                "updates_per_transition = 0.25\nn_step = 0",
+                "learner.n_step",
+            ),
+            (
+                "updates_per_transition = 0.25",
+                "updates_per_transition = 0.25\nn_step = 33",
+                "learner.n_step",
+            ),
         ] {
             let err = RunFile::parse(&EXAMPLE.replace(from, to), p())
                 .unwrap_err()
@@ -755,6 +803,50 @@ max_batch = 8
         }
         assert_eq!(variants["SSCNav"], 3);
         assert_eq!(variants["SSCNav-CF"], 3);
+    }
+
+    #[test]
+    fn the_learner_trials_differ_from_their_base_run_only_in_what_they_try() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/table1");
+        // trial file, base run file, what the trial changes (everything else must agree).
+        type Change = fn(&mut RunFile, &RunFile);
+        let trials: [(&str, &str, Change); 2] = [
+            ("sscnav-replay50k.toml", "sscnav-s1.toml", |t, b| {
+                t.learner.replay_capacity = b.learner.replay_capacity;
+            }),
+            ("cf-nstep3.toml", "cf-s1.toml", |t, b| {
+                assert_eq!(t.learner.n_step, 3);
+                t.learner.n_step = b.learner.n_step;
+            }),
+        ];
+        let mut found: Vec<String> = std::fs::read_dir(dir.join("trials"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        found.sort();
+        let mut named: Vec<String> = trials.iter().map(|t| t.0.to_string()).collect();
+        named.sort();
+        assert_eq!(found, named, "every trial file is checked here");
+        for (trial, base, undo) in trials {
+            let mut t = RunFile::load(&dir.join("trials").join(trial)).unwrap();
+            let b = RunFile::load(&dir.join(base)).unwrap();
+            undo(&mut t, &b);
+            assert!(t.run.name.starts_with("trial-"), "{trial}");
+            t.run.name = b.run.name.clone();
+            // A trial's budget may be shorter.
+            assert!(
+                t.learner.total_updates <= b.learner.total_updates,
+                "{trial}"
+            );
+            t.learner.total_updates = b.learner.total_updates;
+            // Paths are written relative to the file (one directory deeper).
+            t.houses.eval_episodes = b.houses.eval_episodes.clone();
+            t.completion.weights = b.completion.weights.clone();
+            if let (Some(tv), Some(bv)) = (&mut t.validation, &b.validation) {
+                tv.episodes = bv.episodes.clone();
+            }
+            assert_eq!(t, b, "{trial} differs from {base} in more");
+        }
     }
 
     #[test]

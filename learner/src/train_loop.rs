@@ -253,7 +253,11 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
             let idx = replay
                 .sample(l.batch_size)
                 .ok_or_else(|| anyhow::anyhow!("replay buffer smaller than a batch"))?;
-            let batch: Vec<_> = idx.iter().map(|&i| replay.get(i)).collect();
+            let gamma = l.gamma as f32;
+            let batch: Vec<_> = idx
+                .iter()
+                .map(|&i| replay.get_n(i, l.n_step, gamma))
+                .collect();
             let stats = trainer.update(&batch)?;
             window.add(&stats);
             hb_window.add(&stats);

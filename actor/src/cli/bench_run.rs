@@ -303,6 +303,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                     action: rng.random_range(0..actions.len()) as u32,
                     reward: -0.01,
                     next: (i + 1 < n).then(|| states[i + 1].bytes()),
+                    steps: 1,
                 }
             })
             .collect();

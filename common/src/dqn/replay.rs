@@ -55,10 +55,15 @@ pub struct Sampled<'a> {
     pub goal: u8,
     /// Action index.
     pub action: u32,
-    /// Reward.
+    /// Reward: `r_t`, or for an n-step sample ([`ReplayBuffer::get_n`]) the discounted sum
+    /// `r_t + γ r_{t+1} + … + γ^{m−1} r_{t+m−1}` of the `m` steps it spans.
     pub reward: f32,
-    /// `s_{t+1}`, `None` when terminal.
+    /// The state the target bootstraps from, `s_{t+m}`: `None` when the episode ended within
+    /// the `m` steps.
     pub next: Option<&'a [u8]>,
+    /// `m`, the steps between `s_t` and `next` (the target's discount is `γ^m`); 1 for a
+    /// one-step sample.
+    pub steps: u32,
 }
 
 /// Replay buffer over states of `cells²` cells.
@@ -256,14 +261,36 @@ impl ReplayBuffer {
 
     /// The transition in slot `i` (as returned by [`sample`](Self::sample)).
     pub fn get(&self, i: usize) -> Sampled<'_> {
-        let s = &self.slots[i];
+        self.get_n(i, 1, 0.0)
+    }
+
+    /// The `n`-step transition from slot `i`: the rewards of up to `n` steps along the
+    /// episode, discounted by `gamma`, and the state after them. It spans fewer steps `m`
+    /// where the episode ends first (then no bootstrap) or where the chain stops at a state
+    /// whose own successor has not arrived (lost or not yet sent: then it bootstraps from
+    /// that state after `m` steps). Every state of the chain is newer than `s_t`, so none
+    /// has been overwritten. `n` = 1 is [`get`](Self::get).
+    pub fn get_n(&self, i: usize, n: u32, gamma: f32) -> Sampled<'_> {
         let st = |j: usize| &self.states[j * self.state_len..(j + 1) * self.state_len];
+        let first = &self.slots[i];
+        let (mut reward, mut last, mut steps, mut scale) = (first.reward, first, 1u32, 1.0f32);
+        while steps < n.max(1) && !last.terminal {
+            let nx = &self.slots[last.next as usize];
+            if !nx.complete {
+                break;
+            }
+            scale *= gamma;
+            reward += scale * nx.reward;
+            last = nx;
+            steps += 1;
+        }
         Sampled {
             state: st(i),
-            goal: s.goal,
-            action: s.action,
-            reward: s.reward,
-            next: (!s.terminal).then(|| st(s.next as usize)),
+            goal: first.goal,
+            action: first.action,
+            reward,
+            next: (!last.terminal).then(|| st(last.next as usize)),
+            steps,
         }
     }
 }

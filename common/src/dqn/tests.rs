@@ -370,6 +370,48 @@ fn replay_links_successors_counts_gaps_and_forgets_the_oldest() {
 }
 
 #[test]
+fn n_step_samples_sum_discounted_rewards_along_the_episode_and_stop_where_it_does() {
+    let mut r = ReplayBuffer::new(16, CELLS, 1).unwrap();
+    // Actor 0: s0 → s1 → s2 → s3 (terminal), actor 1 interleaved: t0 → t1, then t2 is lost
+    // and t3 arrives (t1 keeps no successor).
+    let g = 0.5f32;
+    r.push(&header(0, 0, 0, 1, 1.0, 0), &bytes_of(10)).unwrap(); // slot 0
+    r.push(&header(1, 0, 0, 2, 0.1, 0), &bytes_of(20)).unwrap(); // slot 1
+    r.push(&header(0, 1, 0, 3, 2.0, 0), &bytes_of(11)).unwrap(); // slot 2
+    r.push(&header(1, 1, 0, 4, 0.2, 0), &bytes_of(21)).unwrap(); // slot 3
+    r.push(&header(0, 2, 0, 5, 4.0, 0), &bytes_of(12)).unwrap(); // slot 4
+    r.push(&header(1, 3, 0, 6, 0.4, 0), &bytes_of(23)).unwrap(); // slot 5
+    r.push(
+        &header(0, 3, 0, 7, 8.0, FLAG_DONE | FLAG_TERMINAL),
+        &bytes_of(13),
+    )
+    .unwrap(); // slot 6
+    let view = |t: Sampled<'_>| {
+        (
+            t.state[0],
+            t.action,
+            t.reward,
+            t.next.map(|n| n[0]),
+            t.steps,
+        )
+    };
+    // One step is `get`.
+    assert_eq!(view(r.get_n(0, 1, g)), view(r.get(0)));
+    assert_eq!(view(r.get(0)), (10, 1, 1.0, Some(11), 1));
+    // Three steps from s0: 1 + 0.5·2 + 0.25·4, bootstrapping from s3.
+    assert_eq!(view(r.get_n(0, 3, g)), (10, 1, 3.0, Some(13), 3));
+    // Five steps from s0: the episode ends after four (no bootstrap).
+    assert_eq!(view(r.get_n(0, 5, g)), (10, 1, 4.0, None, 4));
+    // From s2 with three: 4 + 0.5·8, terminal.
+    assert_eq!(view(r.get_n(4, 3, g)), (12, 5, 8.0, None, 2));
+    // Actor 1: t0 → t1, whose successor was lost: two steps asked, one step taken,
+    // bootstrapping from t1.
+    assert_eq!(view(r.get_n(1, 2, g)), (20, 2, 0.1, Some(21), 1));
+    // The actors' chains do not mix.
+    assert_eq!(view(r.get_n(2, 2, g)), (11, 3, 4.0, Some(13), 2));
+}
+
+#[test]
 fn replay_sampling_is_determined_by_the_seed() {
     let fill = |seed: u64| {
         let mut r = ReplayBuffer::new(64, CELLS, seed).unwrap();
@@ -436,6 +478,7 @@ fn double_dqn_targets_use_the_online_argmax_valued_by_the_target_net() {
         action: 17,
         reward: 1.0,
         next: Some(s1.bytes()),
+        steps: 1,
     }];
     tr.update(&b).unwrap();
     let batch = [
@@ -445,6 +488,7 @@ fn double_dqn_targets_use_the_online_argmax_valued_by_the_target_net() {
             action: 3,
             reward: 0.5,
             next: Some(s1.bytes()),
+            steps: 1,
         },
         Sampled {
             state: s1.bytes(),
@@ -452,6 +496,7 @@ fn double_dqn_targets_use_the_online_argmax_valued_by_the_target_net() {
             action: 4,
             reward: -0.25,
             next: None,
+            steps: 1,
         },
         Sampled {
             state: s1.bytes(),
@@ -459,6 +504,7 @@ fn double_dqn_targets_use_the_online_argmax_valued_by_the_target_net() {
             action: 5,
             reward: 0.0,
             next: Some(s2.bytes()),
+            steps: 1,
         },
     ];
     let y = tr.targets(&batch).unwrap();
@@ -478,6 +524,29 @@ fn double_dqn_targets_use_the_online_argmax_valued_by_the_target_net() {
     let qo = tr.online().q_of_state(&s1).unwrap();
     let qt = tr.target().q_of_state(&s1).unwrap();
     assert_ne!(qo, qt, "the update changed the online network only");
+}
+
+#[test]
+fn an_n_step_target_discounts_its_bootstrap_by_gamma_to_the_steps_it_spans() {
+    let tr = DqnTrainer::new(&qcfg(Variant::Sscnav), dcfg(), 11).unwrap();
+    let (s0, s1) = (state(1), state(2));
+    let sample = |steps: u32| Sampled {
+        state: s0.bytes(),
+        goal: s0.goal(),
+        action: 3,
+        reward: 0.5,
+        next: Some(s1.bytes()),
+        steps,
+    };
+    let y = tr.targets(&[sample(1), sample(3)]).unwrap();
+    let qo = tr.online().q_of_state(&s1).unwrap();
+    let v = tr.target().q_of_state(&s1).unwrap()[argmax(&qo)];
+    assert!((y[0] - (0.5 + 0.9 * v)).abs() < 1e-5, "{y:?} {v}");
+    assert!((y[1] - (0.5 + 0.729 * v)).abs() < 1e-5, "{y:?} {v}");
+    assert!(
+        v.abs() > 1e-3,
+        "a zero value would not tell the discounts apart"
+    );
 }
 
 #[test]
@@ -515,6 +584,7 @@ fn a_tiny_q_net_learns_the_rewarded_pixel_of_a_one_step_problem() {
                     action: a as u32,
                     reward: if a == good { 1.0 } else { 0.0 },
                     next: None,
+                    steps: 1,
                 }
             })
             .collect();
@@ -546,6 +616,7 @@ fn checkpoints_round_trip_and_another_preset_or_variant_is_refused() {
         action: 9,
         reward: 1.0,
         next: Some(s1.bytes()),
+        steps: 1,
     }];
     tr.update(&b).unwrap();
     tr.update(&b).unwrap();

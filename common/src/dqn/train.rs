@@ -2,7 +2,9 @@
 //!
 //! For a sampled batch of `(s, a, r, s')`:
 //! - the online network picks `a* = argmax_a' Q_θ(s', a')`, the target network values it:
-//!   `y = r + γ · Q_θ⁻(s', a*)`, and `y = r` for a terminal transition (no bootstrap);
+//!   `y = r + γ · Q_θ⁻(s', a*)`, and `y = r` for a terminal transition (no bootstrap); for an
+//!   n-step sample (`learner.n_step`, [`super::replay::ReplayBuffer::get_n`]) `r` is the
+//!   discounted sum of its `m` rewards, `s'` the state `m` steps on and the factor `γ^m`;
 //! - the loss is the mean over the batch of `huber(y − Q_θ(s, a))` with δ = 1 (smooth L1). The
 //!   paper writes the absolute error `|y − Q|`; Huber is that error beyond 1 and quadratic
 //!   inside (the usual DQN form, with a gradient that does not flip at 0). Only the taken
@@ -155,7 +157,8 @@ impl DqnTrainer {
             .flatten_all()?
             .to_vec1::<f32>()?;
         for (k, &i) in live.iter().enumerate() {
-            y[i] += gamma * q_t[k];
+            let steps = i32::try_from(batch[i].steps.max(1)).unwrap_or(i32::MAX);
+            y[i] += gamma.powi(steps) * q_t[k];
         }
         Ok(y)
     }
