@@ -131,13 +131,14 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
         );
     }
     tracing::info!(
-        "learner: {} {} {}², replay {} ({:.0} MB when full), batch {}, {} thread(s)",
+        "learner: {} {} {}², replay {} ({:.0} MB when full), batch {}, {}-step targets, {} thread(s)",
         sscnav_common::dqn::qnet::preset_name(qcfg.preset),
         rf.run.variant.paper_name(),
         qcfg.cells,
         l.replay_capacity,
         replay.full_bytes() as f64 / 1e6,
         l.batch_size,
+        l.n_step,
         opts.threads
     );
     let blob = trainer.online().to_blob(trainer.updates())?;

@@ -136,3 +136,95 @@ fn the_shipped_weights_are_the_snapshot_validation_chose_among_the_sscnav_runs()
     };
     assert_eq!(body(&run_file), body(&record));
 }
+
+#[test]
+fn a_test_time_epsilon_is_seeded_per_episode_and_kept_apart_from_greedy_results() {
+    let dir = temp_dir("dqn-epsilon").unwrap();
+    let r = root();
+    let (weights, run_file, episodes) = (
+        r.join("weights/sscnav-default.safetensors"),
+        r.join("weights/sscnav-default.toml"),
+        r.join("data/episodes/val.json"),
+    );
+    let eval = |eps: &str, out: &Path| {
+        let eps = format!("--epsilon={eps}");
+        run_bin(
+            "actor",
+            &[
+                "eval",
+                "--agent",
+                "dqn",
+                "--weights",
+                s(&weights),
+                "--run-file",
+                s(&run_file),
+                "--episodes",
+                s(&episodes),
+                "--limit",
+                "2",
+                "--max-steps",
+                "15",
+                &eps,
+                "--out",
+                s(out),
+                "--quiet",
+            ],
+        )
+        .unwrap()
+    };
+    let results = |out: &Path| std::fs::read_to_string(out.join("results.jsonl")).unwrap();
+    let (a, b, greedy, random) = (
+        dir.join("a"),
+        dir.join("b"),
+        dir.join("greedy"),
+        dir.join("random"),
+    );
+    for (eps, out) in [("0.5", &a), ("0.5", &b), ("0", &greedy), ("1", &random)] {
+        let o = eval(eps, out);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    assert_eq!(
+        results(&a),
+        results(&b),
+        "same episodes, same seeds, same run"
+    );
+    assert_ne!(
+        results(&greedy),
+        results(&random),
+        "every action random vs none"
+    );
+    // Results of another ε are not resumed into a directory of greedy ones.
+    let o = eval("0.5", &greedy);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    for bad in [("1.5", "epsilon"), ("-0.1", "epsilon")] {
+        let o = eval(bad.0, &dir.join("bad"));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains(bad.1),
+            "{}: {err}",
+            bad.0
+        );
+    }
+    // Only the DQN agent takes it.
+    let o = run_bin(
+        "actor",
+        &[
+            "eval",
+            "--agent",
+            "frontier",
+            "--episodes",
+            s(&episodes),
+            "--limit",
+            "1",
+            "--epsilon",
+            "0.1",
+            "--out",
+            s(&dir.join("frontier")),
+            "--quiet",
+        ],
+    )
+    .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("--epsilon"), "{err}");
+}

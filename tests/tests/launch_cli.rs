@@ -855,6 +855,33 @@ fn a_run_with_a_validation_section_writes_its_curve_and_chooses_a_snapshot() {
         .join(format!("test-test-u{best_updates}"))
         .join("results.jsonl");
     assert_eq!(outcome(&again), outcome(&evaluated));
+    // With a test-time ε the trained row is evaluated again into a directory and table of
+    // its own, named for it; the greedy ones stay as they were.
+    launch(&[
+        "report".as_ref(),
+        record.as_os_str(),
+        "--out".as_ref(),
+        report2.as_os_str(),
+        "--episodes".as_ref(),
+        test_eps.as_os_str(),
+        "--baselines".as_ref(),
+        "".as_ref(),
+        "--limit".as_ref(),
+        "3".as_ref(),
+        "--test-epsilon".as_ref(),
+        "0.5".as_ref(),
+    ]);
+    let eps_table = std::fs::read_to_string(report2.join("table-test-eps0.5.md")).unwrap();
+    assert!(
+        eps_table.contains("| SSCNav (test ε 0.5) | 7 |") && eps_table.contains("ε = 0.5"),
+        "{eps_table}"
+    );
+    let eps_results = record
+        .join(format!("test-test-u{best_updates}-eps0.5"))
+        .join("results.jsonl");
+    assert_eq!(jsonl(&eps_results).len(), 3);
+    assert_eq!(outcome(&again), outcome(&evaluated));
+    assert!(report2.join("table-test.md").is_file());
     run.assert_clean();
 }
 

@@ -395,16 +395,34 @@ impl DqnSpec {
 
     /// A greedy agent: Q weights from the file, completion networks in-process.
     pub fn greedy_agent(&self) -> anyhow::Result<DqnAgent> {
+        self.evaluation_agent(0.0)
+    }
+
+    /// An evaluation agent: greedy when `epsilon` is 0, else ε-greedy with that fixed ε (a
+    /// uniformly random action with probability ε, from the episode's seeded generator; the
+    /// DQN papers' test-time ε, which breaks the loops a deterministic policy falls into
+    /// where its state does not change, such as walking into a wall).
+    pub fn evaluation_agent(&self, epsilon: f64) -> anyhow::Result<DqnAgent> {
+        if !(0.0..=1.0).contains(&epsilon) {
+            anyhow::bail!("evaluation epsilon {epsilon} (expected 0..=1)");
+        }
         let qcfg = self.q_config();
         let qnet = QNet::new(&qcfg, 0)?;
         let updates = qnet.load_file(&self.weights)?;
         let completer = local_completer(&self.run_file, &self.run_file_path)?;
-        let mut agent = DqnAgent::new(
-            qnet,
-            map_config(&self.run_file),
-            completer,
-            Exploration::Greedy,
-        )?;
+        let exploration = if epsilon > 0.0 {
+            Exploration::EpsilonGreedy {
+                schedule: sscnav_common::dqn::schedule::EpsilonSchedule {
+                    start: epsilon,
+                    end: epsilon,
+                    decay_steps: 0,
+                },
+                actors: 1,
+            }
+        } else {
+            Exploration::Greedy
+        };
+        let mut agent = DqnAgent::new(qnet, map_config(&self.run_file), completer, exploration)?;
         agent.set_weights_updates(updates);
         Ok(agent)
     }

@@ -27,6 +27,10 @@ pub struct Args {
     /// and step limit).
     #[arg(long)]
     pub run_file: Option<PathBuf>,
+    /// dqn: test-time ε (a uniformly random action with this probability, seeded per
+    /// episode); 0, the default, is the greedy policy.
+    #[arg(long, default_value_t = 0.0)]
+    pub epsilon: f64,
     /// Episode file (JSON).
     #[arg(long)]
     pub episodes: PathBuf,
@@ -72,6 +76,9 @@ pub const DEFAULT_SEGMENTATION_WEIGHTS: &str = "weights/segmentation-default.saf
 /// fingerprints), the guided agents' on their parameters and networks; empty for the other
 /// agents.
 fn dqn_identity(args: &Args) -> anyhow::Result<String> {
+    if args.agent != "dqn" && args.epsilon != 0.0 {
+        anyhow::bail!("--epsilon is for --agent dqn (not {})", args.agent);
+    }
     if let Some(kind) = GuideArgs::guidance(&args.agent) {
         return args.guide.identity(kind);
     }
@@ -82,6 +89,9 @@ fn dqn_identity(args: &Args) -> anyhow::Result<String> {
     for path in [&args.weights, &args.run_file].into_iter().flatten() {
         let bytes = std::fs::read(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         parts.push(crate::eval::fingerprint(&bytes));
+    }
+    if args.epsilon > 0.0 {
+        parts.push(format!("epsilon={}", args.epsilon));
     }
     Ok(parts.join("+"))
 }
@@ -170,9 +180,10 @@ pub fn evaluate_args(args: Args) -> anyhow::Result<(EvalSummary, PathBuf)> {
             weights,
         };
         // Fail before any episode runs if the weights or completion do not load.
-        spec.greedy_agent()?;
+        let epsilon = args.epsilon;
+        spec.evaluation_agent(epsilon)?;
         evaluate_with(&cfg, &|| {
-            spec.greedy_agent()
+            spec.evaluation_agent(epsilon)
                 .map(|a| Box::new(a) as Box<dyn crate::agents::Agent>)
                 .map_err(|e| EvalError::Config(format!("{e:#}")))
         })?

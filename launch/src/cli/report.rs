@@ -54,6 +54,11 @@ pub struct Args {
     /// Only the first N episodes of each file (a quick look; the table says so).
     #[arg(long)]
     pub limit: Option<usize>,
+    /// Test-time ε of the trained rows (`actor eval --epsilon`: a uniformly random action
+    /// with this probability, seeded per episode); 0, the default, is the greedy policy the
+    /// paper evaluates. The snapshots are still the ones the (greedy) validation curves chose.
+    #[arg(long, default_value_t = 0.0)]
+    pub test_epsilon: f64,
     /// Parallel evaluation processes per `actor eval`.
     #[arg(long, default_value_t = 1)]
     pub jobs: usize,
@@ -85,6 +90,15 @@ fn row_name(name: &str, semantics: Segmentation) -> String {
     match semantics {
         Segmentation::Gt => name.to_string(),
         Segmentation::Estimated => format!("{name} (estimated seg.)"),
+    }
+}
+
+/// `-eps<E>` for a test-time ε above 0 (the directory of greedy results has none).
+fn eps_suffix(epsilon: f64) -> String {
+    if epsilon > 0.0 {
+        format!("-eps{epsilon}")
+    } else {
+        String::new()
     }
 }
 
@@ -227,6 +241,11 @@ fn cell(groups: &[Vec<EpisodeResult>], category: Option<&str>) -> String {
 
 /// Run `launch report`.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        (0.0..=1.0).contains(&args.test_epsilon),
+        "--test-epsilon {} (expected 0..=1)",
+        args.test_epsilon
+    );
     let runs: Vec<RunInfo> = args
         .run_dirs
         .iter()
@@ -289,10 +308,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut rows: BTreeMap<(usize, String), Vec<SeedResults>> = BTreeMap::new();
         let order = ["SSCNav", "SSCNav-CF", "SSCNav-F", "SSCNav/BC", "SSCNav/SA"];
         for r in &runs {
-            let out = r
-                .dir
-                .root()
-                .join(format!("test-{stem}-u{}", r.best.updates));
+            let out = r.dir.root().join(format!(
+                "test-{stem}-u{}{}",
+                r.best.updates,
+                eps_suffix(args.test_epsilon)
+            ));
             let config = r.config.display().to_string();
             let weights = crate::cli::export_run::snapshot_file(&r.dir, &r.best)
                 .display()
@@ -306,6 +326,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     &config,
                     "--weights",
                     &weights,
+                    &format!("--epsilon={}", args.test_epsilon),
                 ],
                 &episodes,
                 &out,
@@ -315,9 +336,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .position(|v| *v == r.variant)
                 .unwrap_or(order.len());
             let rank = 2 * rank + usize::from(r.semantics == Segmentation::Estimated);
-            rows.entry((rank, row_name(&r.variant, r.semantics)))
-                .or_default()
-                .push((r.seed, res));
+            let mut name = row_name(&r.variant, r.semantics);
+            if args.test_epsilon > 0.0 {
+                name += &format!(" (test ε {})", args.test_epsilon);
+            }
+            rows.entry((rank, name)).or_default().push((r.seed, res));
         }
         for (i, b) in args.baselines.iter().filter(|b| !b.is_empty()).enumerate() {
             for (j, &sem) in baseline_semantics.iter().enumerate() {
@@ -341,10 +364,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         }
         let mut md = format!(
-            "# Table I on {}{}\n\nSuccess rate / SPL with bootstrap 95 % intervals (runs of one variant pooled: seeds, then episodes resampled). Runs: {}.\n\n| Model | seeds |",
+            "# Table I on {}{}\n\nSuccess rate / SPL with bootstrap 95 % intervals (runs of one variant pooled: seeds, then episodes resampled). {}Runs: {}.\n\n| Model | seeds |",
             episodes.display(),
             args.limit
                 .map_or(String::new(), |n| format!(" (first {n} episodes only)")),
+            if args.test_epsilon > 0.0 {
+                format!(
+                    "The trained rows act ε-greedily at test (ε = {}, seeded per episode); the baselines as always. ",
+                    args.test_epsilon
+                )
+            } else {
+                "The trained rows act greedily. ".to_string()
+            },
             runs.iter()
                 .map(|r| format!(
                     "{} ({}, seed {}, snapshot at {} updates: val SPL {:.3})",
@@ -390,7 +421,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 false_stops as f64 / stops.max(1) as f64
             );
         }
-        let path = args.out.join(format!("table-{stem}.md"));
+        let path = args
+            .out
+            .join(format!("table-{stem}{}.md", eps_suffix(args.test_epsilon)));
         write_atomic(&path, &md)?;
         println!("{md}");
         tracing::info!("wrote {}", path.display());
