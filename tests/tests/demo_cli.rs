@@ -37,6 +37,8 @@ fn demo_puts_the_shipped_agent_beside_frontier_and_draws_one_episode() {
         "12",
         "--jobs",
         "1",
+        "--epsilon",
+        "0.3",
         "--quiet",
     ];
     let o = run_bin("actor", &args).unwrap();
@@ -45,7 +47,7 @@ fn demo_puts_the_shipped_agent_beside_frontier_and_draws_one_episode() {
     let rows: Vec<&str> = table.lines().filter(|l| l.starts_with("| ")).collect();
     assert_eq!(rows.len(), 3, "{table}");
     assert!(
-        rows[1].starts_with("| sscnav |") && rows[1].ends_with("| 2 |"),
+        rows[1].starts_with("| sscnav (test ε 0.3) |") && rows[1].ends_with("| 2 |"),
         "{table}"
     );
     assert!(
@@ -76,6 +78,17 @@ fn demo_puts_the_shipped_agent_beside_frontier_and_draws_one_episode() {
     for f in ["path.png", "episode.gif"] {
         assert!(figures[0].join(f).metadata().unwrap().len() > 1000, "{f}");
     }
+    // The figures replay the evaluated episode: same seeded ε draws, same outcome.
+    let drawn: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(figures[0].join("result.json")).unwrap())
+            .unwrap();
+    let evaluated: serde_json::Value = std::fs::read_to_string(out.join("sscnav/results.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .find(|v| v["episode_id"] == drawn["episode_id"])
+        .unwrap();
+    assert_eq!(drawn, evaluated);
     // Rerunning resumes every evaluation instead of redoing it.
     let o = run_bin("actor", &args).unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

@@ -31,6 +31,12 @@ pub struct Args {
     /// Output directory.
     #[arg(long, default_value = "runs/demo")]
     pub out: PathBuf,
+    /// Test-time ε of the SSCNav agent (a uniformly random action with this probability,
+    /// seeded per episode: the DQN papers' evaluation ε, chosen on validation houses, where it
+    /// beat the greedy policy at every snapshot tried); 0 is the greedy policy the paper
+    /// evaluates.
+    #[arg(long, default_value_t = 0.05)]
+    pub epsilon: f64,
     /// Baselines beside it, comma-separated (none: empty).
     #[arg(long, value_delimiter = ',', default_value = "frontier")]
     pub beside: Vec<String>,
@@ -110,7 +116,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut argv = common.clone();
         argv.extend(["--out".into(), path_arg(&out), "--agent".into()]);
         if agent == SSCNAV {
-            argv.extend(["dqn".into(), "--weights".into(), path_arg(&args.weights)]);
+            argv.extend([
+                "dqn".into(),
+                "--weights".into(),
+                path_arg(&args.weights),
+                format!("--epsilon={}", args.epsilon),
+            ]);
         } else {
             argv.push(agent.clone());
         }
@@ -118,7 +129,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let (summary, _) = super::eval::evaluate_args(parse("eval", &argv)?)
             .with_context(|| format!("evaluating {agent}"))?;
         let mut table = summary.table;
-        table.model = agent.clone();
+        table.model = if agent == SSCNAV && args.epsilon > 0.0 {
+            format!("{agent} (test ε {})", args.epsilon)
+        } else {
+            agent.clone()
+        };
         if agent == SSCNAV {
             sscnav_results = summary.results;
         }
@@ -126,13 +141,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let side = Table::side_by_side(&tables);
     let md = format!(
-        "# The shipped SSCNav agent on {}{}\n\nWeights {} (run file {}), greedy; success / SPL, \
+        "# The shipped SSCNav agent on {}{}\n\nWeights {} (run file {}), {}; success / SPL, \
          Avg over episodes with its bootstrap 95 % interval.\n\n{side}",
         args.episodes.display(),
         args.limit
             .map_or(String::new(), |n| format!(" (first {n} episodes)")),
         args.weights.display(),
         args.run_file.display(),
+        if args.epsilon > 0.0 {
+            format!(
+                "ε-greedy at test (ε = {}, seeded per episode)",
+                args.epsilon
+            )
+        } else {
+            "greedy".to_string()
+        },
     );
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -174,6 +197,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .to_string(),
         "--every".into(),
         "2".into(),
+        format!("--epsilon={}", args.epsilon),
     ];
     if rf.run.segmentation == sscnav_common::segmentation::Segmentation::Estimated {
         argv.extend(["--segmentation".into(), "estimated".into()]);

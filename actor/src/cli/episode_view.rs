@@ -41,6 +41,9 @@ pub struct Args {
     /// dqn: the run file (preset, variant, completion weights).
     #[arg(long)]
     pub run_file: Option<PathBuf>,
+    /// dqn: test-time ε (as `actor eval --epsilon`; 0: greedy).
+    #[arg(long, default_value_t = 0.0)]
+    pub epsilon: f64,
     /// Episode file (JSON).
     #[arg(long)]
     pub episodes: PathBuf,
@@ -113,7 +116,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             run_file_path: run_file,
             weights,
         };
-        Box::new(spec.greedy_agent()?)
+        Box::new(spec.evaluation_agent(args.epsilon)?)
+    } else if args.epsilon != 0.0 {
+        anyhow::bail!("--epsilon is for --agent dqn (not {})", args.agent);
     } else {
         make_agent(&args.agent)?
     };
