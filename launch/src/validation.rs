@@ -138,7 +138,7 @@ pub fn evaluate_pending(
         }
         let snapshot = crate::rundir::absolute(&snapshot)?;
         let out = vdir.join(format!("u{updates:08}"));
-        let status = Command::new(&actor)
+        let mut child = Command::new(&actor)
             .args(["eval", "--agent", "dqn", "--quiet", "--run-file"])
             .arg(config)
             .arg("--weights")
@@ -152,11 +152,13 @@ pub fn evaluate_pending(
             .args(["--threads", "1"])
             .env("RAYON_NUM_THREADS", "1")
             .stdout(std::process::Stdio::null())
-            .status()
+            .spawn()
             .with_context(|| format!("running {}", actor.display()))?;
-        if stop() {
+        let Some(status) = wait_unless_stopped(&mut child, stop)? else {
+            // Asked to stop: the evaluation is ended with us (its results so far stay in
+            // `results.jsonl`, and the next validator resumes them).
             break;
-        }
+        };
         anyhow::ensure!(
             status.success(),
             "validation of {} failed ({status})",
@@ -179,6 +181,26 @@ pub fn evaluate_pending(
         write_outputs(dir)?;
     }
     Ok(n)
+}
+
+/// Wait for `child`, polling `stop()`: when it says stop, kill the child, reap it and return
+/// `None` (so a stopped validator never leaves an evaluation running on its own).
+fn wait_unless_stopped(
+    child: &mut std::process::Child,
+    stop: &dyn Fn() -> bool,
+) -> anyhow::Result<Option<std::process::ExitStatus>> {
+    loop {
+        if let Some(status) = child.try_wait().context("waiting for the evaluation")? {
+            return Ok((!stop()).then_some(status));
+        }
+        if stop() {
+            // Already gone is fine; the wait reaps it either way.
+            let _ = child.kill();
+            child.wait().context("reaping the stopped evaluation")?;
+            return Ok(None);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
 }
 
 fn append_line(path: &Path, line: &str) -> anyhow::Result<()> {
@@ -228,6 +250,31 @@ mod tests {
             spl,
             snapshot: PathBuf::from(format!("q-{updates}")),
         }
+    }
+
+    #[test]
+    fn a_stopped_validator_ends_its_evaluation_instead_of_leaving_it_running() {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        // A finished child is its status while nobody asks to stop.
+        let mut done = Command::new("true").spawn().unwrap();
+        let status = wait_unless_stopped(&mut done, &|| false).unwrap();
+        assert!(status.is_some_and(|s| s.success()));
+        // A long one is killed and reaped as soon as stop() says so.
+        let mut long = Command::new("sleep").arg("600").spawn().unwrap();
+        let pid = long.id();
+        let asked = AtomicBool::new(false);
+        let polls = std::sync::atomic::AtomicUsize::new(0);
+        let stop = || {
+            if polls.fetch_add(1, Ordering::SeqCst) == 3 {
+                asked.store(true, Ordering::SeqCst);
+            }
+            asked.load(Ordering::SeqCst)
+        };
+        assert!(wait_unless_stopped(&mut long, &stop).unwrap().is_none());
+        let status = long.try_wait().unwrap().expect("reaped");
+        assert!(!status.success(), "killed, not finished");
+        // No process of that id is left (reaped, not a zombie).
+        assert!(!Path::new(&format!("/proc/{pid}")).exists());
     }
 
     #[test]
