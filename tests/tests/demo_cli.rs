@@ -11,16 +11,33 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// The shipped agent's files and the validation episodes the tests run it on.
+struct Shipped {
+    weights: PathBuf,
+    run_file: PathBuf,
+    episodes: PathBuf,
+}
+
+impl Shipped {
+    fn new() -> Shipped {
+        let r = root();
+        Shipped {
+            weights: r.join("weights/sscnav-default.safetensors"),
+            run_file: r.join("weights/sscnav-default.toml"),
+            episodes: r.join("data/episodes/val.json"),
+        }
+    }
+}
+
 #[test]
 fn demo_puts_the_shipped_agent_beside_frontier_and_draws_one_episode() {
     let dir = temp_dir("demo").unwrap();
     let out = dir.join("demo");
-    let r = root();
-    let (weights, run_file, episodes) = (
-        r.join("weights/sscnav-default.safetensors"),
-        r.join("weights/sscnav-default.toml"),
-        r.join("data/episodes/val.json"),
-    );
+    let Shipped {
+        weights,
+        run_file,
+        episodes,
+    } = Shipped::new();
     let args = [
         "demo",
         "--weights",
@@ -153,12 +170,11 @@ fn the_shipped_weights_are_the_snapshot_validation_chose_among_the_sscnav_runs()
 #[test]
 fn a_test_time_epsilon_is_seeded_per_episode_and_kept_apart_from_greedy_results() {
     let dir = temp_dir("dqn-epsilon").unwrap();
-    let r = root();
-    let (weights, run_file, episodes) = (
-        r.join("weights/sscnav-default.safetensors"),
-        r.join("weights/sscnav-default.toml"),
-        r.join("data/episodes/val.json"),
-    );
+    let Shipped {
+        weights,
+        run_file,
+        episodes,
+    } = Shipped::new();
     let eval = |eps: &str, out: &Path| {
         let eps = format!("--epsilon={eps}");
         run_bin(

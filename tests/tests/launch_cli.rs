@@ -833,18 +833,24 @@ fn a_run_with_a_validation_section_writes_its_curve_and_chooses_a_snapshot() {
     )
     .unwrap();
     let report2 = run.root.join("report2");
-    launch(&[
-        "report".as_ref(),
-        record.as_os_str(),
-        "--out".as_ref(),
-        report2.as_os_str(),
-        "--episodes".as_ref(),
-        test_eps.as_os_str(),
-        "--baselines".as_ref(),
-        "".as_ref(),
-        "--limit".as_ref(),
-        "3".as_ref(),
-    ]);
+    // The record's report without baselines, on the first 3 test episodes, plus `extra`.
+    let record_report = |extra: &[&str]| {
+        let mut args: Vec<&std::ffi::OsStr> = vec![
+            "report".as_ref(),
+            record.as_os_str(),
+            "--out".as_ref(),
+            report2.as_os_str(),
+            "--episodes".as_ref(),
+            test_eps.as_os_str(),
+            "--baselines".as_ref(),
+            "".as_ref(),
+            "--limit".as_ref(),
+            "3".as_ref(),
+        ];
+        args.extend(extra.iter().map(std::ffi::OsStr::new));
+        launch(&args);
+    };
+    record_report(&[]);
     let outcome = |p: &Path| -> Vec<(bool, f64)> {
         jsonl(p)
             .iter()
@@ -857,20 +863,7 @@ fn a_run_with_a_validation_section_writes_its_curve_and_chooses_a_snapshot() {
     assert_eq!(outcome(&again), outcome(&evaluated));
     // With a test-time ε the trained row is evaluated again into a directory and table of
     // its own, named for it; the greedy ones stay as they were.
-    launch(&[
-        "report".as_ref(),
-        record.as_os_str(),
-        "--out".as_ref(),
-        report2.as_os_str(),
-        "--episodes".as_ref(),
-        test_eps.as_os_str(),
-        "--baselines".as_ref(),
-        "".as_ref(),
-        "--limit".as_ref(),
-        "3".as_ref(),
-        "--test-epsilon".as_ref(),
-        "0.5".as_ref(),
-    ]);
+    record_report(&["--test-epsilon", "0.5"]);
     let eps_table = std::fs::read_to_string(report2.join("table-test-eps0.5.md")).unwrap();
     assert!(
         eps_table.contains("| SSCNav (test ε 0.5) | 7 |") && eps_table.contains("ε = 0.5"),

@@ -199,14 +199,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "2".into(),
         format!("--epsilon={}", args.epsilon),
     ];
-    if rf.run.segmentation == sscnav_common::segmentation::Segmentation::Estimated {
-        argv.extend(["--segmentation".into(), "estimated".into()]);
-        if let Some(w) = &rf.run.segmentation_weights {
-            argv.extend([
-                "--segmentation-weights".into(),
-                path_arg(&rf.resolve(&args.run_file, w)),
-            ]);
-        }
+    // The semantics `actor eval` took from the run file (episode-view's default is gt).
+    let semantics = super::eval::semantics_of(None, None, Some((&rf, args.run_file.as_path())));
+    if let Some(w) = &semantics.weights {
+        argv.extend([
+            "--segmentation".into(),
+            "estimated".into(),
+            "--segmentation-weights".into(),
+            path_arg(w),
+        ]);
     }
     tracing::info!("drawing episode {figure}");
     super::episode_view::run(parse("episode-view", &argv)?)

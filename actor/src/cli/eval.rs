@@ -76,9 +76,6 @@ pub const DEFAULT_SEGMENTATION_WEIGHTS: &str = "weights/segmentation-default.saf
 /// fingerprints), the guided agents' on their parameters and networks; empty for the other
 /// agents.
 fn dqn_identity(args: &Args) -> anyhow::Result<String> {
-    if args.agent != "dqn" && args.epsilon != 0.0 {
-        anyhow::bail!("--epsilon is for --agent dqn (not {})", args.agent);
-    }
     if let Some(kind) = GuideArgs::guidance(&args.agent) {
         return args.guide.identity(kind);
     }
@@ -117,31 +114,44 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The semantics an evaluation runs with: the flags where given, else the run file's
+/// (`run.segmentation`, `run.segmentation_weights` resolved against the file), else ground
+/// truth and [`DEFAULT_SEGMENTATION_WEIGHTS`].
+pub fn semantics_of(
+    kind: Option<Segmentation>,
+    weights: Option<PathBuf>,
+    run_file: Option<(&sscnav_common::runfile::RunFile, &std::path::Path)>,
+) -> SemanticsSpec {
+    SemanticsSpec::new(
+        kind.or(run_file.map(|(r, _)| r.run.segmentation))
+            .unwrap_or_default(),
+        weights
+            .or(run_file.and_then(|(r, path)| {
+                r.run
+                    .segmentation_weights
+                    .as_ref()
+                    .map(|w| r.resolve(path, w))
+            }))
+            .unwrap_or_else(|| PathBuf::from(DEFAULT_SEGMENTATION_WEIGHTS)),
+    )
+}
+
 /// Evaluate as `actor eval` does (results written to `args.out`, resumable), printing
 /// nothing; returns the summary and the output directory.
 pub fn evaluate_args(args: Args) -> anyhow::Result<(EvalSummary, PathBuf)> {
+    if args.agent != "dqn" && args.epsilon != 0.0 {
+        anyhow::bail!("--epsilon is for --agent dqn (not {})", args.agent);
+    }
     let rf = match &args.run_file {
         Some(p) => Some(sscnav_common::runfile::RunFile::load(p)?),
         None => None,
     };
     let a = rf.as_ref().map(|r| &r.actors);
     let identity = dqn_identity(&args)?;
-    let semantics = SemanticsSpec::new(
-        args.segmentation
-            .or(rf.as_ref().map(|r| r.run.segmentation))
-            .unwrap_or_default(),
-        args.segmentation_weights
-            .clone()
-            .or(rf
-                .as_ref()
-                .zip(args.run_file.as_ref())
-                .and_then(|(r, path)| {
-                    r.run
-                        .segmentation_weights
-                        .as_ref()
-                        .map(|w| r.resolve(path, w))
-                }))
-            .unwrap_or_else(|| PathBuf::from(DEFAULT_SEGMENTATION_WEIGHTS)),
+    let semantics = semantics_of(
+        args.segmentation,
+        args.segmentation_weights.clone(),
+        rf.as_ref().zip(args.run_file.as_deref()),
     );
     let cfg = EvalConfig {
         agent: args.agent,

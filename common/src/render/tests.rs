@@ -29,7 +29,6 @@ fn both(house: &House, cam: &Camera, pose: &Pose, rgb: bool) -> (Frame, Frame) {
     (a, b)
 }
 
-/// `(pixels whose ids differ, largest depth difference where ids agree)`.
 /// Pixels whose ids differ or whose depths differ by more than `tol` metres.
 fn edge_pixels(a: &Frame, b: &Frame, tol: f32) -> usize {
     (0..a.len())
@@ -37,6 +36,7 @@ fn edge_pixels(a: &Frame, b: &Frame, tol: f32) -> usize {
         .count()
 }
 
+/// `(pixels whose ids differ, largest depth difference where ids agree)`.
 fn compare(a: &Frame, b: &Frame) -> (usize, f32) {
     let mut wrong = 0;
     let mut worst = 0.0f32;
