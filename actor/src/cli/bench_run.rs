@@ -77,6 +77,15 @@ pub struct RunArgs {
     /// The segmentation network for `estimated`.
     #[arg(long, default_value = super::eval::DEFAULT_SEGMENTATION_WEIGHTS)]
     pub segmentation_weights: PathBuf,
+    /// Time the fast path alone (the dense reference columns read "–"): for a profile of
+    /// what actors and the learner run, without the reference's samples beside it.
+    #[arg(long)]
+    pub fast_only: bool,
+}
+
+/// A dense-reference cell, or "–" where the reference was not timed (`--fast-only`).
+fn dense_cell(value: String, skipped: bool) -> String {
+    if skipped { "–".into() } else { value }
 }
 
 fn parse_variant(s: &str) -> anyhow::Result<Variant> {
@@ -117,7 +126,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     } else {
         None
     };
-    let mut completer_dense = completer.clone().map(|mut c| {
+    let mut completer_dense = completer.clone().filter(|_| !args.fast_only).map(|mut c| {
         c.set_input_path(InputPath::Dense);
         c
     });
@@ -198,10 +207,12 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             let q = qnet.q_of_state(&state)?;
             let action = actions.to_env_action(argmax(&q), &obs.pose, &map)?;
             t[5] += c.elapsed().as_secs_f64();
-            let c = Instant::now();
-            let state_d = build()?;
-            std::hint::black_box(argmax(&qnet_dense.q_of_state(&state_d)?));
-            td[1] += c.elapsed().as_secs_f64();
+            if !args.fast_only {
+                let c = Instant::now();
+                let state_d = build()?;
+                std::hint::black_box(argmax(&qnet_dense.q_of_state(&state_d)?));
+                td[1] += c.elapsed().as_secs_f64();
+            }
             states.push(state);
             let c = Instant::now();
             let r = env.step(action)?;
@@ -260,25 +271,32 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     .zip(t)
     .zip(dense_of)
     {
-        let speed = if x > 0.0 && d != x {
+        let dense = args.fast_only && d != x;
+        let speed = if x > 0.0 && d != x && !dense {
             format!("{:.1}×", d / x)
         } else {
             "–".into()
         };
         println!(
-            "| {name} | {:.1} | {:.1} | {:.0} % | {speed} |",
-            per(d),
+            "| {name} | {} | {:.1} | {:.0} % | {speed} |",
+            dense_cell(format!("{:.1}", per(d)), dense),
             per(x),
             100.0 * x / total
         );
     }
     println!(
-        "| **full step** | **{:.1} ({:.1} steps/s)** | **{:.1} ({:.1} steps/s)** | | **{:.1}×** |\n",
-        per(total_d),
-        steps as f64 / total_d,
+        "| **full step** | {} | **{:.1} ({:.1} steps/s)** | | {} |\n",
+        dense_cell(
+            format!(
+                "**{:.1} ({:.1} steps/s)**",
+                per(total_d),
+                steps as f64 / total_d
+            ),
+            args.fast_only
+        ),
         per(total),
         steps as f64 / total,
-        total_d / total
+        dense_cell(format!("**{:.1}×**", total_d / total), args.fast_only)
     );
 
     // Learner updates on the states just seen, the two paths alternating on the same batches.
@@ -310,9 +328,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         let c = Instant::now();
         trainer.update(&batch)?;
         times.push(c.elapsed().as_secs_f64());
-        let c = Instant::now();
-        trainer_dense.update(&batch)?;
-        times_d.push(c.elapsed().as_secs_f64());
+        if !args.fast_only {
+            let c = Instant::now();
+            trainer_dense.update(&batch)?;
+            times_d.push(c.elapsed().as_secs_f64());
+        }
     }
     // The first update warms caches and thread-local buffers: report the rest.
     let mean = |times: &[f64]| {
@@ -320,20 +340,25 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         timed.iter().sum::<f64>() / timed.len() as f64
     };
     let (m, md) = (mean(&times), mean(&times_d));
+    let off = args.fast_only;
     let bytes = state_len(cells, TOP_K);
     println!("| learner | dense reference | fast | speed-up |");
     println!("|---|---:|---:|---:|");
     println!(
-        "| double-DQN update, batch {} (ms) | {:.0} | {:.0} | {:.1}× |",
+        "| double-DQN update, batch {} (ms) | {} | {:.0} | {} |",
         args.batch,
-        1e3 * md,
+        dense_cell(format!("{:.0}", 1e3 * md), off),
         1e3 * m,
-        md / m
+        dense_cell(format!("{:.1}×", md / m), off)
     );
-    println!("| updates / s | {:.2} | {:.2} | |", 1.0 / md, 1.0 / m);
     println!(
-        "| sampled transitions / s (updates × batch) | {:.0} | {:.0} | |",
-        args.batch as f64 / md,
+        "| updates / s | {} | {:.2} | |",
+        dense_cell(format!("{:.2}", 1.0 / md), off),
+        1.0 / m
+    );
+    println!(
+        "| sampled transitions / s (updates × batch) | {} | {:.0} | |",
+        dense_cell(format!("{:.0}", args.batch as f64 / md), off),
         args.batch as f64 / m
     );
     println!(
