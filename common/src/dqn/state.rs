@@ -205,15 +205,44 @@ impl CompactState {
 /// probabilities: `(labels[j][i], probs[j][i])` for rank `j`. Channels are visited in order
 /// and a value takes a rank only when strictly greater than its holder, which then shifts
 /// down with the ranks below it, as a stable insertion does; the loop runs over cells with
-/// selects instead of branches, so it vectorises.
+/// selects instead of branches, so it vectorises. With AVX-512, 16 cells at a time keep their
+/// ranks in registers; AVX2 and the baseline compile the portable loop
+/// ([`crate::mapping::simd`]): the same comparisons and selects, so every level gives the
+/// same result.
 pub fn top_k_channels(p: &[f32], n: usize) -> ([Vec<u8>; TOP_K], [Vec<f32>; TOP_K]) {
     let mut bl: [Vec<u8>; TOP_K] = std::array::from_fn(|_| vec![0u8; n]);
     let mut bp: [Vec<f32>; TOP_K] = std::array::from_fn(|_| vec![f32::NEG_INFINITY; n]);
+    let p = &p[..NUM_CHANNELS * n];
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn avx2(p: &[f32], n: usize, bl: &mut [Vec<u8>; TOP_K], bp: &mut [Vec<f32>; TOP_K]) {
+        top_k_rows(p, n, 0..n, bl, bp);
+    }
+    crate::mapping::simd::dispatch!(
+        top_k_avx512(p, n, &mut bl, &mut bp),
+        avx2(p, n, &mut bl, &mut bp),
+        top_k_rows(p, n, 0..n, &mut bl, &mut bp)
+    );
+    (bl, bp)
+}
+
+/// The loop of [`top_k_channels`] on cells `cells` (inlined into each compiled version): the
+/// ranks stream through memory once per channel.
+#[inline(always)]
+fn top_k_rows(
+    p: &[f32],
+    n: usize,
+    cells: std::ops::Range<usize>,
+    bl: &mut [Vec<u8>; TOP_K],
+    bp: &mut [Vec<f32>; TOP_K],
+) {
+    let [l0, l1, l2, l3] = bl;
+    let [p0, p1, p2, p3] = bp;
+    let (l0, l1, l2, l3) = (&mut l0[..n], &mut l1[..n], &mut l2[..n], &mut l3[..n]);
+    let (p0, p1, p2, p3) = (&mut p0[..n], &mut p1[..n], &mut p2[..n], &mut p3[..n]);
     for ch in 0..NUM_CHANNELS {
         let row = &p[ch * n..(ch + 1) * n];
-        let [l0, l1, l2, l3] = &mut bl;
-        let [p0, p1, p2, p3] = &mut bp;
-        for i in 0..n {
+        for i in cells.clone() {
             // Once the channel's value takes a rank, every rank below shifts down by one.
             let (mut v, mut l, mut shifting) = (row[i], ch as u8, false);
             for (bl, bp) in [
@@ -234,7 +263,49 @@ pub fn top_k_channels(p: &[f32], n: usize) -> ([Vec<u8>; TOP_K], [Vec<f32>; TOP_
             }
         }
     }
-    (bl, bp)
+}
+
+/// [`top_k_rows`] with AVX-512 intrinsics: 16 cells at a time keep their ranks in registers
+/// while every channel passes (the same comparisons and selects, so the same result); the
+/// cells after the last whole 16 take the portable loop.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl,avx512dq")]
+fn top_k_avx512(p: &[f32], n: usize, bl: &mut [Vec<u8>; TOP_K], bp: &mut [Vec<f32>; TOP_K]) {
+    use std::arch::x86_64::*;
+    const B: usize = 16;
+    let whole = n / B * B;
+    for i0 in (0..whole).step_by(B) {
+        let mut rp = [_mm512_set1_ps(f32::NEG_INFINITY); TOP_K];
+        let mut rl = [_mm512_setzero_si512(); TOP_K];
+        for ch in 0..NUM_CHANNELS {
+            let row = &p[ch * n + i0..ch * n + i0 + B];
+            #[allow(unsafe_code)]
+            // SAFETY: `row` holds 16 f32 (the slice above is bounds-checked).
+            let mut v = unsafe { _mm512_loadu_ps(row.as_ptr()) };
+            let mut l = _mm512_set1_epi32(ch as i32);
+            let mut shifting: __mmask16 = 0;
+            for j in 0..TOP_K {
+                let gt = shifting | _mm512_cmp_ps_mask::<_CMP_GT_OQ>(v, rp[j]);
+                shifting = gt;
+                let (ov, ol) = (rp[j], rl[j]);
+                rp[j] = _mm512_mask_blend_ps(gt, ov, v);
+                rl[j] = _mm512_mask_blend_epi32(gt, ol, l);
+                v = _mm512_mask_blend_ps(gt, v, ov);
+                l = _mm512_mask_blend_epi32(gt, l, ol);
+            }
+        }
+        for j in 0..TOP_K {
+            let (dp, dl) = (&mut bp[j][i0..i0 + B], &mut bl[j][i0..i0 + B]);
+            #[allow(unsafe_code)]
+            // SAFETY: `dp` holds 16 f32 and `dl` 16 bytes (bounds-checked slices above);
+            // labels are below 41, so narrowing each 32-bit lane to a byte keeps it.
+            unsafe {
+                _mm512_storeu_ps(dp.as_mut_ptr(), rp[j]);
+                _mm_storeu_si128(dl.as_mut_ptr().cast(), _mm512_cvtepi32_epi8(rl[j]));
+            }
+        }
+    }
+    top_k_rows(p, n, whole..n, bl, bp);
 }
 
 /// Expand compact-state `bytes` (checked by [`CompactState::from_bytes`] or built by

@@ -207,18 +207,24 @@ fn top_k_by_insertion(p: &[f32], n: usize, i: usize) -> [(u8, f32); TOP_K] {
 proptest! {
     #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
     /// The vectorised top-k equals the stable insertion, ties included (values drawn from a
-    /// few levels so that ties are common).
+    /// few levels so that ties are common), at every compiled SIMD level; 37 cells leave a
+    /// remainder after whole vectors of 4, 8 and 16.
     #[test]
     fn the_vectorised_top_k_equals_the_stable_insertion(
-        levels in proptest::collection::vec(0u8..6, NUM_CHANNELS * 16),
+        levels in proptest::collection::vec(0u8..6, NUM_CHANNELS * 37),
     ) {
-        let n = 16;
+        use crate::mapping::simd::{Level, capped};
+        let n = 37;
         let p: Vec<f32> = levels.iter().map(|&l| f32::from(l) / 5.0).collect();
-        let (bl, bp) = top_k_channels(&p, n);
-        for i in 0..n {
-            let want = top_k_by_insertion(&p, n, i);
-            for j in 0..TOP_K {
-                prop_assert_eq!((bl[j][i], bp[j][i]), want[j], "cell {} rank {}", i, j);
+        for level in [Level::Avx512, Level::Avx2, Level::Baseline] {
+            let (bl, bp) = capped(level, || top_k_channels(&p, n));
+            for i in 0..n {
+                let want = top_k_by_insertion(&p, n, i);
+                for j in 0..TOP_K {
+                    prop_assert_eq!(
+                        (bl[j][i], bp[j][i]), want[j], "{:?}: cell {} rank {}", level, i, j
+                    );
+                }
             }
         }
     }

@@ -489,6 +489,7 @@ impl ModuleT for ResBlock {
 pub struct UpBlock {
     conv: ConvBnRelu,
     backend: ConvBackend,
+    phase_cache: super::upconv::PhaseCache,
 }
 
 impl UpBlock {
@@ -507,6 +508,7 @@ impl UpBlock {
                 vb.pp("conv"),
             )?,
             backend,
+            phase_cache: super::upconv::PhaseCache::default(),
         })
     }
 
@@ -556,7 +558,12 @@ impl UpBlock {
                 let ws = w.narrow(1, cu, cs)?.contiguous()?;
                 // The up-sampled half without the up-sampled image ([`super::upconv`]).
                 let up = if (conv.cfg.kernel, s, p) == (3, 1, 1) && x.dtype() == DType::F32 {
-                    super::upconv::upsample_conv3x3(x, &wu, conv.bias.as_ref())?
+                    super::upconv::upsample_conv3x3_cached(
+                        x,
+                        &wu,
+                        conv.bias.as_ref(),
+                        Some(&self.phase_cache),
+                    )?
                 } else {
                     conv2d(&upsample2x(x, self.backend)?, &wu, conv.bias.as_ref(), s, p)?
                 };

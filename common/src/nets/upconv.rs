@@ -31,6 +31,17 @@ const TAPS: [[&[usize]; 2]; 2] = [[&[0], &[1, 2]], [&[0, 1], &[2]]];
 /// `conv2d(upsample_nearest2x(u), w, bias, stride 1, padding 1)` for `u` (b, c, h, w) and `w`
 /// (o, c, 3, 3), with gradients for `u`, `w` and `bias`.
 pub fn upsample_conv3x3(u: &Tensor, w: &Tensor, bias: Option<&Tensor>) -> Result<Tensor> {
+    upsample_conv3x3_cached(u, w, bias, None)
+}
+
+/// [`upsample_conv3x3`] keeping the phase kernels in `cache` for as long as `w`'s values do
+/// not change (a layer calls it with its own cache; gradients are unchanged).
+pub fn upsample_conv3x3_cached(
+    u: &Tensor,
+    w: &Tensor,
+    bias: Option<&Tensor>,
+    cache: Option<&PhaseCache>,
+) -> Result<Tensor> {
     let (o, c, kh, kw) = w.dims4()?;
     if (kh, kw) != (3, 3) || u.dim(1)? != c {
         candle_core::bail!(
@@ -40,7 +51,9 @@ pub fn upsample_conv3x3(u: &Tensor, w: &Tensor, bias: Option<&Tensor>) -> Result
             u.dim(1)?
         );
     }
-    let wall = phase_kernels(w)?;
+    let wall = w.contiguous()?.apply_op1(PhaseKernels {
+        cache: cache.cloned(),
+    })?;
     let phases = conv2d(u, &wall, None, 1, 1)?;
     let y = phases.apply_op1(PhaseShuffle { o })?;
     match bias {
@@ -52,10 +65,18 @@ pub fn upsample_conv3x3(u: &Tensor, w: &Tensor, bias: Option<&Tensor>) -> Result
 /// The stacked phase kernels `(4·o, c, 2, 2)` of a 3×3 weight `(o, c, 3, 3)`: row block
 /// `(2·py + px)·o` holds phase `(py, px)`.
 pub fn phase_kernels(w: &Tensor) -> Result<Tensor> {
-    w.contiguous()?.apply_op1(PhaseKernels)
+    w.contiguous()?.apply_op1(PhaseKernels { cache: None })
 }
 
-struct PhaseKernels;
+/// What a layer keeps between calls: the 3×3 weight its phase kernels were built from and
+/// those kernels. Checked against the weight's values on every call, so a changed weight (a
+/// training step, new weights from the learner) is never served stale kernels.
+#[derive(Debug, Clone, Default)]
+pub struct PhaseCache(std::sync::Arc<std::sync::Mutex<Option<(Vec<f32>, Vec<f32>)>>>);
+
+struct PhaseKernels {
+    cache: Option<PhaseCache>,
+}
 
 impl CustomOp1 for PhaseKernels {
     fn name(&self) -> &'static str {
@@ -74,28 +95,16 @@ impl CustomOp1 for PhaseKernels {
             candle_core::bail!("{}: f32 only", self.name());
         }
         let w = contiguous_slice::<f32>(self.name(), s, l)?;
-        let mut out = vec![0f32; 4 * o * c * 4];
-        for (py, rows) in TAPS.iter().enumerate() {
-            for (px, cols) in TAPS.iter().enumerate() {
-                let ph = 2 * py + px;
-                for oc in 0..o * c {
-                    let src = &w[oc * 9..oc * 9 + 9];
-                    let dst = &mut out[(ph * o * c + oc) * 4..(ph * o * c + oc) * 4 + 4];
-                    for a in 0..2 {
-                        for b in 0..2 {
-                            let mut sum = 0f32;
-                            for &ky in rows[a] {
-                                for &kx in cols[b] {
-                                    sum += src[ky * 3 + kx];
-                                }
-                            }
-                            dst[a * 2 + b] = sum;
-                        }
-                    }
-                }
-            }
+        let shape = Shape::from((4 * o, c, 2, 2));
+        let Some(cache) = &self.cache else {
+            return Ok((CpuStorage::F32(phase_kernel_values(w, o, c)), shape));
+        };
+        let mut slot = cache.0.lock().unwrap_or_else(|p| p.into_inner());
+        if !slot.as_ref().is_some_and(|(cw, _)| cw.as_slice() == w) {
+            *slot = Some((w.to_vec(), phase_kernel_values(w, o, c)));
         }
-        Ok((CpuStorage::F32(out), Shape::from((4 * o, c, 2, 2))))
+        let out = slot.as_ref().map(|(_, k)| k.clone()).unwrap_or_default();
+        Ok((CpuStorage::F32(out), shape))
     }
 
     fn bwd(&self, arg: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
@@ -105,6 +114,32 @@ impl CustomOp1 for PhaseKernels {
                 .apply_op1_no_bwd(&PhaseKernelsGrad { o, c })?,
         ))
     }
+}
+
+/// The values of [`phase_kernels`] of a contiguous `(o, c, 3, 3)` weight.
+fn phase_kernel_values(w: &[f32], o: usize, c: usize) -> Vec<f32> {
+    let mut out = vec![0f32; 4 * o * c * 4];
+    for (py, rows) in TAPS.iter().enumerate() {
+        for (px, cols) in TAPS.iter().enumerate() {
+            let ph = 2 * py + px;
+            for oc in 0..o * c {
+                let src = &w[oc * 9..oc * 9 + 9];
+                let dst = &mut out[(ph * o * c + oc) * 4..(ph * o * c + oc) * 4 + 4];
+                for a in 0..2 {
+                    for b in 0..2 {
+                        let mut sum = 0f32;
+                        for &ky in rows[a] {
+                            for &kx in cols[b] {
+                                sum += src[ky * 3 + kx];
+                            }
+                        }
+                        dst[a * 2 + b] = sum;
+                    }
+                }
+            }
+        }
+    }
+    out
 }
 
 /// `d wall (4o, c, 2, 2) -> d w (o, c, 3, 3)`: each 3×3 tap collects the phase taps it is
@@ -298,6 +333,30 @@ mod tests {
             g.get(wt.as_tensor()).unwrap().clone(),
             g.get(bias.as_tensor()).unwrap().clone(),
         ]
+    }
+
+    /// A layer's cache serves its phase kernels while the weight stays, and rebuilds them
+    /// when the weight's values change (a training step): values and gradients equal the
+    /// uncached op's after each change.
+    #[test]
+    fn the_phase_cache_follows_the_weight() {
+        let cache = PhaseCache::default();
+        let dims = (2, 5, 4, 6, 7);
+        for seed in [20, 20, 21, 20] {
+            let cached = run(
+                &|u, w, b| upsample_conv3x3_cached(u, w, Some(b), Some(&cache)).unwrap(),
+                dims,
+                seed,
+            );
+            let plain = run(
+                &|u, w, b| upsample_conv3x3(u, w, Some(b)).unwrap(),
+                dims,
+                seed,
+            );
+            for (k, (a, r)) in cached.iter().zip(&plain).enumerate() {
+                assert_eq!(diff(a, r), 0.0, "seed {seed}, output {k}");
+            }
+        }
     }
 
     #[test]
