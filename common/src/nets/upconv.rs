@@ -72,7 +72,10 @@ pub fn phase_kernels(w: &Tensor) -> Result<Tensor> {
 /// those kernels. Checked against the weight's values on every call, so a changed weight (a
 /// training step, new weights from the learner) is never served stale kernels.
 #[derive(Debug, Clone, Default)]
-pub struct PhaseCache(std::sync::Arc<std::sync::Mutex<Option<(Vec<f32>, Vec<f32>)>>>);
+pub struct PhaseCache(std::sync::Arc<std::sync::Mutex<Option<PhaseEntry>>>);
+
+/// A [`PhaseCache`]'s entry: the 3×3 weight's values and its phase kernels.
+type PhaseEntry = (Vec<f32>, Vec<f32>);
 
 struct PhaseKernels {
     cache: Option<PhaseCache>,
