@@ -51,7 +51,7 @@ pub struct RunArgs {
     /// Camera height.
     #[arg(long, default_value_t = 120)]
     pub height: usize,
-    /// Learner updates to time.
+    /// Learner updates to time (0: none, the actor step alone).
     #[arg(long, default_value_t = 6)]
     pub updates: usize,
     /// Learner batch size.
@@ -299,6 +299,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         dense_cell(format!("**{:.1}×**", total_d / total), args.fast_only)
     );
 
+    if args.updates == 0 {
+        return Ok(());
+    }
     // Learner updates on the states just seen, the two paths alternating on the same batches.
     let dqn = DqnConfig {
         gamma: 0.99,
@@ -311,7 +314,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let n = states.len();
     let (mut times, mut times_d) = (Vec::new(), Vec::new());
-    for _ in 0..args.updates.max(1) {
+    for _ in 0..args.updates {
         let batch: Vec<Sampled<'_>> = (0..args.batch)
             .map(|_| {
                 let i = rng.random_range(0..n);

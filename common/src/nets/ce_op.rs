@@ -79,13 +79,45 @@ pub(crate) fn exp_f32(x: f32) -> f32 {
 /// Softmax over the channels of `batch` images of `c × hw` logits (channel-major), each pixel
 /// on its own: `e^(x − max) / Σ e^(x − max)` with [`exp_f32`], loops over pixels so they
 /// vectorise (one pass for the maximum, one for the exponentials and sums, one to divide).
+/// Compiled for AVX-512, AVX2 and the baseline, the best the CPU has chosen when called (the
+/// same operations in the same order, so the same result).
 pub fn softmax_channels(logits: &[f32], batch: usize, c: usize, hw: usize) -> Vec<f32> {
     let mut out = vec![0f32; batch * c * hw];
+    let logits = &logits[..batch * c * hw];
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl,avx512dq")]
+    fn avx512(logits: &[f32], out: &mut [f32], batch: usize, c: usize, hw: usize) {
+        softmax_into(logits, out, batch, c, hw);
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn avx2(logits: &[f32], out: &mut [f32], batch: usize, c: usize, hw: usize) {
+        softmax_into(logits, out, batch, c, hw);
+    }
+    crate::mapping::simd::dispatch!(
+        avx512(logits, &mut out, batch, c, hw),
+        avx2(logits, &mut out, batch, c, hw),
+        softmax_into(logits, &mut out, batch, c, hw)
+    );
+    out
+}
+
+/// The loops of [`softmax_channels`] (inlined into each compiled version).
+#[inline(always)]
+fn softmax_into(logits: &[f32], out: &mut [f32], batch: usize, c: usize, hw: usize) {
+    let mut m = vec![0f32; hw];
+    let mut sum = vec![0f32; hw];
     for b in 0..batch {
         let x = &logits[b * c * hw..(b + 1) * c * hw];
         let o = &mut out[b * c * hw..(b + 1) * c * hw];
-        let m = channel_max(x, c, hw);
-        let mut sum = vec![0f32; hw];
+        m.copy_from_slice(&x[..hw]);
+        for ch in 1..c {
+            for (a, &v) in m.iter_mut().zip(&x[ch * hw..(ch + 1) * hw]) {
+                // A select rather than a branch, so the loop vectorises (as `channel_max`).
+                *a = if v > *a { v } else { *a };
+            }
+        }
+        sum.fill(0.0);
         for ch in 0..c {
             let (xs, os) = (&x[ch * hw..(ch + 1) * hw], &mut o[ch * hw..(ch + 1) * hw]);
             for (((e, &v), &mx), s) in os.iter_mut().zip(xs).zip(&m).zip(sum.iter_mut()) {
@@ -102,7 +134,6 @@ pub fn softmax_channels(logits: &[f32], batch: usize, c: usize, hw: usize) -> Ve
             }
         }
     }
-    out
 }
 
 impl CeElem for f64 {
@@ -354,5 +385,47 @@ mod tests {
         }
         assert_eq!(exp_f32(0.0), 1.0);
         assert!(exp_f32(-1e9) > 0.0 && exp_f32(-1e9) < 1e-37);
+    }
+}
+
+#[cfg(test)]
+mod softmax_tests {
+    use super::softmax_channels;
+    use crate::mapping::simd::{Level, capped};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// The channel softmax equals the f64 formula per pixel, and every compiled SIMD level
+    /// gives the same bits (37 pixels leave a remainder after whole vectors).
+    #[test]
+    fn the_channel_softmax_equals_the_formula_at_every_simd_level() {
+        let (batch, c, hw) = (2, 41, 37);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let x: Vec<f32> = (0..batch * c * hw)
+            .map(|_| rng.random_range(-30.0f32..30.0))
+            .collect();
+        let best = softmax_channels(&x, batch, c, hw);
+        for b in 0..batch {
+            for i in 0..hw {
+                let v = |ch: usize| f64::from(x[(b * c + ch) * hw + i]);
+                let m = (0..c).map(v).fold(f64::NEG_INFINITY, f64::max);
+                let z: f64 = (0..c).map(|ch| (v(ch) - m).exp()).sum();
+                for ch in 0..c {
+                    let want = (v(ch) - m).exp() / z;
+                    let got = f64::from(best[(b * c + ch) * hw + i]);
+                    assert!(
+                        (got - want).abs() <= 1e-6,
+                        "b {b} pixel {i} ch {ch}: {got} vs {want}"
+                    );
+                }
+            }
+        }
+        for level in [Level::Avx2, Level::Baseline] {
+            assert_eq!(
+                capped(level, || softmax_channels(&x, batch, c, hw)),
+                best,
+                "{level:?}"
+            );
+        }
     }
 }

@@ -64,7 +64,7 @@ impl Geo {
 
     /// Taps `k` whose input `o · s + k − p` lies in `0..len`.
     #[inline(always)]
-    fn taps(&self, o: usize, k: usize, len: usize) -> (usize, usize) {
+    pub(super) fn taps(&self, o: usize, k: usize, len: usize) -> (usize, usize) {
         let base = o * self.s;
         let lo = self.p.saturating_sub(base);
         let hi = (len + self.p).saturating_sub(base).min(k);
@@ -291,6 +291,23 @@ macro_rules! compiled_four_times {
 }
 
 compiled_four_times!(fwd_rows_best, fwd_rows, (g: &Geo, inp: &SparseInput, b: usize, rows: std::ops::Range<usize>, wt: &[f32], out: &mut [f32]));
+/// The forward gather on the best kernel for this layer and CPU: the AVX-512 one
+/// ([`super::gather_avx512`]) where it serves, else the portable one.
+fn fwd_rows_fast(
+    g: &Geo,
+    inp: &SparseInput,
+    b: usize,
+    rows: std::ops::Range<usize>,
+    wt: &[f32],
+    out: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if super::gather_avx512::serves(g.opad) {
+        return super::gather_avx512::fwd_rows(g, inp, b, rows, wt, out);
+    }
+    fwd_rows_best(g, inp, b, rows, wt, out);
+}
+
 compiled_four_times!(wgrad_rows_best, wgrad_rows, (g: &Geo, inp: &SparseInput, b: usize, rows: std::ops::Range<usize>, dy: &[f32], dwt: &mut [f32]));
 
 /// Output rows per parallel task (a divisor of `ho`): one task per sample on one thread,
@@ -374,7 +391,7 @@ struct Prepared {
 
 fn shared_map(g: &Geo, s: &SparseInput, wt: &[f32]) -> Vec<f32> {
     let mut m = vec![0f32; g.ho * g.wo * g.opad];
-    fwd_rows_best(g, s, 0, 0..g.ho, wt, &mut m);
+    fwd_rows_fast(g, s, 0, 0..g.ho, wt, &mut m);
     m
 }
 
@@ -466,7 +483,7 @@ pub(super) fn forward(
                 *o += v * x;
             }
         }
-        fwd_rows_best(g, inp, b, y0..y0 + r, wt, out);
+        fwd_rows_fast(g, inp, b, y0..y0 + r, wt, out);
     };
     if threads <= 1 {
         out_t

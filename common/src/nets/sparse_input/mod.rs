@@ -34,6 +34,8 @@ use super::conv_op::contiguous_slice;
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, DType, Device, Layout, Result, Shape, Tensor};
 
+#[cfg(target_arch = "x86_64")]
+mod gather_avx512;
 mod kernels;
 
 pub use kernels::SparseCache;
@@ -66,7 +68,8 @@ pub struct SparseInput {
     k: usize,
     /// Entries in use per pixel, `batch · h · w`.
     counts: Vec<u8>,
-    /// Entry channels, `batch · h · w · k`.
+    /// Entry channels, `batch · h · w · k`. Slots at and after a pixel's count hold channel 0
+    /// and value 0 (every constructor keeps this: the AVX-512 gather reads all `k` slots).
     chans: Vec<u16>,
     /// Entry values, `batch · h · w · k`.
     vals: Vec<f32>,
