@@ -56,7 +56,7 @@ const CANDLE_SPIN: &str = "CANDLE_BARRIER_POOL_SPIN_LIMIT";
 /// The same command with `CANDLE_BARRIER_POOL_SPIN_LIMIT=25000` times candle's default.
 const CANDLE_SPIN_LIMIT: &str = "100";
 
-/// Keep freed buffers of up to 32 MiB in the process's heap for reuse (glibc only).
+/// Keep freed buffers in the process's heap for reuse (glibc only).
 ///
 /// By default glibc serves such allocations with `mmap` and returns them with `munmap` on
 /// free: every feature map and gradient of every step is then page-faulted and zeroed by the
@@ -65,6 +65,13 @@ const CANDLE_SPIN_LIMIT: &str = "100";
 /// returned). Measured before this was built in, with the same settings as
 /// `GLIBC_TUNABLES=glibc.malloc.mmap_threshold=33554432:glibc.malloc.trim_threshold=4294967295`
 /// and the command of [`CANDLE_SPIN_LIMIT`]: 248 → 220 ms on 2 threads, 321 → 304 ms on 1.
+///
+/// Buffers above 32 MiB (the largest threshold glibc accepts) are kept too: `mmap` is not
+/// used at all (`M_MMAP_MAX` 0), so they come from the heap and stay there. At the paper
+/// preset a batch-32 feature map is 64 MiB; measured with the same setting as
+/// `GLIBC_TUNABLES=glibc.malloc.mmap_max=0` (`actor bench run --preset paper --count 1
+/// --steps 8 --updates 3 --fast-only`, 1 thread, alternating): a double-DQN update 1,942 /
+/// 1,893 → 1,301 / 1,279 ms; the default preset's buffers are under 32 MiB (unchanged).
 #[allow(unsafe_code)]
 fn keep_freed_buffers() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
@@ -73,6 +80,7 @@ fn keep_freed_buffers() {
     unsafe {
         libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
         libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+        libc::mallopt(libc::M_MMAP_MAX, 0);
     }
 }
 
