@@ -272,13 +272,19 @@ def pipeline_nets(preset, seed):
     return completion, confidence, q
 
 
+# The clock of every timing (--clock): elapsed time, or this thread's CPU time (with 1 intra-op
+# thread PyTorch runs its kernels on the calling thread; other processes on the cores do not
+# inflate it). Rebound by main().
+now = time.perf_counter
+
+
 def timed(fn, warmup, iters):
     samples = []
     for it in range(warmup + iters):
-        t = time.perf_counter()
+        t = now()
         fn()
         if it >= warmup:
-            samples.append((time.perf_counter() - t) * 1e3)
+            samples.append((now() - t) * 1e3)
     return samples
 
 
@@ -303,13 +309,13 @@ def pipeline_rows(preset, threads, batch, warmup, iters):
     actions = []
     with torch.no_grad():
         for it, labels in enumerate(maps):
-            t0 = time.perf_counter()
+            t0 = now()
             probs, conf = complete(completion, confidence, labels)
-            t1 = time.perf_counter()
+            t1 = now()
             state = compact_state(probs, conf)
             x = expand_state(*state, goal, geometry)
             action = qnet(x).flatten(1).argmax(1).item()
-            t2 = time.perf_counter()
+            t2 = now()
             actions.append(action)
             if it >= warmup:
                 parts["cc"].append((t1 - t0) * 1e3)
@@ -452,7 +458,7 @@ def pipeline_main(a):
     cells = PIPELINE_CELLS[a.preset]
     print(
         f"torch {torch.__version__}, pytorch-dense, preset {a.preset} ({cells}²), warm-up {a.warmup}, "
-        f"median of {a.iters} iterations"
+        f"median of {a.iters} iterations, {'thread CPU' if a.clock == 'cpu' else 'wall'} time"
     )
     for t in threads:
         print(f"\n{t} thread(s)\n\n| stage | pytorch ms |\n|---|---:|")
@@ -477,8 +483,15 @@ def main():
     ap.add_argument("--self-test", action="store_true", help="--pipeline: check, do not time")
     ap.add_argument("--confidence-input", choices=["top4", "softmax"], default="top4",
                     help="--pipeline: what the confidence net reads beside the 42 input channels")
+    ap.add_argument("--clock", choices=["wall", "cpu"], default="wall",
+                    help="elapsed time, or this thread's CPU time (1 thread; for a shared machine)")
     a = ap.parse_args()
-    global CONFIDENCE_INPUT
+    global CONFIDENCE_INPUT, now
+    if a.clock == "cpu":
+        a.thread_counts = a.thread_counts or [1]
+        if any(t != 1 for t in a.thread_counts):
+            ap.error("--clock cpu times one thread: use --thread-counts 1")
+        now = time.thread_time
     CONFIDENCE_INPUT = a.confidence_input
     a.preset_given = a.preset
     a.preset = a.preset or "default"
@@ -498,7 +511,8 @@ def main():
         with open(a.json, "w") as f:
             for r in rows:
                 f.write(json.dumps(r) + "\n")
-    print(f"torch {torch.__version__}, preset {a.preset}, warm-up {a.warmup}, median of {a.iters} iterations\n")
+    print(f"torch {torch.__version__}, preset {a.preset}, warm-up {a.warmup}, median of {a.iters} iterations, "
+          f"{'thread CPU' if a.clock == 'cpu' else 'wall'} time\n")
     print("| net | size | batch | step | threads | pytorch ms |\n|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['net']} | {r['size']}² | {r['batch']} | {r['step']} | {r['threads']} | {r['median_ms']:.1f} |")

@@ -108,3 +108,49 @@ pub fn on_compute_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
         f()
     }
 }
+
+/// CPU time this thread has used, in seconds (`CLOCK_THREAD_CPUTIME_ID`; wall time where the
+/// platform has no such clock). Unlike wall time it does not grow while other processes hold
+/// the cores, so single-threaded benchmarks on a shared machine can time their work with it.
+#[allow(unsafe_code)]
+pub fn thread_cpu_seconds() -> f64 {
+    #[cfg(unix)]
+    {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: `ts` is a valid, writable timespec; the call only writes it.
+        if unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) } == 0 {
+            return ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9;
+        }
+    }
+    use std::sync::OnceLock;
+    static START: OnceLock<std::time::Instant> = OnceLock::new();
+    START
+        .get_or_init(std::time::Instant::now)
+        .elapsed()
+        .as_secs_f64()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::thread_cpu_seconds;
+
+    /// The thread's CPU clock grows with work done and not with time spent asleep.
+    #[test]
+    fn the_thread_cpu_clock_counts_work_not_sleep() {
+        let t0 = thread_cpu_seconds();
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        let slept = thread_cpu_seconds() - t0;
+        assert!(slept < 0.1, "200 ms asleep counted {slept} s of CPU");
+        let t1 = thread_cpu_seconds();
+        let start = std::time::Instant::now();
+        let mut x = 1u64;
+        while start.elapsed().as_millis() < 100 {
+            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+        }
+        let worked = thread_cpu_seconds() - t1;
+        assert!(worked > 0.0, "100 ms of work counted {worked} s of CPU");
+    }
+}

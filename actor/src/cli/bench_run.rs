@@ -77,6 +77,11 @@ pub struct RunArgs {
     /// The segmentation network for `estimated`.
     #[arg(long, default_value = super::eval::DEFAULT_SEGMENTATION_WEIGHTS)]
     pub segmentation_weights: PathBuf,
+    /// What the stages are timed with: `wall` (elapsed time) or `cpu` (this thread's CPU
+    /// time: with 1 compute thread every stage runs on it, and other processes on the cores
+    /// do not inflate it; for a shared machine).
+    #[arg(long, default_value = "wall")]
+    pub clock: Clock,
     /// Time the fast path alone (the dense reference columns read "–"): for a profile of
     /// what actors and the learner run, without the reference's samples beside it.
     #[arg(long)]
@@ -86,6 +91,25 @@ pub struct RunArgs {
 /// A dense-reference cell, or "–" where the reference was not timed (`--fast-only`).
 fn dense_cell(value: String, skipped: bool) -> String {
     if skipped { "–".into() } else { value }
+}
+
+/// The clock of `actor bench run --clock`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Clock {
+    /// Elapsed (wall) time.
+    Wall,
+    /// This thread's CPU time ([`sscnav_common::threads::thread_cpu_seconds`]).
+    Cpu,
+}
+
+impl Clock {
+    /// A reading in seconds (from an arbitrary origin).
+    fn now(self, origin: Instant) -> f64 {
+        match self {
+            Clock::Wall => origin.elapsed().as_secs_f64(),
+            Clock::Cpu => sscnav_common::threads::thread_cpu_seconds(),
+        }
+    }
 }
 
 fn parse_variant(s: &str) -> anyhow::Result<Variant> {
@@ -102,6 +126,7 @@ fn parse_variant(s: &str) -> anyhow::Result<Variant> {
 /// Run the benchmark and print its tables.
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let variant = parse_variant(&args.variant)?;
+    let (clock, origin) = (args.clock, Instant::now());
     let cells = match args.preset {
         Preset::Default => 64,
         Preset::Paper => 128,
@@ -164,20 +189,20 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         let mut mapper = EgoMapper::new(map, &env.config().camera)?;
         let mut observed = sscnav_common::mapping::TopDownMap::unknown(cells);
         for _ in 0..args.steps {
-            let c = Instant::now();
+            let c = clock.now(origin);
             stop.label(&obs, &mut labels)?;
-            t[1] += c.elapsed().as_secs_f64();
-            let c = Instant::now();
+            t[1] += clock.now(origin) - c;
+            let c = clock.now(origin);
             let verdict = stop.check_observed(&env, &obs, &labels, goal)?;
-            t[2] += c.elapsed().as_secs_f64();
+            t[2] += clock.now(origin) - c;
             if verdict.stop {
                 break;
             }
-            let c = Instant::now();
+            let c = clock.now(origin);
             mapper.push(&obs.pose, &obs.depth, PixelLabels::Categories(&labels))?;
             mapper.map_into(&obs.pose, &mut observed);
-            t[3] += c.elapsed().as_secs_f64();
-            let c = Instant::now();
+            t[3] += clock.now(origin) - c;
+            let c = clock.now(origin);
             let completion = match completer.as_mut() {
                 Some(cm) => {
                     let o = cm.complete_maps(&observed.labels, 1)?;
@@ -185,11 +210,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 }
                 None => None,
             };
-            t[4] += c.elapsed().as_secs_f64();
+            t[4] += clock.now(origin) - c;
             if let Some(cm) = completer_dense.as_mut() {
-                let c = Instant::now();
+                let c = clock.now(origin);
                 std::hint::black_box(cm.complete_maps(&observed.labels, 1)?);
-                td[0] += c.elapsed().as_secs_f64();
+                td[0] += clock.now(origin) - c;
             }
             let build = || {
                 CompactState::build(
@@ -202,21 +227,21 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                         .map(|(p, c)| (p.as_slice(), c.as_slice())),
                 )
             };
-            let c = Instant::now();
+            let c = clock.now(origin);
             let state = build()?;
             let q = qnet.q_of_state(&state)?;
             let action = actions.to_env_action(argmax(&q), &obs.pose, &map)?;
-            t[5] += c.elapsed().as_secs_f64();
+            t[5] += clock.now(origin) - c;
             if !args.fast_only {
-                let c = Instant::now();
+                let c = clock.now(origin);
                 let state_d = build()?;
                 std::hint::black_box(argmax(&qnet_dense.q_of_state(&state_d)?));
-                td[1] += c.elapsed().as_secs_f64();
+                td[1] += clock.now(origin) - c;
             }
             states.push(state);
-            let c = Instant::now();
+            let c = clock.now(origin);
             let r = env.step(action)?;
-            t[0] += c.elapsed().as_secs_f64();
+            t[0] += clock.now(origin) - c;
             steps += 1;
             if r.done {
                 break;
@@ -242,7 +267,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let total: f64 = t.iter().sum();
     let total_d = t[0] + t[1] + t[2] + t[3] + td[0] + td[1];
     println!(
-        "# One actor step, {} {}², {}×{} camera, {} thread(s), {steps} steps over {} episodes, confidence input {}, {} semantics\n",
+        "# One actor step, {} {}², {}×{} camera, {} thread(s), {steps} steps over {} episodes, confidence input {}, {} semantics, {} time\n",
         sscnav_common::dqn::qnet::preset_name(args.preset),
         cells,
         args.width,
@@ -250,7 +275,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         threads,
         episodes.len(),
         args.confidence_input.name(),
-        args.segmentation
+        args.segmentation,
+        match clock {
+            Clock::Wall => "wall",
+            Clock::Cpu => "thread CPU",
+        }
     );
     println!(
         "Network stages on the exact sparse input layers (fast) and on the dense reference (the \
@@ -328,13 +357,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 }
             })
             .collect();
-        let c = Instant::now();
+        let c = clock.now(origin);
         trainer.update(&batch)?;
-        times.push(c.elapsed().as_secs_f64());
+        times.push(clock.now(origin) - c);
         if !args.fast_only {
-            let c = Instant::now();
+            let c = clock.now(origin);
             trainer_dense.update(&batch)?;
-            times_d.push(c.elapsed().as_secs_f64());
+            times_d.push(clock.now(origin) - c);
         }
     }
     // The first update warms caches and thread-local buffers: report the rest.
