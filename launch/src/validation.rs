@@ -185,7 +185,7 @@ pub fn evaluate_pending(
 
 /// Wait for `child`, polling `stop()`: when it says stop, kill the child, reap it and return
 /// `None` (so a stopped validator never leaves an evaluation running on its own).
-fn wait_unless_stopped(
+pub(crate) fn wait_unless_stopped(
     child: &mut std::process::Child,
     stop: &dyn Fn() -> bool,
 ) -> anyhow::Result<Option<std::process::ExitStatus>> {

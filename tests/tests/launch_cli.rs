@@ -875,6 +875,50 @@ fn a_run_with_a_validation_section_writes_its_curve_and_chooses_a_snapshot() {
     assert_eq!(jsonl(&eps_results).len(), 3);
     assert_eq!(outcome(&again), outcome(&evaluated));
     assert!(report2.join("table-test.md").is_file());
+    // A report stopped with SIGTERM while it evaluates (all 700 test episodes: far from done)
+    // ends that evaluation with it, instead of leaving it running on its own beside the one
+    // a rerun would start, and says how to go on.
+    let stopped = Command::new(bin_path("launch").unwrap())
+        .args(["report".as_ref(), record.as_os_str(), "--out".as_ref()])
+        .arg(run.root.join("report-stopped"))
+        .arg("--episodes")
+        .arg(&test_eps)
+        .args(["--baselines", "", "--test-epsilon", "0.25"])
+        .env("RAYON_NUM_THREADS", "1")
+        .process_group(0)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pgid = stopped.id();
+    let watchdog = Watchdog::arm(pgid, Duration::from_secs(300));
+    let children = |pid: u32| -> Vec<u32> {
+        std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children"))
+            .unwrap_or_default()
+            .split_whitespace()
+            .filter_map(|p| p.parse().ok())
+            .collect()
+    };
+    let eval_pid = loop {
+        if let Some(&c) = children(stopped.id()).first() {
+            break c;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    kill(&stopped.id().to_string(), "TERM");
+    let out = stopped.wait_with_output().unwrap();
+    drop(watchdog);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("resume with the same command"),
+        "{stderr}"
+    );
+    let outlived = Path::new(&format!("/proc/{eval_pid}")).exists();
+    kill(&format!("-{pgid}"), "KILL");
+    assert!(
+        !outlived,
+        "the report's evaluation (pid {eval_pid}) outlived it"
+    );
     run.assert_clean();
 }
 

@@ -167,9 +167,18 @@ fn eval(
     if let Some(n) = args.limit {
         cmd.args(["--limit", &n.to_string()]);
     }
-    let status = cmd
-        .status()
+    let mut child = cmd
+        .spawn()
         .with_context(|| format!("running {}", actor.display()))?;
+    // A stopped report (SIGTERM / SIGINT) ends its evaluation too, instead of leaving it
+    // running on its own beside the evaluation a resumed report would start.
+    let stop = crate::signals::termination_requested;
+    let Some(status) = crate::validation::wait_unless_stopped(&mut child, &stop)? else {
+        anyhow::bail!(
+            "stopped during {}; its results so far are kept: resume with the same command",
+            out.display()
+        );
+    };
     anyhow::ensure!(status.success(), "{cmd:?} failed ({status})");
     let path = out.join("results.jsonl");
     let mut rows: Vec<EpisodeResult> = load_results(&path)
@@ -241,6 +250,7 @@ fn cell(groups: &[Vec<EpisodeResult>], category: Option<&str>) -> String {
 
 /// Run `launch report`.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    crate::signals::install();
     anyhow::ensure!(
         (0.0..=1.0).contains(&args.test_epsilon),
         "--test-epsilon {} (expected 0..=1)",
