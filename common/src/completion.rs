@@ -146,19 +146,26 @@ pub fn encode_observed_sparse(
         );
     }
     let mut x = SparseInput::new(batch, channels, cells, cells, 2)?;
+    let ones = vec![1f32; n];
+    let zeros = vec![0u8; n];
+    let mut mask = vec![0f32; n];
     for b in 0..batch {
-        for (i, &l) in labels[b * n..(b + 1) * n].iter().enumerate() {
-            let l = usize::from(l);
-            if l > UNKNOWN_CHANNEL {
-                candle_core::bail!(
-                    "encode_observed: map {b} cell {i} has label {l} (expected 0..=40)"
-                );
-            }
-            x.push(b, i, l, 1.0)?;
-            if l != UNKNOWN_CHANNEL {
-                x.push(b, i, NUM_CHANNELS, 1.0)?;
-            }
+        let map = &labels[b * n..(b + 1) * n];
+        if let Some(i) = map.iter().position(|&l| usize::from(l) > UNKNOWN_CHANNEL) {
+            candle_core::bail!(
+                "encode_observed: map {b} cell {i} has label {} (expected 0..=40)",
+                map[i]
+            );
         }
+        x.push_plane(b, 0, map, &ones)?;
+        for (m, &l) in mask.iter_mut().zip(map) {
+            *m = if usize::from(l) == UNKNOWN_CHANNEL {
+                0.0
+            } else {
+                1.0
+            };
+        }
+        x.push_plane(b, NUM_CHANNELS, &zeros, &mask)?;
     }
     Ok(x)
 }
@@ -355,9 +362,7 @@ impl CompletionNets {
                 n,
             );
             for j in 0..TOP_K {
-                for i in 0..n {
-                    sp.push(bi, i, COMPLETION_IN + usize::from(l[j][i]), v[j][i])?;
-                }
+                sp.push_plane(bi, COMPLETION_IN, &l[j], &v[j])?;
             }
         }
         let inp = match self.input_path {
@@ -419,8 +424,19 @@ impl CompletionNets {
                 };
                 let logits = self.completion.forward_input(&input, NormMode::Running)?;
                 let (_, c, h, w) = logits.dims4()?;
-                let flat = logits.flatten_all()?.to_vec1::<f32>()?;
-                let probs = crate::nets::ce_op::softmax_channels(&flat, batch, c, h * w);
+                // The softmax reads the logits where they lie (no copy of the 41 maps).
+                let probs = {
+                    let (storage, layout) = logits.storage_and_layout();
+                    let candle_core::Storage::Cpu(cpu) = &*storage else {
+                        candle_core::bail!("completion: logits not on the CPU");
+                    };
+                    let flat = crate::nets::conv_op::contiguous_slice::<f32>(
+                        "completion logits",
+                        cpu,
+                        layout,
+                    )?;
+                    crate::nets::ce_op::softmax_channels(flat, batch, c, h * w)
+                };
                 let conf = match self.confidence_input {
                     _ if !with_confidence => skipped()?,
                     ConfidenceInput::Softmax => {
@@ -453,23 +469,41 @@ impl CompletionNets {
 }
 
 /// Overwrite the observed cells of `out` with the observation: one-hot completion,
-/// confidence 1.
+/// confidence 1. Compiled for AVX-512, AVX2 and the baseline (selects, so it vectorises; the
+/// same result at every level).
 pub fn keep_observed(out: &mut CompletionOutput, labels: &[u8]) {
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl,avx512dq")]
+    fn avx512(out: &mut CompletionOutput, labels: &[u8]) {
+        keep_observed_loops(out, labels);
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn avx2(out: &mut CompletionOutput, labels: &[u8]) {
+        keep_observed_loops(out, labels);
+    }
+    crate::mapping::simd::dispatch!(
+        avx512(out, labels),
+        avx2(out, labels),
+        keep_observed_loops(out, labels)
+    );
+}
+
+/// The loops of [`keep_observed`] (inlined into each compiled version).
+#[inline(always)]
+fn keep_observed_loops(out: &mut CompletionOutput, labels: &[u8]) {
     let n = out.cells * out.cells;
     for b in 0..out.batch {
         let p = &mut out.probs[b * NUM_CHANNELS * n..(b + 1) * NUM_CHANNELS * n];
         let l = &labels[b * n..(b + 1) * n];
         for c in 0..NUM_CHANNELS {
             for (v, &li) in p[c * n..(c + 1) * n].iter_mut().zip(l) {
-                if li < UNKNOWN_CHANNEL as u8 {
-                    *v = if usize::from(li) == c { 1.0 } else { 0.0 };
-                }
+                let hot = if usize::from(li) == c { 1.0 } else { 0.0 };
+                *v = if li < UNKNOWN_CHANNEL as u8 { hot } else { *v };
             }
         }
         for (cf, &li) in out.confidence[b * n..(b + 1) * n].iter_mut().zip(l) {
-            if li < UNKNOWN_CHANNEL as u8 {
-                *cf = 1.0;
-            }
+            *cf = if li < UNKNOWN_CHANNEL as u8 { 1.0 } else { *cf };
         }
     }
 }
@@ -553,6 +587,62 @@ mod tests {
             preset: Preset::Default,
             cells: 32,
             backend: ConvBackend::Fast,
+        }
+    }
+
+    /// Observed cells become the one-hot of their label with confidence 1; unobserved cells
+    /// keep what the networks said; every compiled SIMD level gives the same result.
+    #[test]
+    fn observed_cells_are_kept_as_observed_at_every_simd_level() {
+        use crate::mapping::simd::{Level, capped};
+        let (batch, cells) = (2, 5);
+        let n = cells * cells;
+        let labels: Vec<u8> = (0..batch * n)
+            .map(|i| {
+                if i % 3 == 0 {
+                    UNKNOWN_CHANNEL as u8
+                } else {
+                    (i * 7 % 40) as u8
+                }
+            })
+            .collect();
+        let raw = CompletionOutput {
+            batch,
+            cells,
+            probs: (0..batch * NUM_CHANNELS * n)
+                .map(|i| (i % 97) as f32 / 97.0)
+                .collect(),
+            confidence: (0..batch * n).map(|i| (i % 13) as f32 / 13.0).collect(),
+        };
+        let mut best = raw.clone();
+        keep_observed(&mut best, &labels);
+        for b in 0..batch {
+            for i in 0..n {
+                let l = usize::from(labels[b * n + i]);
+                let conf = best.confidence[b * n + i];
+                for c in 0..NUM_CHANNELS {
+                    let at = (b * NUM_CHANNELS + c) * n + i;
+                    let want = match l {
+                        UNKNOWN_CHANNEL => raw.probs[at],
+                        _ => f32::from(u8::from(l == c)),
+                    };
+                    assert_eq!(best.probs[at], want, "map {b} cell {i} channel {c}");
+                }
+                let want = if l == UNKNOWN_CHANNEL {
+                    raw.confidence[b * n + i]
+                } else {
+                    1.0
+                };
+                assert_eq!(conf, want, "map {b} cell {i}");
+            }
+        }
+        for level in [Level::Avx2, Level::Baseline] {
+            let mut o = raw.clone();
+            capped(level, || keep_observed(&mut o, &labels));
+            assert_eq!(
+                (o.probs, o.confidence),
+                (best.probs.clone(), best.confidence.clone())
+            );
         }
     }
 

@@ -306,3 +306,34 @@ fn a_layer_cache_never_serves_results_of_old_weights() {
     let b = conv2d(&y.to_dense().unwrap(), w.as_tensor(), None, 1, 1).unwrap();
     assert!(max_abs_diff(&a, &b) <= 1e-4 * (1.0 + max_abs(&b)));
 }
+
+/// `push_plane` is `push` at every pixel: the same entries (zeros skipped), and the same
+/// errors for a channel outside the input or a full pixel.
+#[test]
+fn a_pushed_plane_equals_pushing_each_pixel() {
+    let (h, w) = (3, 4);
+    let chans: Vec<u8> = (0..12).map(|i| (i * 5 % 7) as u8).collect();
+    let vals: Vec<f32> = (0..12)
+        .map(|i| if i % 4 == 0 { 0.0 } else { i as f32 * 0.5 })
+        .collect();
+    let mut a = SparseInput::new(2, 10, h, w, 2).unwrap();
+    let mut b = a.clone();
+    a.push(1, 5, 9, 1.0).unwrap();
+    b.push(1, 5, 9, 1.0).unwrap();
+    a.push_plane(1, 3, &chans, &vals).unwrap();
+    for i in 0..h * w {
+        b.push(1, i, 3 + usize::from(chans[i]), vals[i]).unwrap();
+    }
+    assert_eq!(a, b);
+    assert_eq!(a.to_dense(), b.to_dense());
+    // Pixel 5 is now full (two entries): a third is refused, naming it.
+    let e = a
+        .push_plane(1, 0, &chans, &[1.0; 12])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("pixel 5 already holds 2"), "{e}");
+    let e = b.push_plane(0, 4, &chans, &vals).unwrap_err().to_string();
+    assert!(e.contains("channel 10 outside 0..10"), "{e}");
+    let e = b.push_plane(2, 0, &chans, &vals).unwrap_err().to_string();
+    assert!(e.contains("sample 2"), "{e}");
+}

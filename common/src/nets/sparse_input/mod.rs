@@ -157,6 +157,47 @@ impl SparseInput {
         Ok(())
     }
 
+    /// [`Self::push`] of one entry at every pixel of sample `b`: channel `base + chans[i]`
+    /// with value `values[i]` at pixel `i` (zeros not stored), the sample, lengths and
+    /// channels checked once for the plane. Errors as `push`'s (a full pixel names itself).
+    pub fn push_plane(
+        &mut self,
+        b: usize,
+        base: usize,
+        chans: &[u8],
+        values: &[f32],
+    ) -> Result<()> {
+        let n = self.h * self.w;
+        if b >= self.batch || chans.len() != n || values.len() != n {
+            candle_core::bail!(
+                "SparseInput: a plane of {} channels and {} values for sample {b} of {} × {n} pixels",
+                chans.len(),
+                values.len(),
+                self.batch
+            );
+        }
+        if let Some(&top) = chans.iter().max() {
+            self.check_channel(base + usize::from(top))?;
+        }
+        let k = self.k;
+        let counts = &mut self.counts[b * n..(b + 1) * n];
+        let slots_c = &mut self.chans[b * n * k..(b + 1) * n * k];
+        let slots_v = &mut self.vals[b * n * k..(b + 1) * n * k];
+        for (i, ((&c, &v), cnt)) in chans.iter().zip(values).zip(counts.iter_mut()).enumerate() {
+            if v == 0.0 {
+                continue;
+            }
+            let at = usize::from(*cnt);
+            if at == k {
+                candle_core::bail!("SparseInput: sample {b} pixel {i} already holds {k} entries");
+            }
+            slots_c[i * k + at] = (base + usize::from(c)) as u16;
+            slots_v[i * k + at] = v;
+            *cnt += 1;
+        }
+        Ok(())
+    }
+
     /// Channel `channel` of sample `b` is `value` everywhere (added to whatever else names it).
     pub fn push_constant(&mut self, b: usize, channel: usize, value: f32) -> Result<()> {
         if b >= self.batch {
