@@ -56,14 +56,18 @@ pub(super) fn fwd_rows(
         &inp.chans[b * n * k..(b + 1) * n * k],
         &inp.vals[b * n * k..(b + 1) * n * k],
     );
-    assert!(
+    // Every slot's channel is below the input's channel count, which `Geo::new` checked equals
+    // the weight's `c_in` ([`SparseInput`]'s invariant, kept by every constructor): not
+    // rescanned here, on every layer of every step.
+    debug_assert!(
         chans.iter().all(|&c| usize::from(c) < g.c_in),
         "gather_avx512: an entry's channel outside the weight"
     );
     #[allow(unsafe_code)]
     // SAFETY: `serves` checked AVX-512 (F, BW, VL, DQ) and FMA at run time; the asserts above
     // bound every index the kernel forms (pixels of sample `b` inside the image, slots below
-    // `k`, channels below `c_in`, taps below `kh · kw`, output pixels of `rows`).
+    // `k`, taps below `kh · kw`, output pixels of `rows`), and `SparseInput`'s invariant
+    // bounds the channels below `c_in`.
     unsafe {
         if g.opad == 16 {
             rows_kernel::<1, 8>(g, k, chans, vals, rows, wt, out);

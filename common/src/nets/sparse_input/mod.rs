@@ -68,8 +68,9 @@ pub struct SparseInput {
     k: usize,
     /// Entries in use per pixel, `batch · h · w`.
     counts: Vec<u8>,
-    /// Entry channels, `batch · h · w · k`. Slots at and after a pixel's count hold channel 0
-    /// and value 0 (every constructor keeps this: the AVX-512 gather reads all `k` slots).
+    /// Entry channels, `batch · h · w · k`, each below `channels` (every constructor checks
+    /// it: the AVX-512 gather indexes the weight with them unchecked). Slots at and after a
+    /// pixel's count hold channel 0 and value 0 (the gather reads all `k` slots).
     chans: Vec<u16>,
     /// Entry values, `batch · h · w · k`.
     vals: Vec<f32>,
