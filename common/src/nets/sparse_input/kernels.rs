@@ -76,10 +76,56 @@ impl Geo {
     }
 }
 
+/// 16 floats aligned to 64 bytes: one cache line.
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
+struct Line([f32; 16]);
+
+/// Floats in whole 64-byte cache lines. The repacked weight lives in one, so that each of its
+/// rows (a multiple of 16 floats) starts a line and a 16-float vector load never straddles two
+/// lines (a `Vec<f32>` is only 16-byte aligned, and then three of four rows' loads do).
+#[derive(Debug, Clone)]
+pub(super) struct Lines {
+    lines: Vec<Line>,
+    len: usize,
+}
+
+impl Lines {
+    /// `len` zeros.
+    fn zeroed(len: usize) -> Lines {
+        Lines {
+            lines: vec![Line([0.0; 16]); len.div_ceil(16)],
+            len,
+        }
+    }
+}
+
+impl std::ops::Deref for Lines {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        #[allow(unsafe_code)]
+        // SAFETY: `Line` is `repr(C)` around `[f32; 16]` (64 bytes, no padding), so the lines
+        // are `16 · lines.len() ≥ len` contiguous initialised floats.
+        unsafe {
+            std::slice::from_raw_parts(self.lines.as_ptr().cast::<f32>(), self.len)
+        }
+    }
+}
+
+impl std::ops::DerefMut for Lines {
+    fn deref_mut(&mut self) -> &mut [f32] {
+        #[allow(unsafe_code)]
+        // SAFETY: as in `deref`, borrowed mutably through `self`.
+        unsafe {
+            std::slice::from_raw_parts_mut(self.lines.as_mut_ptr().cast::<f32>(), self.len)
+        }
+    }
+}
+
 /// `w` (o, c, kh, kw) → `wt[(tap · c_in + c) · opad + o]` (padded lanes 0).
-fn repack(g: &Geo, w: &[f32]) -> Vec<f32> {
+fn repack(g: &Geo, w: &[f32]) -> Lines {
     let t = g.ntaps();
-    let mut wt = vec![0f32; t * g.c_in * g.opad];
+    let mut wt = Lines::zeroed(t * g.c_in * g.opad);
     for o in 0..g.c_out {
         for c in 0..g.c_in {
             for tap in 0..t {
@@ -377,14 +423,14 @@ struct CacheEntry {
     /// The weight (o, c, kh, kw) the entry was built from, and the layer's shape.
     w: Vec<f32>,
     dims: [usize; 6],
-    wt: Arc<Vec<f32>>,
+    wt: Arc<Lines>,
     shared: Option<(Arc<SparseInput>, Arc<Vec<f32>>)>,
     constants: Vec<(u16, Arc<Vec<f32>>)>,
 }
 
 /// The pieces [`forward`] needs that depend on the weight alone (and the shared planes).
 struct Prepared {
-    wt: Arc<Vec<f32>>,
+    wt: Arc<Lines>,
     shared: Option<Arc<Vec<f32>>>,
     constants: Vec<(u16, Arc<Vec<f32>>)>,
 }
@@ -460,12 +506,12 @@ pub(super) fn forward(
 ) -> Vec<f32> {
     let per = g.ho * g.wo * g.opad;
     let prep = prepare(g, inp, w, cache);
-    let (wt, shared, const_maps) = (prep.wt.as_slice(), prep.shared, prep.constants);
+    let (wt, shared, const_maps) = (&**prep.wt, prep.shared, prep.constants);
     let threads = compute_threads();
     let r = rows_per_task(g, inp.batch, threads);
     let tasks_per_sample = g.ho / r;
     let chunk = r * g.wo * g.opad;
-    let mut out_t = vec![0f32; inp.batch * per];
+    let mut out_t = Lines::zeroed(inp.batch * per);
     let task = |t: usize, out: &mut [f32]| {
         let (b, y0) = (t / tasks_per_sample, (t % tasks_per_sample) * r);
         let px0 = y0 * g.wo * g.opad;
@@ -524,7 +570,7 @@ pub(super) fn weight_grad(g: &Geo, inp: &SparseInput, dy: &[f32]) -> Vec<f32> {
     let npx = g.ho * g.wo;
     let per = npx * g.opad;
     // Channel-major → pixel-major (padded lanes 0).
-    let mut dy_t = vec![0f32; inp.batch * per];
+    let mut dy_t = Lines::zeroed(inp.batch * per);
     for b in 0..inp.batch {
         let src = &dy[b * g.c_out * npx..(b + 1) * g.c_out * npx];
         let dst = &mut dy_t[b * per..(b + 1) * per];
@@ -544,7 +590,7 @@ pub(super) fn weight_grad(g: &Geo, inp: &SparseInput, dy: &[f32]) -> Vec<f32> {
     let chunk = r * g.wo * g.opad;
     let ntasks = inp.batch * tasks_per_sample;
     let run = |tasks: std::ops::Range<usize>| {
-        let mut acc = vec![0f32; wlen];
+        let mut acc = Lines::zeroed(wlen);
         for t in tasks {
             let (b, y0) = (t / tasks_per_sample, (t % tasks_per_sample) * r);
             let d = &dy_t[t * chunk..(t + 1) * chunk];
@@ -560,12 +606,12 @@ pub(super) fn weight_grad(g: &Geo, inp: &SparseInput, dy: &[f32]) -> Vec<f32> {
             .into_par_iter()
             .map(|i| run(i * ntasks / parts..(i + 1) * ntasks / parts))
             .reduce_with(|mut a, b| {
-                for (x, y) in a.iter_mut().zip(b) {
+                for (x, y) in a.iter_mut().zip(b.iter()) {
                     *x += y;
                 }
                 a
             })
-            .unwrap_or_else(|| vec![0f32; wlen])
+            .unwrap_or_else(|| Lines::zeroed(wlen))
     };
     // Shared planes: their weight gradient against Σ_b dy.
     let needs_sum = inp.shared.is_some();
@@ -637,4 +683,33 @@ fn out_range(k: usize, p: usize, s: usize, len: usize, n_out: usize) -> (usize, 
         0
     };
     (lo.min(hi), hi)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every row of a repacked weight starts a cache line, its values are the weight's, and
+    /// unpacking gives the weight back.
+    #[test]
+    fn the_repacked_weight_rows_start_cache_lines() {
+        for (c_out, c_in, k) in [(16, 87, 7), (32, 42, 3), (5, 3, 1)] {
+            let inp = SparseInput::new(1, c_in, 12, 12, 2).unwrap();
+            let g = Geo::new(&inp, &[c_out, c_in, k, k], 1, k / 2).unwrap();
+            let w: Vec<f32> = (0..c_out * c_in * k * k)
+                .map(|i| i as f32 * 0.5 - 3.0)
+                .collect();
+            let wt = repack(&g, &w);
+            assert_eq!(wt.len(), k * k * c_in * g.opad);
+            for row in wt.chunks(g.opad) {
+                assert_eq!(row.as_ptr() as usize % 64, 0, "({c_out}, {c_in}, {k})");
+            }
+            assert_eq!(unpack(&g, &wt), w);
+            let mut z = Lines::zeroed(37);
+            assert_eq!(z.len(), 37);
+            assert!(z.iter().all(|&v| v == 0.0));
+            z[36] = 1.0;
+            assert_eq!(z.iter().sum::<f32>(), 1.0);
+        }
+    }
 }
