@@ -152,6 +152,10 @@ fn the_network_layers_shapes_equal_the_dense_convolution() {
     check_case(3, 1, 87, (32, 32), 32, 7, 2, false);
     // The confidence network: 42 structured channels + a dense block.
     check_case(4, 2, 83, (32, 32), 16, 3, 1, true);
+    // Wide enough for interior groups of every specialised walk of the AVX-512 gather (7×7/2
+    // and 3×3/1, groups of 8 pixels × 16 channels and 4 × 32).
+    check_case(5, 1, 87, (64, 64), 16, 7, 2, false);
+    check_case(6, 1, 87, (32, 32), 32, 3, 1, false);
 }
 
 proptest! {
