@@ -102,11 +102,11 @@ unsafe fn rows_kernel<const NB: usize, const G: usize>(
             // Every tap of every output of the group inside the image's columns.
             let interior = gn == G && x0 * g.s >= g.p && (x0 + G - 1) * g.s + g.kw <= g.w + g.p;
             let mut acc = [[_mm512_setzero_ps(); NB]; G];
-            if interior
-                && unsafe { interior_group::<NB, G>(g, k, cp, vp, wp, y, ky0..ky1, x0, &mut acc) }
+            // The specialised walk does the interior groups of the shapes it knows; the general
+            // walk below does every other group.
+            if !(interior
+                && unsafe { interior_group::<NB, G>(g, k, cp, vp, wp, y, ky0..ky1, x0, &mut acc) })
             {
-                // Done by the specialised walk.
-            } else {
                 for ky in ky0..ky1 {
                     let iy = y * g.s + ky - g.p;
                     let row = iy * g.w;

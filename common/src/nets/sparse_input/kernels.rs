@@ -81,9 +81,11 @@ impl Geo {
 #[repr(C, align(64))]
 struct Line([f32; 16]);
 
-/// Floats in whole 64-byte cache lines. The repacked weight lives in one, so that each of its
-/// rows (a multiple of 16 floats) starts a line and a 16-float vector load never straddles two
-/// lines (a `Vec<f32>` is only 16-byte aligned, and then three of four rows' loads do).
+/// Floats in whole 64-byte cache lines. The repacked weight, the pixel-major forward output
+/// (`out_t`), the pixel-major output gradient (`dy_t`) and the weight-gradient accumulators live
+/// in these, so that each of their rows (a multiple of 16 floats) starts a line and a 16-float
+/// vector load or store never straddles two lines (a `Vec<f32>` is only 16-byte aligned, and
+/// then three of four rows' accesses do).
 #[derive(Debug, Clone)]
 pub(super) struct Lines {
     lines: Vec<Line>,
