@@ -150,14 +150,27 @@ impl<'a, T: WithDType> Phased<'a, T> {
             };
         }
         let wp = g.w.div_ceil(s);
-        let mut v = vec![T::from_f64(0.0); g.c_in * g.h * s * wp];
-        for (row, out) in x.chunks(g.w).zip(v.chunks_mut(s * wp)) {
-            for (ph, dst) in out.chunks_mut(wp).enumerate() {
-                for (d, &val) in dst.iter_mut().zip(row.iter().skip(ph).step_by(s)) {
-                    *d = val;
+        let zero = T::from_f64(0.0);
+        let mut v = Vec::with_capacity(g.c_in * g.h * s * wp);
+        for row in x.chunks(g.w).take(g.c_in * g.h) {
+            if s == 2 {
+                // The even columns, then the odd ones (pairs: no strided iterator, so the
+                // copy vectorises), each phase padded to `wp` with a zero.
+                let pairs = row.chunks_exact(2);
+                let last = pairs.remainder().first().copied();
+                v.extend(pairs.clone().map(|p| p[0]));
+                v.extend(last);
+                v.extend(pairs.map(|p| p[1]));
+                v.extend(last.map(|_| zero));
+            } else {
+                for ph in 0..s {
+                    let n = row.len().saturating_sub(ph).div_ceil(s);
+                    v.extend(row.iter().skip(ph).step_by(s));
+                    v.extend(std::iter::repeat_n(zero, wp - n));
                 }
             }
         }
+        v.resize(g.c_in * g.h * s * wp, zero);
         Phased {
             data: std::borrow::Cow::Owned(v),
             row_len: s * wp,

@@ -8,6 +8,7 @@
 //! and the mapper skips it either way.
 
 pub mod frames;
+mod head;
 pub mod net;
 pub mod score;
 #[cfg(test)]

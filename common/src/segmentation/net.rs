@@ -30,6 +30,7 @@ use candle_core::{DType, Device, Module, Result, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 
 use super::SEG_CLASSES;
+use super::head::{HeadRow, head_row_best};
 use crate::nets::checkpoint::{self, CheckpointError};
 use crate::nets::layers::{Conv, ConvBackend, ConvBnRelu, ConvConfig, NormMode, ResBlock, UpBlock};
 use crate::render::{Camera, Frame};
@@ -517,69 +518,4 @@ pub fn argmax_classes(logits: &Tensor) -> Result<Vec<Vec<u8>>> {
             arg
         })
         .collect())
-}
-
-/// One row of frame pixels for [`SegNet::head_argmax`].
-struct HeadRow<'a> {
-    /// One sample's head input, channel-major planes of `plane` values.
-    features: &'a [f32],
-    plane: usize,
-    /// Index of the row's first frame pixel within a plane.
-    first: usize,
-    channels: usize,
-    /// Head weight (classes × channels) and bias (classes).
-    weight: &'a [f32],
-    bias: &'a [f32],
-}
-
-/// Class scores of every pixel of a row, class by class, keeping the arg-max in `arg` (ties
-/// to the lower class). `FMA`: fused multiply-adds (compiled with the `fma` feature only).
-#[inline(always)]
-fn head_row<const FMA: bool>(r: &HeadRow<'_>, acc: &mut [f32], best: &mut [f32], arg: &mut [u8]) {
-    let n = arg.len();
-    for k in 0..SEG_CLASSES {
-        acc.fill(r.bias[k]);
-        for ch in 0..r.channels {
-            let wk = r.weight[k * r.channels + ch];
-            let start = ch * r.plane + r.first;
-            let src = &r.features[start..start + n];
-            for (a, &x) in acc.iter_mut().zip(src) {
-                *a = if FMA { x.mul_add(wk, *a) } else { *a + wk * x };
-            }
-        }
-        if k == 0 {
-            best.copy_from_slice(acc);
-            arg.fill(0);
-            continue;
-        }
-        for ((bv, a), &x) in best.iter_mut().zip(arg.iter_mut()).zip(acc.iter()) {
-            if x > *bv {
-                *bv = x;
-                *a = k as u8;
-            }
-        }
-    }
-}
-
-/// [`head_row`] compiled for AVX2 + FMA where the CPU has them (detected at run time), else
-/// for the baseline.
-fn head_row_best(r: &HeadRow<'_>, acc: &mut [f32], best: &mut [f32], arg: &mut [u8]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2,fma")]
-        fn avx2_fma(r: &HeadRow<'_>, acc: &mut [f32], best: &mut [f32], arg: &mut [u8]) {
-            head_row::<true>(r, acc, best, arg);
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            #[allow(unsafe_code)]
-            // SAFETY: avx2 and fma were detected at run time, the one requirement of calling a
-            // function compiled with them.
-            unsafe {
-                avx2_fma(r, acc, best, arg)
-            };
-            return;
-        }
-    }
-    head_row::<false>(r, acc, best, arg);
 }
