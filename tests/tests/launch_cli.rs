@@ -972,12 +972,14 @@ fn a_run_with_estimated_semantics_trains_and_reports_its_own_rows() {
     assert_eq!(curve.len(), 2, "{curve:?}");
     let report = run.root.join("report");
     let test_eps = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/episodes/test.json");
+    // From the repository root, where the guided agent's default completion weights are.
     let out = Command::new(bin_path("launch").unwrap())
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
         .args(["report", run.run_dir.to_str().unwrap(), "--out"])
         .arg(&report)
         .arg("--episodes")
         .arg(&test_eps)
-        .args(["--baselines", "random", "--limit", "2"])
+        .args(["--baselines", "random,frontier-confidence", "--limit", "2"])
         .env("RAYON_NUM_THREADS", "1")
         .output()
         .unwrap();
@@ -991,9 +993,28 @@ fn a_run_with_estimated_semantics_trains_and_reports_its_own_rows() {
         "| SSCNav (estimated seg.) | 7 |",
         "| random |",
         "| random (estimated seg.) |",
+        "| frontier-confidence |",
+        "| frontier-confidence (estimated seg.) |",
     ] {
         assert!(table.contains(row), "no {row} in {table}");
     }
+    // The guided baseline with the network is guided by the run's completion weights (its
+    // `*_seg` networks), the ground-truth one by the shipped G+ weights.
+    let nets = |dir: &str| {
+        let e: Value = serde_json::from_str(
+            &std::fs::read_to_string(report.join("baselines").join(dir).join("eval.json"))
+                .unwrap(),
+        )
+        .unwrap();
+        let id = e["identity"].as_str().unwrap().to_string();
+        id.split_whitespace()
+            .find_map(|w| w.strip_prefix("nets=").map(str::to_string))
+            .unwrap_or_else(|| panic!("no nets= in {id}"))
+    };
+    assert_ne!(
+        nets("frontier-confidence-test"),
+        nets("frontier-confidence-test-estimated")
+    );
     let eval_json = report
         .join("baselines")
         .join("random-test-estimated")

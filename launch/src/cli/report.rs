@@ -8,7 +8,10 @@
 //! The baselines run with the runs' camera and step limit (runs that differ in them are
 //! refused). Runs with estimated semantics (`run.segmentation = "estimated"`) are rows of their own
 //! ("SSCNav (estimated seg.)"), and the baselines then run with the same network too
-//! (`DIR/baselines/<agent>-<episodes>-estimated/`) beside their ground-truth rows.
+//! (`DIR/baselines/<agent>-<episodes>-estimated/`) beside their ground-truth rows; a
+//! completion-guided baseline (`frontier-completion`, `-confidence`, `-binary`) is then guided
+//! by the estimated runs' completion weights (their `*_seg` networks), its ground-truth row by
+//! the agent's default G+ weights.
 //! Writes `DIR/table-<episodes>.md` per episode file (with each row's stop-checker false-stop
 //! rate) and `DIR/curves.png` (every run's
 //! validation SPL against updates).
@@ -80,6 +83,9 @@ struct RunInfo {
     /// The run's semantics (`estimated`: with its network, resolved).
     semantics: Segmentation,
     seg_weights: Option<PathBuf>,
+    /// Its completion + confidence weights (resolved; the estimated-semantics baselines that
+    /// are guided by a completion use those of the estimated runs).
+    completion_weights: PathBuf,
     /// Camera width, height and step limit of its episodes (the baselines run with them).
     episode_settings: (usize, usize, u32),
 }
@@ -91,6 +97,15 @@ fn row_name(name: &str, semantics: Segmentation) -> String {
         Segmentation::Gt => name.to_string(),
         Segmentation::Estimated => format!("{name} (estimated seg.)"),
     }
+}
+
+/// Whether baseline agent `name` is one of the completion-guided frontier explorers (which
+/// take `--completion`).
+fn is_guided(name: &str) -> bool {
+    matches!(
+        name,
+        "frontier-completion" | "frontier-confidence" | "frontier-binary"
+    )
 }
 
 /// `-eps<E>` for a test-time ε above 0 (the directory of greedy results has none).
@@ -124,6 +139,7 @@ fn run_info(path: &Path) -> anyhow::Result<RunInfo> {
         Some(w) => Some(absolute(&rf.resolve(&config, w))?),
         None => None,
     };
+    let completion_weights = absolute(&rf.resolve(&config, &rf.completion.weights))?;
     Ok(RunInfo {
         dir,
         config,
@@ -132,6 +148,7 @@ fn run_info(path: &Path) -> anyhow::Result<RunInfo> {
         best,
         semantics: rf.run.segmentation,
         seg_weights,
+        completion_weights,
         episode_settings: (
             rf.actors.camera_width,
             rf.actors.camera_height,
@@ -295,6 +312,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "--max-steps".into(),
         max_steps.to_string(),
     ];
+    // The completion-guided baselines with estimated semantics use the estimated runs'
+    // completion weights (the `*_seg` networks), one file among them.
+    let mut seg_completions: Vec<&PathBuf> = runs
+        .iter()
+        .filter(|r| r.semantics == Segmentation::Estimated)
+        .map(|r| &r.completion_weights)
+        .collect();
+    seg_completions.sort();
+    seg_completions.dedup();
+    anyhow::ensure!(
+        seg_completions.len() <= 1,
+        "runs with estimated semantics use different completion weights ({}): report them separately",
+        seg_completions
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
     // Ground-truth baselines always; with estimated runs, the baselines with their network too.
     let mut baseline_semantics = vec![Segmentation::Gt];
     if let Some(&w) = nets.first() {
@@ -355,15 +390,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for (i, b) in args.baselines.iter().filter(|b| !b.is_empty()).enumerate() {
             for (j, &sem) in baseline_semantics.iter().enumerate() {
                 let (dir, seg_args) = match (sem, nets.first()) {
-                    (Segmentation::Estimated, Some(w)) => (
-                        format!("{b}-{stem}-estimated"),
-                        vec![
+                    (Segmentation::Estimated, Some(w)) => {
+                        let mut a = vec![
                             "--segmentation".to_string(),
                             "estimated".into(),
                             "--segmentation-weights".into(),
                             w.display().to_string(),
-                        ],
-                    ),
+                        ];
+                        if let (true, Some(c)) = (is_guided(b), seg_completions.first()) {
+                            a.extend(["--completion".to_string(), c.display().to_string()]);
+                        }
+                        (format!("{b}-{stem}-estimated"), a)
+                    }
                     _ => (format!("{b}-{stem}"), Vec::new()),
                 };
                 let out = args.out.join("baselines").join(dir);

@@ -1,0 +1,28 @@
+#!/bin/bash
+# The estimated-semantics rows of Table I (issues #16, #18), from the repository root, in
+# pieces: every step resumes where the last stopped (the training runs from their checkpoints,
+# the report's evaluations from their results files), so after an interruption (SIGTERM to the
+# `launch` process stops it cleanly) run this again with the same arguments.
+#   1. train SSCNav and -CF with estimated semantics (configs/table1/estimated/*.toml);
+#   2. record each run under docs/table1/est-<variant>-s1/ (`launch export-run`);
+#   3. the report on both test files with the nine G+ runs and the two estimated ones: the G+
+#      rows are reused, the estimated rows evaluated, and the baselines (frontier, the
+#      completion-guided frontier, random, oracle) run a second time with the network.
+# Usage: configs/table1/estimated/campaign.sh [BIN_DIR]   (default ./target/release; a copy of
+# the release binaries keeps a rebuild of the tree from changing a campaign under way).
+# Cost on 2 cores: a few hours per training run (segmentation is ~80 % of an actor step and each
+# validation point is 100 segmented episodes) and about as much per estimated row of the report.
+set -euo pipefail
+B=${1:-./target/release}
+mkdir -p runs/table1
+for v in sscnav cf; do
+  run=runs/table1/est-$v-s1
+  "$B/launch" train configs/table1/estimated/$v-s1.toml --run-dir $run 2>&1 | tee -a $run.log
+  "$B/launch" export-run $run --out docs/table1/est-$v-s1
+  sed 's/\x1b\[[0-9;]*m//g' $run.log > docs/table1/est-$v-s1/train.log
+done
+G=""
+for r in sscnav-s1 sscnav-s2 sscnav-s3 cf-s1 cf-s2 cf-s3 f-s1 bc-s1 sa-s1; do G="$G docs/table1/$r"; done
+# shellcheck disable=SC2086
+"$B/launch" report $G docs/table1/est-sscnav-s1 docs/table1/est-cf-s1 --out docs/table1/report \
+  --baselines frontier,frontier-confidence,random,oracle --jobs 2
