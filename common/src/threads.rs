@@ -154,3 +154,43 @@ mod tests {
         assert!(worked > 0.0, "100 ms of work counted {worked} s of CPU");
     }
 }
+
+/// What a single-threaded benchmark times its stages with (`--clock wall|cpu`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Clock {
+    /// Elapsed (wall) time.
+    Wall,
+    /// This thread's CPU time ([`thread_cpu_seconds`]): with 1 compute thread every stage runs
+    /// on the timing thread, and other processes on the cores do not inflate it.
+    Cpu,
+}
+
+impl Clock {
+    /// A reading in seconds (wall: since `origin`; cpu: from the thread's start).
+    pub fn seconds(self, origin: std::time::Instant) -> f64 {
+        match self {
+            Clock::Wall => origin.elapsed().as_secs_f64(),
+            Clock::Cpu => thread_cpu_seconds(),
+        }
+    }
+
+    /// `wall` or `thread CPU`, for a table's caption.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Clock::Wall => "wall",
+            Clock::Cpu => "thread CPU",
+        }
+    }
+}
+
+impl std::str::FromStr for Clock {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "wall" => Ok(Clock::Wall),
+            "cpu" => Ok(Clock::Cpu),
+            other => Err(format!("clock {other:?}: expected wall or cpu")),
+        }
+    }
+}

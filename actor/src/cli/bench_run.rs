@@ -23,6 +23,7 @@ use sscnav_common::mapping::{EgoMapper, MapConfig, PixelLabels};
 use sscnav_common::nets::{ConvBackend, InputPath, Preset};
 use sscnav_common::runfile::Variant;
 use sscnav_common::task::{Env, EnvConfig, EpisodeFile};
+use sscnav_common::threads::Clock;
 
 use crate::eval::semantics::SemanticsSpec;
 use crate::eval::stop_rule::StopRule;
@@ -91,25 +92,6 @@ pub struct RunArgs {
 /// A dense-reference cell, or "–" where the reference was not timed (`--fast-only`).
 fn dense_cell(value: String, skipped: bool) -> String {
     if skipped { "–".into() } else { value }
-}
-
-/// The clock of `actor bench run --clock`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Clock {
-    /// Elapsed (wall) time.
-    Wall,
-    /// This thread's CPU time ([`sscnav_common::threads::thread_cpu_seconds`]).
-    Cpu,
-}
-
-impl Clock {
-    /// A reading in seconds (from an arbitrary origin).
-    fn now(self, origin: Instant) -> f64 {
-        match self {
-            Clock::Wall => origin.elapsed().as_secs_f64(),
-            Clock::Cpu => sscnav_common::threads::thread_cpu_seconds(),
-        }
-    }
 }
 
 fn parse_variant(s: &str) -> anyhow::Result<Variant> {
@@ -189,20 +171,20 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         let mut mapper = EgoMapper::new(map, &env.config().camera)?;
         let mut observed = sscnav_common::mapping::TopDownMap::unknown(cells);
         for _ in 0..args.steps {
-            let c = clock.now(origin);
+            let c = clock.seconds(origin);
             stop.label(&obs, &mut labels)?;
-            t[1] += clock.now(origin) - c;
-            let c = clock.now(origin);
+            t[1] += clock.seconds(origin) - c;
+            let c = clock.seconds(origin);
             let verdict = stop.check_observed(&env, &obs, &labels, goal)?;
-            t[2] += clock.now(origin) - c;
+            t[2] += clock.seconds(origin) - c;
             if verdict.stop {
                 break;
             }
-            let c = clock.now(origin);
+            let c = clock.seconds(origin);
             mapper.push(&obs.pose, &obs.depth, PixelLabels::Categories(&labels))?;
             mapper.map_into(&obs.pose, &mut observed);
-            t[3] += clock.now(origin) - c;
-            let c = clock.now(origin);
+            t[3] += clock.seconds(origin) - c;
+            let c = clock.seconds(origin);
             let completion = match completer.as_mut() {
                 Some(cm) => {
                     let o = cm.complete_maps(&observed.labels, 1)?;
@@ -210,11 +192,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 }
                 None => None,
             };
-            t[4] += clock.now(origin) - c;
+            t[4] += clock.seconds(origin) - c;
             if let Some(cm) = completer_dense.as_mut() {
-                let c = clock.now(origin);
+                let c = clock.seconds(origin);
                 std::hint::black_box(cm.complete_maps(&observed.labels, 1)?);
-                td[0] += clock.now(origin) - c;
+                td[0] += clock.seconds(origin) - c;
             }
             let build = || {
                 CompactState::build(
@@ -227,21 +209,21 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                         .map(|(p, c)| (p.as_slice(), c.as_slice())),
                 )
             };
-            let c = clock.now(origin);
+            let c = clock.seconds(origin);
             let state = build()?;
             let q = qnet.q_of_state(&state)?;
             let action = actions.to_env_action(argmax(&q), &obs.pose, &map)?;
-            t[5] += clock.now(origin) - c;
+            t[5] += clock.seconds(origin) - c;
             if !args.fast_only {
-                let c = clock.now(origin);
+                let c = clock.seconds(origin);
                 let state_d = build()?;
                 std::hint::black_box(argmax(&qnet_dense.q_of_state(&state_d)?));
-                td[1] += clock.now(origin) - c;
+                td[1] += clock.seconds(origin) - c;
             }
             states.push(state);
-            let c = clock.now(origin);
+            let c = clock.seconds(origin);
             let r = env.step(action)?;
-            t[0] += clock.now(origin) - c;
+            t[0] += clock.seconds(origin) - c;
             steps += 1;
             if r.done {
                 break;
@@ -276,10 +258,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         episodes.len(),
         args.confidence_input.name(),
         args.segmentation,
-        match clock {
-            Clock::Wall => "wall",
-            Clock::Cpu => "thread CPU",
-        }
+        clock.describe()
     );
     println!(
         "Network stages on the exact sparse input layers (fast) and on the dense reference (the \
@@ -357,13 +336,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 }
             })
             .collect();
-        let c = clock.now(origin);
+        let c = clock.seconds(origin);
         trainer.update(&batch)?;
-        times.push(clock.now(origin) - c);
+        times.push(clock.seconds(origin) - c);
         if !args.fast_only {
-            let c = clock.now(origin);
+            let c = clock.seconds(origin);
             trainer_dense.update(&batch)?;
-            times_d.push(clock.now(origin) - c);
+            times_d.push(clock.seconds(origin) - c);
         }
     }
     // The first update warms caches and thread-local buffers: report the rest.

@@ -11,6 +11,7 @@ use sscnav_common::nets::layers::NormMode;
 use sscnav_common::scene::HouseSize;
 use sscnav_common::segmentation::{FrameSource, LabeledFrame, SegConfig, SegNet, encode};
 use sscnav_common::task::Split;
+use sscnav_common::threads::Clock;
 
 use crate::segmentation::{make_frames, targets};
 
@@ -46,6 +47,10 @@ pub struct Args {
     /// the stop checker's 3 other views would be one such call).
     #[arg(long)]
     pub infer_batch: Option<usize>,
+    /// What inference is timed with: `wall` (elapsed time) or `cpu` (this thread's CPU time,
+    /// for a machine other processes share; with `--threads 1` the network runs on it).
+    #[arg(long, default_value = "wall")]
+    pub clock: Clock,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -81,12 +86,13 @@ pub fn run(a: Args) -> Result<()> {
     let src = FrameSource::new(Split::Test, HouseSize::Default, 0, a.width, a.height);
     let frames = make_frames(&src, 0, a.frames.max(a.batch))?;
     let mut out = format!(
-        "# Segmentation network, {}×{} frames, {} thread(s)\n\n\
+        "# Segmentation network, {}×{} frames, {} thread(s), inference timed in {} time (training steps: wall)\n\n\
          | size (w0,w1,w2,w3/top) | backend | inference ms / frame (batch 1) | training step ms (batch {}) |\n\
          |---|---|---:|---:|\n",
         a.width,
         a.height,
         candle_core::utils::get_num_threads(),
+        a.clock.describe(),
         a.batch
     );
     for size in a.sizes.split([';', ' ']).filter(|s| !s.is_empty()) {
@@ -127,16 +133,17 @@ fn batch_table(a: &Args, src: &FrameSource, n: usize) -> Result<String> {
     let (net, _vm) = SegNet::init_seeded(&cfg, 0)?;
     let frames = make_frames(src, 1000, n * a.frames.max(1))?;
     let (mut one, mut many) = (Vec::new(), Vec::new());
+    let origin = Instant::now();
     for chunk in frames.chunks(n) {
         let imgs: Vec<_> = chunk.iter().map(|f| &f.frame).collect();
-        let t = Instant::now();
+        let t = a.clock.seconds(origin);
         for f in &imgs {
             net.predict(&src.camera, &[*f])?;
         }
-        one.push(t.elapsed().as_secs_f64() * 1e3 / n as f64);
-        let t = Instant::now();
+        one.push((a.clock.seconds(origin) - t) * 1e3 / n as f64);
+        let t = a.clock.seconds(origin);
         net.predict(&src.camera, &imgs)?;
-        many.push(t.elapsed().as_secs_f64() * 1e3 / n as f64);
+        many.push((a.clock.seconds(origin) - t) * 1e3 / n as f64);
     }
     let (one, many) = (median(one), median(many));
     Ok(format!(
@@ -160,20 +167,22 @@ fn stage_table(a: &Args, src: &FrameSource, frames: &[LabeledFrame]) -> Result<S
     };
     let (net, _vm) = SegNet::init_seeded(&cfg, 0)?;
     let mut stages: Vec<(&'static str, Vec<f64>)> = Vec::new();
+    let (clock, origin) = (a.clock, Instant::now());
     for f in frames.iter().take(a.frames) {
-        let t0 = Instant::now();
+        let t0 = clock.seconds(origin);
         let x = encode(&cfg, &src.camera, &[&f.frame])?;
-        let mut times = vec![("encode", t0.elapsed().as_secs_f64() * 1e3)];
-        let mut last = Instant::now();
+        let mut times = vec![("encode", (clock.seconds(origin) - t0) * 1e3)];
+        let mut last = clock.seconds(origin);
         let features = sscnav_common::threads::on_compute_pool(|| {
             net.features(&x, NormMode::Running, |name| {
-                times.push((name, last.elapsed().as_secs_f64() * 1e3));
-                last = Instant::now();
+                let now = clock.seconds(origin);
+                times.push((name, (now - last) * 1e3));
+                last = now;
             })
         })?;
-        let t = Instant::now();
+        let t = clock.seconds(origin);
         net.head_argmax(&features)?;
-        times.push(("head + arg-max (fused)", t.elapsed().as_secs_f64() * 1e3));
+        times.push(("head + arg-max (fused)", (clock.seconds(origin) - t) * 1e3));
         for (i, (name, ms)) in times.into_iter().enumerate() {
             if stages.len() <= i {
                 stages.push((name, Vec::new()));
@@ -196,10 +205,11 @@ fn time_net(
 ) -> Result<(f64, f64)> {
     let (net, vm) = SegNet::init_seeded(cfg, 0)?;
     let mut inf = Vec::new();
+    let origin = Instant::now();
     for f in frames.iter().take(a.frames) {
-        let t = Instant::now();
+        let t = a.clock.seconds(origin);
         net.predict(&src.camera, &[&f.frame])?;
-        inf.push(t.elapsed().as_secs_f64() * 1e3);
+        inf.push((a.clock.seconds(origin) - t) * 1e3);
     }
     let mut adam = Adam::new(&vm, "seg.", AdamConfig::default())?;
     let batch: Vec<&LabeledFrame> = frames.iter().take(a.batch).collect();
