@@ -1002,8 +1002,7 @@ fn a_run_with_estimated_semantics_trains_and_reports_its_own_rows() {
     // `*_seg` networks), the ground-truth one by the shipped G+ weights.
     let nets = |dir: &str| {
         let e: Value = serde_json::from_str(
-            &std::fs::read_to_string(report.join("baselines").join(dir).join("eval.json"))
-                .unwrap(),
+            &std::fs::read_to_string(report.join("baselines").join(dir).join("eval.json")).unwrap(),
         )
         .unwrap();
         let id = e["identity"].as_str().unwrap().to_string();
