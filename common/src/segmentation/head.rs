@@ -78,23 +78,20 @@ pub(super) fn head_row_best(r: &HeadRow<'_>, acc: &mut [f32], best: &mut [f32], 
 }
 
 /// [`head_row`] with FMA where the CPU has AVX2 + FMA, else without.
-pub(super) fn head_row_avx2(r: &HeadRow<'_>, acc: &mut [f32], best: &mut [f32], arg: &mut [u8]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2,fma")]
-        fn avx2_fma(r: &HeadRow<'_>, acc: &mut [f32], best: &mut [f32], arg: &mut [u8]) {
-            head_row::<true>(r, acc, best, arg);
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            #[allow(unsafe_code)]
-            // SAFETY: avx2 and fma were detected at run time, the one requirement of calling a
-            // function compiled with them.
-            unsafe {
-                avx2_fma(r, acc, best, arg)
-            };
-            return;
-        }
+#[cfg(target_arch = "x86_64")]
+fn head_row_avx2(r: &HeadRow<'_>, acc: &mut [f32], best: &mut [f32], arg: &mut [u8]) {
+    #[target_feature(enable = "avx2,fma")]
+    fn avx2_fma(r: &HeadRow<'_>, acc: &mut [f32], best: &mut [f32], arg: &mut [u8]) {
+        head_row::<true>(r, acc, best, arg);
+    }
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        #[allow(unsafe_code)]
+        // SAFETY: avx2 and fma were detected at run time, the one requirement of calling a
+        // function compiled with them.
+        unsafe {
+            avx2_fma(r, acc, best, arg)
+        };
+        return;
     }
     head_row::<false>(r, acc, best, arg);
 }
