@@ -114,72 +114,128 @@ fn summarize(results: &Path) -> anyhow::Result<(u64, f64, f64)> {
     Ok((rows.len() as u64, s / n, spl / n))
 }
 
-/// Evaluate every snapshot not on the curve yet (oldest first), appending each to the curve
-/// and rewriting the plot and `best.json`; stops early when `stop()` says so. Returns how
-/// many were evaluated.
+/// One snapshot's evaluation under way.
+struct Running {
+    updates: u64,
+    transitions: u64,
+    snapshot: PathBuf,
+    out: PathBuf,
+    child: std::process::Child,
+}
+
+/// The evaluations under way; whatever is still running when this is dropped (asked to
+/// stop, or an error) is killed and reaped, so no evaluation outlives its validator.
+#[derive(Default)]
+struct Evaluations(Vec<Running>);
+
+impl Drop for Evaluations {
+    fn drop(&mut self) {
+        for r in &mut self.0 {
+            // Already gone is fine; the wait reaps it either way.
+            let _ = r.child.kill();
+            let _ = r.child.wait();
+        }
+    }
+}
+
+/// Evaluate every snapshot not on the curve yet (oldest first), up to `jobs` at once (each
+/// its own 1-thread `actor eval`), appending each to the curve as it finishes and rewriting
+/// the plot and `best.json`; stops early when `stop()` says so (the evaluations under way are
+/// ended, their episodes so far kept in their `results.jsonl` for the next validator to
+/// resume). Returns how many were evaluated.
 pub fn evaluate_pending(
     rf: &RunFile,
     config: &Path,
     dir: &RunDir,
     bin_dir: Option<&Path>,
+    jobs: usize,
     stop: &dyn Fn() -> bool,
 ) -> anyhow::Result<usize> {
     let Some(v) = &rf.validation else {
         return Ok(0);
     };
+    anyhow::ensure!(jobs >= 1, "validation jobs: expected at least 1, found 0");
     let vdir = validation_dir(dir);
     std::fs::create_dir_all(&vdir).with_context(|| format!("creating {}", vdir.display()))?;
     let done = curve(dir);
     let actor = binary(bin_dir, "actor")?;
+    let mut pending: std::collections::VecDeque<(u64, PathBuf, u64)> = snapshots(dir)
+        .into_iter()
+        .filter(|(u, _)| !done.contains_key(u))
+        .map(|(u, (path, t))| (u, path, t))
+        .collect();
+    let mut running = Evaluations::default();
     let mut n = 0;
-    for (updates, (snapshot, transitions)) in snapshots(dir) {
-        if done.contains_key(&updates) || stop() {
-            continue;
+    while !stop() {
+        while running.0.len() < jobs {
+            let Some((updates, snapshot, transitions)) = pending.pop_front() else {
+                break;
+            };
+            let snapshot = crate::rundir::absolute(&snapshot)?;
+            let out = vdir.join(format!("u{updates:08}"));
+            let child = Command::new(&actor)
+                .args(["eval", "--agent", "dqn", "--quiet", "--run-file"])
+                .arg(config)
+                .arg("--weights")
+                .arg(&snapshot)
+                .arg("--episodes")
+                .arg(&v.episodes)
+                .args(["--limit", &v.count.to_string()])
+                .args(["--max-steps", &v.max_steps.to_string()])
+                .arg("--out")
+                .arg(&out)
+                .args(["--threads", "1"])
+                .env("RAYON_NUM_THREADS", "1")
+                .stdout(std::process::Stdio::null())
+                .spawn()
+                .with_context(|| format!("running {}", actor.display()))?;
+            running.0.push(Running {
+                updates,
+                transitions,
+                snapshot,
+                out,
+                child,
+            });
         }
-        let snapshot = crate::rundir::absolute(&snapshot)?;
-        let out = vdir.join(format!("u{updates:08}"));
-        let mut child = Command::new(&actor)
-            .args(["eval", "--agent", "dqn", "--quiet", "--run-file"])
-            .arg(config)
-            .arg("--weights")
-            .arg(&snapshot)
-            .arg("--episodes")
-            .arg(&v.episodes)
-            .args(["--limit", &v.count.to_string()])
-            .args(["--max-steps", &v.max_steps.to_string()])
-            .arg("--out")
-            .arg(&out)
-            .args(["--threads", "1"])
-            .env("RAYON_NUM_THREADS", "1")
-            .stdout(std::process::Stdio::null())
-            .spawn()
-            .with_context(|| format!("running {}", actor.display()))?;
-        let Some(status) = wait_unless_stopped(&mut child, stop)? else {
-            // Asked to stop: the evaluation is ended with us (its results so far stay in
-            // `results.jsonl`, and the next validator resumes them).
+        if running.0.is_empty() {
             break;
-        };
-        anyhow::ensure!(
-            status.success(),
-            "validation of {} failed ({status})",
-            snapshot.display()
-        );
-        let (episodes, success, spl) = summarize(&out.join("results.jsonl"))?;
-        let point = CurvePoint {
-            updates,
-            transitions,
-            episodes,
-            success,
-            spl,
-            snapshot: snapshot.clone(),
-        };
-        tracing::info!(
-            "validation at {updates} updates: success {success:.3}, SPL {spl:.3} ({episodes} episodes)"
-        );
-        append_line(&vdir.join("curve.jsonl"), &serde_json::to_string(&point)?)?;
-        n += 1;
-        write_outputs(dir)?;
+        }
+        let mut i = 0;
+        while i < running.0.len() {
+            let Some(status) = running.0[i]
+                .child
+                .try_wait()
+                .context("waiting for the evaluation")?
+            else {
+                i += 1;
+                continue;
+            };
+            let r = running.0.remove(i);
+            anyhow::ensure!(
+                status.success(),
+                "validation of {} failed ({status})",
+                r.snapshot.display()
+            );
+            let (episodes, success, spl) = summarize(&r.out.join("results.jsonl"))?;
+            let updates = r.updates;
+            let point = CurvePoint {
+                updates,
+                transitions: r.transitions,
+                episodes,
+                success,
+                spl,
+                snapshot: r.snapshot,
+            };
+            tracing::info!(
+                "validation at {updates} updates: success {success:.3}, SPL {spl:.3} ({episodes} episodes)"
+            );
+            append_line(&vdir.join("curve.jsonl"), &serde_json::to_string(&point)?)?;
+            n += 1;
+            write_outputs(dir)?;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
     }
+    // Asked to stop: `running` ends what is still under way as it drops.
     Ok(n)
 }
 
@@ -275,6 +331,63 @@ mod tests {
         assert!(!status.success(), "killed, not finished");
         // No process of that id is left (reaped, not a zombie).
         assert!(!Path::new(&format!("/proc/{pid}")).exists());
+    }
+
+    #[test]
+    fn a_stopped_validator_with_two_jobs_ends_both_evaluations_and_appends_nothing() {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        let root = std::env::temp_dir().join(format!("launch-val-jobs-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let dir = RunDir::new(root.join("run"));
+        std::fs::create_dir_all(snapshots_dir(&dir)).unwrap();
+        let mut listed = String::new();
+        for u in [10, 20, 30] {
+            std::fs::write(snapshot_path(&dir, u), b"x").unwrap();
+            listed.push_str(&format!("{{\"updates\":{u},\"transitions\":{}}}\n", 5 * u));
+        }
+        std::fs::write(root.join("run/learner/snapshots.jsonl"), listed).unwrap();
+        // A stand-in `actor` that notes its pid and runs until it is killed.
+        let bin = root.join("bin");
+        std::fs::create_dir_all(&bin).unwrap();
+        let pids = root.join("pids");
+        let actor = bin.join("actor");
+        std::fs::write(
+            &actor,
+            format!("#!/bin/sh\necho $$ >> {}\nexec sleep 600\n", pids.display()),
+        )
+        .unwrap();
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&actor, std::fs::Permissions::from_mode(0o755)).unwrap();
+        let mut text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../configs/default.toml"
+        ))
+        .unwrap();
+        text.push_str("\n[validation]\nepisodes = \"val.json\"\nevery_updates = 10\ncount = 2\nmax_steps = 8\n");
+        let rf = RunFile::parse(&text, &root.join("run.toml")).unwrap();
+        // Stop once both evaluations have written their pid.
+        let polls = AtomicUsize::new(0);
+        let stop = || {
+            polls.fetch_add(1, Ordering::SeqCst);
+            std::fs::read_to_string(&pids).is_ok_and(|t| t.lines().count() >= 2)
+                || polls.load(Ordering::SeqCst) > 600
+        };
+        let n = evaluate_pending(&rf, &root.join("run.toml"), &dir, Some(&bin), 2, &stop).unwrap();
+        assert_eq!(n, 0);
+        let started: Vec<u32> = std::fs::read_to_string(&pids)
+            .unwrap()
+            .lines()
+            .map(|l| l.parse().unwrap())
+            .collect();
+        assert_eq!(started.len(), 2, "two at once, the third not started");
+        for pid in started {
+            assert!(
+                !Path::new(&format!("/proc/{pid}")).exists(),
+                "{pid} left running"
+            );
+        }
+        assert!(curve(&dir).is_empty());
+        std::fs::remove_dir_all(&root).unwrap();
     }
 
     #[test]

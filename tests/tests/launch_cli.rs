@@ -766,6 +766,42 @@ fn a_run_with_a_validation_section_writes_its_curve_and_chooses_a_snapshot() {
         stdout.contains("0 snapshot(s) evaluated now, 4 on the curve"),
         "{stdout}"
     );
+    // Evaluated again from nothing, two snapshots at a time, the curve is the same point for
+    // point (greedy evaluations of the same snapshots on the same episodes).
+    let vdir = run.run_dir.join("validation");
+    for e in std::fs::read_dir(&vdir).unwrap() {
+        let p = e.unwrap().path();
+        if p.file_name().unwrap().to_string_lossy().starts_with('u') {
+            std::fs::remove_dir_all(&p).unwrap();
+        }
+    }
+    std::fs::remove_file(vdir.join("curve.jsonl")).unwrap();
+    let out = Command::new(bin_path("launch").unwrap())
+        .args(["validate", run.run_file.to_str().unwrap(), "--jobs", "2"])
+        .arg("--run-dir")
+        .arg(&run.run_dir)
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("4 snapshot(s) evaluated now, 4 on the curve"),
+        "{stdout}"
+    );
+    let by_updates = |c: &[Value]| -> std::collections::BTreeMap<u64, Value> {
+        c.iter()
+            .map(|p| (p["updates"].as_u64().unwrap(), p.clone()))
+            .collect()
+    };
+    assert_eq!(
+        by_updates(&jsonl(&vdir.join("curve.jsonl"))),
+        by_updates(&curve)
+    );
     // The report evaluates the chosen snapshot on held-out episodes beside a baseline.
     let report = run.root.join("report");
     let test_eps = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/episodes/test.json");

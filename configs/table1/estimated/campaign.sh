@@ -17,9 +17,12 @@ B=${1:-./target/release}
 mkdir -p runs/table1
 for v in sscnav cf; do
   run=runs/table1/est-$v-s1
-  "$B/launch" train configs/table1/estimated/$v-s1.toml --run-dir $run 2>&1 | tee -a $run.log
+  # Once the learner is done, the validator's backlog is evaluated two snapshots at a time.
+  "$B/launch" train configs/table1/estimated/$v-s1.toml --run-dir $run --validation-jobs 2 2>&1 \
+    | tee -a $run.log
   # The snapshots a stopped run left unevaluated (nothing when its curve is complete).
-  "$B/launch" validate configs/table1/estimated/$v-s1.toml --run-dir $run 2>&1 | tee -a $run.log
+  "$B/launch" validate configs/table1/estimated/$v-s1.toml --run-dir $run --jobs 2 2>&1 \
+    | tee -a $run.log
   "$B/launch" export-run $run --out docs/table1/est-$v-s1
   sed 's/\x1b\[[0-9;]*m//g' $run.log > docs/table1/est-$v-s1/train.log
 done

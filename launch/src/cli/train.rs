@@ -61,6 +61,11 @@ pub struct Args {
     /// Do not write PNG plots when the run stops.
     #[arg(long)]
     pub no_plots: bool,
+    /// Snapshots evaluated at once (each a 1-thread `actor eval`) once the learner has
+    /// finished and the validator beside it had not reached them all; during training the
+    /// validator evaluates one at a time.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+    pub validation_jobs: u32,
     /// Where actors get completions: `local` (their own copy of the networks) or `served`
     /// (the completion server); passed to every actor as `--completion`.
     #[arg(long, value_enum, default_value_t = ActorCompletion::Served)]
@@ -442,6 +447,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             &config,
             &dir,
             args.bin_dir.as_deref(),
+            args.validation_jobs as usize,
             &crate::signals::termination_requested,
         )?;
         if let Some(b) = crate::validation::best(&crate::validation::curve(&dir)) {

@@ -1,4 +1,4 @@
-//! `launch validate RUNFILE [--run-dir D] [--watch]`: evaluate the run's learner snapshots
+//! `launch validate RUNFILE [--run-dir D] [--watch] [--jobs N]`: evaluate the run's learner snapshots
 //! on its validation episodes (the run file's `[validation]`), append them to the curve and
 //! choose the best (see [`crate::validation`]). `--watch` keeps looking for new snapshots
 //! until SIGINT / SIGTERM (how `launch train` runs it beside the learner).
@@ -25,6 +25,10 @@ pub struct Args {
     /// Directory of the actor binary (default: launch's own).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
+    /// Snapshots evaluated at once, each by its own 1-thread `actor eval` (a stopped run
+    /// with several pending snapshots: one per core).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+    pub jobs: u32,
 }
 
 /// Run `launch validate`.
@@ -57,6 +61,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             &config,
             &dir,
             args.bin_dir.as_deref(),
+            args.jobs as usize,
             &stop,
         )?;
         if !args.watch {
