@@ -18,7 +18,7 @@
 
 use super::boxes::{SolidBox, house_boxes};
 use super::camera::{Camera, Frame, NEAR, View};
-use super::shade::Materials;
+use super::shade::{Materials, RunPoints};
 use crate::geom::{OrientedBox, Pose};
 use crate::labels::Category;
 use crate::scene::House;
@@ -112,6 +112,8 @@ struct Scratch {
     face_ids: Vec<u32>,
     /// Per tile, the smallest `1/z` (farthest surface) after the occluder pass.
     tiles: Vec<f32>,
+    /// The world points of one run of the colour pass.
+    points: RunPoints,
 }
 
 thread_local! {
@@ -192,11 +194,26 @@ impl Rasterizer {
                     .face_ids
                     .resize(camera.width * camera.height, u32::MAX);
                 self.draw::<true>(&view, frame, &mut scratch.face_ids, &mut scratch.tiles);
-                self.colour(&view, frame, &scratch.face_ids);
+                self.colour(&view, frame, &scratch.face_ids, &mut scratch.points);
             } else {
                 self.draw::<false>(&view, frame, &mut [], &mut scratch.tiles);
             }
         });
+        for d in frame.depth.iter_mut() {
+            *d = if *d > 0.0 { 1.0 / *d } else { 0.0 };
+        }
+    }
+
+    /// [`render`](Self::render) with colour, its colour pass pixel by pixel (the reference of
+    /// the run-wise pass).
+    #[cfg(test)]
+    pub(crate) fn render_colour_per_pixel(&self, camera: &Camera, pose: &Pose, frame: &mut Frame) {
+        frame.prepare(camera, true);
+        let view = camera.view(pose);
+        let mut face_ids = vec![u32::MAX; camera.width * camera.height];
+        let mut tiles = vec![0.0; camera.width.div_ceil(TILE) * camera.height.div_ceil(TILE)];
+        self.draw::<true>(&view, frame, &mut face_ids, &mut tiles);
+        self.colour_per_pixel(&view, frame, &face_ids);
         for d in frame.depth.iter_mut() {
             *d = if *d > 0.0 { 1.0 / *d } else { 0.0 };
         }
@@ -429,7 +446,45 @@ impl Rasterizer {
     }
 
     /// Colour pass over the visible surfaces (depth still holds `1/z`).
-    fn colour(&self, view: &View, frame: &mut Frame, face_ids: &[u32]) {
+    /// Each row goes by runs of pixels on one face, shaded together
+    /// ([`Materials::shade_run`]: the same bytes as shading pixel by pixel).
+    fn colour(&self, view: &View, frame: &mut Frame, face_ids: &[u32], points: &mut RunPoints) {
+        let w = view.width;
+        for row in 0..view.height {
+            let base = row * w;
+            let mut col = 0;
+            while col < w {
+                let i = base + col;
+                if frame.instance[i] == 0 {
+                    frame.rgb[3 * i..3 * i + 3].fill(0);
+                    col += 1;
+                    continue;
+                }
+                let tag = face_ids[i];
+                let mut end = col + 1;
+                while end < w && frame.instance[base + end] != 0 && face_ids[base + end] == tag {
+                    end += 1;
+                }
+                points.clear();
+                for c in col..end {
+                    points.push(view.unproject(c, row, 1.0 / frame.depth[base + c]));
+                }
+                let b = &self.boxes[tag as usize / 8].solid;
+                self.materials.shade_run(
+                    b.instance,
+                    b.face_normal(tag as usize % 8),
+                    points,
+                    &mut frame.rgb[3 * i..3 * (base + end)],
+                );
+                col = end;
+            }
+        }
+    }
+
+    /// The colour pass pixel by pixel with [`Materials::shade`] (the reference of
+    /// [`colour`](Self::colour)).
+    #[cfg(test)]
+    fn colour_per_pixel(&self, view: &View, frame: &mut Frame, face_ids: &[u32]) {
         for row in 0..view.height {
             for col in 0..view.width {
                 let i = row * view.width + col;

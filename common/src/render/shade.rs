@@ -181,99 +181,274 @@ impl Materials {
         let Some(m) = self.by_instance.get(instance as usize) else {
             return [255, 0, 255];
         };
-        let tex = texture(m, n, p);
-        // Wrapped diffuse: faces turned away from the light keep 60 % (ambient).
-        let ndl = n[0] * LIGHT[0] + n[1] * LIGHT[1] + n[2] * LIGHT[2];
-        let light = 0.6 + 0.4 * (0.5 + 0.5 * ndl);
-        std::array::from_fn(|k| (m.base[k] * tex[k] * light * 255.0).clamp(0.0, 255.0) as u8)
+        to_srgb(m.base, texture(m, n, p), light_of(n))
+    }
+
+    /// [`shade`](Self::shade) of every point of `points`, all on one face (world normal `n`)
+    /// of instance `instance`, into `out` (3 bytes a point): the same bytes, with the material
+    /// looked up once and one loop per pattern (compiled for AVX2 where the CPU has it).
+    pub fn shade_run(&self, instance: u32, n: [f32; 3], points: &mut RunPoints, out: &mut [u8]) {
+        let k = points.x.len();
+        assert!(
+            points.y.len() == k && points.z.len() == k && out.len() == 3 * k,
+            "shade_run: {k} x, {} y, {} z, {} bytes",
+            points.y.len(),
+            points.z.len(),
+            out.len()
+        );
+        let Some(m) = self.by_instance.get(instance as usize) else {
+            for px in out.chunks_exact_mut(3) {
+                px.copy_from_slice(&[255, 0, 255]);
+            }
+            return;
+        };
+        #[cfg(target_arch = "x86_64")]
+        #[allow(unsafe_code)]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2.
+            unsafe { shade_run_avx2(m, n, points, out) };
+            return;
+        }
+        shade_run_body(m, n, points, out)
     }
 }
 
 /// Multiplicative texture factor per channel.
 fn texture(m: &Material, n: [f32; 3], p: [f32; 3]) -> [f32; 3] {
-    let s = m.seed;
-    let g = |v: f32| [v, v, v];
-    // In-plane coordinates of the face: (x, z) on horizontal faces, (along, y) on vertical ones.
-    let (a, b) = if n[1].abs() >= 0.5 {
+    match m.pattern {
+        Pattern::Paint => paint(m, n, p),
+        Pattern::Ceramic => ceramic(m, n, p),
+        Pattern::Plain => plain(m, n, p),
+        Pattern::Fabric => fabric(m, n, p),
+        Pattern::Wood => wood(m, n, p),
+        Pattern::Planks => planks(m, n, p),
+        Pattern::Tiles => tiles(m, n, p),
+        Pattern::Stone => stone(m, n, p),
+        Pattern::Leaves => leaves(m, n, p),
+        Pattern::Bricks => bricks(m, n, p),
+    }
+}
+
+/// A grey factor.
+#[inline(always)]
+fn g(v: f32) -> [f32; 3] {
+    [v, v, v]
+}
+
+/// In-plane coordinates of the face: (x, z) on horizontal faces, (along, y) on vertical ones.
+#[inline(always)]
+fn in_plane(n: [f32; 3], p: [f32; 3]) -> (f32, f32) {
+    if n[1].abs() >= 0.5 {
         (p[0], p[2])
     } else {
         (n[0] * p[2] - n[2] * p[0], p[1])
+    }
+}
+
+/// Value noise of the face's in-plane coordinates at frequency `k`.
+#[inline(always)]
+fn nz(n: [f32; 3], p: [f32; 3], k: f32, seed: u32) -> f32 {
+    let (a, b) = in_plane(n, p);
+    noise2([a * k, b * k], seed)
+}
+
+#[inline(always)]
+fn paint(m: &Material, n: [f32; 3], p: [f32; 3]) -> [f32; 3] {
+    g(0.97 + 0.06 * nz(n, p, 1.5, m.seed))
+}
+
+#[inline(always)]
+fn ceramic(m: &Material, n: [f32; 3], p: [f32; 3]) -> [f32; 3] {
+    g(0.98 + 0.04 * nz(n, p, 4.0, m.seed))
+}
+
+#[inline(always)]
+fn plain(m: &Material, n: [f32; 3], p: [f32; 3]) -> [f32; 3] {
+    g(0.95 + 0.1 * nz(n, p, 3.0, m.seed))
+}
+
+#[inline(always)]
+fn fabric(m: &Material, n: [f32; 3], p: [f32; 3]) -> [f32; 3] {
+    let s = m.seed;
+    let fine = cell_noise([p[0] * 45.0, p[1] * 45.0, p[2] * 45.0], s);
+    let coarse = nz(n, p, 4.0, s ^ 7);
+    g(0.84 + 0.16 * fine + 0.08 * coarse)
+}
+
+#[inline(always)]
+fn wood(m: &Material, n: [f32; 3], p: [f32; 3]) -> [f32; 3] {
+    let (a, b) = in_plane(n, p);
+    let across = p[0] * m.grain[0] + p[2] * m.grain[1] + 0.6 * p[1];
+    let warp = noise2([a * 1.7, b * 4.0], m.seed);
+    let ring = wave(across * 11.0 + 2.5 * warp);
+    let v = 0.80 + 0.22 * ring * ring;
+    [v, v * 0.97, v * 0.93]
+}
+
+#[inline(always)]
+fn planks(m: &Material, n: [f32; 3], p: [f32; 3]) -> [f32; 3] {
+    const W: f32 = 0.16;
+    let s = m.seed;
+    let (u, v) = if m.param < 0.5 {
+        (p[0], p[2])
+    } else {
+        (p[2], p[0])
     };
-    let nz = |k: f32, seed: u32| noise2([a * k, b * k], seed);
+    let i = ffloor(u / W);
+    let off = unit(hash3(i as i32, 0, 0, s)) * 1.3;
+    let j = ffloor((v + off) / 1.3);
+    let tone = 0.82 + 0.24 * unit(hash3(i as i32, j as i32, 1, s));
+    let fu = u / W - i;
+    let fv = (v + off) / 1.3 - j;
+    let gap = n[1].abs() >= 0.5 && (fu < 0.04 || fv < 0.006);
+    let grain = wave(u * 55.0 + 3.0 * noise2([u * 8.0, v * 0.7], s));
+    let val = tone * (0.92 + 0.1 * grain) * if gap { 0.55 } else { 1.0 };
+    [val, val * 0.97, val * 0.93]
+}
+
+#[inline(always)]
+fn tiles(m: &Material, n: [f32; 3], p: [f32; 3]) -> [f32; 3] {
+    let size = 0.2 + 0.2 * m.param;
+    let (fx, fz) = (p[0] / size, p[2] / size);
+    let (ix, iz) = (ffloor(fx), ffloor(fz));
+    let grout_w = 0.012 / size;
+    let grout = (fx - ix) < grout_w || (fz - iz) < grout_w;
+    if grout && n[1].abs() >= 0.5 {
+        g(0.55)
+    } else {
+        g(0.93 + 0.1 * unit(hash3(ix as i32, iz as i32, 2, m.seed)))
+    }
+}
+
+#[inline(always)]
+fn stone(m: &Material, n: [f32; 3], p: [f32; 3]) -> [f32; 3] {
+    let s = m.seed;
+    let sp = cell_noise([p[0] * 30.0, p[1] * 30.0, p[2] * 30.0], s);
+    let blot = nz(n, p, 3.0, s ^ 3);
+    g(0.82 + 0.3 * sp * sp * sp + 0.08 * blot)
+}
+
+#[inline(always)]
+fn leaves(m: &Material, n: [f32; 3], p: [f32; 3]) -> [f32; 3] {
+    let v = nz(n, p, 14.0, m.seed);
+    [0.6 + 0.7 * v, 0.55 + 0.8 * v, 0.6 + 0.5 * v]
+}
+
+#[inline(always)]
+fn bricks(m: &Material, n: [f32; 3], p: [f32; 3]) -> [f32; 3] {
+    const H: f32 = 0.075;
+    const L: f32 = 0.22;
+    let row = ffloor(p[1] / H);
+    let along = if n[0].abs() > n[2].abs() { p[2] } else { p[0] };
+    let shifted = along / L + 0.5 * (row as i32 & 1) as f32;
+    let col = ffloor(shifted);
+    let mortar = (p[1] / H - row) < 0.12 || (shifted - col) < 0.05;
+    if mortar {
+        [1.35, 1.45, 1.5]
+    } else {
+        g(0.85 + 0.25 * unit(hash3(row as i32, col as i32, 3, m.seed)))
+    }
+}
+
+/// The diffuse light factor of a face with world normal `n`. Wrapped diffuse: faces turned
+/// away from the light keep 60 % (ambient).
+#[inline(always)]
+fn light_of(n: [f32; 3]) -> f32 {
+    let ndl = n[0] * LIGHT[0] + n[1] * LIGHT[1] + n[2] * LIGHT[2];
+    0.6 + 0.4 * (0.5 + 0.5 * ndl)
+}
+
+/// sRGB bytes of a surface of reflectance `base` under `light` with texture factor `tex`.
+#[inline(always)]
+fn to_srgb(base: [f32; 3], tex: [f32; 3], light: f32) -> [u8; 3] {
+    std::array::from_fn(|k| (base[k] * tex[k] * light * 255.0).clamp(0.0, 255.0) as u8)
+}
+
+/// [`Materials::shade_run`]'s body: the texture of every point in one loop per pattern (the
+/// pattern's function called directly, so that it inlines and the loop vectorises), then the
+/// bytes.
+#[inline(always)]
+fn shade_run_body(m: &Material, n: [f32; 3], points: &mut RunPoints, out: &mut [u8]) {
+    let k = points.x.len();
+    let RunPoints { x, y, z, tex } = points;
+    let [tr, tg, tb] = tex;
+    tr.resize(k, 0.0);
+    tg.resize(k, 0.0);
+    tb.resize(k, 0.0);
+    let (x, y, z) = (&x[..k], &y[..k], &z[..k]);
+    let (tr, tg, tb) = (&mut tr[..k], &mut tg[..k], &mut tb[..k]);
+    macro_rules! textures {
+        ($pattern:ident) => {
+            for i in 0..k {
+                let t = $pattern(m, n, [x[i], y[i], z[i]]);
+                tr[i] = t[0];
+                tg[i] = t[1];
+                tb[i] = t[2];
+            }
+        };
+    }
     match m.pattern {
-        Pattern::Paint => g(0.97 + 0.06 * nz(1.5, s)),
-        Pattern::Ceramic => g(0.98 + 0.04 * nz(4.0, s)),
-        Pattern::Plain => g(0.95 + 0.1 * nz(3.0, s)),
-        Pattern::Fabric => {
-            let fine = cell_noise([p[0] * 45.0, p[1] * 45.0, p[2] * 45.0], s);
-            let coarse = nz(4.0, s ^ 7);
-            g(0.84 + 0.16 * fine + 0.08 * coarse)
-        }
-        Pattern::Wood => {
-            let across = p[0] * m.grain[0] + p[2] * m.grain[1] + 0.6 * p[1];
-            let warp = noise2([a * 1.7, b * 4.0], s);
-            let ring = wave(across * 11.0 + 2.5 * warp);
-            let v = 0.80 + 0.22 * ring * ring;
-            [v, v * 0.97, v * 0.93]
-        }
-        Pattern::Planks => {
-            const W: f32 = 0.16;
-            let (u, v) = if m.param < 0.5 {
-                (p[0], p[2])
-            } else {
-                (p[2], p[0])
-            };
-            let i = ffloor(u / W);
-            let off = unit(hash3(i as i32, 0, 0, s)) * 1.3;
-            let j = ffloor((v + off) / 1.3);
-            let tone = 0.82 + 0.24 * unit(hash3(i as i32, j as i32, 1, s));
-            let fu = u / W - i;
-            let fv = (v + off) / 1.3 - j;
-            let gap = n[1].abs() >= 0.5 && (fu < 0.04 || fv < 0.006);
-            let grain = wave(u * 55.0 + 3.0 * noise2([u * 8.0, v * 0.7], s));
-            let val = tone * (0.92 + 0.1 * grain) * if gap { 0.55 } else { 1.0 };
-            [val, val * 0.97, val * 0.93]
-        }
-        Pattern::Tiles => {
-            let size = 0.2 + 0.2 * m.param;
-            let (fx, fz) = (p[0] / size, p[2] / size);
-            let (ix, iz) = (ffloor(fx), ffloor(fz));
-            let grout_w = 0.012 / size;
-            let grout = (fx - ix) < grout_w || (fz - iz) < grout_w;
-            if grout && n[1].abs() >= 0.5 {
-                g(0.55)
-            } else {
-                g(0.93 + 0.1 * unit(hash3(ix as i32, iz as i32, 2, s)))
-            }
-        }
-        Pattern::Stone => {
-            let sp = cell_noise([p[0] * 30.0, p[1] * 30.0, p[2] * 30.0], s);
-            let blot = nz(3.0, s ^ 3);
-            g(0.82 + 0.3 * sp * sp * sp + 0.08 * blot)
-        }
-        Pattern::Leaves => {
-            let v = nz(14.0, s);
-            [0.6 + 0.7 * v, 0.55 + 0.8 * v, 0.6 + 0.5 * v]
-        }
-        Pattern::Bricks => {
-            const H: f32 = 0.075;
-            const L: f32 = 0.22;
-            let row = ffloor(p[1] / H);
-            let along = if n[0].abs() > n[2].abs() { p[2] } else { p[0] };
-            let shifted = along / L + 0.5 * (row as i32 & 1) as f32;
-            let col = ffloor(shifted);
-            let mortar = (p[1] / H - row) < 0.12 || (shifted - col) < 0.05;
-            if mortar {
-                [1.35, 1.45, 1.5]
-            } else {
-                g(0.85 + 0.25 * unit(hash3(row as i32, col as i32, 3, s)))
-            }
-        }
+        Pattern::Paint => textures!(paint),
+        Pattern::Ceramic => textures!(ceramic),
+        Pattern::Plain => textures!(plain),
+        Pattern::Fabric => textures!(fabric),
+        Pattern::Wood => textures!(wood),
+        Pattern::Planks => textures!(planks),
+        Pattern::Tiles => textures!(tiles),
+        Pattern::Stone => textures!(stone),
+        Pattern::Leaves => textures!(leaves),
+        Pattern::Bricks => textures!(bricks),
+    }
+    let light = light_of(n);
+    for (i, px) in out[..3 * k].chunks_exact_mut(3).enumerate() {
+        px.copy_from_slice(&to_srgb(m.base, [tr[i], tg[i], tb[i]], light));
+    }
+}
+
+/// [`shade_run_body`] compiled for AVX2 (the same operations in the same order, so the same
+/// bytes: Rust never contracts `a * b + c` into an FMA).
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+#[target_feature(enable = "avx2")]
+unsafe fn shade_run_avx2(m: &Material, n: [f32; 3], points: &mut RunPoints, out: &mut [u8]) {
+    shade_run_body(m, n, points, out)
+}
+
+/// World points of a run of pixels, one coordinate per array (all the same length).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct RunPoints {
+    /// World x of each point.
+    pub x: Vec<f32>,
+    /// World y.
+    pub y: Vec<f32>,
+    /// World z.
+    pub z: Vec<f32>,
+    /// Scratch: the texture factor of each point, per channel.
+    tex: [Vec<f32>; 3],
+}
+
+impl RunPoints {
+    /// Empty the run.
+    pub fn clear(&mut self) {
+        self.x.clear();
+        self.y.clear();
+        self.z.clear();
+    }
+
+    /// Add a point.
+    #[inline]
+    pub fn push(&mut self, p: [f32; 3]) {
+        self.x.push(p[0]);
+        self.y.push(p[1]);
+        self.z.push(p[2]);
     }
 }
 
 /// 32-bit integer hash (a fixed avalanche mix).
-#[inline]
+#[inline(always)]
 fn hash1(mut h: u32) -> u32 {
     h ^= h >> 16;
     h = h.wrapping_mul(0x7feb_352d);
@@ -283,7 +458,7 @@ fn hash1(mut h: u32) -> u32 {
     h
 }
 
-#[inline]
+#[inline(always)]
 fn hash3(x: i32, y: i32, z: i32, seed: u32) -> u32 {
     hash1(
         (x as u32).wrapping_mul(0x8da6_b343)
@@ -294,27 +469,27 @@ fn hash3(x: i32, y: i32, z: i32, seed: u32) -> u32 {
 }
 
 /// Hash → `[0, 1)`.
-#[inline]
+#[inline(always)]
 fn unit(h: u32) -> f32 {
     (h >> 8) as f32 * (1.0 / 16_777_216.0)
 }
 
 /// `floor(x)` without a libm call (exact for |x| < 2^31).
-#[inline]
+#[inline(always)]
 fn ffloor(x: f32) -> f32 {
     let i = x as i32 as f32;
     if i > x { i - 1.0 } else { i }
 }
 
 /// Smooth periodic wave in `[0, 1]` with period 1 (a cheap stand-in for `0.5 + 0.5 sin`).
-#[inline]
+#[inline(always)]
 fn wave(x: f32) -> f32 {
     let t = (2.0 * (x - ffloor(x)) - 1.0).abs();
     t * t * (3.0 - 2.0 * t)
 }
 
 /// White noise in `[0, 1)`, constant on unit cells.
-#[inline]
+#[inline(always)]
 fn cell_noise(p: [f32; 3], seed: u32) -> f32 {
     unit(hash3(
         ffloor(p[0]) as i32,
@@ -325,6 +500,7 @@ fn cell_noise(p: [f32; 3], seed: u32) -> f32 {
 }
 
 /// Bilinear value noise in `[0, 1)` with smoothstep interpolation.
+#[inline(always)]
 fn noise2(p: [f32; 2], seed: u32) -> f32 {
     let (ix, iy) = (ffloor(p[0]), ffloor(p[1]));
     let (tx, ty) = (p[0] - ix, p[1] - iy);

@@ -399,3 +399,33 @@ fn rasterizer_equals_ray_caster_in_generated_houses() {
         }
     }
 }
+
+#[test]
+fn the_run_wise_colour_pass_gives_the_bytes_of_shading_pixel_by_pixel() {
+    // Every pattern occurs (floors of planks and tiles, painted walls, wood, fabric, stone,
+    // ceramics, bricks, leaves, plain), at the agent's camera and a level one.
+    let mut checked = 0usize;
+    for seed in 0..8u64 {
+        let house = crate::scene::generate(seed);
+        let ra = Rasterizer::new(&house);
+        for pose in test_scene::random_poses(&house, 6, 0.25, 100 + seed) {
+            for cam in [Camera::habitat(160, 120), level_camera(97, 61)] {
+                let mut run_wise = Frame::new(&cam);
+                let mut per_pixel = Frame::new(&cam);
+                ra.render(&cam, &pose, &mut run_wise, true);
+                ra.render_colour_per_pixel(&cam, &pose, &mut per_pixel);
+                assert_eq!(run_wise.instance, per_pixel.instance);
+                if let Some(i) =
+                    (0..run_wise.rgb.len()).find(|&i| run_wise.rgb[i] != per_pixel.rgb[i])
+                {
+                    panic!(
+                        "house {seed} at {pose:?}: byte {i} is {} run-wise, {} pixel by pixel",
+                        run_wise.rgb[i], per_pixel.rgb[i]
+                    );
+                }
+                checked += run_wise.instance.iter().filter(|&&id| id != 0).count();
+            }
+        }
+    }
+    assert!(checked > 500_000, "{checked} coloured pixels");
+}
