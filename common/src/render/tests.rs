@@ -402,8 +402,8 @@ fn rasterizer_equals_ray_caster_in_generated_houses() {
 
 #[test]
 fn the_run_wise_colour_pass_gives_the_bytes_of_shading_pixel_by_pixel() {
-    // Every pattern occurs (floors of planks and tiles, painted walls, wood, fabric, stone,
-    // ceramics, bricks, leaves, plain), at the agent's camera and a level one.
+    // The materials of 8 generated houses (floors of planks and tiles, painted walls, the
+    // furniture's woods, fabrics, ceramics …), at the agent's camera and a level one.
     let mut checked = 0usize;
     for seed in 0..8u64 {
         let house = crate::scene::generate(seed);
