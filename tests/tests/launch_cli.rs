@@ -1056,5 +1056,39 @@ fn a_run_with_estimated_semantics_trains_and_reports_its_own_rows() {
         .join("eval.json");
     let recorded = std::fs::read_to_string(&eval_json).unwrap();
     assert!(recorded.contains("segmentation=estimated"), "{recorded}");
+    // `--estimated-baselines` chooses which baselines run with the network too (the others
+    // keep their ground-truth row only), and must name baselines of the report.
+    let report_with = |estimated: &str| {
+        Command::new(bin_path("launch").unwrap())
+            .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+            .args(["report", run.run_dir.to_str().unwrap(), "--out"])
+            .arg(&report)
+            .arg("--episodes")
+            .arg(&test_eps)
+            .args(["--baselines", "random,frontier-confidence", "--limit", "2"])
+            .args(["--estimated-baselines", estimated])
+            .env("RAYON_NUM_THREADS", "1")
+            .output()
+            .unwrap()
+    };
+    let out = report_with("frontier-confidence");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let table = std::fs::read_to_string(report.join("table-test.md")).unwrap();
+    assert!(table.contains("| random |"), "{table}");
+    assert!(!table.contains("| random (estimated seg.) |"), "{table}");
+    assert!(
+        table.contains("| frontier-confidence (estimated seg.) |"),
+        "{table}"
+    );
+    let out = report_with("frontier");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("'frontier' is not one of --baselines"),
+        "{err}"
+    );
     run.assert_clean();
 }

@@ -6,8 +6,9 @@
 #   1. train SSCNav and -CF with estimated semantics (configs/table1/estimated/*.toml);
 #   2. record each run under docs/table1/est-<variant>-s1/ (`launch export-run`);
 #   3. the report on both test files with the nine G+ runs and the two estimated ones: the G+
-#      rows are reused, the estimated rows evaluated, and the baselines (frontier, the
-#      completion-guided frontier, random, oracle) run a second time with the network.
+#      rows are reused, the estimated rows evaluated, and the baselines frontier, the
+#      completion-guided frontier and oracle run a second time with the network (random's
+#      500-step episodes, ~1.3 h on 2 cores with it, only with ground truth).
 # Usage: configs/table1/estimated/campaign.sh [BIN_DIR]   (default ./target/release; a copy of
 # the release binaries keeps a rebuild of the tree from changing a campaign under way).
 # Cost on 2 cores: a few hours per training run (segmentation is ~80 % of an actor step and each
@@ -30,4 +31,5 @@ G=""
 for r in sscnav-s1 sscnav-s2 sscnav-s3 cf-s1 cf-s2 cf-s3 f-s1 bc-s1 sa-s1; do G="$G docs/table1/$r"; done
 # shellcheck disable=SC2086
 "$B/launch" report $G docs/table1/est-sscnav-s1 docs/table1/est-cf-s1 --out docs/table1/report \
-  --baselines frontier,frontier-confidence,random,oracle --jobs 2
+  --baselines frontier,frontier-confidence,random,oracle \
+  --estimated-baselines frontier,frontier-confidence,oracle --jobs 2

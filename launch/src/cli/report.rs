@@ -54,6 +54,11 @@ pub struct Args {
     /// Baseline agents beside the runs, comma-separated (none: empty).
     #[arg(long, value_delimiter = ',', default_value = "frontier,random,oracle")]
     pub baselines: Vec<String>,
+    /// With runs of estimated semantics: the baselines also run with their segmentation
+    /// network, comma-separated, each one of `--baselines` (default: all of them; none:
+    /// empty). Each such row is as long to evaluate as a trained one.
+    #[arg(long, value_delimiter = ',')]
+    pub estimated_baselines: Option<Vec<String>>,
     /// Only the first N episodes of each file (a quick look; the table says so).
     #[arg(long)]
     pub limit: Option<usize>,
@@ -330,7 +335,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .collect::<Vec<_>>()
             .join(", ")
     );
-    // Ground-truth baselines always; with estimated runs, the baselines with their network too.
+    // Ground-truth baselines always; with estimated runs, the baselines with their network too
+    // (those of `--estimated-baselines`).
+    let baselines: Vec<&String> = args.baselines.iter().filter(|b| !b.is_empty()).collect();
+    let estimated: Vec<&String> = match &args.estimated_baselines {
+        None => baselines.clone(),
+        Some(list) => list.iter().filter(|b| !b.is_empty()).collect(),
+    };
+    if let Some(b) = estimated.iter().find(|b| !baselines.contains(b)) {
+        anyhow::bail!(
+            "--estimated-baselines: '{b}' is not one of --baselines ({})",
+            args.baselines.join(",")
+        );
+    }
     let mut baseline_semantics = vec![Segmentation::Gt];
     if let Some(&w) = nets.first() {
         baseline_semantics.push(Segmentation::Estimated);
@@ -387,8 +404,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             rows.entry((rank, name)).or_default().push((r.seed, res));
         }
-        for (i, b) in args.baselines.iter().filter(|b| !b.is_empty()).enumerate() {
+        for (i, b) in baselines.iter().enumerate() {
             for (j, &sem) in baseline_semantics.iter().enumerate() {
+                if sem == Segmentation::Estimated && !estimated.contains(b) {
+                    continue;
+                }
                 let (dir, seg_args) = match (sem, nets.first()) {
                     (Segmentation::Estimated, Some(w)) => {
                         let mut a = vec![
