@@ -18,6 +18,11 @@ B=${1:-./target/release}
 mkdir -p runs/table1
 for v in sscnav cf; do
   run=runs/table1/est-$v-s1
+  # A run already recorded (its record committed under docs/) is not trained again.
+  if [ -f docs/table1/est-$v-s1/train.log ]; then
+    echo "est-$v-s1: recorded in docs/table1/est-$v-s1, not trained again"
+    continue
+  fi
   # Once the learner is done, the validator's backlog is evaluated two snapshots at a time.
   "$B/launch" train configs/table1/estimated/$v-s1.toml --run-dir $run --validation-jobs 2 2>&1 \
     | tee -a $run.log
