@@ -140,11 +140,24 @@ fn run_info(path: &Path) -> anyhow::Result<RunInfo> {
     })?;
     let best: CurvePoint = serde_json::from_str(&text)
         .with_context(|| format!("{}: not a validation point", best_path.display()))?;
+    // Canonical paths: two records in different directories name one network by different
+    // relative paths (`a/../../w` and `b/c/../../../w`), and the report compares them.
+    let weights_file = |field: &str, w: &Path| -> anyhow::Result<PathBuf> {
+        let p = rf.resolve(&config, w);
+        std::fs::canonicalize(&p).with_context(|| {
+            format!(
+                "{}: {field} = {:?}: {} not found",
+                config.display(),
+                w.display(),
+                p.display()
+            )
+        })
+    };
     let seg_weights = match &rf.run.segmentation_weights {
-        Some(w) => Some(absolute(&rf.resolve(&config, w))?),
+        Some(w) => Some(weights_file("run.segmentation_weights", w)?),
         None => None,
     };
-    let completion_weights = absolute(&rf.resolve(&config, &rf.completion.weights))?;
+    let completion_weights = weights_file("completion.weights", &rf.completion.weights)?;
     Ok(RunInfo {
         dir,
         config,
@@ -514,6 +527,68 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A record whose run file names `seg` and `completion` by the given relative paths.
+    fn record(root: &Path, dir: &str, seg: &str, completion: &str) -> PathBuf {
+        let d = root.join(dir);
+        std::fs::create_dir_all(d.join("validation")).unwrap();
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../docs/table1/est-cf-s1/config.toml"
+        ))
+        .unwrap()
+        .replace("../../../weights/segmentation-default.safetensors", seg)
+        .replace("../../../weights/completion-seg.safetensors", completion);
+        std::fs::write(d.join("config.toml"), text).unwrap();
+        std::fs::write(
+            d.join("validation/best.json"),
+            r#"{"updates":10000,"transitions":1,"episodes":100,"success":0.5,"spl":0.25,"snapshot":"learner/snapshots/q-00010000.safetensors"}"#,
+        )
+        .unwrap();
+        d
+    }
+
+    #[test]
+    fn records_in_different_directories_name_one_network_by_one_path() {
+        let root = std::env::temp_dir().join(format!("report-paths-{}", std::process::id()));
+        std::fs::create_dir_all(&root).unwrap();
+        std::fs::write(root.join("seg.safetensors"), b"x").unwrap();
+        std::fs::write(root.join("completion.safetensors"), b"x").unwrap();
+        let a = record(
+            &root,
+            "a",
+            "../seg.safetensors",
+            "../completion.safetensors",
+        );
+        let b = record(
+            &root,
+            "b/c",
+            "../../seg.safetensors",
+            "../../completion.safetensors",
+        );
+        let (ra, rb) = (run_info(&a).unwrap(), run_info(&b).unwrap());
+        assert_eq!(ra.seg_weights, rb.seg_weights);
+        assert!(
+            ra.seg_weights
+                .as_ref()
+                .unwrap()
+                .ends_with("seg.safetensors")
+        );
+        assert_eq!(ra.completion_weights, rb.completion_weights);
+        // A network that is not there is named with the run file and the field.
+        let c = record(
+            &root,
+            "d",
+            "../missing.safetensors",
+            "../completion.safetensors",
+        );
+        let err = format!("{:#}", run_info(&c).err().unwrap());
+        assert!(
+            err.contains("run.segmentation_weights") && err.contains("missing.safetensors"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(&root).unwrap();
+    }
 
     #[test]
     fn the_pooled_interval_widens_with_disagreeing_seeds() {
