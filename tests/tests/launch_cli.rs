@@ -1009,16 +1009,20 @@ fn a_run_with_estimated_semantics_trains_and_reports_its_own_rows() {
     let report = run.root.join("report");
     let test_eps = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/episodes/test.json");
     // From the repository root, where the guided agent's default completion weights are.
-    let out = Command::new(bin_path("launch").unwrap())
-        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-        .args(["report", run.run_dir.to_str().unwrap(), "--out"])
-        .arg(&report)
-        .arg("--episodes")
-        .arg(&test_eps)
-        .args(["--baselines", "random,frontier-confidence", "--limit", "2"])
-        .env("RAYON_NUM_THREADS", "1")
-        .output()
-        .unwrap();
+    let report_with = |extra: &[&str]| {
+        Command::new(bin_path("launch").unwrap())
+            .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+            .args(["report", run.run_dir.to_str().unwrap(), "--out"])
+            .arg(&report)
+            .arg("--episodes")
+            .arg(&test_eps)
+            .args(["--baselines", "random,frontier-confidence", "--limit", "2"])
+            .args(extra)
+            .env("RAYON_NUM_THREADS", "1")
+            .output()
+            .unwrap()
+    };
+    let out = report_with(&[]);
     assert!(
         out.status.success(),
         "{}",
@@ -1058,20 +1062,7 @@ fn a_run_with_estimated_semantics_trains_and_reports_its_own_rows() {
     assert!(recorded.contains("segmentation=estimated"), "{recorded}");
     // `--estimated-baselines` chooses which baselines run with the network too (the others
     // keep their ground-truth row only), and must name baselines of the report.
-    let report_with = |estimated: &str| {
-        Command::new(bin_path("launch").unwrap())
-            .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-            .args(["report", run.run_dir.to_str().unwrap(), "--out"])
-            .arg(&report)
-            .arg("--episodes")
-            .arg(&test_eps)
-            .args(["--baselines", "random,frontier-confidence", "--limit", "2"])
-            .args(["--estimated-baselines", estimated])
-            .env("RAYON_NUM_THREADS", "1")
-            .output()
-            .unwrap()
-    };
-    let out = report_with("frontier-confidence");
+    let out = report_with(&["--estimated-baselines", "frontier-confidence"]);
     assert!(
         out.status.success(),
         "{}",
@@ -1084,7 +1075,7 @@ fn a_run_with_estimated_semantics_trains_and_reports_its_own_rows() {
         table.contains("| frontier-confidence (estimated seg.) |"),
         "{table}"
     );
-    let out = report_with("frontier");
+    let out = report_with(&["--estimated-baselines", "frontier"]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         !out.status.success() && err.contains("'frontier' is not one of --baselines"),
