@@ -22,7 +22,7 @@ pub fn init_logging() {
 /// before any numeric work. An explicit `threads` (a `--threads` flag) wins; otherwise a
 /// value already in the environment is kept; otherwise one thread. It also sets candle's
 /// pool spin limit (`CANDLE_BARRIER_POOL_SPIN_LIMIT`, unless set) and makes glibc keep freed
-/// buffers for reuse (see `keep_freed_buffers`), both measured in `bench/RESULTS.md` round 4.
+/// buffers for reuse (see `keep_freed_buffers`), both measured in `bench/RESULTS.md`, the direct-convolution round.
 pub fn set_compute_threads(threads: Option<usize>) -> usize {
     keep_freed_buffers();
     if std::env::var_os(CANDLE_SPIN).is_none() {

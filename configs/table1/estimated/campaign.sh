@@ -1,5 +1,5 @@
 #!/bin/bash
-# The estimated-semantics rows of Table I (issues #16, #18), from the repository root, in
+# The estimated-semantics rows of Table I, from the repository root, in
 # pieces: every step resumes where the last stopped (the training runs from their checkpoints,
 # the report's evaluations from their results files), so after an interruption (SIGTERM to the
 # `launch` process stops it cleanly) run this again with the same arguments.

@@ -1,6 +1,6 @@
 #!/bin/bash
-# Measurements of estimated semantics (issue #16) with the retrained network
-# weights/segmentation-p025.safetensors (session 14): the actor step's cost, Fig. 5's two columns
+# Measurements of estimated semantics with the retrained network
+# weights/segmentation-p025.safetensors (commit a90e34c): the actor step's cost, Fig. 5's two columns
 # (the G+ completion on test inputs mapped from true vs estimated labels) and the frontier agent
 # with its stop checker's false stops on the first 100 test episodes (frontier-estimated-before-fix*:
 # the frontier step with the agent of commit a90e34c, before its approach-count fix). 1 thread a step, so that

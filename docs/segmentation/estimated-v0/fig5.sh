@@ -1,9 +1,9 @@
 #!/bin/bash
-# Fig. 5 columns (issue #16): the G+ completion on test-house inputs mapped from true vs estimated labels.
+# Fig. 5 columns: the G+ completion on test-house inputs mapped from true vs estimated labels.
 set -euo pipefail
 B=./target/release
 O=runs/seg-wiring
-W=weights/segmentation-default.safetensors  # then the session-12 network, fingerprint 554e5309b4935bd1 (git show a90e34c:weights/segmentation-default.safetensors)
+W=weights/segmentation-default.safetensors  # then the first network (commit 231346d), fingerprint 554e5309b4935bd1 (git show a90e34c:weights/segmentation-default.safetensors)
 $B/actor --threads 1 datagen --out $O/data/test --samples 2000 --split test --seed 2 > $O/datagen-test-gt.log
 $B/actor --threads 1 datagen --out $O/data/test-est --samples 2000 --split test --seed 2 \
    --segmentation estimated --segmentation-weights $W > $O/datagen-test-est.log

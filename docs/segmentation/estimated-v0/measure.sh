@@ -1,9 +1,9 @@
 #!/bin/bash
-# Measurements of estimated semantics (issue #16), session 13. Run from the repo root.
+# Measurements of estimated semantics with the first segmentation network. Run from the repo root.
 set -euo pipefail
 B=./target/release
 O=runs/seg-wiring
-W=weights/segmentation-default.safetensors  # then the session-12 network, fingerprint 554e5309b4935bd1 (git show a90e34c:weights/segmentation-default.safetensors)
+W=weights/segmentation-default.safetensors  # then the first network (commit 231346d), fingerprint 554e5309b4935bd1 (git show a90e34c:weights/segmentation-default.safetensors)
 $B/actor --threads 1 bench run --segmentation gt > $O/bench-gt.md
 $B/actor --threads 1 bench run --segmentation estimated --segmentation-weights $W > $O/bench-estimated.md
 for s in gt estimated; do

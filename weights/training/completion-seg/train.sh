@@ -1,8 +1,8 @@
 #!/bin/bash
-# The paper's *_seg completion and confidence (issue #16): the G+ weights fine-tuned on maps
+# The paper's *_seg completion and confidence: the G+ weights fine-tuned on maps
 # whose inputs come from the segmentation network's labels (targets from true labels), then the
-# logit adjustment and the top-4 confidence chosen on training houses as for G+ (README,
-# "Scene completion"). Session 14; records beside this script. Run from the repo root; resumable (each step's command again).
+# logit adjustment and the top-4 confidence chosen on training houses as for G+ (docs/completion.md).
+# Records beside this script (commit eac6ea7). Run from the repo root; resumable (each step's command again).
 set -euo pipefail
 B=./target/release
 O=${1:-runs/seg-train}

@@ -1,5 +1,5 @@
 #!/bin/bash
-# The shipped SSCNav policy (issue #18): of the G+ SSCNav runs recorded under
+# The shipped SSCNav policy: of the G+ SSCNav runs recorded under
 # docs/table1/sscnav-s*/ (each by `launch train configs/table1/sscnav-sN.toml --run-dir
 # runs/table1/sscnav-sN`, then `launch export-run runs/table1/sscnav-sN --out
 # docs/table1/sscnav-sN`), the one whose chosen snapshot has the highest validation SPL

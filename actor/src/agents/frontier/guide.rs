@@ -1,6 +1,6 @@
 //! Completion-guided frontier choice: the SSCNav completion and confidence networks turned
 //! into a belief of where the target is, and frontiers scored by that belief against the
-//! walk to them (issue #15's `frontier-completion`, `frontier-confidence`,
+//! walk to them (`frontier-completion`, `frontier-confidence`,
 //! `frontier-binary`).
 //!
 //! # Belief
@@ -66,7 +66,7 @@ impl Guidance {
     }
 }
 
-/// Parameters of the guided choice (chosen on validation houses; see the README).
+/// Parameters of the guided choice (chosen on validation houses; see docs/guided-exploration.md).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GuideConfig {
     /// Belief of a cell nothing is known about.
@@ -85,8 +85,8 @@ pub struct GuideConfig {
 
 impl Default for GuideConfig {
     fn default() -> Self {
-        // Chosen on the validation houses (data/episodes/val.json; README "Completion-guided
-        // exploration" gives the comparison).
+        // Chosen on the validation houses (data/episodes/val.json; docs/guided-exploration.md
+        // gives the comparison).
         GuideConfig {
             prior: 0.04,
             radius_m: 1.5,
