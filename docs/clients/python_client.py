@@ -78,7 +78,7 @@ class TransitionHeader(ctypes.Structure):
         ("variant", ctypes.c_uint8),
         ("reserved", ctypes.c_uint8 * 2),
         ("payload_len", ctypes.c_uint32),
-        ("reserved2", ctypes.c_uint32),
+        ("env_steps", ctypes.c_uint32),
     ]
 
     @staticmethod

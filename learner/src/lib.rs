@@ -17,6 +17,7 @@
 //! checkpoint when it exists, and exits 0 when `learner.total_updates` is reached or on
 //! SIGINT / SIGTERM (after writing a checkpoint).
 
+pub mod demos;
 pub mod metrics;
 pub mod ports;
 pub mod train_loop;
@@ -53,6 +54,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     let prefix = sscnav_common::ipc::RunPrefix::new(&cli.prefix)?;
     let summary = train_loop::run(&train_loop::LearnerOptions {
         run_file: rf,
+        run_file_path: cli.run_file.clone(),
         run_dir: cli.run_dir,
         prefix,
         threads,

@@ -2,7 +2,9 @@
 //!
 //! Fields: `updates`, `transitions` (received in total), `lost`, `rejected`, `loss` and
 //! `mean_q` / `mean_target` (means over the window), `replay_size`, `updates_per_s` (over the
-//! window), `wall_s` (since this process started), `unix_ms`.
+//! window), `wall_s` (since this process started), `unix_ms`; with demonstrations also `margin`
+//! (the mean large-margin loss) and `pretraining` (true while the updates are on
+//! demonstrations alone).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -34,6 +36,13 @@ pub struct MetricsLine {
     pub wall_s: f64,
     /// Wall clock, ms since the Unix epoch.
     pub unix_ms: u64,
+    /// Mean large-margin loss of the window's demonstration samples (runs with
+    /// `[demonstrations]` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub margin: Option<f32>,
+    /// Updates of the window on demonstrations alone (the pretraining phase).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub pretraining: bool,
 }
 
 /// Appends lines to `metrics.jsonl`.
@@ -79,6 +88,8 @@ pub struct Window {
     pub q: f64,
     /// Σ mean target.
     pub target: f64,
+    /// Σ margin loss.
+    pub margin: f64,
 }
 
 impl Window {
@@ -88,6 +99,16 @@ impl Window {
         self.loss += f64::from(s.loss);
         self.q += f64::from(s.mean_q);
         self.target += f64::from(s.mean_target);
+        self.margin += f64::from(s.margin);
+    }
+
+    /// Mean margin loss (0 when empty).
+    pub fn mean_margin(&self) -> f32 {
+        if self.n == 0 {
+            0.0
+        } else {
+            (self.margin / self.n as f64) as f32
+        }
     }
 
     /// Means `(loss, q, target)` (0 when empty).

@@ -35,6 +35,7 @@ use sscnav_common::ipc::heartbeat::{
 use sscnav_common::nets::ConvBackend;
 use sscnav_common::runfile::RunFile;
 
+use crate::demos::DemoSet;
 use crate::metrics::{MetricsLine, MetricsWriter, Window};
 use crate::ports::LearnerPorts;
 
@@ -43,6 +44,8 @@ use crate::ports::LearnerPorts;
 pub struct LearnerOptions {
     /// The parsed run file.
     pub run_file: RunFile,
+    /// Where it was read from (relative paths in it resolve against its directory).
+    pub run_file_path: PathBuf,
     /// Run directory.
     pub run_dir: PathBuf,
     /// iceoryx2 isolation prefix.
@@ -174,7 +177,16 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
         &Window::default(),
         0.0,
     )?;
-    ports.publish_weights(&qcfg, &blob, trainer.updates(), transitions)?;
+    let mut demo_set = match &rf.demonstrations {
+        Some(d) => Some(DemoSet::load(rf, &opts.run_file_path, d, qcfg.cells)?),
+        None => None,
+    };
+    let pretraining = demo_set
+        .as_ref()
+        .is_some_and(|d| trainer.updates() < d.pretrain_updates());
+    if !pretraining {
+        ports.publish_weights(&qcfg, &blob, trainer.updates(), transitions)?;
+    }
     let mut metrics = MetricsWriter::open(&dir.join("metrics.jsonl"))?;
 
     let save = |trainer: &DqnTrainer, replay: &ReplayBuffer, transitions: u64, rejected: u64| {
@@ -204,6 +216,30 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
         .map_err(|e| anyhow::anyhow!("attaching the transitions wake listener: {e:?}"))?;
 
     let start = Instant::now();
+    let mut pretrain_stop = None;
+    if let Some(ds) = demo_set.as_mut()
+        && pretraining
+    {
+        pretrain_stop = pretrain(
+            &Pretrain {
+                rf,
+                ports: &ports,
+                dir: &dir,
+                start,
+            },
+            ds,
+            &mut trainer,
+            &mut metrics,
+            &mut |trainer: &DqnTrainer, state: u8, win: &Window, rate: f32| {
+                beat(&ports, state, trainer, &replay, transitions, win, rate)
+            },
+            &mut |trainer: &DqnTrainer| save(trainer, &replay, transitions, rejected),
+        )?;
+        if pretrain_stop.is_none() {
+            let blob = trainer.online().to_blob(trainer.updates())?;
+            ports.publish_weights(&qcfg, &blob, trainer.updates(), transitions)?;
+        }
+    }
     let mut credit = 0f64;
     let mut window = Window::default();
     let mut hb_window = Window::default();
@@ -213,6 +249,11 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
     let reason;
     let mut stopping = false;
     loop {
+        if let Some(r) = pretrain_stop.take() {
+            reason = r;
+            stopping = true;
+            break;
+        }
         if trainer.updates() >= l.total_updates {
             reason = format!("total_updates {} reached", l.total_updates);
             break;
@@ -251,30 +292,38 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
         )?;
         if replay.len() >= l.warmup_transitions && credit >= 1.0 {
             credit -= 1.0;
-            let idx = replay
-                .sample(l.batch_size)
-                .ok_or_else(|| anyhow::anyhow!("replay buffer smaller than a batch"))?;
             let gamma = l.gamma as f32;
-            let batch: Vec<_> = idx
-                .iter()
-                .map(|&i| replay.get_n(i, l.n_step, gamma))
-                .collect();
-            let stats = trainer.update(&batch)?;
+            let n_demo = demo_set
+                .as_ref()
+                .map_or(0, |d| d.share_of(trainer.updates(), l.batch_size));
+            let demo_idx = match demo_set.as_mut() {
+                Some(ds) if n_demo > 0 => ds.replay.sample(n_demo).ok_or_else(|| {
+                    anyhow::anyhow!("fewer demonstrations than {n_demo} samples")
+                })?,
+                _ => Vec::new(),
+            };
+            let mut batch = Vec::with_capacity(l.batch_size);
+            if let Some(ds) = demo_set.as_ref() {
+                batch.extend(demo_idx.iter().map(|&i| ds.replay.get_n(i, l.n_step, gamma)));
+            }
+            let idx = replay
+                .sample(l.batch_size - n_demo)
+                .ok_or_else(|| anyhow::anyhow!("replay buffer smaller than a batch"))?;
+            batch.extend(idx.iter().map(|&i| replay.get_n(i, l.n_step, gamma)));
+            let stats = match &demo_set {
+                Some(ds) => trainer.update_mixed(&batch, n_demo, &ds.loss)?,
+                None => trainer.update(&batch)?,
+            };
             window.add(&stats);
             hb_window.add(&stats);
             let u = trainer.updates();
             if u.is_multiple_of(l.publish_every) {
                 let blob = trainer.online().to_blob(u)?;
                 ports.publish_weights(&qcfg, &blob, u, transitions)?;
-                metrics.write(&metrics_line(
-                    u,
-                    transitions,
-                    rejected,
-                    &replay,
-                    &window,
-                    window_start,
-                    start,
-                ))?;
+                let mut line =
+                    metrics_line(u, transitions, rejected, &replay, &window, window_start, start);
+                line.margin = demo_set.as_ref().map(|_| window.mean_margin());
+                metrics.write(&line)?;
                 window = Window::default();
                 window_start = Instant::now();
             }
@@ -481,5 +530,101 @@ fn metrics_line(
         updates_per_s: (window.n as f64 / dt) as f32,
         wall_s: start.elapsed().as_secs_f64(),
         unix_ms: sscnav_common::ipc::heartbeat::unix_ms_now(),
+        margin: None,
+        pretraining: false,
     }
+}
+
+/// What the pretraining phase reads.
+struct Pretrain<'a> {
+    rf: &'a RunFile,
+    ports: &'a LearnerPorts,
+    dir: &'a std::path::Path,
+    start: Instant,
+}
+
+/// The pretraining phase (see [`crate::demos`]): updates on the demonstrations alone up to
+/// `pretrain_updates`, with metric lines, checkpoints, validation snapshots and heartbeats
+/// as in the online phase, but no weights broadcast. Returns why it stopped early (a
+/// termination request, the supervisor gone), `None` when it finished.
+fn pretrain(
+    p: &Pretrain<'_>,
+    ds: &mut DemoSet,
+    trainer: &mut DqnTrainer,
+    metrics: &mut MetricsWriter,
+    beat: &mut dyn FnMut(&DqnTrainer, u8, &Window, f32) -> anyhow::Result<()>,
+    save: &mut dyn FnMut(&DqnTrainer) -> anyhow::Result<()>,
+) -> anyhow::Result<Option<String>> {
+    let l = &p.rf.learner;
+    let gamma = l.gamma as f32;
+    tracing::info!(
+        "pretraining on {} demonstrations: updates {}..{}",
+        ds.transitions,
+        trainer.updates(),
+        ds.pretrain_updates()
+    );
+    let (mut window, mut hb_window) = (Window::default(), Window::default());
+    let mut window_start = Instant::now();
+    let mut last_beat = Instant::now();
+    let mut hb_updates = trainer.updates();
+    while trainer.updates() < ds.pretrain_updates() {
+        if p.ports.node.wait(Duration::ZERO).is_err() {
+            save(trainer)?;
+            return Ok(Some("termination request".into()));
+        }
+        if sscnav_common::ipc::supervisor_gone() {
+            save(trainer)?;
+            return Ok(Some("the supervisor (launch) died".into()));
+        }
+        let idx = ds
+            .replay
+            .sample(l.batch_size)
+            .ok_or_else(|| anyhow::anyhow!("fewer demonstrations than a batch"))?;
+        let batch: Vec<_> = idx
+            .iter()
+            .map(|&i| ds.replay.get_n(i, l.n_step, gamma))
+            .collect();
+        let stats = trainer.update_mixed(&batch, batch.len(), &ds.loss)?;
+        window.add(&stats);
+        hb_window.add(&stats);
+        let u = trainer.updates();
+        if u.is_multiple_of(l.publish_every) {
+            let (loss, mean_q, mean_target) = window.means();
+            let dt = window_start.elapsed().as_secs_f64().max(1e-9);
+            metrics.write(&MetricsLine {
+                updates: u,
+                transitions: 0,
+                lost: 0,
+                rejected: 0,
+                loss,
+                mean_q,
+                mean_target,
+                replay_size: ds.replay.len() as u64,
+                updates_per_s: (window.n as f64 / dt) as f32,
+                wall_s: p.start.elapsed().as_secs_f64(),
+                unix_ms: sscnav_common::ipc::heartbeat::unix_ms_now(),
+                margin: Some(window.mean_margin()),
+                pretraining: true,
+            })?;
+            window = Window::default();
+            window_start = Instant::now();
+        }
+        if u.is_multiple_of(l.checkpoint_every) {
+            save(trainer)?;
+        }
+        if let Some(v) = &p.rf.validation
+            && u.is_multiple_of(v.every_updates)
+        {
+            write_snapshot(p.dir, &trainer.online().to_blob(u)?, u, 0)?;
+        }
+        if last_beat.elapsed() >= HEARTBEAT {
+            let rate = (u - hb_updates) as f32 / last_beat.elapsed().as_secs_f32();
+            beat(trainer, STATE_STARTING, &hb_window, rate)?;
+            hb_window = Window::default();
+            hb_updates = u;
+            last_beat = Instant::now();
+        }
+    }
+    save(trainer)?;
+    Ok(None)
 }

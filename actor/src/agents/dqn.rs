@@ -22,6 +22,8 @@ use sscnav_common::mapping::{EgoMapper, MapConfig, PixelLabels, TopDownMap};
 use sscnav_common::runfile::Variant;
 use sscnav_common::task::{Action, Env};
 
+use super::frontier::FrontierAgent;
+use super::waypoint::{WaypointConfig, WaypointExecutor};
 use super::{Agent, EpisodeStart, Percept};
 
 /// How actions are chosen.
@@ -87,6 +89,31 @@ pub struct DqnAgent {
     error: Option<anyhow::Error>,
     last_q: Vec<f32>,
     last_completion: Option<(Vec<f32>, Vec<f32>)>,
+    /// Waypoint actions: the executor that walks to each chosen pixel (`None`: the paper's
+    /// one step per decision).
+    waypoint: Option<WaypointExecutor>,
+    /// Demonstration mode: the planner whose goals are the decisions (instead of the Q
+    /// network), with the agreement count of its own moves and the executor's.
+    demonstrator: Option<Demonstrator>,
+}
+
+/// A planner that chooses the decisions of a waypoint agent (recording demonstrations).
+#[derive(Debug)]
+struct Demonstrator {
+    agent: FrontierAgent,
+    /// Its own move at the current step.
+    own: Option<Action>,
+    agreement: Agreement,
+}
+
+/// How often the waypoint executor's moves agree with the demonstrator's own (same heading
+/// within 30°, or both the stop).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Agreement {
+    /// Steps compared.
+    pub steps: u64,
+    /// Steps that agreed.
+    pub agreed: u64,
 }
 
 impl std::fmt::Debug for DqnAgent {
@@ -144,7 +171,48 @@ impl DqnAgent {
             error: None,
             last_q: Vec::new(),
             last_completion: None,
+            waypoint: None,
+            demonstrator: None,
         })
+    }
+
+    /// Walk waypoints: each chosen pixel is a goal the planner walks to (see
+    /// [`super::waypoint`]); one decision per waypoint. Spatial action maps only.
+    pub fn with_waypoints(mut self, cfg: WaypointConfig) -> anyhow::Result<Self> {
+        if !matches!(self.actions, ActionSpace::Spatial { .. }) {
+            anyhow::bail!(
+                "waypoint actions need the spatial action map (variant {} has sparse actions)",
+                self.variant.paper_name()
+            );
+        }
+        self.waypoint = Some(WaypointExecutor::new(cfg));
+        Ok(self)
+    }
+
+    /// Demonstration mode (waypoint agents): the decisions are `planner`'s — the pixel of the
+    /// window its current goal maps to: the goal itself when it lies inside the 6 m window,
+    /// else the last cell of its path inside the window — recorded in the Q network's own
+    /// state and action format; the Q network is not asked.
+    pub fn with_demonstrator(mut self, planner: FrontierAgent) -> anyhow::Result<Self> {
+        if self.waypoint.is_none() {
+            anyhow::bail!("demonstrations are recorded through waypoint actions");
+        }
+        self.demonstrator = Some(Demonstrator {
+            agent: planner,
+            own: None,
+            agreement: Agreement::default(),
+        });
+        Ok(self)
+    }
+
+    /// Demonstration mode: how often the executor's moves agreed with the planner's own.
+    pub fn agreement(&self) -> Option<Agreement> {
+        self.demonstrator.as_ref().map(|d| d.agreement)
+    }
+
+    /// Whether the agent walks waypoints.
+    pub fn walks_waypoints(&self) -> bool {
+        self.waypoint.is_some()
     }
 
     /// The Q network's weights are trained ones with this update counter (loaded from a file).
@@ -238,7 +306,8 @@ impl DqnAgent {
         &self.last_q
     }
 
-    fn decide(&mut self, percept: &Percept<'_>) -> anyhow::Result<Action> {
+    /// The frame into the egocentric map's history (every step).
+    fn push_frame(&mut self, percept: &Percept<'_>) -> anyhow::Result<()> {
         let obs = percept.obs;
         let mapper = match self.mapper.as_mut() {
             Some(m) => m,
@@ -249,6 +318,85 @@ impl DqnAgent {
             &obs.depth,
             PixelLabels::Categories(percept.labels),
         )?;
+        Ok(())
+    }
+
+    /// One step in waypoint mode: the opening scan, the active waypoint's next move, or a new
+    /// decision and its first move.
+    fn act_waypoint(&mut self, percept: &Percept<'_>) -> anyhow::Result<Action> {
+        self.push_frame(percept)?;
+        let pose = percept.obs.pose;
+        let Some(wp) = self.waypoint.as_mut() else {
+            anyhow::bail!("no waypoint executor");
+        };
+        wp.observe(percept);
+        if let Some(d) = self.demonstrator.as_mut() {
+            d.own = Some(d.agent.act(percept, None));
+        }
+        let action = if let Some(a) = wp.scan_action(&pose) {
+            a
+        } else if let Some(a) = wp.next_action(&pose) {
+            a
+        } else {
+            let index = self.decide(percept)?;
+            let point = WaypointExecutor::pixel_point(index, &pose, &self.map);
+            let Some(wp) = self.waypoint.as_mut() else {
+                anyhow::bail!("no waypoint executor");
+            };
+            wp.set_goal(point, &pose);
+            wp.next_action(&pose).unwrap_or(Action::MoveToward {
+                x: point[0],
+                z: point[1],
+            })
+        };
+        if let Some(d) = self.demonstrator.as_mut()
+            && let Some(own) = d.own
+        {
+            d.agreement.steps += 1;
+            d.agreement.agreed += u64::from(same_move(&pose, own, action));
+        }
+        Ok(action)
+    }
+
+    /// The demonstrator's decision: the window pixel of its current goal (see
+    /// [`Self::with_demonstrator`]).
+    fn demonstrated_pixel(&self, pose: &sscnav_common::geom::Pose) -> Option<usize> {
+        let d = self.demonstrator.as_ref()?;
+        let win = sscnav_common::mapping::AgentWindow::new(pose, &self.map);
+        let pixel = |p: [f32; 2]| {
+            let (r, f) = win.to_agent(p[0], p[1]);
+            win.cell_of_agent(r, f).map(|(row, col)| row * self.map.cells + col)
+        };
+        if let (Some(plan), Some(map)) = (d.agent.plan(), d.agent.map()) {
+            let mut last = None;
+            for &c in &plan.cells {
+                match pixel(map.center_of(c)) {
+                    Some(px) => last = Some(px),
+                    None => break,
+                }
+            }
+            if last.is_some() {
+                return last;
+            }
+        }
+        // No plan (turning or wandering): the point its own move heads for, clamped into the
+        // window.
+        let Some(Action::MoveToward { x, z }) = d.own else {
+            return None;
+        };
+        let (r, f) = win.to_agent(x, z);
+        let h = win.half - 0.5 * win.cell;
+        win.cell_of_agent(r.clamp(-h, h), f.clamp(-h, h))
+            .map(|(row, col)| row * self.map.cells + col)
+    }
+
+    /// Choose an action index from the current frame history (building the state, asking
+    /// the completion and the Q network) and hand the decision to the caller.
+    fn decide(&mut self, percept: &Percept<'_>) -> anyhow::Result<usize> {
+        let obs = percept.obs;
+        let Some(mapper) = self.mapper.as_mut() else {
+            anyhow::bail!("act() before reset()");
+        };
         mapper.map_into(&obs.pose, &mut self.observed);
         let cells = self.map.cells;
         let completion = match self.completer.as_mut() {
@@ -277,8 +425,19 @@ impl DqnAgent {
                 }
             }
         }
-        let eps = self.epsilon();
-        let (index, random) = if eps > 0.0 && self.rng.random::<f64>() < eps {
+        let demo = if self.demonstrator.is_some() {
+            Some(
+                self.demonstrated_pixel(&obs.pose)
+                    .ok_or_else(|| anyhow::anyhow!("the demonstrator has no move"))?,
+            )
+        } else {
+            None
+        };
+        let eps = if demo.is_some() { 0.0 } else { self.epsilon() };
+        let (index, random) = if let Some(px) = demo {
+            self.last_q.clear();
+            (px, false)
+        } else if eps > 0.0 && self.rng.random::<f64>() < eps {
             self.last_q.clear();
             (self.rng.random_range(0..self.actions.len()), true)
         } else {
@@ -298,7 +457,23 @@ impl DqnAgent {
                 step: obs.step,
             });
         }
-        Ok(self.actions.to_env_action(index, &obs.pose, &self.map)?)
+        Ok(index)
+    }
+}
+
+/// Whether two moves from `pose` head the same way (within 30°; a stop only matches a stop).
+fn same_move(pose: &sscnav_common::geom::Pose, a: Action, b: Action) -> bool {
+    match (a, b) {
+        (Action::MoveToward { x: ax, z: az }, Action::MoveToward { x: bx, z: bz }) => {
+            let (px, pz) = (pose.position[0], pose.position[2]);
+            let (ux, uz, vx, vz) = (ax - px, az - pz, bx - px, bz - pz);
+            let (nu, nv) = (ux.hypot(uz), vx.hypot(vz));
+            if nu < 1e-4 || nv < 1e-4 {
+                return nu < 1e-4 && nv < 1e-4;
+            }
+            (ux * vx + uz * vz) / (nu * nv) >= 30f32.to_radians().cos()
+        }
+        (a, b) => a == b,
     }
 }
 
@@ -321,6 +496,13 @@ impl Agent for DqnAgent {
             },
         }
         self.last_q.clear();
+        if let Some(wp) = self.waypoint.as_mut() {
+            wp.reset(start);
+        }
+        if let Some(d) = self.demonstrator.as_mut() {
+            d.agent.reset(start);
+            d.own = None;
+        }
     }
 
     fn act(&mut self, percept: &Percept<'_>, _env: Option<&mut Env>) -> Action {
@@ -331,7 +513,18 @@ impl Agent for DqnAgent {
         if self.stop_requested || flagged || self.error.is_some() {
             return Action::Stop;
         }
-        match self.decide(percept) {
+        let step = if self.waypoint.is_some() {
+            self.act_waypoint(percept)
+        } else {
+            self.push_frame(percept)
+                .and_then(|()| self.decide(percept))
+                .and_then(|index| {
+                    Ok(self
+                        .actions
+                        .to_env_action(index, &percept.obs.pose, &self.map)?)
+                })
+        };
+        match step {
             Ok(a) => a,
             Err(e) => {
                 self.error = Some(e);
@@ -422,9 +615,23 @@ impl DqnSpec {
         } else {
             Exploration::Greedy
         };
-        let mut agent = DqnAgent::new(qnet, map_config(&self.run_file), completer, exploration)?;
+        let mut agent = with_action_mode(
+            DqnAgent::new(qnet, map_config(&self.run_file), completer, exploration)?,
+            &self.run_file,
+        )?;
         agent.set_weights_updates(updates);
         Ok(agent)
+    }
+}
+
+/// The agent with the run file's action mode (`actors.action_mode`: waypoints or one step).
+pub fn with_action_mode(
+    agent: DqnAgent,
+    rf: &sscnav_common::runfile::RunFile,
+) -> anyhow::Result<DqnAgent> {
+    match rf.waypoint_steps() {
+        Some(k) => agent.with_waypoints(WaypointConfig::with_max_steps(k)),
+        None => Ok(agent),
     }
 }
 

@@ -7,6 +7,7 @@
 //! | [`frontier`] | classical frontier exploration on its own allocentric semantic map |
 //! | [`oracle`] | shortest path to the closest target, then stop: the ceiling (privileged) |
 //! | [`dqn`] | SSCNav: map → completion + confidence → Q network → spatial action (needs weights: [`dqn::DqnSpec`]) |
+//! | [`waypoint`] | the executor of waypoint actions: a chosen pixel as a goal the planner walks to |
 //!
 //! # What an agent may see
 //! Every agent gets a [`Percept`]: the [`Observation`] (colour, depth, instance ids, pose,
@@ -24,6 +25,7 @@ pub mod dqn;
 pub mod frontier;
 pub mod oracle;
 pub mod random;
+pub mod waypoint;
 
 use sscnav_common::labels::Category;
 use sscnav_common::render::Camera;

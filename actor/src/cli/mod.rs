@@ -8,6 +8,7 @@ pub mod bench_run;
 pub mod bench_world;
 pub mod datagen;
 pub mod demo;
+pub mod demos;
 pub mod episode_view;
 pub mod episodes;
 pub mod eval;
@@ -43,6 +44,9 @@ pub enum Command {
     /// The README's main job: the shipped SSCNav agent on the test episodes beside the
     /// baselines (Table I rows side by side) and one episode's figures.
     Demo(demo::Args),
+    /// Demonstrations: a planner's decisions through waypoint actions, recorded as
+    /// transitions for a run's `[demonstrations]`.
+    Demos(demos::Args),
     /// Performance benchmarks (markdown tables).
     Bench(bench::Args),
     /// Evaluate an agent on an episode file (results per episode, Table I summary).
@@ -65,6 +69,7 @@ pub fn dispatch(command: Command, threads: Option<usize>) -> anyhow::Result<()> 
         Command::Bench(args) => bench::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Demo(args) => demo::run(args),
+        Command::Demos(args) => demos::run(args),
         Command::EpisodeView(args) => episode_view::run(args),
         Command::Datagen(args) => datagen::run(args),
     }

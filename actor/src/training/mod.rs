@@ -19,6 +19,7 @@
 //! episode, writes `actor-K/exit.json` and returns.
 
 pub mod ports;
+pub mod recorder;
 
 #[cfg(test)]
 mod tests;
@@ -33,15 +34,14 @@ use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use sscnav_common::dqn::schedule::EpsilonSchedule;
 use sscnav_common::ipc::actor_to_learner::{
-    EPISODE_RESULT_LAYOUT_VERSION, EpisodeResultMsg, FLAG_DONE, FLAG_RANDOM_ACTION, FLAG_TERMINAL,
-    FLAG_TRUNCATED, NO_WEIGHTS,
+    EPISODE_RESULT_LAYOUT_VERSION, EpisodeResultMsg, NO_WEIGHTS,
 };
 use sscnav_common::ipc::heartbeat::{
     Heartbeat, ProcessKind, STATE_RUNNING, STATE_STARTING, STATE_STOPPING,
 };
 use sscnav_common::ipc::{RunPrefix, variant_code};
 use sscnav_common::runfile::RunFile;
-use sscnav_common::task::{Action, Env, EnvConfig, SamplerConfig, sample_episodes};
+use sscnav_common::task::{Env, EnvConfig, SamplerConfig, sample_episodes};
 
 use crate::agents::dqn::{self, Decision, DqnAgent, Exploration};
 use crate::eval::results::StopReason;
@@ -49,6 +49,7 @@ use crate::eval::runner::run_episode;
 use crate::eval::semantics::SemanticsSpec;
 use crate::eval::stop_rule::StopRule;
 use ports::{ActorPorts, IpcWeights, TransitionMeta};
+use recorder::EpisodeRecorder;
 
 /// Where an actor gets completions from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -197,7 +198,7 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
     let qnet = sscnav_common::dqn::qnet::QNet::new(&qcfg, rf.run.seed)?;
     let (mut ports, weights_sub) = ActorPorts::open(&opts.prefix, &rf.run.name, k, qcfg.cells)?;
     let (tx, rx) = std::sync::mpsc::channel::<Decision>();
-    let mut agent = DqnAgent::new(
+    let agent = DqnAgent::new(
         qnet,
         dqn::map_config(rf),
         completer,
@@ -209,7 +210,8 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
             },
             actors: a.count as u64,
         },
-    )?
+    )?;
+    let mut agent = dqn::with_action_mode(agent, rf)?
     .with_weights_source(
         Box::new(IpcWeights::new(weights_sub, qcfg, &rf.run.name)),
         a.weights_poll_steps,
@@ -295,57 +297,29 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
         let Some((_, env, stop)) = house.as_mut() else {
             anyhow::bail!("no environment");
         };
-        // Per-episode publishing state.
-        let mut pending: Option<Decision> = None;
-        let mut held: Option<(Decision, f32)> = None;
-        let mut last: Option<Decision> = None;
-        let mut ret = 0f32;
+        let mut recorder = EpisodeRecorder::new(rf.learner.gamma as f32, agent.walks_waypoints());
         let mut fail: Option<anyhow::Error> = None;
         let variant = rf.run.variant;
-        let meta = |reward: f32, flags: u8, d: &Decision| TransitionMeta {
-            episode: n,
-            house_seed,
-            reward,
-            flags: flags | if d.random { FLAG_RANDOM_ACTION } else { 0 },
-            variant,
-        };
+        let mut last: Option<Decision> = None;
         let mut observer = |rec: &crate::eval::runner::StepRecord<'_>,
                             _: &dyn crate::agents::Agent| {
             if fail.is_some() || stop_flag.load(Ordering::Relaxed) {
                 return;
             }
             let mut step = || -> anyhow::Result<()> {
-                if let Some(info) = rec.info {
-                    ret += info.reward_terms.total();
-                }
-                match rec.action {
-                    Some(action) => {
-                        if let (Some(info), Some(d)) = (rec.info, pending.take()) {
-                            let r = info.reward_terms.total();
-                            if action == Action::Stop {
-                                held = Some((d, r));
-                            } else {
-                                ports.publish(&d, &meta(r, 0, &d))?;
-                                last = Some(d);
-                            }
-                        }
-                        if action != Action::Stop {
-                            pending = Some(rx.try_recv().context("the agent made no decision")?);
-                            totals.env_steps += 1;
-                        }
-                    }
-                    None => {
-                        let info = rec.info.context("final step without info")?;
-                        let r = info.reward_terms.total();
-                        if let Some((d, r0)) = held.take() {
-                            ports.publish(&d, &meta(r0 + r, FLAG_DONE | FLAG_TERMINAL, &d))?;
-                            last = Some(d);
-                        } else if let Some(d) = pending.take() {
-                            let flags = FLAG_DONE | FLAG_TERMINAL | FLAG_TRUNCATED;
-                            ports.publish(&d, &meta(r, flags, &d))?;
-                            last = Some(d);
-                        }
-                    }
+                let (moved, closed) = recorder.observe(rec, &rx)?;
+                totals.env_steps += u64::from(moved);
+                for t in closed {
+                    let m = TransitionMeta {
+                        episode: n,
+                        house_seed,
+                        reward: t.reward,
+                        flags: t.flags,
+                        variant,
+                        env_steps: t.env_steps,
+                    };
+                    ports.publish(&t.decision, &m)?;
+                    last = Some(t.decision);
                 }
                 if ports.node.wait(Duration::ZERO).is_err() || sscnav_common::ipc::supervisor_gone()
                 {
@@ -401,7 +375,7 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
             path_length: result.path_length,
             geodesic_distance: result.geodesic_distance,
             final_distance: result.final_distance_to_goal,
-            episode_return: ret,
+            episode_return: recorder.episode_return(),
             epsilon: eps_now,
             category: category.channel() as u8,
             success: u8::from(result.success),
@@ -424,7 +398,7 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
             path_length: result.path_length,
             collisions: result.collisions,
             geodesic_distance: result.geodesic_distance,
-            episode_return: ret,
+            episode_return: recorder.episode_return(),
             epsilon: eps_now,
             weights_updates: (updates != NO_WEIGHTS).then_some(updates),
             stop_reason: result.stop_reason,

@@ -50,6 +50,8 @@ pub struct TransitionMeta {
     pub reward: f32,
     /// `FLAG_*` bits.
     pub flags: u8,
+    /// Env steps the decision spanned (1 for one-step actions).
+    pub env_steps: u32,
     /// Variant of the run.
     pub variant: sscnav_common::runfile::Variant,
 }
@@ -133,7 +135,7 @@ impl ActorPorts {
             variant: variant_code(m.variant),
             reserved: [0; 2],
             payload_len: bytes.len() as u32,
-            reserved2: 0,
+            env_steps: m.env_steps,
         };
         sample
             .write_from_slice(bytes)

@@ -9,7 +9,9 @@
 //! | [`replay`] | [`replay::ReplayBuffer`]: states stored once, successor links, seeded uniform sampling |
 //! | [`train`] | [`train::DqnTrainer`]: the double-DQN update, target copies, the learner checkpoint |
 //! | [`schedule`] | the ε-greedy schedule and choice |
+//! | [`demos`] | demonstration shards: a planner's decisions as transitions (`actor demos`) |
 
+pub mod demos;
 pub mod qnet;
 pub mod replay;
 pub mod schedule;

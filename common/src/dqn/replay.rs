@@ -35,6 +35,8 @@ struct Slot {
     terminal: bool,
     complete: bool,
     next: u32,
+    /// Env steps the message's action spanned (≥ 1).
+    span: u32,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -56,13 +58,14 @@ pub struct Sampled<'a> {
     /// Action index.
     pub action: u32,
     /// Reward: `r_t`, or for an n-step sample ([`ReplayBuffer::get_n`]) the discounted sum
-    /// `r_t + γ r_{t+1} + … + γ^{m−1} r_{t+m−1}` of the `m` steps it spans.
+    /// `r_t + γ^{k_t} r_{t+1} + …` of the messages it spans (each message's own reward already
+    /// the discounted sum over the `k` env steps its action spanned: 1 for one-step actions).
     pub reward: f32,
-    /// The state the target bootstraps from, `s_{t+m}`: `None` when the episode ended within
-    /// the `m` steps.
+    /// The state the target bootstraps from: `None` when the episode ended within the span.
     pub next: Option<&'a [u8]>,
-    /// `m`, the steps between `s_t` and `next` (the target's discount is `γ^m`); 1 for a
-    /// one-step sample.
+    /// Env steps between `s_t` and `next` (the target's discount is `γ^steps`): the sum of
+    /// the spanned messages' [`TransitionHeader::env_steps`]; 1 for a one-step sample of
+    /// one-step actions.
     pub steps: u32,
 }
 
@@ -203,6 +206,7 @@ impl ReplayBuffer {
             terminal,
             complete: terminal,
             next: 0,
+            span: h.env_steps.max(1),
         };
         if terminal {
             self.complete += 1;
@@ -264,8 +268,9 @@ impl ReplayBuffer {
         self.get_n(i, 1, 0.0)
     }
 
-    /// The `n`-step transition from slot `i`: the rewards of up to `n` steps along the
-    /// episode, discounted by `gamma`, and the state after them. It spans fewer steps `m`
+    /// The `n`-step transition from slot `i`: the rewards of up to `n` messages along the
+    /// episode, discounted by `gamma` per env step (a message that spanned `k` env steps
+    /// discounts the next by `γ^k`), and the state after them. It spans fewer steps `m`
     /// where the episode ends first (then no bootstrap) or where the chain stops at a state
     /// whose own successor has not arrived (lost or not yet sent: then it bootstraps from
     /// that state after `m` steps). Every state of the chain is newer than `s_t`, so none
@@ -273,16 +278,18 @@ impl ReplayBuffer {
     pub fn get_n(&self, i: usize, n: u32, gamma: f32) -> Sampled<'_> {
         let st = |j: usize| &self.states[j * self.state_len..(j + 1) * self.state_len];
         let first = &self.slots[i];
-        let (mut reward, mut last, mut steps, mut scale) = (first.reward, first, 1u32, 1.0f32);
-        while steps < n.max(1) && !last.terminal {
+        let (mut reward, mut last, mut messages, mut scale) = (first.reward, first, 1u32, 1.0f32);
+        let mut steps = first.span;
+        while messages < n.max(1) && !last.terminal {
             let nx = &self.slots[last.next as usize];
             if !nx.complete {
                 break;
             }
-            scale *= gamma;
+            scale *= gamma.powi(i32::try_from(last.span).unwrap_or(i32::MAX));
             reward += scale * nx.reward;
             last = nx;
-            steps += 1;
+            messages += 1;
+            steps = steps.saturating_add(nx.span);
         }
         Sampled {
             state: st(i),

@@ -56,6 +56,76 @@ pub struct UpdateStats {
     pub mean_q: f32,
     /// Mean target y of the batch.
     pub mean_target: f32,
+    /// Mean large-margin loss of the batch's demonstrations (0 without any).
+    pub margin: f32,
+}
+
+/// The losses of an update with demonstrations (`[demonstrations]` of the run file).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DemoLoss {
+    /// Weight of the TD loss (0: behaviour cloning alone).
+    pub td_weight: f64,
+    /// Weight of the large-margin loss.
+    pub margin_weight: f64,
+    /// Margin `m`.
+    pub margin: f32,
+    /// Pixels over which the margin grows from 0 to `m`.
+    pub radius: f32,
+}
+
+impl DemoLoss {
+    /// The plain double-DQN loss (no demonstrations).
+    pub fn td_only() -> DemoLoss {
+        DemoLoss {
+            td_weight: 1.0,
+            margin_weight: 0.0,
+            margin: 0.0,
+            radius: 1.0,
+        }
+    }
+}
+
+/// The margin `l(a_E, a)` of every action against the demonstrated `a_e`:
+/// `m · min(1, ‖a − a_E‖ / radius)` in pixels of the spatial action map (neighbouring pixels
+/// lead to nearly the same waypoint), `m` for every other sparse action; 0 for `a_E` itself.
+pub fn margins(space: &super::state::ActionSpace, a_e: u32, dl: &DemoLoss, out: &mut [f32]) {
+    use super::state::ActionSpace;
+    match *space {
+        ActionSpace::Spatial { cells } => {
+            let (re, ce) = ((a_e as usize / cells) as f32, (a_e as usize % cells) as f32);
+            for (a, o) in out.iter_mut().enumerate() {
+                let (r, c) = ((a / cells) as f32, (a % cells) as f32);
+                let d = (r - re).hypot(c - ce);
+                *o = dl.margin * (d / dl.radius).min(1.0);
+            }
+        }
+        ActionSpace::Sparse => {
+            for (a, o) in out.iter_mut().enumerate() {
+                *o = if a as u32 == a_e { 0.0 } else { dl.margin };
+            }
+        }
+    }
+}
+
+/// DQfD's large-margin classification loss, averaged over the batch:
+/// `max_a [Q(s, a) + l(a_E, a)] − Q(s, a_E)` ([`margins`]); zero once the demonstrated action's
+/// value leads every other by its margin. `q` is (b, actions), `a_e` the b demonstrated actions.
+pub fn margin_loss(
+    q: &Tensor,
+    a_e: &[u32],
+    space: &super::state::ActionSpace,
+    dl: &DemoLoss,
+) -> Result<Tensor, DqnError> {
+    let (b, n) = q.dims2()?;
+    let mut l = vec![0f32; b * n];
+    for (k, &a) in a_e.iter().enumerate() {
+        margins(space, a, dl, &mut l[k * n..(k + 1) * n]);
+    }
+    let l = Tensor::from_vec(l, (b, n), &Device::Cpu)?;
+    let best = (q + l)?.max(D::Minus1)?;
+    let idx = Tensor::from_vec(a_e.to_vec(), (b, 1), &Device::Cpu)?;
+    let q_e = q.gather(&idx, D::Minus1)?.flatten_all()?;
+    Ok((best - q_e)?.mean_all()?)
 }
 
 /// Online network, target network and optimiser.
@@ -171,24 +241,73 @@ impl DqnTrainer {
 
     /// [`Self::update`] on the calling thread.
     fn update_here(&mut self, batch: &[Sampled<'_>]) -> Result<UpdateStats, DqnError> {
-        if batch.is_empty() {
-            return Err(DqnError::Config("update on an empty batch".into()));
+        self.update_mixed_here(batch, 0, &DemoLoss::td_only())
+    }
+
+    /// One update on a batch whose first `demos` samples are demonstrations: the TD loss over
+    /// the whole batch (× [`DemoLoss::td_weight`]) plus the large-margin loss over the
+    /// demonstrations (× [`DemoLoss::margin_weight`]); see [`margin_loss`].
+    pub fn update_mixed(
+        &mut self,
+        batch: &[Sampled<'_>],
+        demos: usize,
+        loss: &DemoLoss,
+    ) -> Result<UpdateStats, DqnError> {
+        crate::threads::on_compute_pool(|| self.update_mixed_here(batch, demos, loss))
+    }
+
+    fn update_mixed_here(
+        &mut self,
+        batch: &[Sampled<'_>],
+        demos: usize,
+        dl: &DemoLoss,
+    ) -> Result<UpdateStats, DqnError> {
+        if batch.is_empty() || demos > batch.len() {
+            return Err(DqnError::Config(format!(
+                "update on a batch of {} with {demos} demonstrations",
+                batch.len()
+            )));
         }
-        let y = self.targets(batch)?;
+        let y = if dl.td_weight > 0.0 {
+            self.targets(batch)?
+        } else {
+            batch.iter().map(|s| s.reward).collect()
+        };
         let states: Vec<(&[u8], u8)> = batch.iter().map(|s| (s.state, s.goal)).collect();
         let x = self.online.net_input(&states)?;
         let actions: Vec<u32> = batch.iter().map(|s| s.action).collect();
-        let n_actions = self.online.config().actions().len();
+        let space = self.online.config().actions();
+        let n_actions = space.len();
         if let Some(a) = actions.iter().find(|&&a| a as usize >= n_actions) {
             return Err(DqnError::State(format!(
                 "action {a} outside 0..{n_actions}"
             )));
         }
         let q = self.online.q_values_of(&x)?;
-        let a = Tensor::from_vec(actions, (batch.len(), 1), &Device::Cpu)?;
+        let a = Tensor::from_vec(actions.clone(), (batch.len(), 1), &Device::Cpu)?;
         let y_t = Tensor::from_vec(y.clone(), batch.len(), &Device::Cpu)?;
-        let loss = dqn_loss(&q, &a, &y_t)?;
-        let q_sa = q.gather(&a, D::Minus1)?.flatten_all()?.detach();
+        let q_sa = q.gather(&a, D::Minus1)?.flatten_all()?;
+        let mut loss = if dl.td_weight > 0.0 {
+            Some((huber_loss(&q_sa, &y_t)? * dl.td_weight)?)
+        } else {
+            None
+        };
+        let mut margin_value = 0f32;
+        if demos > 0 && dl.margin_weight > 0.0 {
+            let m = margin_loss(&q.narrow(0, 0, demos)?, &actions[..demos], &space, dl)?;
+            margin_value = m.to_scalar::<f32>()?;
+            let m = (m * dl.margin_weight)?;
+            loss = Some(match loss {
+                Some(l) => (l + m)?,
+                None => m,
+            });
+        }
+        let Some(loss) = loss else {
+            return Err(DqnError::Config(
+                "an update with neither a TD loss nor demonstrations".into(),
+            ));
+        };
+        let q_sa = q_sa.detach();
         let grads = loss.backward()?;
         self.adam.step(&grads)?;
         self.updates += 1;
@@ -200,6 +319,7 @@ impl DqnTrainer {
             loss: loss.to_scalar::<f32>()?,
             mean_q,
             mean_target: y.iter().sum::<f32>() / y.len() as f32,
+            margin: margin_value,
         })
     }
 

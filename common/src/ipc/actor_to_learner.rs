@@ -82,8 +82,10 @@ pub struct TransitionHeader {
     pub reserved: [u8; 2],
     /// Payload bytes (`(2·top_k + 1) · cells²`).
     pub payload_len: u32,
-    /// Zero.
-    pub reserved2: u32,
+    /// Env steps the action spanned: 1 for the paper's one-step actions, `k` for a waypoint
+    /// decision that walked `k` steps (its reward is then the discounted sum of theirs and the
+    /// target bootstraps with `γ^k`, a semi-MDP). 0 is read as 1 (senders that predate it).
+    pub env_steps: u32,
 }
 
 /// Result of one finished training episode (80 bytes).

@@ -104,7 +104,7 @@ wire_layout!(
     [
         layout_version: u32, actor_id: u32, seq: u64, episode: u64, house_seed: u64,
         weights_updates: u64, step: u32, action: u32, reward: f32, epsilon: f32, cells: u16,
-        goal: u8, top_k: u8, flags: u8, variant: u8, payload_len: u32,
+        goal: u8, top_k: u8, flags: u8, variant: u8, payload_len: u32, env_steps: u32,
     ]
 );
 
@@ -214,14 +214,14 @@ mod tests {
             variant: u8::MAX,
             reserved: [0; 2],
             payload_len: u32::MAX,
-            reserved2: 0,
+            env_steps: u32::MAX,
         }
     }
 
     #[test]
     fn the_listed_fields_cover_every_byte_but_the_reserved_ones() {
-        // TransitionHeader: reserved [u8; 2] + reserved2 u32.
-        assert_eq!(reserved_bytes(&all_ones_transition()), 6);
+        // TransitionHeader: reserved [u8; 2].
+        assert_eq!(reserved_bytes(&all_ones_transition()), 2);
         let e = EpisodeResultMsg {
             layout_version: u32::MAX,
             actor_id: u32::MAX,

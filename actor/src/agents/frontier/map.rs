@@ -8,7 +8,9 @@
 //! lands in it. Counters of obstacles and targets within a radius are kept incrementally, so
 //! inflation and goal regions cost nothing per step.
 
+use crate::agents::Percept;
 use sscnav_common::labels::Category;
+use sscnav_common::mapping::{MapConfig, PixelLabels, PointCloud, Projector};
 use sscnav_common::nav::{BODY_Y_MAX, BODY_Y_MIN};
 
 /// What the map knows about a cell.
@@ -73,6 +75,32 @@ impl GlobalMap {
             goal_cells: (goal_radius_m / cell_m).floor() as i64,
             goal,
         }
+    }
+
+    /// Add one observation: its points projected by `projector` (through `cloud`, a reused
+    /// buffer) with the percept's labels, and the agent's own footprint (`visited_radius_m`)
+    /// marked free. A frame that cannot be projected is logged and skipped.
+    pub fn integrate(
+        &mut self,
+        projector: &Projector,
+        cloud: &mut PointCloud,
+        percept: &Percept<'_>,
+        visited_radius_m: f32,
+    ) {
+        let pose = percept.obs.pose;
+        let labels = PixelLabels::Categories(percept.labels);
+        let cfg = MapConfig::default_preset();
+        match projector.project(&pose, &percept.obs.depth, labels, &cfg, cloud) {
+            Ok(()) => {
+                for i in 0..cloud.len() {
+                    if let Some((p, c)) = cloud.point(i) {
+                        self.add_point(p, c);
+                    }
+                }
+            }
+            Err(e) => tracing::warn!("observation not mapped: {e}"),
+        }
+        self.mark_visited(pose.position[0], pose.position[2], visited_radius_m);
     }
 
     /// Cells per side.

@@ -30,7 +30,7 @@ use plan::{CostField, Plan};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sscnav_common::labels::Category;
-use sscnav_common::mapping::{MapConfig, PixelLabels, PointCloud, Projector};
+use sscnav_common::mapping::{PointCloud, Projector};
 use sscnav_common::nav::AGENT_RADIUS;
 use sscnav_common::task::{Action, Env};
 use std::collections::VecDeque;
@@ -173,6 +173,11 @@ impl FrontierAgent {
         self.mode
     }
 
+    /// The plan the last `act` walked (on [`Self::map`]), if it walked one.
+    pub fn plan(&self) -> Option<&Plan> {
+        self.plan.as_ref()
+    }
+
     fn blacklist_around(&mut self, cell: usize, radius_m: f32) {
         let Some(map) = self.map.as_ref() else {
             return;
@@ -214,24 +219,8 @@ impl FrontierAgent {
             self.blacklist = vec![false; map.len()];
         }
         if let Some(projector) = &self.projector {
-            let labels = PixelLabels::Categories(percept.labels);
-            let cfg = MapConfig::default_preset();
-            match projector.project(&pose, &percept.obs.depth, labels, &cfg, &mut self.cloud) {
-                Ok(()) => {
-                    for i in 0..self.cloud.len() {
-                        if let Some((p, c)) = self.cloud.point(i) {
-                            map.add_point(p, c);
-                        }
-                    }
-                }
-                Err(e) => tracing::warn!("frontier agent: observation not mapped: {e}"),
-            }
+            map.integrate(projector, &mut self.cloud, percept, self.cfg.visited_radius_m);
         }
-        map.mark_visited(
-            pose.position[0],
-            pose.position[2],
-            self.cfg.visited_radius_m,
-        );
         if let Some(guide) = self.guide.as_mut() {
             guide.observe(percept.obs, percept.labels, map);
         }

@@ -54,6 +54,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::nets::Preset;
 
+mod learning;
+
 /// Errors reading a run file.
 #[derive(Debug, thiserror::Error)]
 pub enum RunFileError {
@@ -173,6 +175,67 @@ pub struct ActorsSection {
     pub epsilon_decay_steps: u64,
     /// Steps between looks for new broadcast weights.
     pub weights_poll_steps: u32,
+    /// What a chosen pixel of the spatial action map does: `"step"` (the paper's: turn toward
+    /// it and move ≤ 0.25 m, one decision per env step; the default, not written when so) or
+    /// `"waypoint"` (the pixel is a goal the planner walks to over the agent's own map for up
+    /// to `waypoint_steps` steps, one decision per waypoint: a semi-MDP).
+    #[serde(default, skip_serializing_if = "ActionMode::is_step")]
+    pub action_mode: ActionMode,
+    /// `action_mode = "waypoint"`: most env steps of one decision (`K`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub waypoint_steps: Option<u32>,
+}
+
+/// What a chosen action pixel does (`actors.action_mode`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ActionMode {
+    /// The paper's: turn toward the pixel and move one step of at most 0.25 m.
+    #[default]
+    Step,
+    /// The pixel is a goal; the planner walks there for up to `waypoint_steps` steps.
+    Waypoint,
+}
+
+impl ActionMode {
+    /// Whether it is the paper's one-step mode.
+    pub fn is_step(&self) -> bool {
+        *self == ActionMode::Step
+    }
+}
+
+/// Default `K` of waypoint decisions when a caller needs one without a run file.
+pub const DEFAULT_WAYPOINT_STEPS: u32 = 10;
+
+/// `[demonstrations]` (optional): learning from a planner's recorded decisions (DQfD, Hester
+/// et al. 2018): `pretrain_updates` updates on the demonstrations alone, then the online phase
+/// with a share of every batch drawn from them (their own buffer, never evicted). Demonstration
+/// samples get the TD loss (× `td_weight`) and a large-margin loss on the demonstrated action
+/// (× `margin_weight`): `max_a [Q(s, a) + l(a_E, a)] − Q(s, a_E)` with
+/// `l = margin · min(1, ‖a − a_E‖ / margin_radius)` (pixel distance on the action map; 0/1 for
+/// sparse actions). `td_weight = 0` with `pretrain_updates = learner.total_updates` is
+/// behaviour cloning alone.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DemonstrationsSection {
+    /// Directory of `actor demos` shards (relative: as the other files).
+    pub dir: PathBuf,
+    /// Updates on the demonstrations alone before the first weights are broadcast.
+    pub pretrain_updates: u64,
+    /// Margin `m` of the large-margin loss.
+    pub margin: f64,
+    /// Pixels over which the margin grows from 0 to `m` (≥ 1).
+    pub margin_radius: f64,
+    /// Weight of the large-margin loss.
+    pub margin_weight: f64,
+    /// Weight of the TD loss (0: behaviour cloning, no TD).
+    pub td_weight: f64,
+    /// Share of each online batch drawn from the demonstrations at the end of pretraining...
+    pub share_start: f64,
+    /// ...decaying linearly to this...
+    pub share_end: f64,
+    /// ...over this many online updates.
+    pub share_decay_updates: u64,
 }
 
 /// Longest n-step return a run file may ask for.
@@ -297,6 +360,9 @@ pub struct RunFile {
     /// `[validation]`: absent for a run without a validation curve.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub validation: Option<ValidationSection>,
+    /// `[demonstrations]`: absent for a run that learns from its own experience only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub demonstrations: Option<DemonstrationsSection>,
 }
 
 /// Parse `"a..b"` (a < b) as a half-open seed range.
@@ -465,6 +531,33 @@ impl RunFile {
         if a.weights_poll_steps == 0 {
             return bad("actors.weights_poll_steps", "0".into(), "at least 1");
         }
+        match (a.action_mode, a.waypoint_steps) {
+            (ActionMode::Step, Some(k)) => {
+                return bad(
+                    "actors.waypoint_steps",
+                    k.to_string(),
+                    "nothing with actors.action_mode = \"step\" (only \"waypoint\" uses it)",
+                );
+            }
+            (ActionMode::Waypoint, None) => {
+                return bad(
+                    "actors.waypoint_steps",
+                    "nothing".into(),
+                    "1..=500 env steps per decision (actors.action_mode = \"waypoint\")",
+                );
+            }
+            (ActionMode::Waypoint, Some(k)) if !(1..=500).contains(&k) => {
+                return bad("actors.waypoint_steps", k.to_string(), "1..=500");
+            }
+            (ActionMode::Waypoint, _) if self.run.variant == Variant::Sa => {
+                return bad(
+                    "actors.action_mode",
+                    "\"waypoint\"".into(),
+                    "\"step\" for variant sa (its 8 sparse actions are no map pixels)",
+                );
+            }
+            _ => {}
+        }
         let l = &self.learner;
         if l.batch_size == 0 || l.batch_size > l.replay_capacity {
             return bad(
@@ -536,6 +629,9 @@ impl RunFile {
         {
             return bad("hosts.head", format!("{:?}", h.head), &problem);
         }
+        if let Some(d) = &self.demonstrations {
+            self.validate_demonstrations(d, path)?;
+        }
         if let Some(v) = &self.validation {
             if v.every_updates == 0 {
                 return bad("validation.every_updates", "0".into(), "≥ 1");
@@ -552,396 +648,4 @@ impl RunFile {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The example of the module docs.
-    pub(crate) const EXAMPLE: &str = r#"
-[run]
-name = "sscnav-default"
-seed = 0
-preset = "default"
-variant = "sscnav"
-segmentation = "gt"
-
-[houses]
-size = "default"
-train = "0..200"
-eval_episodes = "data/episodes/test.json"
-
-[actors]
-count = 2
-threads = 1
-camera_width = 160
-camera_height = 120
-max_episode_steps = 500
-epsilon_start = 1.0
-epsilon_end = 0.05
-epsilon_decay_steps = 20000
-weights_poll_steps = 10
-
-[learner]
-threads = 1
-replay_capacity = 4000
-batch_size = 16
-gamma = 0.99
-learning_rate = 0.0001
-target_update = 500
-publish_every = 20
-warmup_transitions = 500
-checkpoint_every = 250
-total_updates = 20000
-updates_per_transition = 0.25
-
-[completion]
-weights = "weights/completion-default.safetensors"
-threads = 1
-max_batch = 8
-"#;
-
-    fn p() -> &'static Path {
-        Path::new("run.toml")
-    }
-
-    #[test]
-    fn the_documented_example_parses_and_round_trips() {
-        let rf = RunFile::parse(EXAMPLE, p()).unwrap();
-        assert_eq!(rf.actors.count, 2);
-        assert_eq!(rf.run.variant, Variant::Sscnav);
-        assert_eq!(rf.train_seeds(), 0..200);
-        assert_eq!(rf.map_cells(), 64);
-        assert_eq!(RunFile::parse(&rf.to_toml(), p()).unwrap(), rf);
-        // n_step: 1 when absent and then not written; another value round-trips.
-        assert_eq!(rf.learner.n_step, 1);
-        assert!(!rf.to_toml().contains("n_step"));
-        let three = RunFile::parse(
-            &EXAMPLE.replace(
-                "updates_per_transition = 0.25",
-                "updates_per_transition = 0.25\nn_step = 3",
-            ),
-            p(),
-        )
-        .unwrap();
-        assert_eq!(three.learner.n_step, 3);
-        assert_eq!(RunFile::parse(&three.to_toml(), p()).unwrap(), three);
-    }
-
-    #[test]
-    fn an_unknown_key_is_named() {
-        let text = EXAMPLE.replace("count = 2", "count = 2\nnum_actors = 3");
-        let err = RunFile::parse(&text, p()).unwrap_err().to_string();
-        assert!(
-            err.contains("run.toml") && err.contains("num_actors"),
-            "{err}"
-        );
-    }
-
-    #[test]
-    fn impossible_values_are_refused_naming_the_key() {
-        for (from, to, key) in [
-            ("count = 2", "count = 0", "actors.count"),
-            ("gamma = 0.99", "gamma = 1.5", "learner.gamma"),
-            (
-                "train = \"0..200\"",
-                "train = \"20000..20100\"",
-                "houses.train",
-            ),
-            ("batch_size = 16", "batch_size = 5000", "learner.batch_size"),
-            (
-                "epsilon_end = 0.05",
-                "epsilon_end = 2.0",
-                "actors.epsilon_end",
-            ),
-            ("name = \"sscnav-default\"", "name = \"a b\"", "run.name"),
-            (
-                "updates_per_transition = 0.25",
-                "updates_per_transition = 0.25\nn_step = 0",
-                "learner.n_step",
-            ),
-            (
-                "updates_per_transition = 0.25",
-                "updates_per_transition = 0.25\nn_step = 33",
-                "learner.n_step",
-            ),
-        ] {
-            let err = RunFile::parse(&EXAMPLE.replace(from, to), p())
-                .unwrap_err()
-                .to_string();
-            assert!(err.contains(key), "{to}: {err}");
-        }
-        let err = RunFile::parse(
-            &EXAMPLE.replace("variant = \"sscnav\"", "variant = \"xyz\""),
-            p(),
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(err.contains("variant") && err.contains("xyz"), "{err}");
-    }
-
-    #[test]
-    fn estimated_segmentation_needs_its_weights_and_only_it_takes_them() {
-        use crate::segmentation::Segmentation;
-        let est = |extra: &str| {
-            EXAMPLE.replace(
-                "segmentation = \"gt\"",
-                &format!("segmentation = \"estimated\"{extra}"),
-            )
-        };
-        let err = RunFile::parse(&est(""), p()).unwrap_err().to_string();
-        assert!(err.contains("run.segmentation_weights"), "{err}");
-        let rf =
-            RunFile::parse(&est("\nsegmentation_weights = \"w/seg.safetensors\""), p()).unwrap();
-        assert_eq!(rf.run.segmentation, Segmentation::Estimated);
-        assert_eq!(
-            rf.run.segmentation_weights.as_deref(),
-            Some(Path::new("w/seg.safetensors"))
-        );
-        assert_eq!(RunFile::parse(&rf.to_toml(), p()).unwrap(), rf);
-        let gt_with = EXAMPLE.replace(
-            "segmentation = \"gt\"",
-            "segmentation = \"gt\"\nsegmentation_weights = \"w.safetensors\"",
-        );
-        let err = RunFile::parse(&gt_with, p()).unwrap_err().to_string();
-        assert!(
-            err.contains("run.segmentation_weights") && err.contains("w.safetensors"),
-            "{err}"
-        );
-        let err = RunFile::parse(
-            &EXAMPLE.replace("segmentation = \"gt\"", "segmentation = \"rednet\""),
-            p(),
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(err.contains("rednet") && err.contains("estimated"), "{err}");
-    }
-
-    #[test]
-    fn a_hosts_section_names_the_head_and_lets_the_head_run_no_actor() {
-        let hosts =
-            format!("{EXAMPLE}\n[hosts]\nhead = \"tcp/10.0.0.5:7447\"\ncompression = true\n");
-        let rf = RunFile::parse(&hosts, p()).unwrap();
-        assert_eq!(
-            rf.hosts,
-            Some(HostsSection {
-                head: "tcp/10.0.0.5:7447".into(),
-                compression: true
-            })
-        );
-        assert_eq!(RunFile::parse(&rf.to_toml(), p()).unwrap(), rf);
-        // Every actor on other hosts: allowed only with [hosts].
-        RunFile::parse(&hosts.replace("count = 2", "count = 0"), p()).unwrap();
-        for (bad, says) in [
-            ("udp/10.0.0.5:7447", "only the TCP transport"),
-            ("tcp/10.0.0.5", "no port"),
-            ("tcp/10.0.0.5:70000", "not 0..65535"),
-        ] {
-            let err = RunFile::parse(&hosts.replace("tcp/10.0.0.5:7447", bad), p())
-                .unwrap_err()
-                .to_string();
-            assert!(
-                err.contains("hosts.head") && err.contains(says),
-                "{bad}: {err}"
-            );
-        }
-        let err = RunFile::parse(&format!("{hosts}port = 1\n"), p())
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("port"), "{err}");
-    }
-
-    #[test]
-    fn a_validation_section_is_checked_and_round_trips() {
-        let v = format!(
-            "{EXAMPLE}\n[validation]\nepisodes = \"data/episodes/val.json\"\nevery_updates = 500\ncount = 100\nmax_steps = 150\n"
-        );
-        let rf = RunFile::parse(&v, p()).unwrap();
-        assert_eq!(rf.validation.as_ref().unwrap().every_updates, 500);
-        assert_eq!(RunFile::parse(&rf.to_toml(), p()).unwrap(), rf);
-        for (from, to, key) in [
-            (
-                "every_updates = 500",
-                "every_updates = 0",
-                "validation.every_updates",
-            ),
-            ("count = 100", "count = 0", "validation.count"),
-            ("max_steps = 150", "max_steps = 0", "validation.max_steps"),
-        ] {
-            let err = RunFile::parse(&v.replace(from, to), p())
-                .unwrap_err()
-                .to_string();
-            assert!(err.contains(key), "{to}: {err}");
-        }
-    }
-
-    #[test]
-    fn the_table1_run_files_differ_only_in_name_seed_and_variant() {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/table1");
-        let mut files: Vec<_> = std::fs::read_dir(&dir)
-            .unwrap()
-            .map(|e| e.unwrap().path())
-            .filter(|p| p.extension().is_some_and(|e| e == "toml"))
-            .collect();
-        files.sort();
-        assert_eq!(
-            files.len(),
-            9,
-            "3 seeds of SSCNav and -CF, 1 of -F, /BC, /SA"
-        );
-        let mut first: Option<RunFile> = None;
-        let mut variants = std::collections::BTreeMap::new();
-        for f in &files {
-            let mut rf = RunFile::load(f).unwrap();
-            assert!(rf.validation.is_some(), "{}", f.display());
-            *variants.entry(rf.run.variant.paper_name()).or_insert(0) += 1;
-            rf.run.name.clear();
-            rf.run.seed = 0;
-            rf.run.variant = Variant::Sscnav;
-            match &first {
-                None => first = Some(rf),
-                Some(a) => assert_eq!(&rf, a, "{} differs in more", f.display()),
-            }
-        }
-        assert_eq!(variants["SSCNav"], 3);
-        assert_eq!(variants["SSCNav-CF"], 3);
-    }
-
-    #[test]
-    fn the_learner_trials_differ_from_their_base_run_only_in_what_they_try() {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/table1");
-        // trial file, base run file, what the trial changes (everything else must agree).
-        type Change = fn(&mut RunFile, &RunFile);
-        let trials: [(&str, &str, Change); 2] = [
-            ("sscnav-replay50k.toml", "sscnav-s1.toml", |t, b| {
-                t.learner.replay_capacity = b.learner.replay_capacity;
-            }),
-            ("cf-nstep3.toml", "cf-s1.toml", |t, b| {
-                assert_eq!(t.learner.n_step, 3);
-                t.learner.n_step = b.learner.n_step;
-            }),
-        ];
-        let mut found: Vec<String> = std::fs::read_dir(dir.join("trials"))
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-            .collect();
-        found.sort();
-        let mut named: Vec<String> = trials.iter().map(|t| t.0.to_string()).collect();
-        named.sort();
-        assert_eq!(found, named, "every trial file is checked here");
-        for (trial, base, undo) in trials {
-            let mut t = RunFile::load(&dir.join("trials").join(trial)).unwrap();
-            let b = RunFile::load(&dir.join(base)).unwrap();
-            undo(&mut t, &b);
-            assert!(t.run.name.starts_with("trial-"), "{trial}");
-            t.run.name = b.run.name.clone();
-            // A trial's budget may be shorter.
-            assert!(
-                t.learner.total_updates <= b.learner.total_updates,
-                "{trial}"
-            );
-            t.learner.total_updates = b.learner.total_updates;
-            // Paths are written relative to the file (one directory deeper).
-            t.houses.eval_episodes = b.houses.eval_episodes.clone();
-            t.completion.weights = b.completion.weights.clone();
-            if let (Some(tv), Some(bv)) = (&mut t.validation, &b.validation) {
-                tv.episodes = bv.episodes.clone();
-            }
-            assert_eq!(t, b, "{trial} differs from {base} in more");
-        }
-    }
-
-    #[test]
-    fn the_estimated_table1_run_files_differ_from_their_g_plus_twins_only_in_semantics() {
-        use crate::segmentation::Segmentation;
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/table1");
-        let dir = root.join("estimated");
-        let mut n = 0;
-        for e in std::fs::read_dir(&dir).unwrap() {
-            let f = e.unwrap().path();
-            if f.extension().is_none_or(|e| e != "toml") {
-                continue;
-            }
-            n += 1;
-            let twin = root.join(f.file_name().unwrap());
-            let (mut est, mut gt) = (RunFile::load(&f).unwrap(), RunFile::load(&twin).unwrap());
-            assert_eq!(
-                est.run.segmentation,
-                Segmentation::Estimated,
-                "{}",
-                f.display()
-            );
-            assert_eq!(gt.run.segmentation, Segmentation::Gt, "{}", twin.display());
-            // The files they name exist and are the ones of the twin where they should be.
-            let file = |rf: &RunFile, at: &Path, p: &Path| {
-                std::fs::canonicalize(rf.resolve(at, p))
-                    .unwrap_or_else(|e| panic!("{} names {}: {e}", at.display(), p.display()))
-            };
-            let seg = est.run.segmentation_weights.clone().unwrap();
-            assert!(file(&est, &f, &seg).ends_with("weights/segmentation-default.safetensors"));
-            assert!(
-                file(&est, &f, &est.completion.weights)
-                    .ends_with("weights/completion-seg.safetensors")
-            );
-            for (a, b) in [
-                (
-                    est.houses.eval_episodes.clone(),
-                    gt.houses.eval_episodes.clone(),
-                ),
-                (
-                    est.validation.as_ref().unwrap().episodes.clone(),
-                    gt.validation.as_ref().unwrap().episodes.clone(),
-                ),
-            ] {
-                assert_eq!(file(&est, &f, &a), file(&gt, &twin, &b), "{}", f.display());
-            }
-            assert_eq!((est.actors.count, gt.actors.count), (2, 1));
-            // Everything else is identical.
-            for rf in [&mut est, &mut gt] {
-                rf.run.name.clear();
-                rf.run.segmentation = Segmentation::Gt;
-                rf.run.segmentation_weights = None;
-                rf.completion.weights = PathBuf::new();
-                rf.houses.eval_episodes = PathBuf::new();
-                rf.validation.as_mut().unwrap().episodes = PathBuf::new();
-                rf.actors.count = 0;
-            }
-            assert_eq!(
-                est,
-                gt,
-                "{} differs from {} in more",
-                f.display(),
-                twin.display()
-            );
-        }
-        assert_eq!(n, 2, "SSCNav and -CF with estimated semantics");
-    }
-
-    #[test]
-    fn large_houses_train_on_their_own_split() {
-        use crate::scene::{HouseId, HouseSize};
-        let large = EXAMPLE.replace("size = \"default\"", "size = \"large\"");
-        // A default-size range is not in the large houses' train split.
-        let err = RunFile::parse(&large, p()).unwrap_err().to_string();
-        assert!(
-            err.contains("houses.train") && err.contains("30000..40000"),
-            "{err}"
-        );
-        let rf = RunFile::parse(&large.replace("\"0..200\"", "\"30000..30500\""), p()).unwrap();
-        assert_eq!(rf.train_seeds(), 30_000..30_500);
-        assert_eq!(
-            rf.train_house(30_007),
-            HouseId::new(HouseSize::Large, 30_007)
-        );
-        // The key is required like every other, and its value checked.
-        let err = RunFile::parse(&EXAMPLE.replace("size = \"default\"\n", ""), p())
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("size"), "{err}");
-        let err = RunFile::parse(
-            &EXAMPLE.replace("size = \"default\"", "size = \"huge\""),
-            p(),
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(err.contains("huge"), "{err}");
-    }
-}
+mod tests;

@@ -1,0 +1,143 @@
+//! The waypoint executor on real houses: a planner's decisions through it reproduce the
+//! planner's own moves, and its transitions account for every step and reward.
+
+use super::*;
+use crate::agents::dqn::{Decision, DqnAgent, Exploration};
+use crate::agents::frontier::FrontierAgent;
+use crate::eval::runner::{StepRecord, run_episode};
+use crate::eval::stop_rule::StopRule;
+use crate::training::recorder::EpisodeRecorder;
+use sscnav_common::dqn::qnet::{QConfig, QNet};
+use sscnav_common::nets::{ConvBackend, Preset};
+use sscnav_common::runfile::Variant;
+use sscnav_common::task::{Env, EnvConfig, EpisodeFile};
+
+const TEST_FILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../data/episodes/test.json");
+
+/// A -CF agent (no completion networks needed) walking waypoints chosen by `frontier`.
+fn demo_agent(k: u32) -> (DqnAgent, std::sync::mpsc::Receiver<Decision>) {
+    let q = QConfig {
+        preset: Preset::Default,
+        variant: Variant::Cf,
+        cells: 64,
+        backend: ConvBackend::Fast,
+    };
+    let (tx, rx) = std::sync::mpsc::channel();
+    let agent = DqnAgent::new(
+        QNet::new(&q, 0).unwrap(),
+        MapConfig::default_preset(),
+        None,
+        Exploration::Greedy,
+    )
+    .unwrap()
+    .with_waypoints(WaypointConfig::with_max_steps(k))
+    .unwrap()
+    .with_demonstrator(FrontierAgent::new(FrontierConfig::default()))
+    .unwrap()
+    .with_decisions(tx);
+    (agent, rx)
+}
+
+#[test]
+fn a_planner_through_the_executor_moves_as_it_would_and_every_step_is_in_a_transition() {
+    let file = EpisodeFile::load(std::path::Path::new(TEST_FILE)).unwrap();
+    let mut cfg = EnvConfig::new(80, 60);
+    cfg.max_steps = 500;
+    let (mut agent, rx) = demo_agent(10);
+    let (mut compared, mut agreed, mut successes, mut own_successes) = (0, 0, 0, 0);
+    for ep in file.episodes.iter().take(4) {
+        let mut env = Env::for_house(ep.house_id().unwrap(), cfg.clone());
+        let mut stop = StopRule::new(&env);
+        // γ = 1: the transitions' rewards must add up to the episode's return (less the
+        // opening scan's steps, which belong to no decision).
+        let mut rec = EpisodeRecorder::new(1.0, true);
+        let (mut closed, mut scan_reward) = (Vec::new(), 0f32);
+        let mut obs = |r: &StepRecord<'_>, _: &dyn crate::agents::Agent| {
+            // Records 1..=3 report the rewards of the scan's three turns.
+            if r.action.is_some() && (1..=3).contains(&r.obs.step) {
+                scan_reward += r.info.map_or(0.0, |i| i.reward_terms.total());
+            }
+            let (_, c) = rec.observe(r, &rx).unwrap();
+            closed.extend(c);
+        };
+        let before = agent.agreement().unwrap();
+        let res = run_episode(&mut env, &mut stop, &mut agent, ep, 0, &mut obs).unwrap();
+        let after = agent.agreement().unwrap();
+        compared += after.steps - before.steps;
+        agreed += after.agreed - before.agreed;
+        successes += usize::from(res.success);
+        assert!(!closed.is_empty(), "episode {} made no decision", ep.episode_id);
+        let spanned: u32 = closed.iter().map(|c| c.env_steps).sum();
+        assert!(closed.iter().all(|c| (1..=10).contains(&c.env_steps)));
+        // Every move after the 3-turn opening scan belongs to exactly one decision.
+        assert_eq!(spanned + 3, res.steps, "episode {}", ep.episode_id);
+        let total: f32 = closed.iter().map(|c| c.reward).sum();
+        assert!(
+            (total + scan_reward - rec.episode_return()).abs() < 1e-3,
+            "transition rewards {total} + scan {scan_reward} vs return {}",
+            rec.episode_return()
+        );
+        // The planner on its own, for comparison.
+        let mut own = FrontierAgent::new(FrontierConfig::default());
+        let mut env = Env::for_house(ep.house_id().unwrap(), cfg.clone());
+        let mut stop = StopRule::new(&env);
+        let r = run_episode(&mut env, &mut stop, &mut own, ep, 0, &mut |_, _| {}).unwrap();
+        own_successes += usize::from(r.success);
+    }
+    let rate = agreed as f64 / compared as f64;
+    assert!(rate >= 0.8, "agreement {agreed}/{compared}");
+    assert!(
+        successes + 1 >= own_successes,
+        "through the executor {successes}/4, on its own {own_successes}/4"
+    );
+}
+
+#[test]
+fn a_goal_in_free_space_is_walked_to_and_a_goal_at_the_agent_is_one_step() {
+    let file = EpisodeFile::load(std::path::Path::new(TEST_FILE)).unwrap();
+    let ep = &file.episodes[0];
+    let mut env = Env::for_house(ep.house_id().unwrap(), EnvConfig::new(80, 60));
+    let mut stop = StopRule::new(&env);
+    let mut labels = Vec::new();
+    let mut obs = env.reset(ep).unwrap();
+    let mut ex = WaypointExecutor::new(WaypointConfig::with_max_steps(10));
+    ex.reset(&EpisodeStart {
+        episode_id: "t".into(),
+        goal: ep.category().unwrap(),
+        camera: env.config().camera,
+        seed: 0,
+    });
+    // The opening scan: three turns, then a map all around.
+    for _ in 0..3 {
+        stop.label(&obs, &mut labels).unwrap();
+        ex.observe(&Percept { obs: &obs, labels: &labels });
+        let a = ex.scan_action(&obs.pose).unwrap();
+        obs = env.step(a).unwrap().observation;
+    }
+    stop.label(&obs, &mut labels).unwrap();
+    ex.observe(&Percept { obs: &obs, labels: &labels });
+    assert!(ex.scan_action(&obs.pose).is_none());
+    // The farthest known-free cell within 2 m, as a goal: reached within K steps.
+    let map = ex.map().unwrap();
+    let here = map.index_of(obs.pose.position[0], obs.pose.position[2]).unwrap();
+    let field = CostField::from_start(map, here, 2.0);
+    let goal = *field.reached().last().unwrap();
+    let point = map.center_of(goal);
+    ex.set_goal(point, &obs.pose);
+    let mut steps = 0;
+    while let Some(a) = ex.next_action(&obs.pose) {
+        obs = env.step(a).unwrap().observation;
+        stop.label(&obs, &mut labels).unwrap();
+        ex.observe(&Percept { obs: &obs, labels: &labels });
+        steps += 1;
+        assert!(steps <= 10);
+    }
+    let at = [obs.pose.position[0], obs.pose.position[2]];
+    assert_eq!(ex.last_end(), Some(WaypointEnd::Reached), "after {steps} steps");
+    assert!((at[0] - point[0]).hypot(at[1] - point[1]) <= 0.3 + 1e-3);
+    // A goal at the agent's own position: one paper-style step, then the decision ends.
+    ex.set_goal(at, &obs.pose);
+    assert!(ex.next_action(&obs.pose).is_some());
+    assert!(ex.next_action(&obs.pose).is_none());
+    assert_eq!(ex.last_end(), Some(WaypointEnd::OneStep));
+}
