@@ -154,6 +154,9 @@ pub fn resolved_run_file(rf: &RunFile, run_file: &Path) -> anyhow::Result<RunFil
     if let Some(w) = &rf.run.segmentation_weights {
         out.run.segmentation_weights = Some(absolute(&rf.resolve(run_file, w))?);
     }
+    if let Some(d) = out.demonstrations.as_mut() {
+        d.dir = absolute(&rf.resolve(run_file, &d.dir))?;
+    }
     Ok(out)
 }
 

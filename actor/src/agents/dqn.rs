@@ -95,6 +95,8 @@ pub struct DqnAgent {
     /// Demonstration mode: the planner whose goals are the decisions (instead of the Q
     /// network), with the agreement count of its own moves and the executor's.
     demonstrator: Option<Demonstrator>,
+    /// The pose of the last step (for pictures).
+    last_pose: Option<sscnav_common::geom::Pose>,
 }
 
 /// A planner that chooses the decisions of a waypoint agent (recording demonstrations).
@@ -173,6 +175,7 @@ impl DqnAgent {
             last_completion: None,
             waypoint: None,
             demonstrator: None,
+            last_pose: None,
         })
     }
 
@@ -326,6 +329,7 @@ impl DqnAgent {
     fn act_waypoint(&mut self, percept: &Percept<'_>) -> anyhow::Result<Action> {
         self.push_frame(percept)?;
         let pose = percept.obs.pose;
+        self.last_pose = Some(pose);
         let Some(wp) = self.waypoint.as_mut() else {
             anyhow::bail!("no waypoint executor");
         };
@@ -563,6 +567,19 @@ impl Agent for DqnAgent {
         }
         if self.last_q.len() == n * n {
             out.push(("Q values".to_string(), heat(&self.last_q, n)));
+        }
+        if let (Some(wp), Some(pose)) = (&self.waypoint, self.last_pose) {
+            if let Some(img) = wp.image(&pose) {
+                out.push(("waypoint: map and path".to_string(), img));
+            }
+            if let Some(d) = &self.demonstrator
+                && let Some(map) = d.agent.map()
+            {
+                out.push((
+                    "demonstrator: map and plan".to_string(),
+                    super::frontier::picture::map_image(map, d.agent.plan(), &[], None),
+                ));
+            }
         }
         out
     }

@@ -305,6 +305,22 @@ impl WaypointExecutor {
         Some(Action::MoveToward { x, z })
     }
 
+    /// The plan from `pose` to the active decision's goal (for pictures).
+    pub fn current_plan(&self, pose: &Pose) -> Option<plan::Plan> {
+        let map = self.map.as_ref()?;
+        let goal = self.active.as_ref()?.cell;
+        let here = map.index_of(pose.position[0], pose.position[2])?;
+        plan::plan(map, here, |i, _| i == goal)
+    }
+
+    /// The executor's map with the path to the active goal (for the episode viewer).
+    pub fn image(&self, pose: &Pose) -> Option<image::RgbImage> {
+        let map = self.map.as_ref()?;
+        let plan = self.current_plan(pose);
+        let at = [pose.position[0], pose.position[2]];
+        Some(super::frontier::picture::map_image(map, plan.as_ref(), &[], Some(&at)))
+    }
+
     /// End the active decision now (the episode goes on with a new one).
     pub fn cancel(&mut self) {
         self.active = None;

@@ -171,7 +171,8 @@ pub struct ActorsSection {
     pub epsilon_start: f64,
     /// ε after the decay.
     pub epsilon_end: f64,
-    /// Env steps (over all actors) of the linear decay.
+    /// Env steps (over all actors) of the linear decay; decisions with waypoint actions
+    /// (ε is drawn once per decision).
     pub epsilon_decay_steps: u64,
     /// Steps between looks for new broadcast weights.
     pub weights_poll_steps: u32,

@@ -391,3 +391,76 @@ fn large_houses_train_on_their_own_split() {
     .to_string();
     assert!(err.contains("huge"), "{err}");
 }
+
+#[test]
+fn waypoint_actions_and_demonstrations_are_checked_and_round_trip() {
+    // The one-step mode is the default and is not written.
+    let rf = RunFile::parse(EXAMPLE, p()).unwrap();
+    assert_eq!(rf.actors.action_mode, ActionMode::Step);
+    assert_eq!(rf.waypoint_steps(), None);
+    assert!(!rf.to_toml().contains("action_mode") && !rf.to_toml().contains("demonstrations"));
+    let wp = EXAMPLE.replace(
+        "weights_poll_steps = 10",
+        "weights_poll_steps = 10\naction_mode = \"waypoint\"\nwaypoint_steps = 8",
+    );
+    let demos = "\n[demonstrations]\ndir = \"d\"\npretrain_updates = 100\nmargin = 0.8\nmargin_radius = 3.0\nmargin_weight = 1.0\ntd_weight = 1.0\nshare_start = 0.5\nshare_end = 0.1\nshare_decay_updates = 1000\n";
+    let both = format!("{wp}{demos}");
+    let rf = RunFile::parse(&both, p()).unwrap();
+    assert_eq!(rf.waypoint_steps(), Some(8));
+    assert_eq!(rf.demonstrations.as_ref().unwrap().pretrain_updates, 100);
+    assert_eq!(RunFile::parse(&rf.to_toml(), p()).unwrap(), rf);
+    for (text, key) in [
+        (
+            EXAMPLE.replace("weights_poll_steps = 10", "weights_poll_steps = 10\nwaypoint_steps = 8"),
+            "actors.waypoint_steps",
+        ),
+        (
+            EXAMPLE.replace("weights_poll_steps = 10", "weights_poll_steps = 10\naction_mode = \"waypoint\""),
+            "actors.waypoint_steps",
+        ),
+        (wp.replace("waypoint_steps = 8", "waypoint_steps = 0"), "actors.waypoint_steps"),
+        (wp.replace("variant = \"sscnav\"", "variant = \"sa\""), "actors.action_mode"),
+        (both.replace("pretrain_updates = 100", "pretrain_updates = 99999"), "demonstrations.pretrain_updates"),
+        (both.replace("share_end = 0.1", "share_end = 1.5"), "demonstrations.share_end"),
+        (both.replace("margin = 0.8", "margin = nan"), "demonstrations.margin"),
+        (both.replace("margin_radius = 3.0", "margin_radius = 0.5"), "demonstrations.margin_radius"),
+        // Behaviour cloning alone has no online phase.
+        (both.replace("td_weight = 1.0", "td_weight = 0.0"), "demonstrations.td_weight"),
+    ] {
+        let err = RunFile::parse(&text, p()).unwrap_err().to_string();
+        assert!(err.contains(key), "{key}: {err}");
+    }
+}
+
+#[test]
+fn the_waypoint_run_files_differ_from_the_dqfd_run_only_in_what_they_ablate() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/waypoint");
+    let load = |n: &str| RunFile::load(&dir.join(n)).unwrap();
+    let main = load("sscnav-dqfd-s1.toml");
+    assert_eq!(main.waypoint_steps(), Some(10));
+    assert!(main.validation.is_some() && main.demonstrations.is_some());
+    // -CF: the variant and its own demonstrations.
+    let mut cf = load("cf-dqfd-s1.toml");
+    assert_eq!(cf.run.variant, Variant::Cf);
+    cf.run.variant = Variant::Sscnav;
+    cf.run.name = main.run.name.clone();
+    cf.demonstrations.as_mut().unwrap().dir = main.demonstrations.as_ref().unwrap().dir.clone();
+    assert_eq!(cf, main);
+    // Behaviour cloning: no TD loss, every update on the demonstrations.
+    let mut bc = load("sscnav-bc-s1.toml");
+    let d = bc.demonstrations.as_mut().unwrap();
+    assert_eq!((d.td_weight, d.pretrain_updates), (0.0, bc.learner.total_updates));
+    d.td_weight = 1.0;
+    d.pretrain_updates = main.demonstrations.as_ref().unwrap().pretrain_updates;
+    bc.learner.total_updates = main.learner.total_updates;
+    bc.run.name = main.run.name.clone();
+    assert_eq!(bc, main);
+    // Waypoints without demonstrations: the paper's exploration from ε = 1.
+    let mut wp = load("sscnav-wp-s1.toml");
+    assert!(wp.demonstrations.is_none());
+    wp.demonstrations = main.demonstrations.clone();
+    wp.actors.epsilon_start = main.actors.epsilon_start;
+    wp.actors.epsilon_end = main.actors.epsilon_end;
+    wp.run.name = main.run.name.clone();
+    assert_eq!(wp, main);
+}

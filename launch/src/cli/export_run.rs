@@ -93,6 +93,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(w) = &rf.run.segmentation_weights {
         rf_out.run.segmentation_weights = Some(rel_key(&out_abs, "run.segmentation_weights", w)?);
     }
+    if let Some(d) = rf_out.demonstrations.as_mut() {
+        // The shards are not committed (hundreds of MB); the record names where they were,
+        // relative, as `actor demos --out` made them.
+        d.dir = relative_to(&out_abs, &d.dir);
+    }
     let header = format!(
         "# The record of run {} (`launch export-run`): paths relative to this directory.\n",
         rf.run.name

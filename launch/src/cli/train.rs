@@ -280,6 +280,27 @@ pub fn bridge_spec(b: &BridgeSpec<'_>) -> anyhow::Result<ProcSpec> {
     })
 }
 
+/// A run with `[demonstrations]` needs their shards before any process starts (the learner
+/// would only fail, and be restarted, without them).
+fn demonstrations_exist(run_file: &Path, dir: &Path) -> anyhow::Result<()> {
+    let shards = sscnav_common::dqn::demos::list_shards(dir).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: demonstrations.dir: {e} (record them with `actor demos --run-file {} …`)",
+            run_file.display(),
+            run_file.display()
+        )
+    })?;
+    if shards.is_empty() {
+        anyhow::bail!(
+            "{}: demonstrations.dir = {}: no shard-*.bin (record them with `actor demos --run-file {} …`)",
+            run_file.display(),
+            dir.display(),
+            run_file.display()
+        );
+    }
+    Ok(())
+}
+
 /// Run `launch train`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let rf = RunFile::load(&args.run_file)?;
@@ -297,6 +318,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.run_file.display(),
             rf.houses.eval_episodes.display()
         );
+    }
+    if let Some(d) = &rf.demonstrations {
+        demonstrations_exist(&args.run_file, &d.dir)?;
     }
     let dir = RunDir::for_run(&rf, args.run_dir.as_deref());
     dir.create()?;
