@@ -8,16 +8,16 @@
 //! the agent-centred 6 m window; the executor
 //!
 //! 1. takes the reachable known-free cell nearest to that point (straight-line distance, the
-//!    cheaper path on a tie): the point's own cell when it is reachable free floor, the
-//!    frontier cell closest to it when it lies in unknown space, the floor next to it when it
-//!    is a wall or a piece of furniture;
+//!    cheaper path on a tie) among those farther than [`WaypointConfig::reached_m`] from the
+//!    agent: the point's own cell when it is reachable free floor, the frontier cell closest
+//!    to it when it lies in unknown space, the floor next to it when it is a wall or a piece
+//!    of furniture, the nearest place to walk to when it is where the agent stands;
 //! 2. walks there along the plan (re-planned every step as the map grows; the frontier agent's
 //!    look-ahead along a straight free line), for at most `K` steps
 //!    ([`WaypointConfig::max_steps`]), until it is within [`WaypointConfig::reached_m`] of the
 //!    goal, or until it has not moved for [`WaypointConfig::stuck_steps`] steps;
-//! 3. when the nearest reachable cell is the one it stands on (a pixel behind a wall right
-//!    next to it, or its own pixel), takes the paper's action once instead: turn toward the
-//!    pixel and move at most 0.25 m.
+//! 3. when nothing but the cell it stands on is reachable, takes the paper's action once
+//!    instead: turn toward the pixel and move at most 0.25 m.
 //!
 //! Every decision therefore takes at least one env step. Before the first decision of an
 //! episode the executor turns in place through three quarter turns (as the frontier agent
@@ -192,9 +192,24 @@ impl WaypointExecutor {
     }
 
     /// The reachable known-free cell nearest to `point` from the agent's cell `here` (see the
-    /// module docs); `here` itself when nothing else is reachable.
-    pub fn nearest_reachable(map: &GlobalMap, here: usize, point: [f32; 2]) -> usize {
+    /// module docs), among the cells farther than `min_m` from the agent at `at`: a goal the
+    /// agent already stands on (a pixel behind the wall beside it) becomes the nearest place it
+    /// can walk to instead, so a decision changes the agent's position — a repeated choice of
+    /// an unreachable pixel does not bump into the same wall for the rest of the episode.
+    /// `here` itself only when nothing else is reachable.
+    pub fn nearest_reachable(
+        map: &GlobalMap,
+        here: usize,
+        point: [f32; 2],
+        at: [f32; 2],
+        min_m: f32,
+    ) -> usize {
+        let away = |i: usize| {
+            let c = map.center_of(i);
+            (c[0] - at[0]).hypot(c[1] - at[1]) > min_m
+        };
         if let Some(g) = map.index_of(point[0], point[1])
+            && away(g)
             && let Some(p) = plan::plan(map, here, |i, _| i == g)
         {
             return *p.cells.last().unwrap_or(&here);
@@ -208,6 +223,7 @@ impl WaypointExecutor {
             .reached()
             .iter()
             .copied()
+            .filter(|&i| away(i))
             .min_by(|&a, &b| d2(a).total_cmp(&d2(b)).then(field.cost(a).total_cmp(&field.cost(b))))
             .unwrap_or(here)
     }
@@ -219,7 +235,8 @@ impl WaypointExecutor {
             .as_ref()
             .and_then(|m| {
                 let here = m.index_of(pose.position[0], pose.position[2])?;
-                Some(Self::nearest_reachable(m, here, point))
+                let at = [pose.position[0], pose.position[2]];
+                Some(Self::nearest_reachable(m, here, point, at, self.cfg.reached_m))
             })
             .unwrap_or(usize::MAX);
         self.active = Some(Active {
@@ -290,7 +307,7 @@ impl WaypointExecutor {
         let goal = act.cell;
         let Some(p) = plan::plan(map, here, |i, _| i == goal) else {
             // The map changed under the goal: the nearest reachable cell again, once.
-            let again = Self::nearest_reachable(map, here, act.point);
+            let again = Self::nearest_reachable(map, here, act.point, pos, cfg.reached_m);
             if again == here || again == goal {
                 return end(WaypointEnd::NoPath, self);
             }

@@ -135,9 +135,18 @@ fn a_goal_in_free_space_is_walked_to_and_a_goal_at_the_agent_is_one_step() {
     let at = [obs.pose.position[0], obs.pose.position[2]];
     assert_eq!(ex.last_end(), Some(WaypointEnd::Reached), "after {steps} steps");
     assert!((at[0] - point[0]).hypot(at[1] - point[1]) <= 0.3 + 1e-3);
-    // A goal at the agent's own position: one paper-style step, then the decision ends.
+    // A goal at the agent's own position: it walks to the nearest other place (the decision
+    // moves the agent), never stays put.
     ex.set_goal(at, &obs.pose);
-    assert!(ex.next_action(&obs.pose).is_some());
-    assert!(ex.next_action(&obs.pose).is_none());
-    assert_eq!(ex.last_end(), Some(WaypointEnd::OneStep));
+    let mut steps = 0;
+    let start = at;
+    while let Some(a) = ex.next_action(&obs.pose) {
+        obs = env.step(a).unwrap().observation;
+        stop.label(&obs, &mut labels).unwrap();
+        ex.observe(&Percept { obs: &obs, labels: &labels });
+        steps += 1;
+        assert!(steps <= 10);
+    }
+    let now = [obs.pose.position[0], obs.pose.position[2]];
+    assert!(steps >= 1 && (now[0] - start[0]).hypot(now[1] - start[1]) > 0.1, "{steps} steps");
 }

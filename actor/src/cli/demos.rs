@@ -170,8 +170,14 @@ pub fn record(args: &Args) -> anyhow::Result<DemoStats> {
         None => "frontier".to_string(),
     };
     let completion_path = rf.resolve(&args.run_file, &rf.completion.weights);
-    let completion = if dqn::local_completer(&rf, &args.run_file).is_ok() {
-        let bytes = std::fs::read(&completion_path).unwrap_or_default();
+    let completion = if sscnav_common::dqn::state::needs_completion(rf.run.variant) {
+        let bytes = std::fs::read(&completion_path).with_context(|| {
+            format!(
+                "{}: completion.weights = {}",
+                args.run_file.display(),
+                completion_path.display()
+            )
+        })?;
         crate::eval::fingerprint(&bytes)
     } else {
         String::new()
@@ -227,7 +233,7 @@ pub fn record(args: &Args) -> anyhow::Result<DemoStats> {
                             Some(x) => x,
                             None => make_agent(&rf, &args.run_file, args, kind)?,
                         };
-                        let a = record_shard(&rf, args, k, i, a, &rx, &bar)?;
+                        let a = record_shard(&rf, args, i, a, &rx, &bar)?;
                         agent = Some((a, rx));
                     }
                 };
@@ -316,7 +322,6 @@ fn make_agent(
 fn record_shard(
     rf: &RunFile,
     args: &Args,
-    _k: u32,
     i: u64,
     mut agent: DqnAgent,
     rx: &std::sync::mpsc::Receiver<Decision>,

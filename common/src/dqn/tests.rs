@@ -780,3 +780,107 @@ fn a_resumed_replay_counts_what_its_predecessor_missed() {
         BTreeMap::from([(0, 12), (2, 1), (5, 1), (7, 4)])
     );
 }
+
+#[test]
+fn a_waypoint_decision_discounts_the_next_by_gamma_to_its_span() {
+    let mut r = ReplayBuffer::new(16, CELLS, 1).unwrap();
+    let with_span = |mut h: TransitionHeader, k: u32| {
+        h.env_steps = k;
+        h
+    };
+    // s0 spans 3 env steps, s1 spans 2, s2 (terminal) 1.
+    r.push(&with_span(header(0, 0, 0, 1, 1.0, 0), 3), &bytes_of(10)).unwrap();
+    r.push(&with_span(header(0, 1, 0, 2, 2.0, 0), 2), &bytes_of(11)).unwrap();
+    r.push(
+        &with_span(header(0, 2, 0, 3, 4.0, FLAG_DONE | FLAG_TERMINAL), 1),
+        &bytes_of(12),
+    )
+    .unwrap();
+    let g = 0.5f32;
+    let one = r.get(0);
+    assert_eq!((one.reward, one.steps, one.next.map(|n| n[0])), (1.0, 3, Some(11)));
+    // Two messages: 1 + 0.5³·2, bootstrapping after 3 + 2 env steps.
+    let two = r.get_n(0, 2, g);
+    assert_eq!((two.reward, two.steps, two.next.map(|n| n[0])), (1.25, 5, Some(12)));
+    // Three: the episode ends (no bootstrap): 1 + 0.5³·2 + 0.5⁵·4.
+    let three = r.get_n(0, 3, g);
+    assert_eq!((three.reward, three.next), (1.375, None));
+    // A header without a span (0) is one step, as the paper's transitions.
+    let mut r = ReplayBuffer::new(4, CELLS, 1).unwrap();
+    r.push(&header(0, 0, 0, 1, 1.0, 0), &bytes_of(1)).unwrap();
+    r.push(&header(0, 1, 0, 1, 1.0, FLAG_DONE | FLAG_TERMINAL), &bytes_of(2)).unwrap();
+    assert_eq!(r.get(0).steps, 1);
+}
+
+#[test]
+fn the_large_margin_loss_is_zero_once_the_demonstration_leads_by_its_margin() {
+    use super::train::{DemoLoss, margin_loss, margins};
+    let space = ActionSpace::Spatial { cells: 4 };
+    let dl = DemoLoss {
+        td_weight: 1.0,
+        margin_weight: 1.0,
+        margin: 0.8,
+        radius: 2.0,
+    };
+    let mut l = vec![0f32; 16];
+    margins(&space, 5, &dl, &mut l);
+    // 0 at the demonstrated pixel (1, 1), half the margin one pixel away, the full margin
+    // from two pixels on.
+    assert_eq!(l[5], 0.0);
+    assert!((l[6] - 0.4).abs() < 1e-6 && (l[4] - 0.4).abs() < 1e-6);
+    assert!((l[15] - 0.8).abs() < 1e-6);
+    let q = |v: Vec<f32>| Tensor::from_vec(v, (1, 16), &Device::Cpu).unwrap();
+    let loss = |v: Vec<f32>| {
+        margin_loss(&q(v), &[5], &space, &dl)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    };
+    // All equal: the loss is the largest margin.
+    assert!((loss(vec![0.0; 16]) - 0.8).abs() < 1e-6);
+    // The demonstration ahead of everything by more than the margin: no loss.
+    let mut v = vec![0.0; 16];
+    v[5] = 1.0;
+    assert!(loss(v).abs() < 1e-6);
+    // Ahead by less: the shortfall against the worst violator.
+    let mut v = vec![0.0; 16];
+    v[5] = 0.5;
+    assert!((loss(v) - 0.3).abs() < 1e-6);
+    // Sparse actions: a flat margin.
+    let mut l = vec![0f32; 8];
+    margins(&ActionSpace::Sparse, 2, &dl, &mut l);
+    assert_eq!(l.iter().filter(|&&x| x == 0.8).count(), 7);
+}
+
+#[test]
+fn pretraining_on_demonstrations_makes_the_demonstrated_action_the_greedy_one() {
+    use super::train::DemoLoss;
+    let mut t = DqnTrainer::new(&qcfg(Variant::Cf), dcfg(), 3).unwrap();
+    let mut r = ReplayBuffer::new(8, CELLS, 1).unwrap();
+    // Two terminal demonstrations from two states, each with its own demonstrated pixel.
+    let plane = |v: u8| {
+        let mut b = vec![0u8; state_len(CELLS, TOP_K)];
+        b[..N].fill(v);
+        b
+    };
+    r.push(&header(0, 0, 0, 100, 1.0, FLAG_DONE | FLAG_TERMINAL), &plane(3)).unwrap();
+    r.push(&header(0, 1, 1, 900, 1.0, FLAG_DONE | FLAG_TERMINAL), &plane(20)).unwrap();
+    let dl = DemoLoss {
+        td_weight: 0.0,
+        margin_weight: 1.0,
+        margin: 0.8,
+        radius: 3.0,
+    };
+    let batch = [r.get(0), r.get(1)];
+    for _ in 0..60 {
+        t.update_mixed(&batch, 2, &dl).unwrap();
+    }
+    for (s, want) in [(r.get(0), 100), (r.get(1), 900)] {
+        let x = t.online().net_input(&[(s.state, s.goal)]).unwrap();
+        let q = t.online().q_values_of(&x).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let best = argmax(&q);
+        let (br, bc, wr, wc) = (best / CELLS, best % CELLS, want / CELLS, want % CELLS);
+        let d = ((br as f32 - wr as f32).powi(2) + (bc as f32 - wc as f32).powi(2)).sqrt();
+        assert!(d <= 3.0, "greedy pixel {best}, demonstrated {want}");
+    }
+}
