@@ -11,6 +11,7 @@
 //! | [`geom`] | Habitat's axis and heading conventions, poses, oriented boxes |
 //! | [`render`] | first-person sensors: camera, z-depth / instance / colour frames, rasterizer, reference ray caster |
 //! | [`nets`] | candle networks (completion, Q) and fast CPU convolution / norm / pool ops |
+//! | [`paths`] | how generated reports name files (relative to the working directory) |
 //! | [`runfile`] | the TOML run file of a distributed run: sections, validation, errors naming the key |
 //! | [`scene`] | procedural houses: generation, JSON, OBJ export, statistics |
 //! | [`segmentation`] | the RGB-D segmentation network (ACNet-style), labelled frames from a split's houses, the network as a pixel labeler |
@@ -18,6 +19,7 @@
 //! | [`nav`] | navigability grid, geodesic distance fields, shortest paths, agent motion |
 //! | [`task`] | ObjectNav episodes and splits, sampling, reward, success and SPL, the environment |
 //! | [`threads`] | logging and compute-thread set-up for every process |
+//! | [`values`] | number parsers of command-line options: finite, positive, in 0..=1, counts ≥ 1 |
 //! | [`viz`] | pictures: PNG writing, depth/semantic images, top-down house views, a bitmap font |
 
 pub mod completion;
@@ -29,6 +31,7 @@ pub mod labels;
 pub mod mapping;
 pub mod nav;
 pub mod nets;
+pub mod paths;
 pub mod render;
 pub mod runfile;
 pub mod scene;
@@ -36,4 +39,5 @@ pub mod segmentation;
 pub mod stop;
 pub mod task;
 pub mod threads;
+pub mod values;
 pub mod viz;

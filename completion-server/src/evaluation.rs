@@ -461,8 +461,8 @@ fn figure_row(
 fn markdown(r: &EvalReport, opts: &EvalOptions) -> String {
     let mut s = format!(
         "## Scene completion on held-out houses\n\nweights `{}`, data `{}`, {} maps, {} evaluated cells (unobserved in the input, observed in the ground truth)\n\n| class | completion IoU | nearest-neighbour fill IoU | no completion IoU |\n|---|---:|---:|---:|\n",
-        opts.weights.display(),
-        opts.data.display(),
+        sscnav_common::paths::shown(&opts.weights),
+        sscnav_common::paths::shown(&opts.data),
         r.maps,
         r.cells
     );

@@ -186,6 +186,11 @@ pub fn evaluate_pending(
                 .arg(&out)
                 .args(["--threads", "1"])
                 .env("RAYON_NUM_THREADS", "1")
+                // It dies with this process (see `sscnav_common::ipc::die_with_supervisor`).
+                .env(
+                    sscnav_common::ipc::SUPERVISOR_PID_ENV,
+                    std::process::id().to_string(),
+                )
                 .stdout(std::process::Stdio::null())
                 .spawn()
                 .with_context(|| format!("running {}", actor.display()))?;

@@ -26,6 +26,39 @@ pub fn bin_path(name: &str) -> anyhow::Result<PathBuf> {
     }
 }
 
+/// The key `launch report` names an episode file's evaluation directories by
+/// (`<agent>-<stem>-<key>`, `test-<stem>-<key>-u<updates>`): the first 8 hex digits of the
+/// FNV-1a 64 fingerprint of its bytes (`actor::eval::fingerprint`).
+pub fn episodes_key(path: &std::path::Path) -> anyhow::Result<String> {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in &std::fs::read(path)? {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    Ok(format!("{h:016x}")[..8].to_string())
+}
+
+/// The directories under `root` (any depth) whose name starts with `head` and ends with
+/// `tail`, sorted.
+pub fn dirs_named(root: &std::path::Path, head: &str, tail: &str) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                if name.starts_with(head) && name.ends_with(tail) {
+                    out.push(p.clone());
+                }
+                stack.push(p);
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
 /// A fresh temporary directory under the target directory, unique per test name.
 pub fn temp_dir(test: &str) -> anyhow::Result<PathBuf> {
     let exe = std::env::current_exe()?;

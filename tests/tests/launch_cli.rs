@@ -843,10 +843,17 @@ fn a_run_with_a_validation_section_writes_its_curve_and_chooses_a_snapshot() {
         "{table}"
     );
     let best_updates = best["updates"].as_u64().unwrap();
-    let evaluated = run
-        .run_dir
-        .join(format!("test-test-u{best_updates}"))
-        .join("results.jsonl");
+    let key = sscnav_tests::episodes_key(&test_eps).unwrap();
+    // A limited report evaluates the trained row under its --out, never in the run's own
+    // directory (whose tables it would rewrite with a short table).
+    let tail = format!("-{key}-u{best_updates}");
+    assert!(
+        sscnav_tests::dirs_named(&run.run_dir, "test-test", "").is_empty(),
+        "a limited report wrote into the run directory"
+    );
+    let limited = sscnav_tests::dirs_named(&report.join("runs"), "test-test", &tail);
+    assert_eq!(limited.len(), 1, "{limited:?}");
+    let evaluated = limited[0].join("results.jsonl");
     assert_eq!(jsonl(&evaluated).len(), 3);
     assert!(report.join("curves.png").is_file());
     // The committed record of the run: with the run directory's snapshots gone, the report
@@ -893,9 +900,9 @@ fn a_run_with_a_validation_section_writes_its_curve_and_chooses_a_snapshot() {
             .map(|r| (r["success"].as_bool().unwrap(), r["spl"].as_f64().unwrap()))
             .collect()
     };
-    let again = record
-        .join(format!("test-test-u{best_updates}"))
-        .join("results.jsonl");
+    let again = sscnav_tests::dirs_named(&report2.join("runs"), "test-test", &tail);
+    assert_eq!(again.len(), 1, "{again:?}");
+    let again = again[0].join("results.jsonl");
     assert_eq!(outcome(&again), outcome(&evaluated));
     // With a test-time ε the trained row is evaluated again into a directory and table of
     // its own, named for it; the greedy ones stay as they were.
@@ -905,10 +912,11 @@ fn a_run_with_a_validation_section_writes_its_curve_and_chooses_a_snapshot() {
         eps_table.contains("| SSCNav (test ε 0.5) | 7 |") && eps_table.contains("ε = 0.5"),
         "{eps_table}"
     );
-    let eps_results = record
-        .join(format!("test-test-u{best_updates}-eps0.5"))
-        .join("results.jsonl");
-    assert_eq!(jsonl(&eps_results).len(), 3);
+    let eps_results =
+        sscnav_tests::dirs_named(&report2.join("runs"), "test-test", &format!("{tail}-eps0.5"));
+    assert_eq!(eps_results.len(), 1, "{eps_results:?}");
+    assert_eq!(jsonl(&eps_results[0].join("results.jsonl")).len(), 3);
+    assert!(sscnav_tests::dirs_named(&record, "test-test", "").is_empty());
     assert_eq!(outcome(&again), outcome(&evaluated));
     assert!(report2.join("table-test.md").is_file());
     // A report stopped with SIGTERM while it evaluates (all 700 test episodes: far from done)
@@ -1050,13 +1058,14 @@ fn a_run_with_estimated_semantics_trains_and_reports_its_own_rows() {
             .find_map(|w| w.strip_prefix("nets=").map(str::to_string))
             .unwrap_or_else(|| panic!("no nets= in {id}"))
     };
+    let key = sscnav_tests::episodes_key(&test_eps).unwrap();
     assert_ne!(
-        nets("frontier-confidence-test"),
-        nets("frontier-confidence-test-estimated")
+        nets(&format!("frontier-confidence-test-{key}")),
+        nets(&format!("frontier-confidence-test-{key}-estimated"))
     );
     let eval_json = report
         .join("baselines")
-        .join("random-test-estimated")
+        .join(format!("random-test-{key}-estimated"))
         .join("eval.json");
     let recorded = std::fs::read_to_string(&eval_json).unwrap();
     assert!(recorded.contains("segmentation=estimated"), "{recorded}");

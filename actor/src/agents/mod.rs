@@ -88,6 +88,18 @@ pub trait Agent {
 /// Names the factory knows.
 pub const AGENT_NAMES: [&str; 3] = ["random", "frontier", "oracle"];
 
+/// Every agent `actor eval` runs: those of [`AGENT_NAMES`], the completion-guided frontiers
+/// and the trained `dqn`.
+pub const EVAL_AGENTS: [&str; 7] = [
+    "random",
+    "frontier",
+    "oracle",
+    "frontier-completion",
+    "frontier-confidence",
+    "frontier-binary",
+    "dqn",
+];
+
 /// Errors of the agent factory.
 #[derive(Debug, thiserror::Error)]
 pub enum AgentError {

@@ -35,7 +35,7 @@ pub struct Args {
     /// seeded per episode: the DQN papers' evaluation ε, chosen on validation houses, where it
     /// beat the greedy policy at every snapshot tried); 0 is the greedy policy the paper
     /// evaluates.
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = 0.05, value_parser = sscnav_common::values::unit_f64)]
     pub epsilon: f64,
     /// Baselines beside it, comma-separated (none: empty).
     #[arg(long, value_delimiter = ',', default_value = "frontier")]
@@ -45,13 +45,13 @@ pub struct Args {
     #[arg(long)]
     pub figure_episode: Option<String>,
     /// Only the first N episodes (a quick look).
-    #[arg(long)]
+    #[arg(long, value_parser = sscnav_common::values::positive_usize)]
     pub limit: Option<usize>,
     /// Step limit (default: the run file's).
     #[arg(long)]
     pub max_steps: Option<u32>,
     /// Worker threads of each evaluation (one house each at a time).
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = sscnav_common::values::positive_usize)]
     pub jobs: usize,
     /// No progress bars.
     #[arg(long)]
@@ -109,8 +109,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let agents: Vec<String> = std::iter::once(SSCNAV.to_string())
         .chain(args.beside.iter().filter(|b| !b.is_empty()).cloned())
         .collect();
-    let mut tables = Vec::new();
-    let mut sscnav_results = Vec::new();
+    // Every option checked before the first episode: each evaluation's arguments, the
+    // figure's episode among those evaluated.
+    let mut evals = Vec::new();
     for agent in &agents {
         let out = args.out.join(agent);
         let mut argv = common.clone();
@@ -123,10 +124,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 format!("--epsilon={}", args.epsilon),
             ]);
         } else {
+            if agent == "dqn" {
+                anyhow::bail!("--beside {agent}: the trained agent is the demo's own row");
+            }
             argv.push(agent.clone());
         }
+        let eval_args: super::eval::Args = parse("eval", &argv)?;
+        super::eval::check_args(&eval_args).with_context(|| {
+            if agent == SSCNAV {
+                "the SSCNav row".to_string()
+            } else {
+                format!("--beside {agent}")
+            }
+        })?;
+        evals.push((agent, eval_args));
+    }
+    if let Some(id) = &args.figure_episode {
+        let file = sscnav_common::task::EpisodeFile::load(&args.episodes)?;
+        let n = args.limit.unwrap_or(usize::MAX).min(file.episodes.len());
+        anyhow::ensure!(
+            file.episodes[..n].iter().any(|e| &e.episode_id == id),
+            "--figure-episode {id}: no such episode among the {n} evaluated of {}",
+            args.episodes.display()
+        );
+    }
+    let mut tables = Vec::new();
+    let mut sscnav_results = Vec::new();
+    for (agent, eval_args) in evals {
         tracing::info!("evaluating {agent} on {}", args.episodes.display());
-        let (summary, _) = super::eval::evaluate_args(parse("eval", &argv)?)
+        let (summary, _) = super::eval::evaluate_args(eval_args)
             .with_context(|| format!("evaluating {agent}"))?;
         let mut table = summary.table;
         table.model = if agent == SSCNAV && args.epsilon > 0.0 {
@@ -143,11 +169,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let md = format!(
         "# The shipped SSCNav agent on {}{}\n\nWeights {} (run file {}), {}; success / SPL, \
          Avg over episodes with its bootstrap 95 % interval.\n\n{side}",
-        args.episodes.display(),
+        sscnav_common::paths::shown(&args.episodes),
         args.limit
             .map_or(String::new(), |n| format!(" (first {n} episodes)")),
-        args.weights.display(),
-        args.run_file.display(),
+        sscnav_common::paths::shown(&args.weights),
+        sscnav_common::paths::shown(&args.run_file),
         if args.epsilon > 0.0 {
             format!(
                 "ε-greedy at test (ε = {}, seeded per episode)",

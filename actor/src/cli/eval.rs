@@ -29,7 +29,7 @@ pub struct Args {
     pub run_file: Option<PathBuf>,
     /// dqn: test-time ε (a uniformly random action with this probability, seeded per
     /// episode); 0, the default, is the greedy policy.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = sscnav_common::values::unit_f64)]
     pub epsilon: f64,
     /// Episode file (JSON).
     #[arg(long)]
@@ -62,7 +62,7 @@ pub struct Args {
     #[arg(long)]
     pub segmentation_weights: Option<PathBuf>,
     /// Worker threads (one house each at a time).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = sscnav_common::values::positive_usize)]
     pub jobs: usize,
     /// No progress bar.
     #[arg(long)]
@@ -96,6 +96,10 @@ fn dqn_identity(args: &Args) -> anyhow::Result<String> {
 /// Run `actor eval`: evaluate, then print the table and the stop checker's record.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let start = Instant::now();
+    // Started by a report (or another supervisor): die with it, never write on alone.
+    if sscnav_common::ipc::die_with_supervisor() {
+        anyhow::bail!("the process that started this evaluation has ended: not starting");
+    }
     let (summary, out) = evaluate_args(args)?;
     println!("{}", summary.table.markdown());
     let (stops, false_stops) = crate::eval::results::false_stops(&summary.results);
@@ -136,12 +140,48 @@ pub fn semantics_of(
     )
 }
 
+/// Refuse what `actor eval` would not use or could not run, before anything is read: an
+/// unknown agent (naming every valid one), options the agent does not use, a segmentation
+/// network without estimated semantics.
+pub fn check_args(args: &Args) -> anyhow::Result<()> {
+    if !crate::agents::EVAL_AGENTS.contains(&args.agent.as_str()) {
+        anyhow::bail!(
+            "unknown agent '{}', expected one of: {}",
+            args.agent,
+            crate::agents::EVAL_AGENTS.join(", ")
+        );
+    }
+    if args.agent != "dqn" {
+        for (name, given) in [
+            ("--epsilon", args.epsilon != 0.0),
+            ("--weights", args.weights.is_some()),
+        ] {
+            if given {
+                anyhow::bail!("{name} is for --agent dqn (not {}): leave it out", args.agent);
+            }
+        }
+    }
+    args.guide.check_used_by(&args.agent)?;
+    if args.segmentation_weights.is_some() && args.segmentation != Some(Segmentation::Estimated) {
+        let from_run_file = match (&args.segmentation, &args.run_file) {
+            (None, Some(p)) => sscnav_common::runfile::RunFile::load(p)
+                .map(|r| r.run.segmentation == Segmentation::Estimated)
+                .unwrap_or(false),
+            _ => false,
+        };
+        if !from_run_file {
+            anyhow::bail!(
+                "--segmentation-weights is used only with --segmentation estimated (or a run file with run.segmentation = \"estimated\"): leave it out, or add --segmentation estimated"
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Evaluate as `actor eval` does (results written to `args.out`, resumable), printing
 /// nothing; returns the summary and the output directory.
 pub fn evaluate_args(args: Args) -> anyhow::Result<(EvalSummary, PathBuf)> {
-    if args.agent != "dqn" && args.epsilon != 0.0 {
-        anyhow::bail!("--epsilon is for --agent dqn (not {})", args.agent);
-    }
+    check_args(&args)?;
     let rf = match &args.run_file {
         Some(p) => Some(sscnav_common::runfile::RunFile::load(p)?),
         None => None,

@@ -14,13 +14,17 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
+/// The completion + confidence weights the guided agents run in-process by default.
+pub const DEFAULT_COMPLETION: &str = "weights/completion-default.safetensors";
+
 /// Options of the guided agents (`frontier-completion`, `frontier-confidence`,
 /// `frontier-binary`).
 #[derive(Debug, Clone, clap::Args)]
 pub struct GuideArgs {
-    /// Guided agents: completion + confidence weights run in-process (default preset).
-    #[arg(long, default_value = "weights/completion-default.safetensors")]
-    pub completion: PathBuf,
+    /// Guided agents: completion + confidence weights run in-process (default preset;
+    /// default: weights/completion-default.safetensors).
+    #[arg(long)]
+    pub completion: Option<PathBuf>,
     /// Guided agents: ask the completion server serving this run name (`completion-server
     /// serve --run NAME`, default preset) under --prefix instead.
     #[arg(long, requires = "prefix")]
@@ -29,23 +33,23 @@ pub struct GuideArgs {
     #[arg(long)]
     pub prefix: Option<String>,
     /// Guide: belief of a cell nothing is known about.
-    #[arg(long, default_value_t = GuideConfig::default().prior)]
-    pub guide_prior: f32,
+    #[arg(long, value_parser = sscnav_common::values::unit_f32)]
+    pub guide_prior: Option<f32>,
     /// Guide: half side (m) of the square around a frontier whose belief counts for it.
-    #[arg(long, default_value_t = GuideConfig::default().radius_m)]
-    pub guide_radius: f32,
+    #[arg(long, value_parser = sscnav_common::values::positive_f32)]
+    pub guide_radius: Option<f32>,
     /// Guide: metres of walk one m² of expected target area is worth.
-    #[arg(long, default_value_t = GuideConfig::default().weight)]
-    pub guide_weight: f32,
+    #[arg(long, value_parser = sscnav_common::values::non_negative_f32)]
+    pub guide_weight: Option<f32>,
     /// Guide: score margin (m) for giving up the committed frontier.
-    #[arg(long, default_value_t = GuideConfig::default().switch_m)]
-    pub guide_switch: f32,
+    #[arg(long, value_parser = sscnav_common::values::non_negative_f32)]
+    pub guide_switch: Option<f32>,
     /// Guide: belief at which the agent heads for a predicted target cell.
-    #[arg(long, default_value_t = GuideConfig::default().go_belief)]
-    pub guide_go: f32,
+    #[arg(long, value_parser = sscnav_common::values::unit_f32)]
+    pub guide_go: Option<f32>,
     /// Guide: steps between completions.
-    #[arg(long, default_value_t = GuideConfig::default().every)]
-    pub guide_every: u32,
+    #[arg(long, value_parser = sscnav_common::values::positive_u32)]
+    pub guide_every: Option<u32>,
 }
 
 impl GuideArgs {
@@ -56,16 +60,60 @@ impl GuideArgs {
             .find(|g| g.agent_name() == agent)
     }
 
-    /// The scoring parameters.
+    /// The scoring parameters (each the option's, else [`GuideConfig::default`]'s).
     pub fn config(&self) -> GuideConfig {
+        let d = GuideConfig::default();
         GuideConfig {
-            prior: self.guide_prior,
-            radius_m: self.guide_radius,
-            weight: self.guide_weight,
-            switch_m: self.guide_switch,
-            go_belief: self.guide_go,
-            every: self.guide_every,
+            prior: self.guide_prior.unwrap_or(d.prior),
+            radius_m: self.guide_radius.unwrap_or(d.radius_m),
+            weight: self.guide_weight.unwrap_or(d.weight),
+            switch_m: self.guide_switch.unwrap_or(d.switch_m),
+            go_belief: self.guide_go.unwrap_or(d.go_belief),
+            every: self.guide_every.unwrap_or(d.every),
         }
+    }
+
+    /// The completion weights run in-process.
+    pub fn completion_path(&self) -> PathBuf {
+        self.completion
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(DEFAULT_COMPLETION))
+    }
+
+    /// Refuse the options `agent` does not use (they would be ignored in silence): any of
+    /// them for an agent that is not guided, the completion's for a guided one that needs
+    /// none.
+    pub fn check_used_by(&self, agent: &str) -> anyhow::Result<()> {
+        let scoring = [
+            ("--guide-prior", self.guide_prior.is_some()),
+            ("--guide-radius", self.guide_radius.is_some()),
+            ("--guide-weight", self.guide_weight.is_some()),
+            ("--guide-switch", self.guide_switch.is_some()),
+            ("--guide-go", self.guide_go.is_some()),
+            ("--guide-every", self.guide_every.is_some()),
+        ];
+        let completion = [
+            ("--completion", self.completion.is_some()),
+            ("--served-by", self.served_by.is_some()),
+            ("--prefix", self.prefix.is_some()),
+        ];
+        let unused: Vec<&str> = match Self::guidance(agent) {
+            None => scoring.iter().chain(&completion).collect::<Vec<_>>(),
+            Some(kind) if !kind.needs_completion() => completion.iter().collect(),
+            Some(_) => Vec::new(),
+        }
+        .into_iter()
+        .filter(|(_, given)| *given)
+        .map(|(name, _)| *name)
+        .collect();
+        if let Some(first) = unused.first() {
+            anyhow::bail!(
+                "{} not used by --agent {agent} (the guide options are for frontier-completion, frontier-confidence, frontier-binary; --completion / --served-by for the first two): leave {} out",
+                unused.join(", "),
+                if unused.len() > 1 { "them" } else { *first }
+            );
+        }
+        Ok(())
     }
 
     /// What decides a guided agent's results besides the episodes and the run seed: the
@@ -87,7 +135,7 @@ impl GuideArgs {
                 // What the server loaded is the server's business: the run name stands for it.
                 Some(run) => s.push_str(&format!(" served-by={run}")),
                 None => {
-                    let path = &self.completion;
+                    let path = &self.completion_path();
                     let bytes = std::fs::read(path).map_err(|e| {
                         anyhow::anyhow!("completion weights {}: {e}", path.display())
                     })?;
@@ -118,9 +166,9 @@ impl GuideArgs {
                 cells: map_cfg.cells,
                 backend: ConvBackend::Fast,
             };
-            let (nets, _) = CompletionNets::load(&cfg, &self.completion).map_err(|e| {
-                anyhow::anyhow!("completion weights {}: {e}", self.completion.display())
-            })?;
+            let path = self.completion_path();
+            let (nets, _) = CompletionNets::load(&cfg, &path)
+                .map_err(|e| anyhow::anyhow!("completion weights {}: {e}", path.display()))?;
             Some(Box::new(nets))
         };
         if let Some(c) = &completer

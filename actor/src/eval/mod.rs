@@ -9,12 +9,15 @@
 //! | [`results`] | [`EpisodeResult`](results::EpisodeResult), the resumable JSON-lines file |
 //! | [`table`] | success / SPL per category and on average, markdown and CSV |
 //!
+//! | [`lock`] | one writer per output directory (`flock` on it, the holder's pid in refusals) |
+//!
 //! [`evaluate`] checks the whole episode file first (category, house id, and every episode
 //! against its house), skips episodes already in `results.jsonl`, runs the rest house by house
 //! (`jobs` worker threads, one house each at a time) and writes `table.md` / `table.csv`
 //! atomically at the end.
 
 pub mod bootstrap;
+pub mod lock;
 pub mod results;
 pub mod runner;
 pub mod semantics;
@@ -296,21 +299,11 @@ pub fn evaluate_with(
         .load(&env_cfg.camera)
         .map_err(|e| EvalError::Config(format!("{e:#}")))?;
     let semantics = &semantics;
-    std::fs::create_dir_all(&cfg.out).map_err(|source| EvalError::Out {
-        path: cfg.out.display().to_string(),
-        source,
-    })?;
-    EvalIdentity::of(cfg)?.record_or_check(&cfg.out)?;
-    let results_path = cfg.out.join("results.jsonl");
-    let mut done = load_results(&results_path)?;
-    if let Some(other) = done.values().find(|r| r.agent != cfg.agent) {
-        return Err(EvalError::Config(format!(
-            "{} holds results of agent '{}', not '{}': use another --out",
-            results_path.display(),
-            other.agent,
-            cfg.agent
-        )));
-    }
+    let OutDir {
+        lock: _lock,
+        mut done,
+        results_path,
+    } = OutDir::open(&cfg.out, &EvalIdentity::of(cfg)?, &cfg.agent)?;
     let resumed = episodes
         .iter()
         .filter(|e| done.contains_key(&e.episode_id))
@@ -350,11 +343,13 @@ pub fn evaluate_with(
                 (n + 1, s + usize::from(r.success), p + f64::from(r.spl))
             }),
     });
+    let workers = cfg.jobs.max(1).min(houses.len());
     let next = Mutex::new(houses.into_iter());
     let env_cfg = &env_cfg;
     let failure: Mutex<Option<EvalError>> = Mutex::new(None);
     std::thread::scope(|scope| {
-        for _ in 0..cfg.jobs.max(1) {
+        // No more workers than houses to run: each loads its networks before taking work.
+        for _ in 0..workers {
             scope.spawn(|| {
                 let work = || -> Result<(), EvalError> {
                     let mut agent = factory()?;
@@ -442,6 +437,42 @@ pub fn evaluate_with(
     })
 }
 
+/// An output directory opened for one evaluation: locked for it (one writer; the kernel
+/// releases the lock on any death), its setting recorded in `eval.json` or checked against
+/// the one there (under the lock, before any result is written), its results read.
+#[derive(Debug)]
+struct OutDir {
+    lock: lock::DirLock,
+    done: HashMap<String, EpisodeResult>,
+    results_path: PathBuf,
+}
+
+impl OutDir {
+    fn open(out: &Path, identity: &EvalIdentity, agent: &str) -> Result<OutDir, EvalError> {
+        std::fs::create_dir_all(out).map_err(|source| EvalError::Out {
+            path: out.display().to_string(),
+            source,
+        })?;
+        let lock = lock::DirLock::acquire(out).map_err(ResultsError::from)?;
+        identity.record_or_check(out)?;
+        let results_path = out.join("results.jsonl");
+        let done = load_results(&results_path)?;
+        if let Some(other) = done.values().find(|r| r.agent != agent) {
+            return Err(EvalError::Config(format!(
+                "{} holds results of agent '{}', not '{}': use another --out",
+                results_path.display(),
+                other.agent,
+                agent
+            )));
+        }
+        Ok(OutDir {
+            lock,
+            done,
+            results_path,
+        })
+    }
+}
+
 #[derive(Debug)]
 struct Shared {
     writer: ResultsWriter,
@@ -449,5 +480,7 @@ struct Shared {
     totals: (usize, usize, f64),
 }
 
+#[cfg(test)]
+mod integrity_tests;
 #[cfg(test)]
 mod tests;

@@ -78,6 +78,23 @@ pub enum ResultsError {
         /// What is wrong.
         message: String,
     },
+    /// Two lines for one episode that disagree: which one counts cannot be told.
+    #[error(
+        "results file {path}: line {line} has episode '{episode_id}' with other results than line {first_line}: two evaluations wrote into one directory; move the file away and evaluate again"
+    )]
+    Conflict {
+        /// The file.
+        path: String,
+        /// The episode.
+        episode_id: String,
+        /// 1-based line of its first result.
+        first_line: usize,
+        /// 1-based line of the disagreeing one.
+        line: usize,
+    },
+    /// Another process writes into the directory.
+    #[error(transparent)]
+    Lock(#[from] super::lock::LockError),
 }
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> ResultsError + '_ {
@@ -89,14 +106,18 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> ResultsError + '_ {
 
 /// Results already in a JSON-lines file, by episode id (empty if the file does not exist).
 /// A last line without its newline (a run killed mid-write) is ignored and cut off the file;
-/// any other bad line is an error.
+/// any other bad line is an error. A second line for an episode is dropped with a warning
+/// when it repeats the first exactly, and refused ([`ResultsError::Conflict`]) when it does
+/// not: each episode counts once, and never by a "last wins" guess.
 pub fn load_results(path: &Path) -> Result<HashMap<String, EpisodeResult>, ResultsError> {
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(HashMap::new()),
         Err(e) => return Err(io(path)(e)),
     };
-    let mut out = HashMap::new();
+    let mut out: HashMap<String, EpisodeResult> = HashMap::new();
+    let mut first_line: HashMap<String, usize> = HashMap::new();
+    let mut repeated = 0usize;
     let complete = text.rfind('\n').map_or(0, |i| i + 1);
     for (k, line) in text[..complete].lines().enumerate() {
         if line.trim().is_empty() {
@@ -107,7 +128,27 @@ pub fn load_results(path: &Path) -> Result<HashMap<String, EpisodeResult>, Resul
             line: k + 1,
             message: e.to_string(),
         })?;
-        out.insert(r.episode_id.clone(), r);
+        match out.get(&r.episode_id) {
+            Some(old) if *old == r => repeated += 1,
+            Some(_) => {
+                return Err(ResultsError::Conflict {
+                    path: path.display().to_string(),
+                    first_line: first_line.get(&r.episode_id).copied().unwrap_or(0),
+                    episode_id: r.episode_id,
+                    line: k + 1,
+                });
+            }
+            None => {
+                first_line.insert(r.episode_id.clone(), k + 1);
+                out.insert(r.episode_id.clone(), r);
+            }
+        }
+    }
+    if repeated > 0 {
+        tracing::warn!(
+            "{}: {repeated} line(s) repeat an earlier result of the same episode exactly; each episode is counted once",
+            path.display()
+        );
     }
     if complete < text.len() {
         tracing::warn!("{}: dropping an unfinished last line", path.display());
@@ -159,6 +200,11 @@ impl ResultsWriter {
 /// Write a file atomically: a temporary file next to it, then a rename.
 pub fn write_atomic(path: &Path, contents: &str) -> Result<(), ResultsError> {
     let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, contents).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(io(path))
+    let done = std::fs::write(&tmp, contents)
+        .map_err(io(&tmp))
+        .and_then(|()| std::fs::rename(&tmp, path).map_err(io(path)));
+    if done.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    done
 }

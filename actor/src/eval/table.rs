@@ -172,7 +172,8 @@ impl Table {
     }
 
     /// CSV: `model,category,episodes,success,spl,success_lo,success_hi,spl_lo,spl_hi` (the
-    /// bootstrap 95 % intervals; empty for `avg_categories` and categories without episodes),
+    /// bootstrap 95 % intervals; empty for `avg_categories` and categories without episodes;
+    /// success and SPL empty too for a category without episodes),
     /// one row per category, then `avg_episodes` and `avg_categories`.
     pub fn csv(&self) -> String {
         let mut out = String::from(
@@ -187,9 +188,15 @@ impl Table {
                 Some((a, b)) => format!("{:.4},{:.4},{:.4},{:.4}", a.lo, a.hi, b.lo, b.hi),
                 None => ",,,".to_string(),
             };
+            // A category without episodes has no score: empty cells, as `table.md`'s "–".
+            let (success, spl) = if s.episodes == 0 {
+                (String::new(), String::new())
+            } else {
+                (format!("{:.4}", s.success), format!("{:.4}", s.spl))
+            };
             out += &format!(
-                "{},{},{},{:.4},{:.4},{ci}\n",
-                self.model, name, s.episodes, s.success, s.spl
+                "{},{},{},{success},{spl},{ci}\n",
+                self.model, name, s.episodes
             );
         }
         out

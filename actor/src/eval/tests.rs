@@ -235,7 +235,8 @@ fn table_averages_over_episodes_and_over_categories() {
     );
     let csv = t.csv();
     assert!(csv.contains("x,avg_episodes,4,0.5000,0.3750,"), "{csv}");
-    assert!(csv.contains("x,counter,0,0.0000,0.0000,,,,"), "{csv}");
+    // No episodes: no score (it used to read 0.0000).
+    assert!(csv.contains("x,counter,0,,,,,,\n"), "{csv}");
     // Intervals: the one-episode bed is exact; Avg's holds its mean.
     assert!(
         md.contains("| 95 % interval | [0.000, 0.000]/[0.000, 0.000] | – |"),

@@ -31,7 +31,8 @@ pub mod services;
 pub mod wire;
 
 pub use node::{
-    IpcError, RunPrefix, SUPERVISOR_PID_ENV, create_node, remove_run_files, supervisor_gone,
+    IpcError, RunPrefix, SUPERVISOR_PID_ENV, create_node, die_with_supervisor, remove_run_files,
+    supervisor_gone,
 };
 
 /// Byte code of a network preset in message headers: 0 default, 1 paper.

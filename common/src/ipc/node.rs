@@ -283,6 +283,23 @@ pub fn supervisor_gone() -> bool {
     sup.is_some_and(|pid| std::os::unix::process::parent_id() != pid)
 }
 
+/// For a process started by a supervisor (`SSCNAV_SUPERVISOR_PID` set): ask the kernel to
+/// SIGKILL it the moment its parent ends (`PR_SET_PDEATHSIG`), so it never outlives a killed
+/// supervisor (an evaluation whose report died would go on writing beside the rerun's).
+/// Returns whether the supervisor is gone already (it died before the request took effect:
+/// the caller should exit). Without the variable nothing is asked and it returns false.
+pub fn die_with_supervisor() -> bool {
+    if std::env::var_os(SUPERVISOR_PID_ENV).is_none() {
+        return false;
+    }
+    if let Err(e) = rustix::process::set_parent_process_death_signal(Some(
+        rustix::process::Signal::KILL,
+    )) {
+        tracing::warn!("cannot ask to die with the supervisor (prctl PR_SET_PDEATHSIG): {e}");
+    }
+    supervisor_gone()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -139,7 +139,10 @@ impl EpisodeFile {
             message,
         };
         match serde_json::from_str::<EpisodeFile>(s) {
-            Ok(f) => Ok(f),
+            Ok(f) => {
+                f.check_unique_ids(source_name)?;
+                Ok(f)
+            }
             Err(e) => {
                 let at = format!("line {} column {}", e.line(), e.column());
                 let message = match serde_json::from_str::<serde_json::Value>(s) {
@@ -154,7 +157,25 @@ impl EpisodeFile {
         }
     }
 
-    /// Load an episode file.
+    /// Refuse a file in which two episodes share an `episode_id` (results are keyed by it:
+    /// one of the two would be dropped and the other counted twice), naming both positions.
+    pub fn check_unique_ids(&self, source_name: &str) -> Result<(), TaskError> {
+        let mut first: std::collections::HashMap<&str, usize> = std::collections::HashMap::new();
+        for (i, ep) in self.episodes.iter().enumerate() {
+            if let Some(&j) = first.get(ep.episode_id.as_str()) {
+                return Err(TaskError::DuplicateEpisodeId {
+                    source_name: source_name.to_string(),
+                    episode_id: ep.episode_id.clone(),
+                    first: j,
+                    second: i,
+                });
+            }
+            first.insert(ep.episode_id.as_str(), i);
+        }
+        Ok(())
+    }
+
+    /// Load an episode file (episode ids unique, see [`EpisodeFile::check_unique_ids`]).
     pub fn load(path: &Path) -> Result<EpisodeFile, TaskError> {
         let s = std::fs::read_to_string(path).map_err(|source| TaskError::Io {
             path: path.to_path_buf(),
@@ -184,8 +205,15 @@ impl EpisodeFile {
             std::fs::create_dir_all(dir).map_err(io("create folder"))?;
         }
         let tmp = path.with_extension("json.tmp");
-        std::fs::write(&tmp, self.to_json_string() + "\n").map_err(io("write"))?;
-        std::fs::rename(&tmp, path).map_err(io("rename"))
+        // The temporary file never outlives a failed write or rename (a full disk, a
+        // directory where the file should go).
+        let done = std::fs::write(&tmp, self.to_json_string() + "\n")
+            .map_err(io("write"))
+            .and_then(|()| std::fs::rename(&tmp, path).map_err(io("rename")));
+        if done.is_err() {
+            let _ = std::fs::remove_file(&tmp);
+        }
+        done
     }
 }
 

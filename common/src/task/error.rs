@@ -23,6 +23,20 @@ pub enum TaskError {
         /// What is wrong, with the field path (`episodes[3].start_position`) and line/column.
         message: String,
     },
+    /// Two episodes of one file share an `episode_id`.
+    #[error(
+        "episode file {source_name}: episodes[{second}] has episode_id '{episode_id}', as episodes[{first}] has: episode ids must be unique in a file"
+    )]
+    DuplicateEpisodeId {
+        /// File name.
+        source_name: String,
+        /// The repeated id.
+        episode_id: String,
+        /// Position (0-based) of its first episode.
+        first: usize,
+        /// Position of the second.
+        second: usize,
+    },
     /// `object_category` is not an mpcat40 name or not an ObjectNav target.
     #[error(
         "episode '{episode_id}': field object_category: '{found}' is not an ObjectNav target (expected one of bed, counter, shower, sink, sofa, table, toilet)"

@@ -296,6 +296,46 @@ fn bad_episode_files_are_refused_naming_file_and_field() {
     assert!(e.contains("h.json") && e.contains("episodes"), "{e}");
 }
 
+/// Regression (issue #39): a repeated `episode_id` used to load, and an evaluation then
+/// dropped one episode and counted the other twice.
+#[test]
+fn a_repeated_episode_id_is_refused_naming_both_positions() {
+    let mut a = one_episode();
+    a.episode_id = "0".into();
+    let mut b = a.clone();
+    b.episode_id = "1".into();
+    let mut c = a.clone();
+    c.start_position[0] += 0.5;
+    let file = EpisodeFile {
+        episodes: vec![a, b, c],
+    };
+    let e = EpisodeFile::from_json_str(&file.to_json_string(), "dup.json")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("dup.json")
+            && e.contains("episodes[2]")
+            && e.contains("episodes[0]")
+            && e.contains("'0'"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_failed_save_leaves_no_temporary_file() {
+    let dir = std::env::temp_dir().join(format!("sscnav-episodes-tmp-{}", std::process::id()));
+    // The destination is a directory: the rename fails.
+    let target = dir.join("eps.json");
+    std::fs::create_dir_all(target.join("inside")).unwrap();
+    let file = EpisodeFile {
+        episodes: vec![one_episode()],
+    };
+    let e = file.save(&target).unwrap_err().to_string();
+    assert!(e.contains("eps.json") && e.contains("rename"), "{e}");
+    assert!(!dir.join("eps.json.tmp").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn validation_refuses_bad_episodes() {
     let (h, ids) = sample_house(0);

@@ -26,7 +26,7 @@ pub struct Args {
     #[arg(long, default_value = "default")]
     pub house_size: HouseSize,
     /// Frames scored.
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = 500, value_parser = sscnav_common::values::positive_usize)]
     pub frames: usize,
     /// Seed of the frames.
     #[arg(long, default_value_t = 0)]

@@ -35,10 +35,10 @@ pub struct Args {
     #[arg(long, default_value_t = 3000)]
     pub steps: u64,
     /// Maps per step.
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = 32, value_parser = sscnav_common::values::positive_usize)]
     pub batch: usize,
     /// Peak learning rate (warm-up, then cosine decay).
-    #[arg(long, default_value_t = 2e-3)]
+    #[arg(long, default_value_t = 2e-3, value_parser = sscnav_common::values::positive_f64)]
     pub lr: f64,
     /// Seed of initialisation and batch sampling.
     #[arg(long, default_value_t = 0)]

@@ -32,10 +32,10 @@ pub struct Args {
     #[arg(long, default_value_t = 6000)]
     pub steps: u64,
     /// Frames per step.
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = 8, value_parser = sscnav_common::values::positive_usize)]
     pub batch: usize,
     /// Peak learning rate (warm-up, then cosine decay).
-    #[arg(long, default_value_t = 2e-3)]
+    #[arg(long, default_value_t = 2e-3, value_parser = sscnav_common::values::positive_f64)]
     pub lr: f64,
     /// Seed of initialisation and frames.
     #[arg(long, default_value_t = 0)]
@@ -47,7 +47,7 @@ pub struct Args {
     #[arg(long, default_value_t = 100)]
     pub checkpoint_every: u64,
     /// Validation frames (of the validation houses) per pass.
-    #[arg(long, default_value_t = 128)]
+    #[arg(long, default_value_t = 128, value_parser = sscnav_common::values::positive_usize)]
     pub val_frames: usize,
     /// Stop after this many steps (checkpoint written); the same command continues.
     #[arg(long)]
@@ -56,7 +56,7 @@ pub struct Args {
     #[arg(long)]
     pub class_weights: bool,
     /// Exponent of the class weights (0.5: inverse square root).
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, value_parser = sscnav_common::values::non_negative_f64)]
     pub class_weight_power: f64,
 }
 

@@ -63,8 +63,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     })?;
     let md = format!(
         "## Logit adjustment on training houses\n\nweights `{}`, data `{}`, {} samples × 4 inputs\n\n{}",
-        a.weights.display(),
-        a.data.display(),
+        sscnav_common::paths::shown(&a.weights),
+        sscnav_common::paths::shown(&a.data),
         a.samples,
         markdown(&report)
     );

@@ -167,7 +167,7 @@ pub fn evaluate(o: &SegEvalOptions) -> anyhow::Result<SegEvalReport> {
     let targets: Vec<ClassScore> = TARGETS.iter().filter_map(|&c| score(&conf, c)).collect();
     let mean = |v: &[ClassScore]| v.iter().map(|c| c.iou).sum::<f64>() / v.len().max(1) as f64;
     let report = SegEvalReport {
-        weights: o.weights.display().to_string(),
+        weights: sscnav_common::paths::shown(&o.weights),
         split: o.split.name().to_string(),
         frames: o.frames,
         seed: o.seed,

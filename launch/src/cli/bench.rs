@@ -40,13 +40,13 @@ pub struct Args {
     #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
     pub actors: Vec<usize>,
     /// Seconds measured per row.
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, value_parser = sscnav_common::values::positive_f64)]
     pub seconds: f64,
     /// Seconds of warm-up after every actor has stepped and the learner has updated.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = sscnav_common::values::non_negative_f64)]
     pub warmup: f64,
     /// Longest wait for a run to get going.
-    #[arg(long, default_value_t = 600.0)]
+    #[arg(long, default_value_t = 600.0, value_parser = sscnav_common::values::positive_f64)]
     pub start_timeout: f64,
     /// Directory of the binaries (default: launch's own).
     #[arg(long)]

@@ -33,13 +33,13 @@ pub struct Args {
     #[arg(long)]
     pub states: Option<PathBuf>,
     /// Map cells of the states (64: default preset).
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = 64, value_parser = sscnav_common::values::positive_usize)]
     pub cells: usize,
     /// Seconds of flat-out sending per row.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, value_parser = sscnav_common::values::positive_f64)]
     pub seconds: f64,
     /// Paced messages per row for the latency.
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = sscnav_common::values::positive_usize)]
     pub latency_messages: usize,
     /// Directory of the actor binary (default: launch's own).
     #[arg(long)]

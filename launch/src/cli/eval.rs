@@ -109,7 +109,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .arg("--out")
         .arg(&out)
         .args(["--threads", &args.eval_threads.to_string()])
-        .env("RAYON_NUM_THREADS", args.eval_threads.to_string());
+        .env("RAYON_NUM_THREADS", args.eval_threads.to_string())
+        // It dies with launch (see `sscnav_common::ipc::die_with_supervisor`).
+        .env(
+            sscnav_common::ipc::SUPERVISOR_PID_ENV,
+            std::process::id().to_string(),
+        );
     if let Some(n) = args.limit {
         cmd.args(["--limit", &n.to_string()]);
     }

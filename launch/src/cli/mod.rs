@@ -8,6 +8,7 @@ pub mod bridge;
 pub mod eval;
 pub mod export_run;
 pub mod report;
+pub mod report_dirs;
 pub mod status;
 pub mod train;
 pub mod validate;

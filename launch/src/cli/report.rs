@@ -1,8 +1,15 @@
 //! `launch report RUN_DIR… --out DIR`: the Table I comparison of trained runs on held-out
 //! episodes. Each run's chosen snapshot (`validation/best.json`, picked on validation houses
 //! only) is evaluated greedily once per episode file (`actor eval --agent dqn`, resumable,
-//! into `RUN_DIR/test-<episodes>-u<updates>/`); the baselines (frontier, random, oracle by
-//! default) run on the same episodes into `DIR/baselines/`. Runs of one variant (seeds) are
+//! into `RUN_DIR/test-<stem>-<key>-u<updates>/`, `<key>` the first 8 digits of the file's
+//! content fingerprint, or an older `test-<stem>-u<updates>/` whose `eval.json` records
+//! that content; with `--limit` under `DIR/runs/` instead, never in the record); the
+//! baselines (frontier, random, oracle by default) run on the same episodes into
+//! `DIR/baselines/` (directories keyed the same way). Every row counts exactly the episodes
+//! the table names (the first `--limit` of the file, else all); a run given twice (one
+//! directory, or two records of one row and seed) and an episode file given twice are
+//! refused, and every episode file is checked before any evaluation (module
+//! [`report_dirs`](super::report_dirs)). Runs of one variant (seeds) are
 //! pooled: the cell is the mean over their episodes, its 95 % interval a bootstrap over
 //! seeds and, within each drawn seed, over episodes (over episodes alone for one seed).
 //! The baselines run with the runs' camera and step limit (runs that differ in them are
@@ -32,6 +39,7 @@ use sscnav_common::viz::plot::LinePlot;
 use sscnav_common::viz::save_png;
 
 use crate::child::binary;
+use super::report_dirs::{EpisodeSet, check_distinct, shown};
 use crate::rundir::{RunDir, absolute, write_atomic};
 use crate::validation::{CurvePoint, curve};
 
@@ -59,16 +67,18 @@ pub struct Args {
     /// empty). Each such row is as long to evaluate as a trained one.
     #[arg(long, value_delimiter = ',')]
     pub estimated_baselines: Option<Vec<String>>,
-    /// Only the first N episodes of each file (a quick look; the table says so).
-    #[arg(long)]
+    /// Only the first N episodes of each file, in every row (a quick look; the table says
+    /// so). The trained rows are then evaluated under `--out` (`DIR/runs/`), never into a
+    /// run record's own directory.
+    #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     pub limit: Option<usize>,
     /// Test-time ε of the trained rows (`actor eval --epsilon`: a uniformly random action
     /// with this probability, seeded per episode); 0, the default, is the greedy policy the
     /// paper evaluates. The snapshots are still the ones the (greedy) validation curves chose.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = sscnav_common::values::unit_f64)]
     pub test_epsilon: f64,
     /// Parallel evaluation processes per `actor eval`.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = sscnav_common::values::positive_usize)]
     pub jobs: usize,
     /// Directory of the actor binary (default: launch's own).
     #[arg(long)]
@@ -104,13 +114,10 @@ fn row_name(name: &str, semantics: Segmentation) -> String {
     }
 }
 
-/// Whether baseline agent `name` is one of the completion-guided frontier explorers (which
-/// take `--completion`).
+/// Whether baseline agent `name` is one of the completion-guided frontier explorers that
+/// run a completion (and take `--completion`; `frontier-binary` runs none).
 fn is_guided(name: &str) -> bool {
-    matches!(
-        name,
-        "frontier-completion" | "frontier-confidence" | "frontier-binary"
-    )
+    matches!(name, "frontier-completion" | "frontier-confidence")
 }
 
 /// `-eps<E>` for a test-time ε above 0 (the directory of greedy results has none).
@@ -175,13 +182,14 @@ fn run_info(path: &Path) -> anyhow::Result<RunInfo> {
     })
 }
 
-/// `actor eval` into `out` (resumable) and its results in the episode file's order.
+/// `actor eval` into `out` (resumable) and its results of exactly `set`'s episodes.
 fn eval(
     args: &Args,
     agent_args: &[&str],
-    episodes: &Path,
+    set: &EpisodeSet,
     out: &Path,
 ) -> anyhow::Result<Vec<EpisodeResult>> {
+    let episodes = &set.path;
     let actor = binary(args.bin_dir.as_deref(), "actor")?;
     let mut cmd = Command::new(&actor);
     cmd.arg("eval")
@@ -198,6 +206,12 @@ fn eval(
             "1",
         ])
         .env("RAYON_NUM_THREADS", "1")
+        // The evaluation dies with the report (`actor eval` asks the kernel for a SIGKILL
+        // when its parent ends), so a killed report leaves no writer behind.
+        .env(
+            sscnav_common::ipc::SUPERVISOR_PID_ENV,
+            std::process::id().to_string(),
+        )
         .stdout(Stdio::null());
     if let Some(n) = args.limit {
         cmd.args(["--limit", &n.to_string()]);
@@ -216,12 +230,8 @@ fn eval(
     };
     anyhow::ensure!(status.success(), "{cmd:?} failed ({status})");
     let path = out.join("results.jsonl");
-    let mut rows: Vec<EpisodeResult> = load_results(&path)
-        .with_context(|| format!("reading {}", path.display()))?
-        .into_values()
-        .collect();
-    rows.sort_by(|a, b| a.episode_id.cmp(&b.episode_id));
-    Ok(rows)
+    let all = load_results(&path).with_context(|| format!("reading {}", path.display()))?;
+    set.select(all, out)
 }
 
 /// 95 % intervals of the pooled mean over `groups` (seeds), resampling seeds and then
@@ -296,6 +306,37 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .iter()
         .map(|p| run_info(p))
         .collect::<anyhow::Result<_>>()?;
+    check_distinct(
+        runs.iter()
+            .map(|r| (r.dir.root(), row_name(&r.variant, r.semantics), r.seed)),
+    )?;
+    // Every episode file and the actor binary before any evaluation.
+    let sets: Vec<EpisodeSet> = args
+        .episodes
+        .iter()
+        .map(|e| EpisodeSet::load(e, args.limit))
+        .collect::<anyhow::Result<_>>()?;
+    for (i, a) in sets.iter().enumerate() {
+        if let Some(b) = sets[..i].iter().find(|b| b.fingerprint == a.fingerprint) {
+            anyhow::bail!(
+                "--episodes: {} and {} are one episode file (the same content): each counts once",
+                b.shown,
+                a.shown
+            );
+        }
+    }
+    // `table-<stem>.md`, keyed by the content where two files share a stem.
+    let table_names: Vec<String> = sets
+        .iter()
+        .map(|a| {
+            if sets.iter().filter(|b| b.stem == a.stem).count() > 1 {
+                format!("{}-{}", a.stem, &a.fingerprint[..8])
+            } else {
+                a.stem.clone()
+            }
+        })
+        .collect();
+    binary(args.bin_dir.as_deref(), "actor")?;
     // One segmentation network at most among the runs.
     let mut nets: Vec<&PathBuf> = runs.iter().filter_map(|r| r.seg_weights.as_ref()).collect();
     nets.sort();
@@ -368,26 +409,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    for episodes in &args.episodes {
-        anyhow::ensure!(
-            episodes.is_file(),
-            "episode file {} not found",
-            episodes.display()
-        );
-        let stem = episodes
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "episodes".into());
-        let episodes = absolute(episodes)?;
+    for (set, table_name) in sets.iter().zip(&table_names) {
         // Rows: one per variant (its seeds pooled), then the baselines.
         let mut rows: BTreeMap<(usize, String), Vec<SeedResults>> = BTreeMap::new();
         let order = ["SSCNav", "SSCNav-CF", "SSCNav-F", "SSCNav/BC", "SSCNav/SA"];
         for r in &runs {
-            let out = r.dir.root().join(format!(
-                "test-{stem}-u{}{}",
-                r.best.updates,
-                eps_suffix(args.test_epsilon)
-            ));
+            // A limited report never writes into a run record: its trained rows live under
+            // --out, one directory per run (its name and the hash of its canonical path).
+            let parent = match args.limit {
+                None => r.dir.root().to_path_buf(),
+                Some(_) => {
+                    let canonical = std::fs::canonicalize(r.dir.root())?;
+                    let key = actor::eval::fingerprint(canonical.as_os_str().as_encoded_bytes());
+                    let name = canonical
+                        .file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_else(|| "run".into());
+                    args.out.join("runs").join(format!("{name}-{}", &key[..8]))
+                }
+            };
+            let out = set.eval_dir(
+                &parent,
+                "test",
+                &format!("-u{}{}", r.best.updates, eps_suffix(args.test_epsilon)),
+            );
             let config = r.config.display().to_string();
             let weights = crate::cli::export_run::snapshot_file(&r.dir, &r.best)
                 .display()
@@ -403,7 +448,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     &weights,
                     &format!("--epsilon={}", args.test_epsilon),
                 ],
-                &episodes,
+                set,
                 &out,
             )?;
             let rank = order
@@ -433,20 +478,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         if let (true, Some(c)) = (is_guided(b), seg_completions.first()) {
                             a.extend(["--completion".to_string(), c.display().to_string()]);
                         }
-                        (format!("{b}-{stem}-estimated"), a)
+                        ("-estimated", a)
                     }
-                    _ => (format!("{b}-{stem}"), Vec::new()),
+                    _ => ("", Vec::new()),
                 };
-                let out = args.out.join("baselines").join(dir);
+                let out = set.eval_dir(&args.out.join("baselines"), b, dir);
                 let mut agent_args = vec!["--agent", b.as_str()];
                 agent_args.extend(seg_args.iter().chain(&episode_args).map(String::as_str));
-                let res = eval(&args, &agent_args, &episodes, &out)?;
+                let res = eval(&args, &agent_args, set, &out)?;
                 rows.insert((100 + 2 * i + j, row_name(b, sem)), vec![(0, res)]);
             }
         }
         let mut md = format!(
             "# Table I on {}{}\n\nSuccess rate / SPL with bootstrap 95 % intervals (runs of one variant pooled: seeds, then episodes resampled). {}Runs: {}.\n\n| Model | seeds |",
-            episodes.display(),
+            set.shown,
             args.limit
                 .map_or(String::new(), |n| format!(" (first {n} episodes only)")),
             if args.test_epsilon > 0.0 {
@@ -460,7 +505,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             runs.iter()
                 .map(|r| format!(
                     "{} ({}, seed {}, snapshot at {} updates: val SPL {:.3})",
-                    r.dir.root().display(),
+                    shown(r.dir.root()),
                     r.variant,
                     r.seed,
                     r.best.updates,
@@ -504,7 +549,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         let path = args
             .out
-            .join(format!("table-{stem}{}.md", eps_suffix(args.test_epsilon)));
+            .join(format!("table-{table_name}{}.md", eps_suffix(args.test_epsilon)));
         write_atomic(&path, &md)?;
         println!("{md}");
         tracing::info!("wrote {}", path.display());

@@ -291,9 +291,31 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             rf.completion.weights.display()
         );
     }
+    // Estimated semantics: the segmentation network must exist and fit the actors' camera
+    // before anything is spawned (the actors would crash on it, restart after restart).
+    if rf.run.segmentation == sscnav_common::segmentation::Segmentation::Estimated {
+        let Some(w) = &rf.run.segmentation_weights else {
+            anyhow::bail!(
+                "{}: run.segmentation = \"estimated\" needs run.segmentation_weights (the segmentation network, e.g. weights/segmentation-default.safetensors)",
+                args.run_file.display()
+            );
+        };
+        let camera = sscnav_common::task::EnvConfig::new(rf.actors.camera_width, rf.actors.camera_height).camera;
+        actor::eval::semantics::SemanticsSpec::new(rf.run.segmentation, w.clone())
+            .load(&camera)
+            .with_context(|| {
+                format!(
+                    "{}: run.segmentation_weights = {} (for the actors' {}x{} camera)",
+                    args.run_file.display(),
+                    w.display(),
+                    rf.actors.camera_width,
+                    rf.actors.camera_height
+                )
+            })?;
+    }
     if !rf.houses.eval_episodes.is_file() {
         anyhow::bail!(
-            "{}: houses.eval_episodes = {}: no such file (sample one with `actor episodes sample`, or point the key at an episode file)",
+            "{}: houses.eval_episodes = {}: no such file (sample one with `actor episodes --split val --count N --out FILE`, or point the key at an episode file)",
             args.run_file.display(),
             rf.houses.eval_episodes.display()
         );
