@@ -912,8 +912,11 @@ fn a_run_with_a_validation_section_writes_its_curve_and_chooses_a_snapshot() {
         eps_table.contains("| SSCNav (test ε 0.5) | 7 |") && eps_table.contains("ε = 0.5"),
         "{eps_table}"
     );
-    let eps_results =
-        sscnav_tests::dirs_named(&report2.join("runs"), "test-test", &format!("{tail}-eps0.5"));
+    let eps_results = sscnav_tests::dirs_named(
+        &report2.join("runs"),
+        "test-test",
+        &format!("{tail}-eps0.5"),
+    );
     assert_eq!(eps_results.len(), 1, "{eps_results:?}");
     assert_eq!(jsonl(&eps_results[0].join("results.jsonl")).len(), 3);
     assert!(sscnav_tests::dirs_named(&record, "test-test", "").is_empty());

@@ -152,8 +152,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut sscnav_results = Vec::new();
     for (agent, eval_args) in evals {
         tracing::info!("evaluating {agent} on {}", args.episodes.display());
-        let (summary, _) = super::eval::evaluate_args(eval_args)
-            .with_context(|| format!("evaluating {agent}"))?;
+        let (summary, _) =
+            super::eval::evaluate_args(eval_args).with_context(|| format!("evaluating {agent}"))?;
         let mut table = summary.table;
         table.model = if agent == SSCNAV && args.epsilon > 0.0 {
             format!("{agent} (test ε {})", args.epsilon)

@@ -157,7 +157,10 @@ pub fn check_args(args: &Args) -> anyhow::Result<()> {
             ("--weights", args.weights.is_some()),
         ] {
             if given {
-                anyhow::bail!("{name} is for --agent dqn (not {}): leave it out", args.agent);
+                anyhow::bail!(
+                    "{name} is for --agent dqn (not {}): leave it out",
+                    args.agent
+                );
             }
         }
     }

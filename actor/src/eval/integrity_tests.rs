@@ -50,17 +50,27 @@ fn a_second_writer_is_refused_with_the_holders_pid() {
             })
         });
         started.wait();
-        for max_steps in [60, 30] {
-            let mut second = config("random", 2, out.clone());
-            second.max_steps = max_steps;
-            let err = evaluate(&second).unwrap_err().to_string();
+        // Every attempt is made before the first writer may go on (asserting only after it
+        // is released, so a failure is reported rather than left waiting).
+        let attempts: Vec<String> = [60, 30]
+            .into_iter()
+            .map(|max_steps| {
+                let mut second = config("random", 2, out.clone());
+                second.max_steps = max_steps;
+                match evaluate(&second) {
+                    Ok(_) => "accepted".to_string(),
+                    Err(e) => e.to_string(),
+                }
+            })
+            .collect();
+        attempted.wait();
+        for err in attempts {
             assert!(
                 err.contains("in use by another evaluation")
                     && err.contains(&format!("pid {}", std::process::id())),
                 "{err}"
             );
         }
-        attempted.wait();
         let summary = a.join().unwrap().unwrap();
         assert_eq!(summary.results.len(), 2);
     });

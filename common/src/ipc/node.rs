@@ -292,9 +292,9 @@ pub fn die_with_supervisor() -> bool {
     if std::env::var_os(SUPERVISOR_PID_ENV).is_none() {
         return false;
     }
-    if let Err(e) = rustix::process::set_parent_process_death_signal(Some(
-        rustix::process::Signal::KILL,
-    )) {
+    if let Err(e) =
+        rustix::process::set_parent_process_death_signal(Some(rustix::process::Signal::KILL))
+    {
         tracing::warn!("cannot ask to die with the supervisor (prctl PR_SET_PDEATHSIG): {e}");
     }
     supervisor_gone()

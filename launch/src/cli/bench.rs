@@ -472,6 +472,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if args.keep {
         println!("run directories kept in {}", scratch.display());
+    } else if failure.is_some() {
+        // The failed row's error points at its logs: they stay.
+        eprintln!(
+            "a row failed: its run directory (logs) is kept in {}",
+            scratch.display()
+        );
     } else {
         let _ = std::fs::remove_dir_all(&scratch);
     }

@@ -38,8 +38,8 @@ use sscnav_common::segmentation::Segmentation;
 use sscnav_common::viz::plot::LinePlot;
 use sscnav_common::viz::save_png;
 
-use crate::child::binary;
 use super::report_dirs::{EpisodeSet, check_distinct, shown};
+use crate::child::binary;
 use crate::rundir::{RunDir, absolute, write_atomic};
 use crate::validation::{CurvePoint, curve};
 
@@ -547,9 +547,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 false_stops as f64 / stops.max(1) as f64
             );
         }
-        let path = args
-            .out
-            .join(format!("table-{table_name}{}.md", eps_suffix(args.test_epsilon)));
+        let path = args.out.join(format!(
+            "table-{table_name}{}.md",
+            eps_suffix(args.test_epsilon)
+        ));
         write_atomic(&path, &md)?;
         println!("{md}");
         tracing::info!("wrote {}", path.display());

@@ -151,13 +151,19 @@ mod tests {
         }
         let (a, b, c) = (root.join("a"), root.join("b"), root.join("c"));
         let a2 = root.join("b/../a");
-        let e = check_distinct([(a.as_path(), "SSCNav".into(), 1), (a2.as_path(), "SSCNav".into(), 2)])
-            .unwrap_err()
-            .to_string();
+        let e = check_distinct([
+            (a.as_path(), "SSCNav".into(), 1),
+            (a2.as_path(), "SSCNav".into(), 2),
+        ])
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("given twice"), "{e}");
-        let e = check_distinct([(a.as_path(), "SSCNav".into(), 1), (b.as_path(), "SSCNav".into(), 1)])
-            .unwrap_err()
-            .to_string();
+        let e = check_distinct([
+            (a.as_path(), "SSCNav".into(), 1),
+            (b.as_path(), "SSCNav".into(), 1),
+        ])
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("both seed 1 of SSCNav"), "{e}");
         check_distinct([
             (a.as_path(), "SSCNav".into(), 1),
@@ -185,7 +191,10 @@ mod tests {
         let sy = EpisodeSet::load(&y.join("test.json"), Some(1)).unwrap();
         assert_eq!((sx.ids.len(), sy.ids.len()), (3, 1));
         let out = root.join("out");
-        let (dx, dy) = (sx.eval_dir(&out, "test", "-u5"), sy.eval_dir(&out, "test", "-u5"));
+        let (dx, dy) = (
+            sx.eval_dir(&out, "test", "-u5"),
+            sy.eval_dir(&out, "test", "-u5"),
+        );
         assert_ne!(dx, dy);
         // An older directory `test-test-u5` of x's content is kept for x, not for y.
         let legacy = out.join("test-test-u5");
@@ -198,7 +207,10 @@ mod tests {
         assert_eq!(sx.eval_dir(&out, "test", "-u5"), legacy);
         assert_eq!(sy.eval_dir(&out, "test", "-u5"), dy);
         // A missing file is refused by name.
-        let e = format!("{:#}", EpisodeSet::load(&root.join("missing.json"), None).unwrap_err());
+        let e = format!(
+            "{:#}",
+            EpisodeSet::load(&root.join("missing.json"), None).unwrap_err()
+        );
         assert!(e.contains("missing.json"), "{e}");
         std::fs::remove_dir_all(&root).unwrap();
     }

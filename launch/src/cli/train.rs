@@ -300,7 +300,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 args.run_file.display()
             );
         };
-        let camera = sscnav_common::task::EnvConfig::new(rf.actors.camera_width, rf.actors.camera_height).camera;
+        let camera =
+            sscnav_common::task::EnvConfig::new(rf.actors.camera_width, rf.actors.camera_height)
+                .camera;
         actor::eval::semantics::SemanticsSpec::new(rf.run.segmentation, w.clone())
             .load(&camera)
             .with_context(|| {
