@@ -152,24 +152,34 @@ fn eval_runs_the_completion_guided_agents_and_records_what_decides_their_results
     let dir = temp_dir("eval-guided").unwrap();
     for agent in ["frontier-confidence", "frontier-binary"] {
         let out = dir.join(agent);
-        let o = actor(&[
-            "eval",
-            "--agent",
-            agent,
-            "--completion",
-            WEIGHTS,
-            "--episodes",
-            TEST_FILE,
-            "--out",
-            s(&out),
-            "--limit",
-            "2",
-            "--width",
-            "80",
-            "--height",
-            "60",
-            "--quiet",
-        ]);
+        // The binary agent runs no completion: `--completion` would be refused as unused.
+        let completion: &[&str] = if agent == "frontier-binary" {
+            &[]
+        } else {
+            &["--completion", WEIGHTS]
+        };
+        let o = actor(
+            &[
+                &[
+                    "eval",
+                    "--agent",
+                    agent,
+                    "--episodes",
+                    TEST_FILE,
+                    "--out",
+                    s(&out),
+                    "--limit",
+                    "2",
+                    "--width",
+                    "80",
+                    "--height",
+                    "60",
+                    "--quiet",
+                ][..],
+                completion,
+            ]
+            .concat(),
+        );
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let stdout = String::from_utf8_lossy(&o.stdout);
         assert!(stdout.contains(&format!("| {agent} |")), "{stdout}");
