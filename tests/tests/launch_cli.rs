@@ -1010,6 +1010,26 @@ fn a_run_with_estimated_semantics_trains_and_reports_its_own_rows() {
         !out.status.success() && err.contains("seg.safetensors"),
         "{err}"
     );
+    // `launch train` refuses it before it spawns or writes anything (the actors used to crash
+    // on it restart after restart): a missing network, then one made for another camera.
+    for camera in [None, Some((80, 60))] {
+        if let Some((w, h)) = camera {
+            let (net, vm) =
+                SegNet::init_seeded(&SegConfig::new(w, h, ConvBackend::Fast), 2).unwrap();
+            net.save(&vm, &seg, &BTreeMap::new()).unwrap();
+        }
+        let o = run.train_once();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success()
+                && err.contains("run.segmentation_weights")
+                && err.contains("seg.safetensors")
+                && err.contains("64x48 camera"),
+            "{camera:?}: {err}"
+        );
+        assert!(!run.run_dir.join("config.toml").exists(), "{camera:?}");
+        eprintln!("refused ({camera:?}): {err}");
+    }
     let (net, vm) = SegNet::init_seeded(&SegConfig::new(64, 48, ConvBackend::Fast), 2).unwrap();
     net.save(&vm, &seg, &BTreeMap::new()).unwrap();
     run.start();
