@@ -297,14 +297,19 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
                 .as_ref()
                 .map_or(0, |d| d.share_of(trainer.updates(), l.batch_size));
             let demo_idx = match demo_set.as_mut() {
-                Some(ds) if n_demo > 0 => ds.replay.sample(n_demo).ok_or_else(|| {
-                    anyhow::anyhow!("fewer demonstrations than {n_demo} samples")
-                })?,
+                Some(ds) if n_demo > 0 => ds
+                    .replay
+                    .sample(n_demo)
+                    .ok_or_else(|| anyhow::anyhow!("fewer demonstrations than {n_demo} samples"))?,
                 _ => Vec::new(),
             };
             let mut batch = Vec::with_capacity(l.batch_size);
             if let Some(ds) = demo_set.as_ref() {
-                batch.extend(demo_idx.iter().map(|&i| ds.replay.get_n(i, l.n_step, gamma)));
+                batch.extend(
+                    demo_idx
+                        .iter()
+                        .map(|&i| ds.replay.get_n(i, l.n_step, gamma)),
+                );
             }
             let idx = replay
                 .sample(l.batch_size - n_demo)
@@ -320,8 +325,15 @@ pub fn run(opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
             if u.is_multiple_of(l.publish_every) {
                 let blob = trainer.online().to_blob(u)?;
                 ports.publish_weights(&qcfg, &blob, u, transitions)?;
-                let mut line =
-                    metrics_line(u, transitions, rejected, &replay, &window, window_start, start);
+                let mut line = metrics_line(
+                    u,
+                    transitions,
+                    rejected,
+                    &replay,
+                    &window,
+                    window_start,
+                    start,
+                );
                 line.margin = demo_set.as_ref().map(|_| window.mean_margin());
                 metrics.write(&line)?;
                 window = Window::default();

@@ -369,7 +369,8 @@ impl DqnAgent {
         let win = sscnav_common::mapping::AgentWindow::new(pose, &self.map);
         let pixel = |p: [f32; 2]| {
             let (r, f) = win.to_agent(p[0], p[1]);
-            win.cell_of_agent(r, f).map(|(row, col)| row * self.map.cells + col)
+            win.cell_of_agent(r, f)
+                .map(|(row, col)| row * self.map.cells + col)
         };
         if let (Some(plan), Some(map)) = (d.agent.plan(), d.agent.map()) {
             let mut last = None;

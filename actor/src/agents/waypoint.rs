@@ -28,9 +28,9 @@ use sscnav_common::geom::Pose;
 use sscnav_common::labels::Category;
 use sscnav_common::mapping::{AgentWindow, MapConfig, PointCloud, Projector};
 
+use super::frontier::FrontierConfig;
 use super::frontier::map::GlobalMap;
 use super::frontier::plan::{self, CostField};
-use super::frontier::FrontierConfig;
 use super::{EpisodeStart, Percept};
 use sscnav_common::task::Action;
 
@@ -224,7 +224,11 @@ impl WaypointExecutor {
             .iter()
             .copied()
             .filter(|&i| away(i))
-            .min_by(|&a, &b| d2(a).total_cmp(&d2(b)).then(field.cost(a).total_cmp(&field.cost(b))))
+            .min_by(|&a, &b| {
+                d2(a)
+                    .total_cmp(&d2(b))
+                    .then(field.cost(a).total_cmp(&field.cost(b)))
+            })
             .unwrap_or(here)
     }
 
@@ -236,7 +240,13 @@ impl WaypointExecutor {
             .and_then(|m| {
                 let here = m.index_of(pose.position[0], pose.position[2])?;
                 let at = [pose.position[0], pose.position[2]];
-                Some(Self::nearest_reachable(m, here, point, at, self.cfg.reached_m))
+                Some(Self::nearest_reachable(
+                    m,
+                    here,
+                    point,
+                    at,
+                    self.cfg.reached_m,
+                ))
             })
             .unwrap_or(usize::MAX);
         self.active = Some(Active {
@@ -335,7 +345,12 @@ impl WaypointExecutor {
         let map = self.map.as_ref()?;
         let plan = self.current_plan(pose);
         let at = [pose.position[0], pose.position[2]];
-        Some(super::frontier::picture::map_image(map, plan.as_ref(), &[], Some(&at)))
+        Some(super::frontier::picture::map_image(
+            map,
+            plan.as_ref(),
+            &[],
+            Some(&at),
+        ))
     }
 
     /// End the active decision now (the episode goes on with a new one).
@@ -343,7 +358,6 @@ impl WaypointExecutor {
         self.active = None;
     }
 }
-
 
 #[cfg(test)]
 #[path = "waypoint_tests.rs"]

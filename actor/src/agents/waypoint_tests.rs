@@ -66,7 +66,11 @@ fn a_planner_through_the_executor_moves_as_it_would_and_every_step_is_in_a_trans
         compared += after.steps - before.steps;
         agreed += after.agreed - before.agreed;
         successes += usize::from(res.success);
-        assert!(!closed.is_empty(), "episode {} made no decision", ep.episode_id);
+        assert!(
+            !closed.is_empty(),
+            "episode {} made no decision",
+            ep.episode_id
+        );
         let spanned: u32 = closed.iter().map(|c| c.env_steps).sum();
         assert!(closed.iter().all(|c| (1..=10).contains(&c.env_steps)));
         // Every move after the 3-turn opening scan belongs to exactly one decision.
@@ -110,16 +114,24 @@ fn a_goal_in_free_space_is_walked_to_and_a_goal_at_the_agent_is_one_step() {
     // The opening scan: three turns, then a map all around.
     for _ in 0..3 {
         stop.label(&obs, &mut labels).unwrap();
-        ex.observe(&Percept { obs: &obs, labels: &labels });
+        ex.observe(&Percept {
+            obs: &obs,
+            labels: &labels,
+        });
         let a = ex.scan_action(&obs.pose).unwrap();
         obs = env.step(a).unwrap().observation;
     }
     stop.label(&obs, &mut labels).unwrap();
-    ex.observe(&Percept { obs: &obs, labels: &labels });
+    ex.observe(&Percept {
+        obs: &obs,
+        labels: &labels,
+    });
     assert!(ex.scan_action(&obs.pose).is_none());
     // The farthest known-free cell within 2 m, as a goal: reached within K steps.
     let map = ex.map().unwrap();
-    let here = map.index_of(obs.pose.position[0], obs.pose.position[2]).unwrap();
+    let here = map
+        .index_of(obs.pose.position[0], obs.pose.position[2])
+        .unwrap();
     let field = CostField::from_start(map, here, 2.0);
     let goal = *field.reached().last().unwrap();
     let point = map.center_of(goal);
@@ -128,12 +140,19 @@ fn a_goal_in_free_space_is_walked_to_and_a_goal_at_the_agent_is_one_step() {
     while let Some(a) = ex.next_action(&obs.pose) {
         obs = env.step(a).unwrap().observation;
         stop.label(&obs, &mut labels).unwrap();
-        ex.observe(&Percept { obs: &obs, labels: &labels });
+        ex.observe(&Percept {
+            obs: &obs,
+            labels: &labels,
+        });
         steps += 1;
         assert!(steps <= 10);
     }
     let at = [obs.pose.position[0], obs.pose.position[2]];
-    assert_eq!(ex.last_end(), Some(WaypointEnd::Reached), "after {steps} steps");
+    assert_eq!(
+        ex.last_end(),
+        Some(WaypointEnd::Reached),
+        "after {steps} steps"
+    );
     assert!((at[0] - point[0]).hypot(at[1] - point[1]) <= 0.3 + 1e-3);
     // A goal at the agent's own position: it walks to the nearest other place (the decision
     // moves the agent), never stays put.
@@ -143,10 +162,16 @@ fn a_goal_in_free_space_is_walked_to_and_a_goal_at_the_agent_is_one_step() {
     while let Some(a) = ex.next_action(&obs.pose) {
         obs = env.step(a).unwrap().observation;
         stop.label(&obs, &mut labels).unwrap();
-        ex.observe(&Percept { obs: &obs, labels: &labels });
+        ex.observe(&Percept {
+            obs: &obs,
+            labels: &labels,
+        });
         steps += 1;
         assert!(steps <= 10);
     }
     let now = [obs.pose.position[0], obs.pose.position[2]];
-    assert!(steps >= 1 && (now[0] - start[0]).hypot(now[1] - start[1]) > 0.1, "{steps} steps");
+    assert!(
+        steps >= 1 && (now[0] - start[0]).hypot(now[1] - start[1]) > 0.1,
+        "{steps} steps"
+    );
 }

@@ -127,7 +127,9 @@ impl DemoStats {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let stats = record(&args)?;
     let n = stats.episodes.max(1) as f64;
-    println!("| planner | episodes | success | SPL | decisions | env steps / decision | agreement |");
+    println!(
+        "| planner | episodes | success | SPL | decisions | env steps / decision | agreement |"
+    );
     println!("|---|---|---|---|---|---|---|");
     println!(
         "| {} through waypoints | {} | {:.3} | {:.3} | {} | {:.2} | {:.3} |",
@@ -151,9 +153,10 @@ pub fn record(args: &Args) -> anyhow::Result<DemoStats> {
             args.run_file.display()
         );
     };
-    let Some(kind) = GuideArgs::guidance(&args.agent).map(Some).or_else(|| {
-        (args.agent == "frontier").then_some(None)
-    }) else {
+    let Some(kind) = GuideArgs::guidance(&args.agent)
+        .map(Some)
+        .or_else(|| (args.agent == "frontier").then_some(None))
+    else {
         anyhow::bail!(
             "--agent {}: expected one of frontier, frontier-completion, frontier-confidence, frontier-binary (the planners that walk the executor's map)",
             args.agent
@@ -253,8 +256,8 @@ pub fn record(args: &Args) -> anyhow::Result<DemoStats> {
     }
     let mut total = DemoStats::default();
     for i in 0..shards {
-        let s = shard_done(&args.out, i)
-            .with_context(|| format!("shard {i} missing after the run"))?;
+        let s =
+            shard_done(&args.out, i).with_context(|| format!("shard {i} missing after the run"))?;
         total.add(&s);
     }
     let text = serde_json::to_string_pretty(&total)?;
@@ -273,7 +276,12 @@ fn check_manifest(path: &Path, m: &Manifest) -> anyhow::Result<()> {
                 .into_iter()
                 .flatten()
                 .filter(|(k, v)| b.get(k.as_str()) != Some(v))
-                .map(|(k, v)| format!("{k}: {v} there, {} now", b.get(k.as_str()).unwrap_or(&serde_json::Value::Null)))
+                .map(|(k, v)| {
+                    format!(
+                        "{k}: {v} there, {} now",
+                        b.get(k.as_str()).unwrap_or(&serde_json::Value::Null)
+                    )
+                })
                 .collect();
             anyhow::bail!(
                 "{} was made with other settings ({}); use another --out",
@@ -379,7 +387,14 @@ fn record_shard(
                 Err(e) => fail = Some(e),
             }
         };
-        let result = run_episode(&mut env, &mut stop, &mut agent, &episode, rf.run.seed, &mut observer)?;
+        let result = run_episode(
+            &mut env,
+            &mut stop,
+            &mut agent,
+            &episode,
+            rf.run.seed,
+            &mut observer,
+        )?;
         if let Some(e) = fail {
             return Err(e.context(format!("demonstration episode {n}")));
         }

@@ -212,12 +212,12 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
         },
     )?;
     let mut agent = dqn::with_action_mode(agent, rf)?
-    .with_weights_source(
-        Box::new(IpcWeights::new(weights_sub, qcfg, &rf.run.name)),
-        a.weights_poll_steps,
-    )
-    .with_decisions(tx)
-    .with_stop_flag(stop_flag.clone());
+        .with_weights_source(
+            Box::new(IpcWeights::new(weights_sub, qcfg, &rf.run.name)),
+            a.weights_poll_steps,
+        )
+        .with_decisions(tx)
+        .with_stop_flag(stop_flag.clone());
     agent.set_own_steps(totals.env_steps);
 
     let mut hb_seq = 0u64;

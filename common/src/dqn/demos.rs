@@ -185,7 +185,9 @@ mod tests {
                 payload_len: len as u32,
                 ..Default::default()
             },
-            state: (0..len).map(|i| (i as u8).wrapping_add(seq as u8)).collect(),
+            state: (0..len)
+                .map(|i| (i as u8).wrapping_add(seq as u8))
+                .collect(),
         }
     }
 

@@ -789,8 +789,10 @@ fn a_waypoint_decision_discounts_the_next_by_gamma_to_its_span() {
         h
     };
     // s0 spans 3 env steps, s1 spans 2, s2 (terminal) 1.
-    r.push(&with_span(header(0, 0, 0, 1, 1.0, 0), 3), &bytes_of(10)).unwrap();
-    r.push(&with_span(header(0, 1, 0, 2, 2.0, 0), 2), &bytes_of(11)).unwrap();
+    r.push(&with_span(header(0, 0, 0, 1, 1.0, 0), 3), &bytes_of(10))
+        .unwrap();
+    r.push(&with_span(header(0, 1, 0, 2, 2.0, 0), 2), &bytes_of(11))
+        .unwrap();
     r.push(
         &with_span(header(0, 2, 0, 3, 4.0, FLAG_DONE | FLAG_TERMINAL), 1),
         &bytes_of(12),
@@ -798,17 +800,27 @@ fn a_waypoint_decision_discounts_the_next_by_gamma_to_its_span() {
     .unwrap();
     let g = 0.5f32;
     let one = r.get(0);
-    assert_eq!((one.reward, one.steps, one.next.map(|n| n[0])), (1.0, 3, Some(11)));
+    assert_eq!(
+        (one.reward, one.steps, one.next.map(|n| n[0])),
+        (1.0, 3, Some(11))
+    );
     // Two messages: 1 + 0.5³·2, bootstrapping after 3 + 2 env steps.
     let two = r.get_n(0, 2, g);
-    assert_eq!((two.reward, two.steps, two.next.map(|n| n[0])), (1.25, 5, Some(12)));
+    assert_eq!(
+        (two.reward, two.steps, two.next.map(|n| n[0])),
+        (1.25, 5, Some(12))
+    );
     // Three: the episode ends (no bootstrap): 1 + 0.5³·2 + 0.5⁵·4.
     let three = r.get_n(0, 3, g);
     assert_eq!((three.reward, three.next), (1.375, None));
     // A header without a span (0) is one step, as the paper's transitions.
     let mut r = ReplayBuffer::new(4, CELLS, 1).unwrap();
     r.push(&header(0, 0, 0, 1, 1.0, 0), &bytes_of(1)).unwrap();
-    r.push(&header(0, 1, 0, 1, 1.0, FLAG_DONE | FLAG_TERMINAL), &bytes_of(2)).unwrap();
+    r.push(
+        &header(0, 1, 0, 1, 1.0, FLAG_DONE | FLAG_TERMINAL),
+        &bytes_of(2),
+    )
+    .unwrap();
     assert_eq!(r.get(0).steps, 1);
 }
 
@@ -863,8 +875,16 @@ fn pretraining_on_demonstrations_makes_the_demonstrated_action_the_greedy_one() 
         b[..N].fill(v);
         b
     };
-    r.push(&header(0, 0, 0, 100, 1.0, FLAG_DONE | FLAG_TERMINAL), &plane(3)).unwrap();
-    r.push(&header(0, 1, 1, 900, 1.0, FLAG_DONE | FLAG_TERMINAL), &plane(20)).unwrap();
+    r.push(
+        &header(0, 0, 0, 100, 1.0, FLAG_DONE | FLAG_TERMINAL),
+        &plane(3),
+    )
+    .unwrap();
+    r.push(
+        &header(0, 1, 1, 900, 1.0, FLAG_DONE | FLAG_TERMINAL),
+        &plane(20),
+    )
+    .unwrap();
     let dl = DemoLoss {
         td_weight: 0.0,
         margin_weight: 1.0,
@@ -877,7 +897,14 @@ fn pretraining_on_demonstrations_makes_the_demonstrated_action_the_greedy_one() 
     }
     for (s, want) in [(r.get(0), 100), (r.get(1), 900)] {
         let x = t.online().net_input(&[(s.state, s.goal)]).unwrap();
-        let q = t.online().q_values_of(&x).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let q = t
+            .online()
+            .q_values_of(&x)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
         let best = argmax(&q);
         let (br, bc, wr, wc) = (best / CELLS, best % CELLS, want / CELLS, want % CELLS);
         let d = ((br as f32 - wr as f32).powi(2) + (bc as f32 - wc as f32).powi(2)).sqrt();

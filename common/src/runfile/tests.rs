@@ -136,8 +136,7 @@ fn estimated_segmentation_needs_its_weights_and_only_it_takes_them() {
     };
     let err = RunFile::parse(&est(""), p()).unwrap_err().to_string();
     assert!(err.contains("run.segmentation_weights"), "{err}");
-    let rf =
-        RunFile::parse(&est("\nsegmentation_weights = \"w/seg.safetensors\""), p()).unwrap();
+    let rf = RunFile::parse(&est("\nsegmentation_weights = \"w/seg.safetensors\""), p()).unwrap();
     assert_eq!(rf.run.segmentation, Segmentation::Estimated);
     assert_eq!(
         rf.run.segmentation_weights.as_deref(),
@@ -164,8 +163,7 @@ fn estimated_segmentation_needs_its_weights_and_only_it_takes_them() {
 
 #[test]
 fn a_hosts_section_names_the_head_and_lets_the_head_run_no_actor() {
-    let hosts =
-        format!("{EXAMPLE}\n[hosts]\nhead = \"tcp/10.0.0.5:7447\"\ncompression = true\n");
+    let hosts = format!("{EXAMPLE}\n[hosts]\nhead = \"tcp/10.0.0.5:7447\"\ncompression = true\n");
     let rf = RunFile::parse(&hosts, p()).unwrap();
     assert_eq!(
         rf.hosts,
@@ -325,8 +323,7 @@ fn the_estimated_table1_run_files_differ_from_their_g_plus_twins_only_in_semanti
         let seg = est.run.segmentation_weights.clone().unwrap();
         assert!(file(&est, &f, &seg).ends_with("weights/segmentation-default.safetensors"));
         assert!(
-            file(&est, &f, &est.completion.weights)
-                .ends_with("weights/completion-seg.safetensors")
+            file(&est, &f, &est.completion.weights).ends_with("weights/completion-seg.safetensors")
         );
         for (a, b) in [
             (
@@ -411,21 +408,48 @@ fn waypoint_actions_and_demonstrations_are_checked_and_round_trip() {
     assert_eq!(RunFile::parse(&rf.to_toml(), p()).unwrap(), rf);
     for (text, key) in [
         (
-            EXAMPLE.replace("weights_poll_steps = 10", "weights_poll_steps = 10\nwaypoint_steps = 8"),
+            EXAMPLE.replace(
+                "weights_poll_steps = 10",
+                "weights_poll_steps = 10\nwaypoint_steps = 8",
+            ),
             "actors.waypoint_steps",
         ),
         (
-            EXAMPLE.replace("weights_poll_steps = 10", "weights_poll_steps = 10\naction_mode = \"waypoint\""),
+            EXAMPLE.replace(
+                "weights_poll_steps = 10",
+                "weights_poll_steps = 10\naction_mode = \"waypoint\"",
+            ),
             "actors.waypoint_steps",
         ),
-        (wp.replace("waypoint_steps = 8", "waypoint_steps = 0"), "actors.waypoint_steps"),
-        (wp.replace("variant = \"sscnav\"", "variant = \"sa\""), "actors.action_mode"),
-        (both.replace("pretrain_updates = 100", "pretrain_updates = 99999"), "demonstrations.pretrain_updates"),
-        (both.replace("share_end = 0.1", "share_end = 1.5"), "demonstrations.share_end"),
-        (both.replace("margin = 0.8", "margin = nan"), "demonstrations.margin"),
-        (both.replace("margin_radius = 3.0", "margin_radius = 0.5"), "demonstrations.margin_radius"),
+        (
+            wp.replace("waypoint_steps = 8", "waypoint_steps = 0"),
+            "actors.waypoint_steps",
+        ),
+        (
+            wp.replace("variant = \"sscnav\"", "variant = \"sa\""),
+            "actors.action_mode",
+        ),
+        (
+            both.replace("pretrain_updates = 100", "pretrain_updates = 99999"),
+            "demonstrations.pretrain_updates",
+        ),
+        (
+            both.replace("share_end = 0.1", "share_end = 1.5"),
+            "demonstrations.share_end",
+        ),
+        (
+            both.replace("margin = 0.8", "margin = nan"),
+            "demonstrations.margin",
+        ),
+        (
+            both.replace("margin_radius = 3.0", "margin_radius = 0.5"),
+            "demonstrations.margin_radius",
+        ),
         // Behaviour cloning alone has no online phase.
-        (both.replace("td_weight = 1.0", "td_weight = 0.0"), "demonstrations.td_weight"),
+        (
+            both.replace("td_weight = 1.0", "td_weight = 0.0"),
+            "demonstrations.td_weight",
+        ),
     ] {
         let err = RunFile::parse(&text, p()).unwrap_err().to_string();
         assert!(err.contains(key), "{key}: {err}");
@@ -449,7 +473,10 @@ fn the_waypoint_run_files_differ_from_the_dqfd_run_only_in_what_they_ablate() {
     // Behaviour cloning: no TD loss, every update on the demonstrations.
     let mut bc = load("sscnav-bc-s1.toml");
     let d = bc.demonstrations.as_mut().unwrap();
-    assert_eq!((d.td_weight, d.pretrain_updates), (0.0, bc.learner.total_updates));
+    assert_eq!(
+        (d.td_weight, d.pretrain_updates),
+        (0.0, bc.learner.total_updates)
+    );
     d.td_weight = 1.0;
     d.pretrain_updates = main.demonstrations.as_ref().unwrap().pretrain_updates;
     bc.learner.total_updates = main.learner.total_updates;
@@ -463,4 +490,25 @@ fn the_waypoint_run_files_differ_from_the_dqfd_run_only_in_what_they_ablate() {
     wp.actors.epsilon_end = main.actors.epsilon_end;
     wp.run.name = main.run.name.clone();
     assert_eq!(wp, main);
+}
+
+#[test]
+fn the_setting_name_tells_runs_of_one_variant_apart() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+    let name = |f: &str| RunFile::load(&dir.join(f)).unwrap().setting_name();
+    assert_eq!(name("table1/sscnav-s1.toml"), "SSCNav");
+    assert_eq!(name("table1/cf-s1.toml"), "SSCNav-CF");
+    assert_eq!(
+        name("waypoint/sscnav-dqfd-s1.toml"),
+        "SSCNav + waypoints + demonstrations"
+    );
+    assert_eq!(
+        name("waypoint/cf-dqfd-s1.toml"),
+        "SSCNav-CF + waypoints + demonstrations"
+    );
+    assert_eq!(
+        name("waypoint/sscnav-bc-s1.toml"),
+        "SSCNav + waypoints (behaviour cloning)"
+    );
+    assert_eq!(name("waypoint/sscnav-wp-s1.toml"), "SSCNav + waypoints");
 }

@@ -168,7 +168,7 @@ fn run_info(path: &Path) -> anyhow::Result<RunInfo> {
     Ok(RunInfo {
         dir,
         config,
-        variant: rf.run.variant.paper_name().to_string(),
+        variant: rf.setting_name(),
         seed: rf.run.seed,
         best,
         semantics: rf.run.segmentation,

@@ -219,7 +219,12 @@ impl FrontierAgent {
             self.blacklist = vec![false; map.len()];
         }
         if let Some(projector) = &self.projector {
-            map.integrate(projector, &mut self.cloud, percept, self.cfg.visited_radius_m);
+            map.integrate(
+                projector,
+                &mut self.cloud,
+                percept,
+                self.cfg.visited_radius_m,
+            );
         }
         if let Some(guide) = self.guide.as_mut() {
             guide.observe(percept.obs, percept.labels, map);
