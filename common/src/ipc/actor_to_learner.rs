@@ -249,6 +249,7 @@ mod tests {
         assert_eq!(offset_of!(TransitionHeader, goal), 58);
         assert_eq!(offset_of!(TransitionHeader, flags), 60);
         assert_eq!(offset_of!(TransitionHeader, payload_len), 64);
+        assert_eq!(offset_of!(TransitionHeader, env_steps), 68);
         assert_eq!(size_of::<EpisodeResultMsg>(), 80);
         assert_eq!(offset_of!(EpisodeResultMsg, steps), 40);
         assert_eq!(offset_of!(EpisodeResultMsg, episode_return), 64);
