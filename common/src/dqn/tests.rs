@@ -880,11 +880,10 @@ fn pretraining_on_demonstrations_makes_the_demonstrated_action_the_greedy_one() 
         &plane(3),
     )
     .unwrap();
-    r.push(
-        &header(0, 1, 1, 900, 1.0, FLAG_DONE | FLAG_TERMINAL),
-        &plane(20),
-    )
-    .unwrap();
+    // Another target too: its goal plane tells the two states apart at once.
+    let mut h = header(0, 1, 1, 900, 1.0, FLAG_DONE | FLAG_TERMINAL);
+    h.goal = 5;
+    r.push(&h, &plane(20)).unwrap();
     let dl = DemoLoss {
         td_weight: 0.0,
         margin_weight: 1.0,
@@ -892,7 +891,7 @@ fn pretraining_on_demonstrations_makes_the_demonstrated_action_the_greedy_one() 
         radius: 3.0,
     };
     let batch = [r.get(0), r.get(1)];
-    for _ in 0..60 {
+    for _ in 0..150 {
         t.update_mixed(&batch, 2, &dl).unwrap();
     }
     for (s, want) in [(r.get(0), 100), (r.get(1), 900)] {
