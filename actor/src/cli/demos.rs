@@ -32,13 +32,12 @@ use sscnav_common::dqn::qnet::QNet;
 use sscnav_common::dqn::state::TOP_K;
 use sscnav_common::ipc::actor_to_learner::{TRANSITION_LAYOUT_VERSION, TransitionHeader};
 use sscnav_common::runfile::RunFile;
-use sscnav_common::task::{Env, EnvConfig, SamplerConfig, sample_episodes};
+use sscnav_common::task::{Env, SamplerConfig, sample_episodes};
 
 use super::guide_args::GuideArgs;
 use crate::agents::dqn::{self, Decision, DqnAgent, Exploration};
 use crate::agents::frontier::{FrontierAgent, FrontierConfig};
 use crate::eval::runner::run_episode;
-use crate::eval::semantics::SemanticsSpec;
 use crate::eval::stop_rule::StopRule;
 use crate::training::recorder::EpisodeRecorder;
 
@@ -335,20 +334,7 @@ fn record_shard(
     rx: &std::sync::mpsc::Receiver<Decision>,
     bar: &ProgressBar,
 ) -> anyhow::Result<DqnAgent> {
-    let a = &rf.actors;
-    let mut env_cfg = EnvConfig::new(a.camera_width, a.camera_height);
-    env_cfg.max_steps = a.max_episode_steps;
-    let semantics = SemanticsSpec::new(
-        rf.run.segmentation,
-        rf.run
-            .segmentation_weights
-            .as_ref()
-            .map(|w| rf.resolve(&args.run_file, w))
-            .unwrap_or_default(),
-    )
-    .load(&env_cfg.camera)
-    .context("loading the run's segmentation")?;
-    env_cfg.render_rgb = semantics.needs_rgb();
+    let (env_cfg, semantics) = crate::training::actor_world(rf, &args.run_file)?;
     let first = i * args.shard_episodes;
     let last = ((i + 1) * args.shard_episodes).min(args.episodes);
     let actor_id = DEMO_ACTOR_BASE + i as u32;

@@ -147,6 +147,30 @@ fn resume_counters(path: &Path) -> anyhow::Result<ActorSummary> {
     Ok(s)
 }
 
+/// The environment settings of a run's actors (camera, step limit) and the run's semantics
+/// (its segmentation network loaded for that camera: a missing or mismatched one is named
+/// here, before any work).
+pub fn actor_world(
+    rf: &RunFile,
+    run_file_path: &Path,
+) -> anyhow::Result<(EnvConfig, crate::eval::semantics::Semantics)> {
+    let a = &rf.actors;
+    let mut env_cfg = EnvConfig::new(a.camera_width, a.camera_height);
+    env_cfg.max_steps = a.max_episode_steps;
+    let semantics = SemanticsSpec::new(
+        rf.run.segmentation,
+        rf.run
+            .segmentation_weights
+            .as_ref()
+            .map(|w| rf.resolve(run_file_path, w))
+            .unwrap_or_default(),
+    )
+    .load(&env_cfg.camera)
+    .context("loading the run's segmentation")?;
+    env_cfg.render_rgb = semantics.needs_rgb();
+    Ok((env_cfg, semantics))
+}
+
 /// Seed of episode `n` of actor `k`.
 pub fn episode_sampler_seed(run_seed: u64, actor: u32, n: u64) -> u64 {
     run_seed ^ (u64::from(actor) << 40) ^ n
@@ -164,19 +188,7 @@ pub fn run(opts: &ActorRunOptions) -> anyhow::Result<ActorSummary> {
     // The environment and semantics first: a missing segmentation network is named before
     // the actor waits for anyone.
     let a = &rf.actors;
-    let mut env_cfg = EnvConfig::new(a.camera_width, a.camera_height);
-    env_cfg.max_steps = a.max_episode_steps;
-    let semantics = SemanticsSpec::new(
-        rf.run.segmentation,
-        rf.run
-            .segmentation_weights
-            .as_ref()
-            .map(|w| rf.resolve(&opts.run_file_path, w))
-            .unwrap_or_default(),
-    )
-    .load(&env_cfg.camera)
-    .context("loading the run's segmentation")?;
-    env_cfg.render_rgb = semantics.needs_rgb();
+    let (env_cfg, semantics) = actor_world(rf, &opts.run_file_path)?;
     let completer = match opts.completion {
         CompletionMode::Local => dqn::local_completer(rf, &opts.run_file_path)?,
         CompletionMode::Served => match dqn::served_completer(
