@@ -4,91 +4,56 @@
 //! `value_parser`, so clap names the option in the error
 //! (`invalid value 'NaN' for '--guide-weight <GUIDE_WEIGHT>': not a finite number`).
 
-/// A float of any sign, refusing `inf` and `NaN`.
-pub fn finite_f32(s: &str) -> Result<f32, String> {
-    let v: f32 = s
-        .trim()
-        .parse()
-        .map_err(|_| format!("'{s}' is not a number"))?;
-    if v.is_finite() {
-        Ok(v)
-    } else {
-        Err("not a finite number".into())
-    }
+/// The four float parsers of one float type: any finite value, ≥ 0, > 0, and in `[0, 1]`.
+macro_rules! float_parsers {
+    ($t:ty, $finite:ident, $non_negative:ident, $positive:ident, $unit:ident) => {
+        /// A float of any sign, refusing `inf` and `NaN`.
+        pub fn $finite(s: &str) -> Result<$t, String> {
+            let v: $t = s
+                .trim()
+                .parse()
+                .map_err(|_| format!("'{s}' is not a number"))?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err("not a finite number".into())
+            }
+        }
+
+        /// A finite float ≥ 0.
+        pub fn $non_negative(s: &str) -> Result<$t, String> {
+            let v = $finite(s)?;
+            if v >= 0.0 {
+                Ok(v)
+            } else {
+                Err("must be 0 or more".into())
+            }
+        }
+
+        /// A finite float > 0.
+        pub fn $positive(s: &str) -> Result<$t, String> {
+            let v = $finite(s)?;
+            if v > 0.0 {
+                Ok(v)
+            } else {
+                Err("must be more than 0".into())
+            }
+        }
+
+        /// A finite float in `[0, 1]` (a probability, a belief).
+        pub fn $unit(s: &str) -> Result<$t, String> {
+            let v = $finite(s)?;
+            if (0.0..=1.0).contains(&v) {
+                Ok(v)
+            } else {
+                Err("must lie in 0..=1".into())
+            }
+        }
+    };
 }
 
-/// A finite float ≥ 0.
-pub fn non_negative_f32(s: &str) -> Result<f32, String> {
-    let v = finite_f32(s)?;
-    if v >= 0.0 {
-        Ok(v)
-    } else {
-        Err("must be 0 or more".into())
-    }
-}
-
-/// A finite float > 0.
-pub fn positive_f32(s: &str) -> Result<f32, String> {
-    let v = finite_f32(s)?;
-    if v > 0.0 {
-        Ok(v)
-    } else {
-        Err("must be more than 0".into())
-    }
-}
-
-/// A finite float in `[0, 1]` (a probability, a belief).
-pub fn unit_f32(s: &str) -> Result<f32, String> {
-    let v = finite_f32(s)?;
-    if (0.0..=1.0).contains(&v) {
-        Ok(v)
-    } else {
-        Err("must lie in 0..=1".into())
-    }
-}
-
-/// A float of any sign, refusing `inf` and `NaN`.
-pub fn finite_f64(s: &str) -> Result<f64, String> {
-    let v: f64 = s
-        .trim()
-        .parse()
-        .map_err(|_| format!("'{s}' is not a number"))?;
-    if v.is_finite() {
-        Ok(v)
-    } else {
-        Err("not a finite number".into())
-    }
-}
-
-/// A finite float ≥ 0.
-pub fn non_negative_f64(s: &str) -> Result<f64, String> {
-    let v = finite_f64(s)?;
-    if v >= 0.0 {
-        Ok(v)
-    } else {
-        Err("must be 0 or more".into())
-    }
-}
-
-/// A finite float > 0.
-pub fn positive_f64(s: &str) -> Result<f64, String> {
-    let v = finite_f64(s)?;
-    if v > 0.0 {
-        Ok(v)
-    } else {
-        Err("must be more than 0".into())
-    }
-}
-
-/// A finite float in `[0, 1]`.
-pub fn unit_f64(s: &str) -> Result<f64, String> {
-    let v = finite_f64(s)?;
-    if (0.0..=1.0).contains(&v) {
-        Ok(v)
-    } else {
-        Err("must lie in 0..=1".into())
-    }
-}
+float_parsers!(f32, finite_f32, non_negative_f32, positive_f32, unit_f32);
+float_parsers!(f64, finite_f64, non_negative_f64, positive_f64, unit_f64);
 
 /// A whole number ≥ 1 (a count of things that must not be empty).
 pub fn positive_usize(s: &str) -> Result<usize, String> {

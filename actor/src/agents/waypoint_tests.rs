@@ -167,17 +167,7 @@ fn a_goal_in_free_space_is_walked_to_and_a_goal_at_the_agent_moves_it() {
         .expect("free floor 0.5-1.5 m away after walking ahead");
     let point = map.center_of(goal);
     ex.set_goal(point, &obs.pose);
-    let mut steps = 0;
-    while let Some(a) = ex.next_action(&obs.pose) {
-        obs = env.step(a).unwrap().observation;
-        stop.label(&obs, &mut labels).unwrap();
-        ex.observe(&Percept {
-            obs: &obs,
-            labels: &labels,
-        });
-        steps += 1;
-        assert!(steps <= 20);
-    }
+    let steps = walk(&mut ex, &mut env, &mut stop, &mut obs, &mut labels);
     let at = [obs.pose.position[0], obs.pose.position[2]];
     assert_eq!(
         ex.last_end(),
@@ -188,21 +178,30 @@ fn a_goal_in_free_space_is_walked_to_and_a_goal_at_the_agent_moves_it() {
     // A goal at the agent's own position: it walks to the nearest other place (the decision
     // moves the agent), never stays put.
     ex.set_goal(at, &obs.pose);
-    let mut steps = 0;
     let start = at;
-    while let Some(a) = ex.next_action(&obs.pose) {
-        obs = env.step(a).unwrap().observation;
-        stop.label(&obs, &mut labels).unwrap();
-        ex.observe(&Percept {
-            obs: &obs,
-            labels: &labels,
-        });
-        steps += 1;
-        assert!(steps <= 20);
-    }
+    let steps = walk(&mut ex, &mut env, &mut stop, &mut obs, &mut labels);
     let now = [obs.pose.position[0], obs.pose.position[2]];
     assert!(
         steps >= 1 && (now[0] - start[0]).hypot(now[1] - start[1]) > 0.1,
         "{steps} steps"
     );
+}
+
+/// Walk the active decision to its end (at most 20 steps), observing every step; the steps.
+fn walk(
+    ex: &mut WaypointExecutor,
+    env: &mut Env,
+    stop: &mut StopRule,
+    obs: &mut sscnav_common::task::Observation,
+    labels: &mut Vec<Option<Category>>,
+) -> u32 {
+    let mut steps = 0;
+    while let Some(a) = ex.next_action(&obs.pose) {
+        *obs = env.step(a).unwrap().observation;
+        stop.label(obs, labels).unwrap();
+        ex.observe(&Percept { obs, labels });
+        steps += 1;
+        assert!(steps <= 20);
+    }
+    steps
 }
