@@ -232,7 +232,9 @@ impl Run {
 
     /// SIGKILL the learner once it has checkpointed (update ≥ 12), then wait until its
     /// restarted copy is alive and the checkpoint holds at least `then_updates` updates.
-    fn kill_learner_after_its_checkpoint(&mut self, then_updates: u64) {
+    /// SIGKILL the learner once it has a checkpoint, wait for its restart to be alive with a
+    /// checkpoint of at least `then_updates`; returns the killed pid.
+    fn kill_learner_after_its_checkpoint(&mut self, then_updates: u64) -> u32 {
         let checkpoint = self.run_dir.join("learner").join("checkpoint.safetensors");
         self.wait_until("a learner checkpoint", |r| {
             checkpoint.is_file() && r.updates() >= 12
@@ -245,6 +247,7 @@ impl Run {
                 .any(|e| e["pid"].as_u64() != Some(u64::from(victim)))
                 && r.checkpoint_updates() >= then_updates
         });
+        victim
     }
 
     fn assert_clean(&self) {
@@ -408,7 +411,15 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_finishes_the_budget() {
 fn a_killed_learner_loses_nothing_uncounted_and_a_group_sigint_ends_the_run() {
     let mut run = Run::new("grouplost", 1, 1_000_000);
     run.start();
-    run.kill_learner_after_its_checkpoint(20);
+    let victim = run.kill_learner_after_its_checkpoint(20);
+    // The restarted learner learns of its gap from the first message it receives (a
+    // checkpoint taken before the kill can already hold 20 updates, so it may not have
+    // received one yet); until then, what was published meanwhile is honestly unaccounted.
+    run.wait_until("the restarted learner counting what it missed", |r| {
+        r.of_kind("learner")
+            .iter()
+            .any(|p| p["pid"].as_u64() != Some(u64::from(victim)) && p["lost"].as_u64() > Some(0))
+    });
     let restarts_before = run
         .events()
         .iter()
