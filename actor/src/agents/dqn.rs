@@ -647,8 +647,8 @@ pub fn with_action_mode(
     agent: DqnAgent,
     rf: &sscnav_common::runfile::RunFile,
 ) -> anyhow::Result<DqnAgent> {
-    match rf.waypoint_steps() {
-        Some(k) => agent.with_waypoints(WaypointConfig::with_max_steps(k)),
+    match WaypointConfig::of_run(rf) {
+        Some(cfg) => agent.with_waypoints(cfg),
         None => Ok(agent),
     }
 }

@@ -19,6 +19,19 @@
 //! 3. when nothing but the cell it stands on is reachable, takes the paper's action once
 //!    instead: turn toward the pixel and move at most 0.25 m.
 //!
+//! With [`WaypointGoal::Frontier`] (`actors.waypoint_goal = "frontier"`) step 1 takes, among
+//! the reachable cells farther than `reached_m` from the agent that are not given up, the
+//! frontier cell (known free, next to unknown) or target approach cell (within the frontier
+//! agent's goal radius of a seen target cell) nearest to the point — every decision then
+//! either uncovers new space or walks up to the target; at an approach cell it steps toward
+//! the nearest target cell, as the frontier agent does, up to its
+//! [`FrontierConfig::approach_steps`], so the stop checker looks at it from up close (no stuck
+//! check while it does: bumping into the target is the point). A decision that ends
+//! stuck or without a path gives up the region around its goal
+//! ([`WaypointConfig::blacklist_radius_m`]), and so does an approach cell reached
+//! [`WaypointConfig::target_visits`] times without the episode ending; the free-cell rule
+//! is the fallback when no such cell is left.
+//!
 //! Every decision therefore takes at least one env step. Before the first decision of an
 //! episode the executor turns in place through three quarter turns (as the frontier agent
 //! does), so the first decision sees all around. The runner's stop checker runs every step,
@@ -27,6 +40,7 @@
 use sscnav_common::geom::Pose;
 use sscnav_common::labels::Category;
 use sscnav_common::mapping::{AgentWindow, MapConfig, PointCloud, Projector};
+pub use sscnav_common::runfile::WaypointGoal;
 
 use super::frontier::FrontierConfig;
 use super::frontier::map::GlobalMap;
@@ -47,6 +61,14 @@ pub struct WaypointConfig {
     pub stuck_dist_m: f32,
     /// Quarter turns in place at the start of an episode.
     pub scan_turns: u8,
+    /// Which cells a pixel may send the agent to.
+    pub goals: WaypointGoal,
+    /// [`WaypointGoal::Frontier`]: radius (metres) of the region given up around a goal the
+    /// agent got stuck on.
+    pub blacklist_radius_m: f32,
+    /// [`WaypointGoal::Frontier`]: approach decisions in a row ending within 1 m of each other
+    /// (next to one target, the episode going on) before that target's region is given up.
+    pub target_visits: u32,
     /// The map and planner (the frontier agent's settings).
     pub map: FrontierConfig,
 }
@@ -60,8 +82,20 @@ impl WaypointConfig {
             stuck_steps: 4,
             stuck_dist_m: 0.1,
             scan_turns: 3,
+            goals: WaypointGoal::Free,
+            blacklist_radius_m: 0.5,
+            target_visits: 3,
             map: FrontierConfig::default(),
         }
+    }
+
+    /// The executor of a run file's waypoint settings (`None` for one-step actions).
+    pub fn of_run(rf: &sscnav_common::runfile::RunFile) -> Option<WaypointConfig> {
+        let k = rf.waypoint_steps()?;
+        Some(WaypointConfig {
+            goals: rf.actors.waypoint_goal,
+            ..WaypointConfig::with_max_steps(k)
+        })
     }
 }
 
@@ -90,8 +124,10 @@ struct Active {
     steps: u32,
     /// Positions of the last steps.
     recent: Vec<[f32; 2]>,
-    /// A single paper-style step was taken: the decision ends at the next call.
-    single: bool,
+    /// A single paper-style step was taken: the decision ends at the next call, as this says.
+    single: Option<WaypointEnd>,
+    /// Steps toward the target taken from its approach cell ([`WaypointGoal::Frontier`]).
+    approach: u32,
 }
 
 /// The executor: the agent's allocentric map, the active waypoint and the episode's scan.
@@ -105,6 +141,10 @@ pub struct WaypointExecutor {
     scan_left: u8,
     active: Option<Active>,
     last_end: Option<WaypointEnd>,
+    /// Cells given up ([`WaypointGoal::Frontier`]).
+    blacklist: Vec<bool>,
+    /// Where the last approach decisions ended, and how many in a row ended within 1 m of it.
+    target_visit: Option<([f32; 2], u32)>,
 }
 
 impl WaypointExecutor {
@@ -119,6 +159,8 @@ impl WaypointExecutor {
             scan_left: 0,
             active: None,
             last_end: None,
+            blacklist: Vec::new(),
+            target_visit: None,
         }
     }
 
@@ -135,6 +177,13 @@ impl WaypointExecutor {
         self.scan_left = self.cfg.scan_turns;
         self.active = None;
         self.last_end = None;
+        self.blacklist.clear();
+        self.target_visit = None;
+    }
+
+    /// Whether map cell `i` was given up.
+    pub fn given_up(&self, i: usize) -> bool {
+        self.blacklist.get(i).copied().unwrap_or(false)
     }
 
     /// The allocentric map (after the first observation).
@@ -166,6 +215,9 @@ impl WaypointExecutor {
         });
         if let Some(projector) = &self.projector {
             map.integrate(projector, &mut self.cloud, percept, c.visited_radius_m);
+        }
+        if self.blacklist.len() != map.len() {
+            self.blacklist = vec![false; map.len()];
         }
     }
 
@@ -232,29 +284,120 @@ impl WaypointExecutor {
             .unwrap_or(here)
     }
 
+    /// The reachable target approach cell or frontier cell farther than `min_m` from the agent
+    /// at `at` nearest to `point` (straight line, the cheaper path on a tie), among those not
+    /// in `given_up`; `None` when there is none. (An approach cell the agent stands on is one:
+    /// the decision then steps toward the target.)
+    pub fn nearest_candidate(
+        map: &GlobalMap,
+        here: usize,
+        point: [f32; 2],
+        at: [f32; 2],
+        min_m: f32,
+        given_up: &[bool],
+    ) -> Option<usize> {
+        let field = CostField::from_start(map, here, f32::INFINITY);
+        let score = |i: usize| {
+            let c = map.center_of(i);
+            (c[0] - point[0]).powi(2) + (c[1] - point[1]).powi(2)
+        };
+        field
+            .reached()
+            .iter()
+            .copied()
+            .filter(|&i| {
+                let c = map.center_of(i);
+                let away = (c[0] - at[0]).hypot(c[1] - at[1]) > min_m;
+                !given_up.get(i).copied().unwrap_or(false)
+                    && (map.near_target(i) || (away && map.is_frontier(i)))
+            })
+            .min_by(|&a, &b| {
+                score(a)
+                    .total_cmp(&score(b))
+                    .then(field.cost(a).total_cmp(&field.cost(b)))
+            })
+    }
+
+    /// The goal cell of a decision toward `point` from the agent at `pose`.
+    fn goal_cell(&self, point: [f32; 2], pose: &Pose) -> Option<usize> {
+        let m = self.map.as_ref()?;
+        let here = m.index_of(pose.position[0], pose.position[2])?;
+        let at = [pose.position[0], pose.position[2]];
+        let min = self.cfg.reached_m;
+        if self.cfg.goals == WaypointGoal::Frontier
+            && let Some(c) = Self::nearest_candidate(m, here, point, at, min, &self.blacklist)
+        {
+            return Some(c);
+        }
+        Some(Self::nearest_reachable(m, here, point, at, min))
+    }
+
+    /// Give up the cells within `radius_m` of cell `cell`.
+    fn give_up_around(&mut self, cell: usize, radius_m: f32) {
+        let Some(map) = self.map.as_ref() else {
+            return;
+        };
+        if cell >= map.len() || self.blacklist.len() != map.len() {
+            return;
+        }
+        let c = map.center_of(cell);
+        let r = (radius_m / map.cell_m()).ceil() as i64;
+        let (ix, iz) = map.coords(cell);
+        let n = map.n() as i64;
+        for dz in -r..=r {
+            for dx in -r..=r {
+                let (jx, jz) = (ix as i64 + dx, iz as i64 + dz);
+                if jx < 0 || jz < 0 || jx >= n || jz >= n {
+                    continue;
+                }
+                let j = (jz * n + jx) as usize;
+                let p = map.center_of(j);
+                if (p[0] - c[0]).hypot(p[1] - c[1]) <= radius_m {
+                    self.blacklist[j] = true;
+                }
+            }
+        }
+    }
+
+    /// Record why a decision ended; with frontier goals, give up what it could not reach.
+    fn finish(&mut self, e: WaypointEnd, goal: usize) {
+        self.last_end = Some(e);
+        if self.cfg.goals != WaypointGoal::Frontier {
+            return;
+        }
+        match e {
+            WaypointEnd::Stuck | WaypointEnd::NoPath => {
+                self.give_up_around(goal, self.cfg.blacklist_radius_m);
+            }
+            _ => {}
+        }
+    }
+
+    /// An approach decision ended next to a target at `at`: count it, and give the target's
+    /// region up after [`WaypointConfig::target_visits`] in a row near one place.
+    fn visited_target(&mut self, at: [f32; 2], goal: usize) {
+        let n = match self.target_visit {
+            Some((p, n)) if (p[0] - at[0]).hypot(p[1] - at[1]) <= 1.0 => n + 1,
+            _ => 1,
+        };
+        self.target_visit = Some((at, n));
+        if n >= self.cfg.target_visits {
+            self.target_visit = None;
+            let r = self.cfg.map.goal_radius_m + 0.7;
+            self.give_up_around(goal, r);
+        }
+    }
+
     /// Start a decision: walk toward world point `point` (a pixel's centre).
     pub fn set_goal(&mut self, point: [f32; 2], pose: &Pose) {
-        let cell = self
-            .map
-            .as_ref()
-            .and_then(|m| {
-                let here = m.index_of(pose.position[0], pose.position[2])?;
-                let at = [pose.position[0], pose.position[2]];
-                Some(Self::nearest_reachable(
-                    m,
-                    here,
-                    point,
-                    at,
-                    self.cfg.reached_m,
-                ))
-            })
-            .unwrap_or(usize::MAX);
+        let cell = self.goal_cell(point, pose).unwrap_or(usize::MAX);
         self.active = Some(Active {
             point,
             cell,
             steps: 0,
             recent: Vec::new(),
-            single: false,
+            single: None,
+            approach: 0,
         });
         self.last_end = None;
     }
@@ -273,14 +416,15 @@ impl WaypointExecutor {
         let mut act = self.active.take()?;
         let pos = [pose.position[0], pose.position[2]];
         let first = act.steps == 0;
+        let goal = act.cell;
         let end = |e: WaypointEnd, me: &mut Self| {
-            me.last_end = Some(e);
+            me.finish(e, goal);
             None
         };
-        if act.single {
-            return end(WaypointEnd::OneStep, self);
+        if let Some(e) = act.single {
+            return end(e, self);
         }
-        if !first {
+        if !first && act.approach == 0 {
             if act.steps >= cfg.max_steps {
                 return end(WaypointEnd::MaxSteps, self);
             }
@@ -303,21 +447,48 @@ impl WaypointExecutor {
                 (c[0] - pos[0]).hypot(c[1] - pos[1]) <= cfg.reached_m
             }
         };
+        let approach = cfg.goals == WaypointGoal::Frontier
+            && act.cell < map.len()
+            && map.near_target(act.cell);
+        if approach && near(act.cell) {
+            // At a target's approach cell: step toward the nearest target cell, as the
+            // frontier agent does, so the stop checker's views face it from up close.
+            if act.approach < cfg.map.approach_steps && act.steps < cfg.max_steps {
+                let nearest = map.target_cells().min_by(|&a, &b| {
+                    let d = |i: usize| {
+                        let c = map.center_of(i);
+                        (c[0] - pos[0]).powi(2) + (c[1] - pos[1]).powi(2)
+                    };
+                    d(a).total_cmp(&d(b))
+                });
+                if let Some(t) = nearest {
+                    let [x, z] = map.center_of(t);
+                    act.steps += 1;
+                    act.approach += 1;
+                    self.active = Some(act);
+                    return Some(Action::MoveToward { x, z });
+                }
+            }
+            self.visited_target(pos, goal);
+            return end(WaypointEnd::Reached, self);
+        }
         if near(act.cell) || act.cell >= map.len() {
             if first {
                 // Nowhere to walk: the paper's one step toward the pixel.
                 act.steps += 1;
-                act.single = true;
+                act.single = Some(WaypointEnd::OneStep);
                 let [x, z] = act.point;
                 self.active = Some(act);
                 return Some(Action::MoveToward { x, z });
             }
             return end(WaypointEnd::Reached, self);
         }
-        let goal = act.cell;
         let Some(p) = plan::plan(map, here, |i, _| i == goal) else {
-            // The map changed under the goal: the nearest reachable cell again, once.
-            let again = Self::nearest_reachable(map, here, act.point, pos, cfg.reached_m);
+            // The map changed under the goal: the nearest goal cell again, once.
+            if cfg.goals == WaypointGoal::Frontier {
+                self.give_up_around(goal, cfg.blacklist_radius_m);
+            }
+            let again = self.goal_cell(act.point, pose).unwrap_or(here);
             if again == here || again == goal {
                 return end(WaypointEnd::NoPath, self);
             }

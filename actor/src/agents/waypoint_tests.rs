@@ -205,3 +205,92 @@ fn walk(
     }
     steps
 }
+
+/// A corridor 4 m long (x from −2 to 2) between two walls, open at both ends onto unknown
+/// space, with a bed seen beyond its middle: frontier cells at the two ends only, approach
+/// cells next to the bed.
+fn corridor() -> GlobalMap {
+    let mut m = GlobalMap::new([0.0, 0.0], 0.0, 80, 0.1, 0.18, 0.8, Category::Bed);
+    for ix in -20..20 {
+        let x = (ix as f32 + 0.5) * 0.1;
+        for iz in -3..3 {
+            m.add_point([x, 0.0, (iz as f32 + 0.5) * 0.1], Category::Floor);
+        }
+        for z in [-0.35, 0.35] {
+            m.add_point([x, 1.0, z], Category::Wall);
+        }
+    }
+    m.add_point([0.05, 0.5, 0.45], Category::Bed);
+    m
+}
+
+#[test]
+fn frontier_goals_take_the_frontier_or_target_cell_nearest_to_the_pixel_and_give_up_stuck_ones() {
+    let map = corridor();
+    let at = [-1.0, 0.05];
+    let here = map.index_of(at[0], at[1]).unwrap();
+    let x_of = |i: usize| map.center_of(i)[0];
+    // A point far to the right, in unknown space: the right end of the corridor (free
+    // reasoning would also go there: the nearest free cell).
+    let right = WaypointExecutor::nearest_candidate(&map, here, [6.0, 0.0], at, 0.3, &[]).unwrap();
+    assert!(map.is_frontier(right) && x_of(right) > 1.8, "{:?}", map.center_of(right));
+    // A point behind the wall, up from the corridor near the bed: the cells next to the bed
+    // seen there, where the free-cell rule takes the floor under the point (neither a
+    // frontier nor next to the bed).
+    let up = WaypointExecutor::nearest_candidate(&map, here, [0.9, 3.0], at, 0.3, &[]).unwrap();
+    assert!(map.near_target(up), "{:?}", map.center_of(up));
+    let free = WaypointExecutor::nearest_reachable(&map, here, [0.9, 3.0], at, 0.3);
+    assert!(
+        !map.near_target(free) && !map.is_frontier(free) && (x_of(free) - 0.95).abs() < 0.11,
+        "{:?}",
+        map.center_of(free)
+    );
+    // Through the executor: a decision on the right end that ends stuck gives up its region;
+    // the same pixel then sends the agent to the nearest candidate outside it (the bed's
+    // approach cells nearest to the right end), not back to the wall.
+    let mut cfg = WaypointConfig::with_max_steps(10);
+    cfg.goals = WaypointGoal::Frontier;
+    let mut ex = WaypointExecutor::new(cfg);
+    ex.blacklist = vec![false; map.len()];
+    ex.map = Some(map);
+    let pose = Pose::new(at[0], at[1], 0.0);
+    ex.set_goal([6.0, 0.0], &pose);
+    let first = ex.active.as_ref().unwrap().cell;
+    assert_eq!(first, right);
+    ex.finish(WaypointEnd::Stuck, first);
+    assert!(ex.given_up(first));
+    ex.set_goal([6.0, 0.0], &pose);
+    let map = ex.map().unwrap();
+    let second = ex.active.as_ref().unwrap().cell;
+    let (a, b) = (map.center_of(first), map.center_of(second));
+    assert!(
+        !ex.given_up(second) && map.near_target(second) && (a[0] - b[0]).hypot(a[1] - b[1]) > 0.5,
+        "{b:?}"
+    );
+    // Next to the bed, a pixel on it: the decision steps toward the bed's cell (its approach
+    // steps, no stuck check), then ends reached; the third such decision in a row without the
+    // episode ending gives the bed's region up.
+    let by_bed = Pose::new(0.05, 0.15, 0.0);
+    let bed = [0.05, 0.45];
+    for visit in 1..=3 {
+        ex.set_goal(bed, &by_bed);
+        let mut moves = Vec::new();
+        while let Some(a) = ex.next_action(&by_bed) {
+            moves.push(a);
+            assert!(moves.len() <= 10);
+        }
+        assert_eq!(moves.len() as u32, cfg.map.approach_steps, "visit {visit}");
+        assert!(moves.iter().all(|a| matches!(a, Action::MoveToward { x, z }
+            if (x - bed[0]).abs() < 0.06 && (z - bed[1]).abs() < 0.06)));
+        assert_eq!(ex.last_end(), Some(WaypointEnd::Reached));
+        let map = ex.map().unwrap();
+        let beside = map.index_of(0.05, 0.25).unwrap();
+        assert_eq!(ex.given_up(beside), visit == 3, "visit {visit}");
+    }
+    // The free-cell rule keeps no memory: a stuck decision gives nothing up.
+    let mut ex = WaypointExecutor::new(WaypointConfig::with_max_steps(10));
+    ex.blacklist = vec![false; corridor().len()];
+    ex.map = Some(corridor());
+    ex.finish(WaypointEnd::Stuck, right);
+    assert!(!ex.given_up(right));
+}

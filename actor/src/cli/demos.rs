@@ -80,6 +80,9 @@ struct Manifest {
     cells: usize,
     gamma: f64,
     waypoint_steps: u32,
+    /// `actors.waypoint_goal` (absent in directories made before the key existed: "free").
+    #[serde(default)]
+    waypoint_goal: sscnav_common::runfile::WaypointGoal,
     camera: [usize; 2],
     max_steps: u32,
     houses: String,
@@ -190,6 +193,7 @@ pub fn record(args: &Args) -> anyhow::Result<DemoStats> {
         cells: rf.map_cells(),
         gamma: rf.learner.gamma,
         waypoint_steps: k,
+        waypoint_goal: rf.actors.waypoint_goal,
         camera: [rf.actors.camera_width, rf.actors.camera_height],
         max_steps: rf.actors.max_episode_steps,
         houses: rf.houses.train.clone(),

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use super::{ActionMode, DEFAULT_WAYPOINT_STEPS, DemonstrationsSection, RunFile, RunFileError};
+use super::{ActionMode, DEFAULT_WAYPOINT_STEPS, WaypointGoal, DemonstrationsSection, RunFile, RunFileError};
 
 impl RunFile {
     /// `actors.waypoint_steps` when the run walks waypoints, `None` for one-step actions.
@@ -22,7 +22,10 @@ impl RunFile {
     pub fn setting_name(&self) -> String {
         let mut name = self.run.variant.paper_name().to_string();
         if self.actors.action_mode == ActionMode::Waypoint {
-            name += " + waypoints";
+            name += match self.actors.waypoint_goal {
+                WaypointGoal::Free => " + waypoints",
+                WaypointGoal::Frontier => " + frontier waypoints",
+            };
         }
         match &self.demonstrations {
             Some(d) if d.td_weight == 0.0 && d.pretrain_updates >= self.learner.total_updates => {

@@ -185,6 +185,31 @@ pub struct ActorsSection {
     /// `action_mode = "waypoint"`: most env steps of one decision (`K`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub waypoint_steps: Option<u32>,
+    /// `action_mode = "waypoint"`: where a chosen pixel sends the agent: `"free"` (the
+    /// reachable known-free cell nearest to it; the default, not written when so) or
+    /// `"frontier"` (the reachable frontier cell or target approach cell nearest to it, goals
+    /// the agent got stuck on given up; see `docs/waypoints.md`).
+    #[serde(default, skip_serializing_if = "WaypointGoal::is_free")]
+    pub waypoint_goal: WaypointGoal,
+}
+
+/// Where a waypoint decision's pixel sends the agent (`actors.waypoint_goal`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WaypointGoal {
+    /// The reachable known-free cell nearest to the pixel.
+    #[default]
+    Free,
+    /// The reachable frontier cell (free, next to unknown) or cell next to a seen target
+    /// nearest to the pixel; regions of goals the agent got stuck on are given up.
+    Frontier,
+}
+
+impl WaypointGoal {
+    /// Whether it is the default (`"free"`).
+    pub fn is_free(&self) -> bool {
+        *self == WaypointGoal::Free
+    }
 }
 
 /// What a chosen action pixel does (`actors.action_mode`).
@@ -549,6 +574,13 @@ impl RunFile {
             }
             (ActionMode::Waypoint, Some(k)) if !(1..=500).contains(&k) => {
                 return bad("actors.waypoint_steps", k.to_string(), "1..=500");
+            }
+            (ActionMode::Step, _) if !a.waypoint_goal.is_free() => {
+                return bad(
+                    "actors.waypoint_goal",
+                    "\"frontier\"".into(),
+                    "nothing with actors.action_mode = \"step\" (only \"waypoint\" uses it)",
+                );
             }
             (ActionMode::Waypoint, _) if self.run.variant == Variant::Sa => {
                 return bad(

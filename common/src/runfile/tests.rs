@@ -406,6 +406,16 @@ fn waypoint_actions_and_demonstrations_are_checked_and_round_trip() {
     assert_eq!(rf.waypoint_steps(), Some(8));
     assert_eq!(rf.demonstrations.as_ref().unwrap().pretrain_updates, 100);
     assert_eq!(RunFile::parse(&rf.to_toml(), p()).unwrap(), rf);
+    // Free-cell goals are the default and are not written; frontier goals round-trip.
+    assert_eq!(rf.actors.waypoint_goal, WaypointGoal::Free);
+    assert!(!rf.to_toml().contains("waypoint_goal"));
+    let fr = RunFile::parse(
+        &both.replace("waypoint_steps = 8", "waypoint_steps = 8\nwaypoint_goal = \"frontier\""),
+        p(),
+    )
+    .unwrap();
+    assert_eq!(fr.actors.waypoint_goal, WaypointGoal::Frontier);
+    assert_eq!(RunFile::parse(&fr.to_toml(), p()).unwrap(), fr);
     for (text, key) in [
         (
             EXAMPLE.replace(
@@ -413,6 +423,17 @@ fn waypoint_actions_and_demonstrations_are_checked_and_round_trip() {
                 "weights_poll_steps = 10\nwaypoint_steps = 8",
             ),
             "actors.waypoint_steps",
+        ),
+        (
+            EXAMPLE.replace(
+                "weights_poll_steps = 10",
+                "weights_poll_steps = 10\nwaypoint_goal = \"frontier\"",
+            ),
+            "actors.waypoint_goal",
+        ),
+        (
+            wp.replace("waypoint_steps = 8", "waypoint_steps = 8\nwaypoint_goal = \"nearest\""),
+            "waypoint_goal",
         ),
         (
             EXAMPLE.replace(
@@ -511,4 +532,23 @@ fn the_setting_name_tells_runs_of_one_variant_apart() {
         "SSCNav + waypoints (behaviour cloning)"
     );
     assert_eq!(name("waypoint/sscnav-wp-s1.toml"), "SSCNav + waypoints");
+    assert_eq!(
+        name("frontier-waypoint/sscnav-dqfd-s1.toml"),
+        "SSCNav + frontier waypoints + demonstrations"
+    );
+}
+
+#[test]
+fn the_frontier_waypoint_run_differs_from_the_free_one_in_its_goals_k_and_demonstrations() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+    let load = |n: &str| RunFile::load(&dir.join(n)).unwrap();
+    let free = load("waypoint/sscnav-dqfd-s1.toml");
+    let mut fr = load("frontier-waypoint/sscnav-dqfd-s1.toml");
+    assert_eq!(fr.actors.waypoint_goal, WaypointGoal::Frontier);
+    assert_eq!(fr.waypoint_steps(), Some(20));
+    fr.actors.waypoint_goal = WaypointGoal::Free;
+    fr.actors.waypoint_steps = free.actors.waypoint_steps;
+    fr.run.name = free.run.name.clone();
+    fr.demonstrations.as_mut().unwrap().dir = free.demonstrations.as_ref().unwrap().dir.clone();
+    assert_eq!(fr, free);
 }
