@@ -130,6 +130,42 @@ pub fn default_prefix(run_name: &str, run_dir: &Path) -> anyhow::Result<RunPrefi
     RunPrefix::new(&s).with_context(|| format!("prefix derived from run name {run_name:?}"))
 }
 
+/// A scratch directory of one command (`launch bench`, `bench-bridge`) under the system's
+/// temporary directory, removed when dropped — on every way out, errors included — unless
+/// [`keep`](Self::keep) was called.
+#[derive(Debug)]
+pub struct ScratchDir {
+    path: PathBuf,
+    keep: bool,
+}
+
+impl ScratchDir {
+    /// `<temp>/<name>-<pid>` (not created; the command makes what it needs in it).
+    pub fn new(name: &str) -> anyhow::Result<ScratchDir> {
+        let path = absolute(&std::env::temp_dir().join(format!("{name}-{}", std::process::id())))?;
+        Ok(ScratchDir { path, keep: false })
+    }
+
+    /// Its path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Keep it when dropped (its logs are wanted); returns the path.
+    pub fn keep(&mut self) -> &Path {
+        self.keep = true;
+        &self.path
+    }
+}
+
+impl Drop for ScratchDir {
+    fn drop(&mut self) {
+        if !self.keep {
+            let _ = std::fs::remove_dir_all(&self.path);
+        }
+    }
+}
+
 /// `p` made absolute against the working directory (no symlink resolution; the directory
 /// need not exist).
 pub fn absolute(p: &Path) -> anyhow::Result<PathBuf> {
@@ -272,6 +308,26 @@ impl Drop for DirLock {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_scratch_directory_goes_on_every_way_out_unless_kept() {
+        let made = |name: &str| -> anyhow::Result<PathBuf> {
+            let s = ScratchDir::new(name)?;
+            std::fs::create_dir_all(s.path().join("run"))?;
+            std::fs::write(s.path().join("run/log"), "x")?;
+            let p = s.path().to_path_buf();
+            anyhow::bail!("failed after writing into {}", p.display())
+        };
+        let err = made("sscnav-scratch-test").unwrap_err().to_string();
+        let path = PathBuf::from(err.rsplit(' ').next().unwrap());
+        assert!(!path.exists(), "{} left behind", path.display());
+        let mut kept = ScratchDir::new("sscnav-scratch-kept").unwrap();
+        std::fs::create_dir_all(kept.path()).unwrap();
+        let p = kept.keep().to_path_buf();
+        drop(kept);
+        assert!(p.is_dir());
+        std::fs::remove_dir_all(p).unwrap();
+    }
 
     #[test]
     fn default_prefixes_are_stable_valid_and_differ_by_directory() {

@@ -662,3 +662,39 @@ fn a_failed_episode_file_write_leaves_no_temporary_file() {
     assert!(stderr(&o).contains("eps.json"), "{}", stderr(&o));
     assert!(!dir.join("eps.json.tmp").exists());
 }
+
+#[test]
+fn a_failed_served_evaluation_leaves_no_shared_memory_file() {
+    let dir = temp_dir("integrity-served-litter").unwrap();
+    let file = episodes(&dir, "one.json", 1, |_| {});
+    let prefix = format!("litter-{}", std::process::id());
+    let o = run_bin(
+        "actor",
+        &[
+            "eval",
+            "--agent",
+            "frontier-confidence",
+            "--served-by",
+            "nobody",
+            "--prefix",
+            &prefix,
+            "--episodes",
+            s(&file),
+            "--out",
+            s(&dir.join("out")),
+            "--width",
+            "40",
+            "--height",
+            "30",
+            "--max-steps",
+            "20",
+            "--quiet",
+        ],
+    )
+    .unwrap();
+    let e = stderr(&o);
+    assert!(!o.status.success() && e.contains("completion server"), "{e}");
+    let p = sscnav_common::ipc::RunPrefix::new(&prefix).unwrap();
+    let left = sscnav_common::ipc::node::run_files(&p).unwrap();
+    assert!(left.is_empty(), "files of prefix {prefix} left: {left:?}");
+}

@@ -127,7 +127,9 @@ impl DemoStats {
 
 /// Run `actor demos`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let stats = record(&args)?;
+    let recorded = record(&args);
+    args.guide.clean_up_served();
+    let stats = recorded?;
     let n = stats.episodes.max(1) as f64;
     println!(
         "| planner | episodes | success | SPL | decisions | env steps / decision | agreement |"

@@ -100,7 +100,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if sscnav_common::ipc::die_with_supervisor() {
         anyhow::bail!("the process that started this evaluation has ended: not starting");
     }
-    let (summary, out) = evaluate_args(args)?;
+    let guide = args.guide.clone();
+    let evaluated = evaluate_args(args);
+    // Every node of this process is dropped by now (the agents lived in `evaluate_args`).
+    guide.clean_up_served();
+    let (summary, out) = evaluated?;
     println!("{}", summary.table.markdown());
     let (stops, false_stops) = crate::eval::results::false_stops(&summary.results);
     println!(

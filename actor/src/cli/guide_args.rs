@@ -146,6 +146,24 @@ impl GuideArgs {
         Ok(s)
     }
 
+    /// After a command that asked a served completion (`--served-by`): the shared-memory
+    /// files of `--prefix` when no process of it is left (the server was never there, or has
+    /// gone), so a failed evaluation leaves nothing in `/dev/shm`; a running server's files
+    /// stay.
+    pub fn clean_up_served(&self) {
+        if self.served_by.is_none() {
+            return;
+        }
+        let Ok(prefix) = RunPrefix::new(self.prefix.as_deref().unwrap_or_default()) else {
+            return;
+        };
+        match sscnav_common::ipc::node::remove_run_files_if_unused(&prefix) {
+            Ok(n) if n > 0 => tracing::debug!("removed {n} file(s) of prefix {}", prefix.as_str()),
+            Ok(_) => {}
+            Err(e) => tracing::warn!("cleaning up prefix {}: {e}", prefix.as_str()),
+        }
+    }
+
     /// A guided agent of this kind.
     pub fn agent(&self, kind: Guidance) -> anyhow::Result<FrontierAgent> {
         let map_cfg = MapConfig::default_preset();

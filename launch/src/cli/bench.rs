@@ -28,7 +28,7 @@ use sscnav_common::runfile::RunFile;
 use crate::cli::train::ActorCompletion;
 use crate::probe::Latency;
 use crate::progress::{Sample, read_samples};
-use crate::rundir::{absolute, resolved_run_file, write_atomic};
+use crate::rundir::{ScratchDir, resolved_run_file, write_atomic};
 
 /// Arguments of `launch bench`.
 #[derive(Debug, clap::Args)]
@@ -406,9 +406,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             base.completion.weights.display()
         );
     }
-    let scratch = absolute(
-        &std::env::temp_dir().join(format!("sscnav-launch-bench-{}", std::process::id())),
-    )?;
+    let mut scratch = ScratchDir::new("sscnav-launch-bench")?;
     if args.actors.is_empty() || args.actor_completion.is_empty() {
         anyhow::bail!("--actors and --actor-completion need at least one value each");
     }
@@ -431,7 +429,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 mode.as_str(),
                 args.seconds
             );
-            match measure(&args, &base, n, mode, &scratch) {
+            match measure(&args, &base, n, mode, scratch.path()) {
                 Ok(r) => {
                     tracing::info!(
                         "{}: {:.1} env steps/s, {:.3} updates/s",
@@ -467,19 +465,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         table(&rows)
     );
     println!("{text}");
-    if let Some(out) = &args.out {
-        std::fs::write(out, &text).with_context(|| format!("writing {}", out.display()))?;
-    }
     if args.keep {
-        println!("run directories kept in {}", scratch.display());
+        println!("run directories kept in {}", scratch.keep().display());
     } else if failure.is_some() {
         // The failed row's error points at its logs: they stay.
         eprintln!(
             "a row failed: its run directory (logs) is kept in {}",
-            scratch.display()
+            scratch.keep().display()
         );
-    } else {
-        let _ = std::fs::remove_dir_all(&scratch);
+    }
+    if let Some(out) = &args.out {
+        write_atomic(out, &text)?;
     }
     match failure {
         Some(e) => Err(e),

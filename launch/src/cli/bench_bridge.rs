@@ -292,7 +292,8 @@ fn measure(
 
 /// Run the benchmark and print its table.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let tmp = std::env::temp_dir().join(format!("sscnav-bench-bridge-{}", std::process::id()));
+    let scratch = crate::rundir::ScratchDir::new("sscnav-bench-bridge")?;
+    let tmp = scratch.path().to_path_buf();
     std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
     let states_file = match &args.states {
         Some(p) => p.clone(),
@@ -421,6 +422,5 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(p) = &args.out {
         crate::rundir::write_atomic(p, &table)?;
     }
-    let _ = std::fs::remove_dir_all(&tmp);
     Ok(())
 }
