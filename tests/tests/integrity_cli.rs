@@ -596,6 +596,52 @@ const PROBES: &[(&str, &str, &[&str], &[&str])] = &[
         ],
         &["--test-epsilon", "finite"],
     ),
+    (
+        "episode-view guide option for the plain frontier agent",
+        "actor",
+        &[
+            "episode-view",
+            "--agent",
+            "frontier",
+            "--guide-weight",
+            "2",
+            "--episodes",
+            TEST_FILE,
+            "--out",
+            "@/o",
+        ],
+        &["--guide-weight", "frontier"],
+    ),
+    (
+        "episode-view weights for a planner",
+        "actor",
+        &[
+            "episode-view",
+            "--agent",
+            "frontier-confidence",
+            "--weights",
+            "w.safetensors",
+            "--episodes",
+            TEST_FILE,
+            "--out",
+            "@/o",
+        ],
+        &["--weights", "--agent dqn"],
+    ),
+    (
+        "episode-view unknown agent",
+        "actor",
+        &[
+            "episode-view",
+            "--agent",
+            "bogus",
+            "--episodes",
+            TEST_FILE,
+            "--out",
+            "@/o",
+        ],
+        &["bogus", "frontier-confidence", "oracle"],
+    ),
 ];
 
 #[test]

@@ -103,6 +103,39 @@ fn action_text(a: Option<Action>) -> String {
 
 /// Run `actor episode-view`.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let viewed = view(&args);
+    args.guide.clean_up_served();
+    viewed
+}
+
+/// Refuse options the agent would ignore, before any house is built.
+fn check_args(args: &Args) -> anyhow::Result<()> {
+    if !crate::agents::EVAL_AGENTS.contains(&args.agent.as_str()) {
+        anyhow::bail!(
+            "unknown agent '{}', expected one of: {}",
+            args.agent,
+            crate::agents::EVAL_AGENTS.join(", ")
+        );
+    }
+    if args.agent != "dqn" {
+        for (name, given) in [
+            ("--epsilon", args.epsilon != 0.0),
+            ("--weights", args.weights.is_some()),
+            ("--run-file", args.run_file.is_some()),
+        ] {
+            if given {
+                anyhow::bail!(
+                    "{name} is for --agent dqn (not {}): leave it out",
+                    args.agent
+                );
+            }
+        }
+    }
+    args.guide.check_used_by(&args.agent)
+}
+
+fn view(args: &Args) -> anyhow::Result<()> {
+    check_args(args)?;
     let mut agent: Box<dyn crate::agents::Agent> = if let Some(kind) =
         super::guide_args::GuideArgs::guidance(&args.agent)
     {
@@ -117,8 +150,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             weights,
         };
         Box::new(spec.evaluation_agent(args.epsilon)?)
-    } else if args.epsilon != 0.0 {
-        anyhow::bail!("--epsilon is for --agent dqn (not {})", args.agent);
     } else {
         make_agent(&args.agent)?
     };
