@@ -51,6 +51,7 @@ impl DemoSet {
                 dir.display()
             );
         }
+        demos::check_manifest(&dir, rf).with_context(|| "run file demonstrations.dir")?;
         let mut all = Vec::new();
         for p in &shards {
             let s = demos::read_shard(p)?;

@@ -169,9 +169,107 @@ pub fn list_shards(dir: &Path) -> Result<Vec<PathBuf>, DemosError> {
     Ok(out)
 }
 
+/// Check that the demonstrations in `dir` were recorded for run file `rf` (read at `path`):
+/// its `manifest.json` must name the run's variant, map cells, γ, `K`, waypoint goals, camera,
+/// step limit, training houses and semantics. A mismatch is refused naming the field, the
+/// run file's value and the directory's (transitions of another executor or discount would
+/// teach the Q network the wrong values in silence).
+pub fn check_manifest(dir: &Path, rf: &crate::runfile::RunFile) -> Result<(), DemosError> {
+    let path = dir.join("manifest.json");
+    let text = std::fs::read_to_string(&path).map_err(|source| DemosError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    let m: serde_json::Value = serde_json::from_str(&text).map_err(|e| DemosError::Corrupt {
+        path: path.clone(),
+        detail: format!("not JSON: {e}"),
+    })?;
+    let goal = serde_json::to_value(rf.actors.waypoint_goal).unwrap_or_default();
+    let expected: [(&str, serde_json::Value, Option<serde_json::Value>); 10] = [
+        ("variant", rf.run.variant.paper_name().into(), None),
+        ("cells", rf.map_cells().into(), None),
+        ("gamma", rf.learner.gamma.into(), None),
+        ("waypoint_steps", rf.waypoint_steps().into(), None),
+        // Directories recorded before the key existed walked free-cell goals.
+        ("waypoint_goal", goal, Some("free".into())),
+        (
+            "camera",
+            serde_json::json!([rf.actors.camera_width, rf.actors.camera_height]),
+            None,
+        ),
+        ("max_steps", rf.actors.max_episode_steps.into(), None),
+        ("houses", rf.houses.train.clone().into(), None),
+        ("house_size", rf.houses.size.to_string().into(), None),
+        ("segmentation", format!("{:?}", rf.run.segmentation).into(), None),
+    ];
+    for (key, want, absent) in expected {
+        let found = match (m.get(key), absent) {
+            (Some(v), _) => v.clone(),
+            (None, Some(d)) => d,
+            (None, None) => serde_json::Value::Null,
+        };
+        let same = match (found.as_f64(), want.as_f64()) {
+            (Some(a), Some(b)) => a == b,
+            _ => found == want,
+        };
+        if !same {
+            return Err(DemosError::Corrupt {
+                path,
+                detail: format!(
+                    "{key} is {found} but the run file has {want}: these demonstrations were recorded for another setting (record them with `actor demos --run-file` of this run)"
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_manifest_of_another_setting_is_refused_naming_the_field() {
+        let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+        let fr = crate::runfile::RunFile::load(&configs.join("frontier-waypoint/sscnav-dqfd-s1.toml"))
+            .unwrap();
+        let free =
+            crate::runfile::RunFile::load(&configs.join("waypoint/sscnav-dqfd-s1.toml")).unwrap();
+        let dir = std::env::temp_dir().join(format!("sscnav-demos-manifest-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let manifest = serde_json::json!({
+            "format": "sscnav-demos-v1", "variant": "SSCNav", "cells": 64, "gamma": 0.99,
+            "waypoint_steps": 20, "waypoint_goal": "frontier", "camera": [160, 120],
+            "max_steps": 500, "houses": "0..10000", "house_size": "default", "run_seed": 7,
+            "planner": "frontier-confidence", "shard_episodes": 25, "segmentation": "Gt",
+            "completion": ""
+        });
+        let write = |m: &serde_json::Value| {
+            std::fs::write(dir.join("manifest.json"), m.to_string()).unwrap();
+        };
+        let refusal = |rf: &crate::runfile::RunFile| {
+            check_manifest(&dir, rf).err().map(|e| e.to_string()).unwrap_or_default()
+        };
+        write(&manifest);
+        check_manifest(&dir, &fr).unwrap();
+        // Another run seed is fine (seeds of one row may share demonstrations); another K,
+        // γ or executor is not.
+        let e = refusal(&free);
+        assert!(e.contains("waypoint_steps is 20") && e.contains("10"), "{e}");
+        let mut m = manifest.clone();
+        m["gamma"] = 0.9.into();
+        write(&m);
+        assert!(refusal(&fr).contains("gamma is 0.9"), "{}", refusal(&fr));
+        // A directory from before the key: free-cell goals.
+        let mut m = manifest.clone();
+        m.as_object_mut().unwrap().remove("waypoint_goal");
+        write(&m);
+        let e = refusal(&fr);
+        assert!(e.contains("waypoint_goal is \"free\"") && e.contains("\"frontier\""), "{e}");
+        std::fs::remove_file(dir.join("manifest.json")).unwrap();
+        assert!(refusal(&fr).contains("manifest.json"), "{}", refusal(&fr));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     fn record(seq: u64, len: usize) -> DemoRecord {
         DemoRecord {
