@@ -5,15 +5,30 @@ use std::sync::Once;
 static LOGGING: Once = Once::new();
 
 /// Install the `tracing` subscriber once (`RUST_LOG` filters, default `info`, to stderr).
+///
+/// Colour codes only on a terminal: stderr piped to a file or another program gets plain
+/// text (a log a `grep` or a log shipper can read), and `NO_COLOR` set to anything non-empty
+/// turns them off on a terminal too ([`log_colours`]).
 pub fn init_logging() {
     LOGGING.call_once(|| {
         let filter = tracing_subscriber::EnvFilter::try_from_default_env()
             .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+        let ansi = log_colours(
+            std::io::IsTerminal::is_terminal(&std::io::stderr()),
+            std::env::var_os("NO_COLOR").as_deref(),
+        );
         let _ = tracing_subscriber::fmt()
             .with_env_filter(filter)
             .with_writer(std::io::stderr)
+            .with_ansi(ansi)
             .try_init();
     });
+}
+
+/// Whether log lines carry ANSI colour codes: only when the output is a terminal and
+/// `NO_COLOR` (<https://no-color.org>) is unset or empty.
+pub fn log_colours(is_terminal: bool, no_color: Option<&std::ffi::OsStr>) -> bool {
+    is_terminal && no_color.is_none_or(|v| v.is_empty())
 }
 
 /// Fix the number of compute threads of this process and return it.
@@ -135,7 +150,18 @@ pub fn thread_cpu_seconds() -> f64 {
 
 #[cfg(test)]
 mod tests {
-    use super::thread_cpu_seconds;
+    use super::{log_colours, thread_cpu_seconds};
+    use std::ffi::OsStr;
+
+    /// Colour only on a terminal, and never with a non-empty `NO_COLOR`.
+    #[test]
+    fn logs_are_coloured_only_on_a_terminal_without_no_color() {
+        assert!(log_colours(true, None));
+        assert!(log_colours(true, Some(OsStr::new(""))));
+        assert!(!log_colours(true, Some(OsStr::new("1"))));
+        assert!(!log_colours(false, None));
+        assert!(!log_colours(false, Some(OsStr::new(""))));
+    }
 
     /// The thread's CPU clock grows with work done and not with time spent asleep.
     #[test]
