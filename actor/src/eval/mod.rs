@@ -284,6 +284,18 @@ pub fn evaluate_with(
     cfg: &EvalConfig,
     factory: &AgentFactory<'_>,
 ) -> Result<EvalSummary, EvalError> {
+    evaluate_frames(cfg, factory, false)
+}
+
+/// [`evaluate_with`], the agents' frames rendered in colour too when `colour` (an agent that
+/// reads colour, such as a Python policy given the environments' observations). Colour
+/// changes no result: the environment, the stop checker and ground-truth semantics read
+/// depth and instance ids only (estimated semantics render colour whatever `colour` says).
+pub fn evaluate_frames(
+    cfg: &EvalConfig,
+    factory: &AgentFactory<'_>,
+    colour: bool,
+) -> Result<EvalSummary, EvalError> {
     if cfg.width == 0 || cfg.height == 0 {
         return Err(EvalError::Config(format!(
             "camera size {}x{} must be positive",
@@ -292,7 +304,7 @@ pub fn evaluate_with(
     }
     let mut env_cfg = EnvConfig::new(cfg.width, cfg.height);
     env_cfg.max_steps = cfg.max_steps;
-    env_cfg.render_rgb = cfg.semantics.needs_rgb();
+    env_cfg.render_rgb = colour || cfg.semantics.needs_rgb();
     let episodes = load_and_check(&cfg.episodes, cfg.limit, &env_cfg)?;
     let semantics = cfg
         .semantics
