@@ -159,6 +159,47 @@ def test_evaluator_equals_actor_eval():
         print("evaluator: a Python policy evaluated twice gives the same results.jsonl; resumes")
 
 
+class Pattern:
+    """A deterministic policy that walks a fixed pattern of sparse moves and never stops."""
+
+    name = "pattern"
+    moves = [0, 0, 0, 1, 0, 0, 7, 0, 2, 0, 0, 6]
+
+    def reset(self, start=None):
+        self.t = 0
+
+    def act(self, obs):
+        self.t += 1
+        return self.moves[(self.t - 1) % len(self.moves)]
+
+
+def test_env_with_stop_checker_matches_the_evaluator():
+    """`ObjectNavEnv(stop_checker=True)` plays an episode as `evaluate` does: the same steps,
+    success, SPL, path length and stop reason, episode by episode."""
+    with tempfile.TemporaryDirectory() as d:
+        sscnav.evaluate(Pattern(), episodes=TEST, out=d, limit=4, max_steps=60)
+        rows = [json.loads(l) for l in (Path(d) / "results.jsonl").read_text().splitlines()]
+    env = sscnav.ObjectNavEnv(episodes=TEST, max_steps=60, stop_checker=True)
+    reasons = set()
+    for row in rows:
+        # The evaluator ran the file's first 4 episodes house by house: find this one's index.
+        index = next(i for i in range(4)
+                     if env.reset(options={"episode_index": i})[1]["episode_id"] == row["episode_id"])
+        obs, info = env.reset(options={"episode_index": index})
+        policy, done = Pattern(), False
+        policy.reset()
+        while not done:
+            obs, _, term, trunc, info = env.step(policy.act(obs))
+            done = term or trunc
+        reasons.add(info["stop_reason"])
+        for key in ("steps", "success", "collisions", "stop_reason"):
+            assert info[key] == row[key], (key, info[key], row)
+        for key in ("spl", "path_length", "geodesic_distance"):
+            assert abs(info[key] - row[key]) < 1e-5, (key, info[key], row)
+    print(f"stop checker: ObjectNavEnv(stop_checker=True) == evaluate on {len(rows)} episodes "
+          f"(stop reasons {sorted(reasons)})")
+
+
 def test_bad_arguments_raise_clear_exceptions():
     raises(ValueError, "'unicorn'", sscnav.ObjectNavEnv, categories=["bed", "unicorn"], **SMALL)
     raises(FileNotFoundError, "no-such.json", sscnav.ObjectNavEnv, episodes="no-such.json")
