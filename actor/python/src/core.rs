@@ -8,9 +8,11 @@
 //! episode, and its observation written into caller-owned buffers ([`Slot`]), so a batch
 //! of cores fills one array per observation key ([`Batch`]).
 //!
-//! Actions are the project's [`Action`]s as a discrete space of [`NUM_ACTIONS`]: `k` in
-//! `0..8` is the /SA sparse action `Sparse(k)` (turn right `k · 45°`, move forward 0.25 m),
-//! [`STOP`] (8) is `Stop`. With `stop_checker` on, the project's stop checker runs before
+//! Actions are the project's [`Action`]s as a discrete space ([`ActionSet`]): by default
+//! [`NUM_ACTIONS`], where `k` in `0..8` is the /SA sparse action `Sparse(k)` (turn right
+//! `k · 45°`, move forward 0.25 m) and [`STOP`] (8) is `Stop`; or the paper's spatial action
+//! map, a pixel of the 64 × 64 egocentric map (`row · 64 + col`, row 0 farthest ahead, as in
+//! the `egomap` observation) the agent turns toward and moves ≤ 0.25 m to, and `64²` stop. With `stop_checker` on, the project's stop checker runs before
 //! each action from the current pose, exactly as `actor eval`'s runner does, and replaces
 //! the action with `Stop` when it says stop.
 
@@ -21,7 +23,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sscnav_common::geom::{Pose, wrap_angle};
 use sscnav_common::labels::{Category, TARGETS, UNKNOWN_CHANNEL};
-use sscnav_common::mapping::{EgoMapper, MapConfig, PixelLabels, TopDownMap};
+use sscnav_common::mapping::{AgentWindow, EgoMapper, MapConfig, PixelLabels, TopDownMap};
 use sscnav_common::scene::{HouseId, HouseSize};
 use sscnav_common::task::{
     Action, Env, EnvConfig, Episode, EpisodeFile, Observation, SamplerConfig, Split,
@@ -38,6 +40,70 @@ pub const STOP: i64 = 8;
 pub const HOUSES_KEPT: usize = 4;
 /// Episodes sampled from a split before a category filter gives up.
 const SAMPLE_TRIES: usize = 200;
+
+/// The discrete action space of an environment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActionSet {
+    /// `Sparse(k)` for `k` in `0..8`, then stop (/SA).
+    Sparse,
+    /// A pixel of the egocentric map's window (`MoveToward` its centre), then stop (SSCNav).
+    Spatial,
+}
+
+impl ActionSet {
+    /// The set named `"sparse"` or `"spatial"`.
+    pub fn parse(name: &str) -> Result<ActionSet, CoreError> {
+        match name {
+            "sparse" => Ok(ActionSet::Sparse),
+            "spatial" => Ok(ActionSet::Spatial),
+            other => Err(CoreError::Value(format!(
+                "unknown actions '{other}': expected 'sparse' (8 moves + stop) or 'spatial' (a pixel of the 64 × 64 map + stop)"
+            ))),
+        }
+    }
+
+    /// Number of actions, the stop action included.
+    pub fn len(self) -> i64 {
+        self.stop() + 1
+    }
+
+    /// Always false: every set has at least the stop action.
+    pub fn is_empty(self) -> bool {
+        false
+    }
+
+    /// The index of the stop action (the last one).
+    pub fn stop(self) -> i64 {
+        match self {
+            ActionSet::Sparse => STOP,
+            ActionSet::Spatial => (MapConfig::default_preset().cells.pow(2)) as i64,
+        }
+    }
+
+    /// The project's action of index `action` taken at `pose`.
+    pub fn decode(self, action: i64, pose: &Pose) -> Result<Action, CoreError> {
+        let stop = self.stop();
+        match (self, action) {
+            (_, a) if a == stop => Ok(Action::Stop),
+            (ActionSet::Sparse, 0..=7) => Ok(Action::Sparse(action as u8)),
+            (ActionSet::Spatial, a) if (0..stop).contains(&a) => {
+                let cfg = MapConfig::default_preset();
+                let (row, col) = (a as usize / cfg.cells, a as usize % cfg.cells);
+                let [x, z] = AgentWindow::new(pose, &cfg).cell_center_world(row, col);
+                Ok(Action::MoveToward { x, z })
+            }
+            (ActionSet::Sparse, _) => Err(CoreError::Value(format!(
+                "action {action} out of range: expected an integer in 0..{NUM_ACTIONS} \
+                 (k in 0..8: turn right k·45° and move 0.25 m; {STOP}: stop)"
+            ))),
+            (ActionSet::Spatial, _) => Err(CoreError::Value(format!(
+                "action {action} out of range: expected an integer in 0..{} (row · 64 + col of \
+                 the 64 × 64 egocentric map, row 0 farthest ahead; {stop}: stop)",
+                stop + 1
+            ))),
+        }
+    }
+}
 
 /// What went wrong, by the Python exception it becomes.
 #[derive(Debug, thiserror::Error)]
@@ -82,6 +148,8 @@ pub struct Settings {
     pub stop_checker: bool,
     /// Target categories to keep (empty: all seven).
     pub categories: Vec<Category>,
+    /// The action space.
+    pub actions: ActionSet,
 }
 
 /// What every core of one setting shares (read-only).
@@ -458,25 +526,13 @@ impl Core {
         Ok(())
     }
 
-    /// The project's action of a discrete action index.
-    pub fn decode_action(action: i64) -> Result<Action, CoreError> {
-        match action {
-            0..=7 => Ok(Action::Sparse(action as u8)),
-            STOP => Ok(Action::Stop),
-            _ => Err(CoreError::Value(format!(
-                "action {action} out of range: expected an integer in 0..{NUM_ACTIONS} \
-                 (k in 0..8: turn right k·45° and move 0.25 m; {STOP}: stop)"
-            ))),
-        }
-    }
-
     /// Take one action (see the [module documentation](self)).
     pub fn step(&mut self, action: i64) -> Result<Step, CoreError> {
         self.check_open()?;
-        let mut act = Self::decode_action(action)?;
         let Some(run) = self.run.as_mut() else {
             return Err(CoreError::State("step() before reset()".into()));
         };
+        let mut act = self.world.settings.actions.decode(action, &run.obs.pose)?;
         if run.info.stop_reason.is_some() {
             return Err(CoreError::State(format!(
                 "step() after episode '{}' ended: call reset()",

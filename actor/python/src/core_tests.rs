@@ -15,6 +15,7 @@ fn settings(episodes: Episodes) -> Settings {
         egomap: true,
         stop_checker: false,
         categories: Vec::new(),
+        actions: ActionSet::Sparse,
     }
 }
 
@@ -135,4 +136,25 @@ fn categories_filter_file_and_split_episodes() {
     assert_eq!(info.category, "bed");
     assert!(info.episode_id.starts_with("val-"), "{}", info.episode_id);
     assert!(info.scene_id.starts_with("proc_100"), "{}", info.scene_id);
+}
+
+/// The spatial action set: the pixel straight ahead moves the agent forward (where nothing
+/// blocks), the last index stops, others are refused naming the range.
+#[test]
+fn spatial_actions_walk_toward_a_map_pixel() {
+    let mut s = settings(Episodes::File(TEST_FILE.into()));
+    s.actions = ActionSet::Spatial;
+    let mut c = Core::new(World::new(s).unwrap()).unwrap();
+    c.reset(Some(2), Some(0)).unwrap();
+    let ahead = 10 * 64 + 32; // row 10 (2 m ahead), the column right of the centre line
+    let step = c.step(ahead).unwrap();
+    let b = obs(&c);
+    if step.info.collisions == 0 {
+        assert!((b.gps[0] - 0.25).abs() < 0.01 && b.gps[1].abs() < 0.02, "{:?}", b.gps);
+    }
+    let e = c.step(64 * 64 + 1).unwrap_err().to_string();
+    assert!(e.contains("0..4097") && e.contains("4096: stop"), "{e}");
+    assert!(c.step(64 * 64).unwrap().terminated);
+    assert_eq!(ActionSet::parse("spatial").unwrap().len(), 4097);
+    assert!(ActionSet::parse("teleport").unwrap_err().to_string().contains("'teleport'"));
 }

@@ -54,6 +54,26 @@ def test_check_env_passes():
           f"{info['geodesic_distance']:.2f} m)")
 
 
+def test_spatial_action_map():
+    env = sscnav.ObjectNavEnv(actions="spatial", **SMALL)
+    assert env.action_space.n == 64 * 64 + 1 and env.stop_action == 64 * 64
+    check_env(env, skip_render_check=True)
+    env = sscnav.ObjectNavEnv(actions="spatial", **SMALL)
+    obs, info = env.reset(seed=2, options={"episode_index": 0})
+    obs, r, term, trunc, info = env.step(10 * 64 + 32)  # 2 m straight ahead
+    if info["collisions"] == 0:
+        assert abs(obs["gps"][0] - 0.25) < 0.01 and abs(obs["gps"][1]) < 0.02, obs["gps"]
+    raises(ValueError, "4096: stop", env.step, 4097)
+    obs, r, term, trunc, info = env.step(env.stop_action)
+    assert term and info["stop_reason"] == "agent"
+    with tempfile.TemporaryDirectory() as d:
+        r = sscnav.evaluate(lambda obs: 64 * 64, episodes=TEST, out=d, limit=2, actions="spatial",
+                            name="stop-at-once")
+        rows = [json.loads(l) for l in (Path(d) / "results.jsonl").read_text().splitlines()]
+        assert all(row["steps"] == 1 for row in rows), rows
+    print("spatial actions: check_env passes, a pixel ahead moves forward, 4096 stops")
+
+
 def _rollout(env, seed, steps=25):
     obs, info = env.reset(seed=seed)
     frames, infos = [obs], [info]

@@ -63,16 +63,12 @@ def _settings(**kw: Any) -> Dict[str, Any]:
     return kw
 
 
-def _action(action: Any) -> int:
+def _action(action: Any, n: int) -> int:
     a = np.asarray(action)
     if a.shape != ():
-        raise ValueError(
-            f"action has shape {a.shape}: expected one int in 0..{_sscnav.NUM_ACTIONS}"
-        )
+        raise ValueError(f"action has shape {a.shape}: expected one int in 0..{n}")
     if not np.issubdtype(a.dtype, np.integer):
-        raise TypeError(
-            f"action {action!r} is {a.dtype}: expected an int in 0..{_sscnav.NUM_ACTIONS}"
-        )
+        raise TypeError(f"action {action!r} is {a.dtype}: expected an int in 0..{n}")
     return int(a)
 
 
@@ -98,6 +94,11 @@ class ObjectNavEnv(gym.Env):
     ``egomap`` adds the egocentric top-down map to the observations; ``stop_checker`` runs
     the project's stop checker before each action (as ``actor eval`` does), ending the
     episode when it sees the target within 1 m; ``categories`` keeps only those targets.
+    ``actions="sparse"`` (default) is ``Discrete(9)``: ``k`` in ``0..8`` turns right
+    ``k * 45`` degrees and moves 0.25 m, ``8`` stops; ``actions="spatial"`` is the paper's
+    spatial action map, ``Discrete(64 * 64 + 1)``: pixel ``row * 64 + col`` of the 64 x 64
+    egocentric window (row 0 farthest ahead, as in ``egomap``) to turn toward and move up to
+    0.25 m to, and ``4096`` stops. ``stop_action`` is the stop index of either.
 
     ``reset(seed=s)`` is deterministic: the same seed gives the same episode and, after the
     same actions, byte-identical observations. ``info`` holds ``episode_id``, ``scene_id``,
@@ -122,6 +123,7 @@ class ObjectNavEnv(gym.Env):
         egomap: bool = True,
         stop_checker: bool = False,
         categories: Optional[Sequence[str]] = None,
+        actions: str = "sparse",
         render_mode: Optional[str] = "rgb_array",
     ) -> None:
         if render_mode not in (None, "rgb_array"):
@@ -138,11 +140,13 @@ class ObjectNavEnv(gym.Env):
                 egomap=egomap,
                 stop_checker=stop_checker,
                 categories=categories,
+                actions=actions,
             )
         )
         w, h, cells = self._core.dims
+        self._num_actions, self.stop_action = self._core.actions
         self.observation_space = observation_space(w, h, cells)
-        self.action_space = spaces.Discrete(_sscnav.NUM_ACTIONS)
+        self.action_space = spaces.Discrete(self._num_actions)
         self.render_mode = render_mode
         self._seeded = False
 
@@ -165,7 +169,7 @@ class ObjectNavEnv(gym.Env):
 
     def step(self, action: Any) -> Tuple[Dict[str, np.ndarray], float, bool, bool, Dict[str, Any]]:
         """One action: ``(observation, reward, terminated, truncated, info)``."""
-        return self._core.step(_action(action))
+        return self._core.step(_action(action, self._num_actions))
 
     def render(self) -> Optional[np.ndarray]:
         """The current colour frame, ``height x width x 3`` uint8 (``None`` without a render mode)."""
@@ -229,6 +233,7 @@ class VectorEnv(gym.vector.VectorEnv):
         egomap: bool = True,
         stop_checker: bool = False,
         categories: Optional[Sequence[str]] = None,
+        actions: str = "sparse",
         render_mode: Optional[str] = "rgb_array",
     ) -> None:
         n = operator.index(n)
@@ -246,12 +251,14 @@ class VectorEnv(gym.vector.VectorEnv):
                 egomap=egomap,
                 stop_checker=stop_checker,
                 categories=categories,
+                actions=actions,
             ),
         )
         w, h, cells = self._core.dims
         self.num_envs = n
         self.single_observation_space = observation_space(w, h, cells)
-        self.single_action_space = spaces.Discrete(_sscnav.NUM_ACTIONS)
+        self._num_actions, self.stop_action = self._core.actions
+        self.single_action_space = spaces.Discrete(self._num_actions)
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
         self.render_mode = render_mode
@@ -299,7 +306,7 @@ class VectorEnv(gym.vector.VectorEnv):
                 f"actions has shape {a.shape}: expected ({self.num_envs},), one int per environment"
             )
         if not np.issubdtype(a.dtype, np.integer):
-            raise TypeError(f"actions are {a.dtype}: expected ints in 0..{_sscnav.NUM_ACTIONS}")
+            raise TypeError(f"actions are {a.dtype}: expected ints in 0..{self._num_actions}")
         obs, rew, term, trunc, infos, reset = self._core.step(np.ascontiguousarray(a, dtype=np.int64))
         info = _stack_infos(infos)
         info["autoreset"] = reset

@@ -54,6 +54,7 @@ def evaluate(
     name: Optional[str] = None,
     egomap: bool = True,
     progress: bool = False,
+    actions: str = "sparse",
 ) -> EvalResult:
     """Evaluate ``policy`` on every episode of ``episodes`` (the first ``limit``) into ``out``.
 
@@ -67,7 +68,8 @@ def evaluate(
     observation dict :class:`ObjectNavEnv` returns and returning an int action in ``0..9``;
     ``policy.reset(start)`` is called at each episode's start if it exists, with ``start`` a
     dict (``episode_id``, ``goal``, ``objectgoal``, ``seed``: the episode's seed for the
-    policy's random choices). Its name in the table is ``name``, else ``policy.name``, else
+    policy's random choices). ``actions`` is the policy's action space, as
+    :class:`ObjectNavEnv`'s (``"sparse"`` or ``"spatial"``). Its name in the table is ``name``, else ``policy.name``, else
     ``"python"``. A Python policy runs with ``jobs=1``.
 
     Raises ``FileNotFoundError`` (no episode file), ``ValueError`` (bad settings, a bad
@@ -89,5 +91,6 @@ def evaluate(
         name=name,
         egomap=egomap,
         progress=progress,
+        actions=actions,
     )
     return EvalResult(out=os.fspath(out), **d)

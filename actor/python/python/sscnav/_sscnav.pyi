@@ -23,9 +23,12 @@ class CoreEnv:
         egomap: bool = ...,
         stop_checker: bool = ...,
         categories: Optional[List[str]] = ...,
+        actions: str = ...,
     ) -> None: ...
     @property
     def dims(self) -> Tuple[int, int, int]: ...
+    @property
+    def actions(self) -> Tuple[int, int]: ...
     @property
     def num_episodes(self) -> int: ...
     def reset(
@@ -53,9 +56,12 @@ class CoreVecEnv:
         egomap: bool = ...,
         stop_checker: bool = ...,
         categories: Optional[List[str]] = ...,
+        actions: str = ...,
     ) -> None: ...
     @property
     def dims(self) -> Tuple[int, int, int]: ...
+    @property
+    def actions(self) -> Tuple[int, int]: ...
     def reset(
         self, seeds: List[Optional[int]]
     ) -> Tuple[Dict[str, np.ndarray], List[Dict[str, Any]]]: ...
@@ -97,4 +103,5 @@ def evaluate(
     name: Optional[str] = ...,
     egomap: bool = ...,
     progress: bool = ...,
+    actions: str = ...,
 ) -> Dict[str, Any]: ...

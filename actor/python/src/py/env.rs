@@ -35,7 +35,7 @@ impl CoreEnv {
     #[new]
     #[pyo3(signature = (*, episodes=None, split=None, house_size="default", semantics="ground-truth",
         segmentation_weights=None, camera=(160, 120), max_steps=500, egomap=true,
-        stop_checker=false, categories=None))]
+        stop_checker=false, categories=None, actions="sparse"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -49,6 +49,7 @@ impl CoreEnv {
         egomap: bool,
         stop_checker: bool,
         categories: Option<Vec<String>>,
+        actions: &str,
     ) -> PyResult<Self> {
         let world = world(
             py,
@@ -62,6 +63,7 @@ impl CoreEnv {
             egomap,
             stop_checker,
             categories,
+            actions,
         )?;
         let core = Core::new(world.clone()).map_err(to_py)?;
         Ok(CoreEnv {
@@ -74,6 +76,13 @@ impl CoreEnv {
     #[getter]
     fn dims(&self) -> (usize, usize, usize) {
         dims(&self.world)
+    }
+
+    /// `(number of actions, the stop action's index)`.
+    #[getter]
+    fn actions(&self) -> (i64, i64) {
+        let a = self.world.settings().actions;
+        (a.len(), a.stop())
     }
 
     /// Episodes of the file after the category filter (0 for a split).
@@ -172,7 +181,7 @@ impl CoreVecEnv {
     #[new]
     #[pyo3(signature = (n, *, threads=None, episodes=None, split=None, house_size="default",
         semantics="ground-truth", segmentation_weights=None, camera=(160, 120), max_steps=500,
-        egomap=true, stop_checker=false, categories=None))]
+        egomap=true, stop_checker=false, categories=None, actions="sparse"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -188,6 +197,7 @@ impl CoreVecEnv {
         egomap: bool,
         stop_checker: bool,
         categories: Option<Vec<String>>,
+        actions: &str,
     ) -> PyResult<Self> {
         if n == 0 {
             return Err(PyValueError::new_err("n (the number of environments) must be at least 1"));
@@ -209,6 +219,7 @@ impl CoreVecEnv {
             egomap,
             stop_checker,
             categories,
+            actions,
         )?;
         let cores = (0..n)
             .map(|_| Core::new(world.clone()))
@@ -230,6 +241,13 @@ impl CoreVecEnv {
     #[getter]
     fn dims(&self) -> (usize, usize, usize) {
         dims(&self.world)
+    }
+
+    /// `(number of actions, the stop action's index)`.
+    #[getter]
+    fn actions(&self) -> (i64, i64) {
+        let a = self.world.settings().actions;
+        (a.len(), a.stop())
     }
 
     /// Reset every environment, environment `i` with `seeds[i]` (`None` continues its

@@ -4,7 +4,7 @@
 //! `Random`, `Oracle`), which then runs in Rust exactly as `actor eval --agent NAME` does.
 
 use super::{obs_dict, semantics_spec};
-use crate::core::{Batch, Core, fill_slot};
+use crate::core::{ActionSet, Batch, fill_slot};
 use actor::agents::{Agent, EpisodeStart, Percept, make_agent};
 use actor::eval::{EvalConfig, EvalError, evaluate_frames};
 use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyRuntimeError, PyTypeError, PyValueError};
@@ -95,6 +95,7 @@ fn intern(name: &str) -> &'static str {
 /// exception or a bad action ends the episode; the evaluation then fails with it.
 struct PyAgent {
     policy: Py<PyAny>,
+    actions: ActionSet,
     name: &'static str,
     camera: (usize, usize),
     mapper: Option<EgoMapper>,
@@ -133,10 +134,10 @@ impl PyAgent {
             };
             r.extract::<i64>().map_err(|_| {
                 PyTypeError::new_err(format!(
-                    "the policy returned {}: expected an int action in 0..{} (k in 0..8: turn right k·45° and move 0.25 m; {}: stop)",
+                    "the policy returned {}: expected an int action in 0..{} ({}: stop)",
                     r.repr().map_or("?".into(), |s| s.to_string()),
-                    crate::core::NUM_ACTIONS,
-                    crate::core::STOP
+                    self.actions.len(),
+                    self.actions.stop()
                 ))
             })
         })
@@ -190,7 +191,11 @@ impl Agent for PyAgent {
         }
         match self
             .call(percept)
-            .and_then(|a| Core::decode_action(a).map_err(super::to_py))
+            .and_then(|a| {
+                self.actions
+                    .decode(a, &percept.obs.pose)
+                    .map_err(super::to_py)
+            })
         {
             Ok(a) => a,
             Err(e) => self.fail(e),
@@ -217,7 +222,7 @@ fn eval_error(e: EvalError) -> PyErr {
 #[pyfunction]
 #[pyo3(signature = (policy, *, episodes, out, limit=None, seed=0, camera=(160, 120),
     max_steps=500, jobs=1, semantics="ground-truth", segmentation_weights=None, name=None,
-    egomap=true, progress=false))]
+    egomap=true, progress=false, actions="sparse"))]
 #[allow(clippy::too_many_arguments)]
 pub fn evaluate<'py>(
     py: Python<'py>,
@@ -234,7 +239,9 @@ pub fn evaluate<'py>(
     name: Option<String>,
     egomap: bool,
     progress: bool,
+    actions: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let action_set = ActionSet::parse(actions).map_err(super::to_py)?;
     if !episodes.is_file() {
         return Err(PyFileNotFoundError::new_err(format!(
             "episode file {} does not exist (or is not a file)",
@@ -251,6 +258,11 @@ pub fn evaluate<'py>(
             "policy {} is neither callable nor has an act(obs) method (nor is an sscnav.agents handle)",
             policy.repr()?
         )));
+    }
+    if builtin.is_some() && action_set != ActionSet::Sparse {
+        return Err(PyValueError::new_err(
+            "actions= is the action space of a Python policy; the sscnav.agents handles choose their own",
+        ));
     }
     if builtin.is_none() && jobs > 1 {
         return Err(PyValueError::new_err(
@@ -314,6 +326,7 @@ pub fn evaluate<'py>(
                 };
                 Ok(Box::new(PyAgent {
                     policy: Python::attach(|py| policy.clone_ref(py)),
+                    actions: action_set,
                     name,
                     camera: (cfg.width, cfg.height),
                     mapper,

@@ -6,7 +6,7 @@
 mod env;
 mod eval;
 
-use crate::core::{Batch, CoreError, Episodes, Info, Settings, World, parse_categories};
+use crate::core::{ActionSet, Batch, CoreError, Episodes, Info, Settings, World, parse_categories};
 use actor::eval::semantics::SemanticsSpec;
 use numpy::IntoPyArray;
 use numpy::ndarray::{ArrayD, IxDyn};
@@ -72,6 +72,7 @@ pub(crate) fn world(
     egomap: bool,
     stop_checker: bool,
     categories: Option<Vec<String>>,
+    actions: &str,
 ) -> PyResult<Arc<World>> {
     let size: HouseSize = house_size.parse().map_err(|_| {
         PyValueError::new_err(format!(
@@ -116,6 +117,7 @@ pub(crate) fn world(
         egomap,
         stop_checker,
         categories: parse_categories(&categories.unwrap_or_default()).map_err(to_py)?,
+        actions: ActionSet::parse(actions).map_err(to_py)?,
     };
     py.detach(|| World::new(settings)).map_err(to_py)
 }
