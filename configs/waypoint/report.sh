@@ -11,7 +11,7 @@ for r in sscnav-s1 sscnav-s2 sscnav-s3 cf-s1 cf-s2 cf-s3 f-s1 bc-s1 sa-s1 est-ss
   G="$G docs/table1/$r"
 done
 for r in docs/waypoint/*/ docs/frontier-waypoint/*/; do
-  [ -f "$r/config.toml" ] && G="$G ${r%/}"
+  [ -f "$r/validation/best.json" ] && G="$G ${r%/}"
 done
 # shellcheck disable=SC2086
 "$B/launch" report $G --out docs/table1/report --episodes data/episodes/test.json \
