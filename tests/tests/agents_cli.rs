@@ -246,30 +246,38 @@ fn episode_view_shows_the_guided_agents_belief_completion_and_confidence() {
     let mut widths = Vec::new();
     for agent in ["frontier", "frontier-confidence"] {
         let out = dir.join(agent);
-        let o = actor(&[
-            "episode-view",
-            "--agent",
-            agent,
-            "--completion",
-            WEIGHTS,
-            "--episodes",
-            TEST_FILE,
-            "--index",
-            "0",
-            "--out",
-            s(&out),
-            "--width",
-            "80",
-            "--height",
-            "60",
-            "--max-steps",
-            "12",
-            "--every",
-            "6",
-            "--frames-png",
-            "--panel-height",
-            "60",
-        ]);
+        // The completion is the guided agent's only (the plain one refuses the option).
+        let completion: &[&str] = if agent == "frontier" {
+            &[]
+        } else {
+            &["--completion", WEIGHTS]
+        };
+        let o = actor(
+            &[
+                &["episode-view", "--agent", agent],
+                completion,
+                &[
+                    "--episodes",
+                    TEST_FILE,
+                    "--index",
+                    "0",
+                    "--out",
+                    s(&out),
+                    "--width",
+                    "80",
+                    "--height",
+                    "60",
+                    "--max-steps",
+                    "12",
+                    "--every",
+                    "6",
+                    "--frames-png",
+                    "--panel-height",
+                    "60",
+                ],
+            ]
+            .concat(),
+        );
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let last = std::fs::read_dir(out.join("frames"))
             .unwrap()

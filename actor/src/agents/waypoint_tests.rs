@@ -233,7 +233,11 @@ fn frontier_goals_take_the_frontier_or_target_cell_nearest_to_the_pixel_and_give
     // A point far to the right, in unknown space: the right end of the corridor (free
     // reasoning would also go there: the nearest free cell).
     let right = WaypointExecutor::nearest_candidate(&map, here, [6.0, 0.0], at, 0.3, &[]).unwrap();
-    assert!(map.is_frontier(right) && x_of(right) > 1.8, "{:?}", map.center_of(right));
+    assert!(
+        map.is_frontier(right) && x_of(right) > 1.8,
+        "{:?}",
+        map.center_of(right)
+    );
     // A point behind the wall, up from the corridor near the bed: the cells next to the bed
     // seen there, where the free-cell rule takes the floor under the point (neither a
     // frontier nor next to the bed).

@@ -110,28 +110,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// Refuse options the agent would ignore, before any house is built.
 fn check_args(args: &Args) -> anyhow::Result<()> {
-    if !crate::agents::EVAL_AGENTS.contains(&args.agent.as_str()) {
-        anyhow::bail!(
-            "unknown agent '{}', expected one of: {}",
-            args.agent,
-            crate::agents::EVAL_AGENTS.join(", ")
-        );
-    }
-    if args.agent != "dqn" {
-        for (name, given) in [
+    super::eval::check_agent_options(
+        &args.agent,
+        &args.guide,
+        &[
             ("--epsilon", args.epsilon != 0.0),
             ("--weights", args.weights.is_some()),
             ("--run-file", args.run_file.is_some()),
-        ] {
-            if given {
-                anyhow::bail!(
-                    "{name} is for --agent dqn (not {}): leave it out",
-                    args.agent
-                );
-            }
-        }
-    }
-    args.guide.check_used_by(&args.agent)
+        ],
+    )
 }
 
 fn view(args: &Args) -> anyhow::Result<()> {

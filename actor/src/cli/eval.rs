@@ -144,31 +144,40 @@ pub fn semantics_of(
     )
 }
 
+/// Refuse an agent name that is none of [`crate::agents::EVAL_AGENTS`] (naming every valid
+/// one), the options of `dqn_only` that were given (`(flag, given)`) when the agent is not
+/// `dqn`, and guide options the agent does not use.
+pub fn check_agent_options(
+    agent: &str,
+    guide: &GuideArgs,
+    dqn_only: &[(&str, bool)],
+) -> anyhow::Result<()> {
+    if !crate::agents::EVAL_AGENTS.contains(&agent) {
+        anyhow::bail!(
+            "unknown agent '{agent}', expected one of: {}",
+            crate::agents::EVAL_AGENTS.join(", ")
+        );
+    }
+    if agent != "dqn"
+        && let Some((name, _)) = dqn_only.iter().find(|(_, given)| *given)
+    {
+        anyhow::bail!("{name} is for --agent dqn (not {agent}): leave it out");
+    }
+    guide.check_used_by(agent)
+}
+
 /// Refuse what `actor eval` would not use or could not run, before anything is read: an
 /// unknown agent (naming every valid one), options the agent does not use, a segmentation
 /// network without estimated semantics.
 pub fn check_args(args: &Args) -> anyhow::Result<()> {
-    if !crate::agents::EVAL_AGENTS.contains(&args.agent.as_str()) {
-        anyhow::bail!(
-            "unknown agent '{}', expected one of: {}",
-            args.agent,
-            crate::agents::EVAL_AGENTS.join(", ")
-        );
-    }
-    if args.agent != "dqn" {
-        for (name, given) in [
+    check_agent_options(
+        &args.agent,
+        &args.guide,
+        &[
             ("--epsilon", args.epsilon != 0.0),
             ("--weights", args.weights.is_some()),
-        ] {
-            if given {
-                anyhow::bail!(
-                    "{name} is for --agent dqn (not {}): leave it out",
-                    args.agent
-                );
-            }
-        }
-    }
-    args.guide.check_used_by(&args.agent)?;
+        ],
+    )?;
     if args.segmentation_weights.is_some() && args.segmentation != Some(Segmentation::Estimated) {
         let from_run_file = match (&args.segmentation, &args.run_file) {
             (None, Some(p)) => sscnav_common::runfile::RunFile::load(p)

@@ -190,6 +190,23 @@ impl GlobalMap {
             })
     }
 
+    /// Set `mask[j]` for every cell `j` whose centre lies within `radius_m` metres of the
+    /// centre of cell `i` (a region given up by the frontier agent or the waypoint executor);
+    /// a mask of another length is left alone.
+    pub fn mark_within(&self, i: usize, radius_m: f32, mask: &mut [bool]) {
+        if i >= self.len() || mask.len() != self.len() {
+            return;
+        }
+        let c = self.center_of(i);
+        let r = (radius_m / self.cell_m).ceil() as i64;
+        self.for_disk(i, r, |j| {
+            let p = self.center_of(j);
+            if (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) <= radius_m * radius_m {
+                mask[j] = true;
+            }
+        });
+    }
+
     fn for_disk(&self, i: usize, r: i64, mut f: impl FnMut(usize)) {
         let (ix, iz) = self.coords(i);
         for dz in -r..=r {

@@ -179,25 +179,8 @@ impl FrontierAgent {
     }
 
     fn blacklist_around(&mut self, cell: usize, radius_m: f32) {
-        let Some(map) = self.map.as_ref() else {
-            return;
-        };
-        let c = map.center_of(cell);
-        let r = (radius_m / map.cell_m()).ceil() as i64;
-        let (ix, iz) = map.coords(cell);
-        let n = map.n() as i64;
-        for dz in -r..=r {
-            for dx in -r..=r {
-                let (jx, jz) = (ix as i64 + dx, iz as i64 + dz);
-                if jx < 0 || jz < 0 || jx >= n || jz >= n {
-                    continue;
-                }
-                let j = (jz * n + jx) as usize;
-                let p = map.center_of(j);
-                if (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) <= radius_m * radius_m {
-                    self.blacklist[j] = true;
-                }
-            }
+        if let Some(map) = self.map.as_ref() {
+            map.mark_within(cell, radius_m, &mut self.blacklist);
         }
     }
 
