@@ -5,6 +5,7 @@
 //! | [`labels`] | the 40 mpcat40 categories as map channels, the 7 targets, the palette |
 //! | [`completion`] | the completion + confidence networks as a pair: input encoding, inference, checkpoints |
 //! | [`dqn`] | double DQN: state per variant (compact u8 form), Q network, replay buffer, Adam, the update |
+//! | [`exit`] | the exit code of a configuration error (78), which `launch` does not restart |
 //! | [`dataset`] | scene-completion training data: exploration samples, verified shards, manifest, reader |
 //! | [`ipc`] | iceoryx2 set-up: per-run prefix, nodes, service names, message layouts by direction |
 //! | [`mapping`] | the agent-centric semantic top-down map: point clouds, 5-frame aggregation, ground-truth maps |
@@ -25,6 +26,7 @@
 pub mod completion;
 pub mod dataset;
 pub mod dqn;
+pub mod exit;
 pub mod geom;
 pub mod ipc;
 pub mod labels;

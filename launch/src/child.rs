@@ -146,6 +146,12 @@ impl Exit {
         self == Exit::Code(0)
     }
 
+    /// Exit code [`sscnav_common::exit::CONFIG_ERROR`]: the child refused its configuration
+    /// and would refuse it again on every restart.
+    pub fn is_config_error(self) -> bool {
+        self == Exit::Code(i32::from(sscnav_common::exit::CONFIG_ERROR))
+    }
+
     /// `{"code": c}` or `{"signal": s, "signal_name": "SIGKILL"}`.
     pub fn json(self) -> serde_json::Value {
         match self {
@@ -251,6 +257,8 @@ mod tests {
         assert_eq!(Exit::Code(3).to_string(), "exit code 3");
         assert_eq!(Exit::Signal(9).to_string(), "killed by signal 9 (SIGKILL)");
         assert!(Exit::Code(0).is_success() && !Exit::Signal(15).is_success());
+        assert!(Exit::Code(78).is_config_error());
+        assert!(!Exit::Code(1).is_config_error() && !Exit::Signal(78).is_config_error());
         assert_eq!(Exit::Signal(9).json()["signal_name"], "SIGKILL");
     }
 

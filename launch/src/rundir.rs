@@ -83,6 +83,12 @@ impl RunDir {
     pub fn logs_dir(&self) -> PathBuf {
         self.root.join("logs")
     }
+    /// `tls/`: the run's certificate authority and the head's certificate (a run across
+    /// hosts over `tls/`; see [`crate::bridge::tls`]).
+    pub fn tls(&self) -> PathBuf {
+        self.root.join("tls")
+    }
+
     /// `bridge-credentials`: the run's Zenoh user / password (a run across hosts).
     pub fn credentials(&self) -> PathBuf {
         self.root.join("bridge-credentials")

@@ -1,5 +1,14 @@
 use clap::Parser;
+use std::process::ExitCode;
 
-fn main() -> anyhow::Result<()> {
-    learner::run(learner::Cli::parse())
+/// Errors print as `anyhow` prints them; a configuration error exits with
+/// `sscnav_common::exit::CONFIG_ERROR` (78), which `launch` does not restart.
+fn main() -> ExitCode {
+    match learner::run(learner::Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("Error: {e:?}");
+            sscnav_common::exit::exit_code_for(&*e)
+        }
+    }
 }

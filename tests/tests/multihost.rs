@@ -20,7 +20,7 @@ use serde_json::Value;
 use sscnav_common::completion::{CompletionConfig, CompletionNets};
 use sscnav_common::ipc::RunPrefix;
 use sscnav_common::nets::{ConvBackend, Preset};
-use sscnav_tests::{Watchdog, bin_path, jsonl, kill, temp_dir};
+use sscnav_tests::{Watchdog, bin_path, jsonl, kill, run_bin, temp_dir};
 
 const WATCHDOG: Duration = Duration::from_secs(1200);
 const SMOKE: &str = include_str!("../../configs/smoke.toml");
@@ -42,9 +42,14 @@ fn free_port() -> u16 {
         .port()
 }
 
-/// The shared run file: smoke.toml with no actor on the head, a `[hosts]` section on
-/// 127.0.0.1 and the given budget.
-fn run_file(root: &Path, name: &str, port: u16, total_updates: u64) -> PathBuf {
+/// A `[hosts]` section naming the head on 127.0.0.1:`port` (compression left at its default).
+fn hosts_section(port: u16) -> String {
+    format!("\n[hosts]\nhead = \"tcp/127.0.0.1:{port}\"\n")
+}
+
+/// The shared run file: smoke.toml with no actor on the head, `hosts` appended (a `[hosts]`
+/// section, or nothing when the endpoint is on the command line) and the given budget.
+fn run_file(root: &Path, name: &str, hosts: &str, total_updates: u64) -> PathBuf {
     let weights = root.join("completion.safetensors");
     let cfg = CompletionConfig {
         preset: Preset::Default,
@@ -72,9 +77,7 @@ fn run_file(root: &Path, name: &str, port: u16, total_updates: u64) -> PathBuf {
         "eval_episodes = \"data/episodes/test.json\"",
         &format!("eval_episodes = {:?}", episodes.display().to_string()),
     );
-    text.push_str(&format!(
-        "\n[hosts]\nhead = \"tcp/127.0.0.1:{port}\"\ncompression = false\n"
-    ));
+    text.push_str(hosts);
     let path = root.join("run.toml");
     std::fs::write(&path, text).unwrap();
     path
@@ -128,13 +131,18 @@ impl Host {
         }
     }
 
-    /// Wait until the head's bridge listens (its credentials exist for the actor hosts).
+    /// Wait until the head's bridge listens (its credentials, or over TLS its certificates,
+    /// exist for the actor hosts).
     fn wait_listening(&mut self, root: &Path) {
         let credentials = self.run_dir.join("bridge-credentials");
+        let certificate = self.run_dir.join("tls").join("cert.pem");
         self.wait_until(
             &mut Host::idle(root),
             "the head's bridge listening",
-            |h, _| credentials.is_file() && h.log("bridge").contains("listening on"),
+            |h, _| {
+                (credentials.is_file() || certificate.is_file())
+                    && h.log("bridge").contains("listening on")
+            },
         );
     }
 
@@ -273,7 +281,7 @@ fn remote_actor_ids(head: &Host) -> Vec<u64> {
 fn remote_actors_feed_the_learner_every_transition_is_counted_and_a_killed_bridge_reconnects() {
     let root = temp_dir("multihost-feed").unwrap();
     let port = free_port();
-    let rf = run_file(&root, "mhfeed", port, 1_000_000);
+    let rf = run_file(&root, "mhfeed", &hosts_section(port), 1_000_000);
     let rfs = rf.to_str().unwrap();
     let mut head = Host::start(&root, "head", &["train", rfs, "--sample-s", "0.5"]);
     head.wait_listening(&root);
@@ -372,7 +380,12 @@ fn remote_actors_feed_the_learner_every_transition_is_counted_and_a_killed_bridg
 fn wrong_credentials_are_refused_and_an_actor_host_ends_with_the_head() {
     let root = temp_dir("multihost-auth").unwrap();
     let port = free_port();
-    let rf = run_file(&root, "mhauth", port, 30);
+    let rf = run_file(
+        &root,
+        "mhauth",
+        &format!("{}compression = false\n", hosts_section(port)),
+        30,
+    );
     let rfs = rf.to_str().unwrap();
     let mut head = Host::start(&root, "head", &["train", rfs, "--sample-s", "0.5"]);
     head.wait_listening(&root);
@@ -454,6 +467,276 @@ fn wrong_credentials_are_refused_and_an_actor_host_ends_with_the_head() {
         "{}",
         remote.log("completion-server")
     );
+    head.assert_clean();
+    remote.assert_clean();
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// A copy of run file `rf` as `name` in the same directory, with `from` replaced by `to`.
+fn variant(rf: &Path, name: &str, from: &str, to: &str) -> PathBuf {
+    let text = std::fs::read_to_string(rf).unwrap();
+    assert!(text.contains(from), "{} has no {from:?}", rf.display());
+    let path = rf.with_file_name(name);
+    std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
+    path
+}
+
+#[test]
+fn the_endpoint_on_the_command_line_needs_no_hosts_section_and_configuration_errors_are_not_restarted()
+ {
+    let root = temp_dir("multihost-cli").unwrap();
+    let port = free_port();
+    // The README's second way: no [hosts] section, every actor on another host
+    // (actors.count = 0), the endpoint on both command lines.
+    let rf = run_file(&root, "mhcli", "", 30);
+    let rfs = rf.to_str().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut head = Host::start(
+        &root,
+        "head",
+        &["train", rfs, "--listen", &endpoint, "--sample-s", "0.5"],
+    );
+    head.wait_listening(&root);
+    let cred = head.run_dir.join("bridge-credentials");
+    let cred = cred.to_str().unwrap().to_string();
+
+    // Genuinely wrong ids are still refused, once, before anything starts: with actors.count
+    // = 2 ids 0 and 1 are the head's.
+    let two = variant(&rf, "two-on-the-head.toml", "count = 0", "count = 2");
+    let mut clash = Host::start(
+        &root,
+        "clash",
+        &[
+            "actors",
+            two.to_str().unwrap(),
+            "--connect",
+            &endpoint,
+            "--credentials",
+            &cred,
+            "--first-id",
+            "1",
+            "--count",
+            "2",
+        ],
+    );
+    let status = clash.wait_exit();
+    let out = clash.output();
+    assert_eq!(status.code(), Some(78), "{out}");
+    assert!(
+        out.contains("--first-id 1") && out.contains("0..2") && out.contains("start at 2"),
+        "{out}"
+    );
+    assert!(clash.events().is_empty(), "nothing started: {out}");
+    // An actor started by hand outside the head's ids, without --actor-host, refuses too.
+    let out = Command::new(bin_path("actor").unwrap())
+        .args(["run", "--run-file", two.to_str().unwrap(), "--run-dir"])
+        .arg(root.join("by-hand"))
+        .args(["--prefix", RunPrefix::unique("mhhand").as_str()])
+        .args(["--actor-id", "5", "--threads", "1"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(78), "{stderr}");
+    assert!(
+        stderr.contains("--actor-id 5") && stderr.contains("actors.count = 2"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+
+    // A child's configuration error (completion weights that are no checkpoint: every
+    // restart would meet them again) ends its `launch actors` at the first exit, with the
+    // child's message, instead of a crash loop.
+    let garbage = root.join("not-a-checkpoint.safetensors");
+    std::fs::write(&garbage, b"this is not a safetensors file").unwrap();
+    let weights = root.join("completion.safetensors");
+    let bad = variant(
+        &rf,
+        "bad-weights.toml",
+        &format!("weights = {:?}", weights.display().to_string()),
+        &format!("weights = {:?}", garbage.display().to_string()),
+    );
+    let mut broken = Host::start(
+        &root,
+        "broken",
+        &[
+            "actors",
+            bad.to_str().unwrap(),
+            "--connect",
+            &endpoint,
+            "--credentials",
+            &cred,
+            "--first-id",
+            "200",
+            "--count",
+            "1",
+        ],
+    );
+    let status = broken.wait_exit();
+    let out = broken.output();
+    assert_eq!(status.code(), Some(78), "{out}");
+    assert!(
+        out.contains("actor-200 refused its configuration")
+            && out.contains("not-a-checkpoint.safetensors"),
+        "{out}"
+    );
+    assert_eq!(broken.spawns_of("actor-200").len(), 1, "never restarted: {out}");
+    assert!(
+        !broken.events().iter().any(|e| e["event"] == "restart"),
+        "{out}"
+    );
+    broken.assert_clean();
+
+    // The right command line: remote actors 100 and 101 train the head's learner to its
+    // budget, and the actor host ends with it.
+    let mut remote = Host::start(
+        &root,
+        "remote",
+        &[
+            "actors",
+            rfs,
+            "--connect",
+            &endpoint,
+            "--credentials",
+            &cred,
+            "--first-id",
+            "100",
+            "--count",
+            "2",
+        ],
+    );
+    assert!(head.wait_exit().success(), "{}", head.output());
+    assert_eq!(remote_actor_ids(&head), vec![100, 101], "{}", head.output());
+    assert!(
+        remote.wait_exit().success(),
+        "{}\n{}",
+        remote.output(),
+        remote.log("bridge")
+    );
+    assert!(
+        remote
+            .events()
+            .iter()
+            .any(|e| e["event"] == "stopped" && e["reason"] == "finished"),
+        "the actor host ended with the learner: {}",
+        remote.output()
+    );
+    for id in [100, 101] {
+        assert_eq!(
+            remote.spawns_of(&format!("actor-{id}")).len(),
+            1,
+            "actor-{id} ran once: {}",
+            remote.log(&format!("actor-{id}"))
+        );
+    }
+    let acc = head.accounting();
+    assert!(acc["received"].as_u64().unwrap() > 0, "{acc}");
+    assert!(head.learner("updates") >= 30, "{acc}");
+    head.assert_clean();
+    remote.assert_clean();
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn over_tls_an_actor_host_with_its_run_s_certificate_trains_the_learner() {
+    let root = temp_dir("multihost-tls").unwrap();
+    let port = free_port();
+    let rf = run_file(&root, "mhtls", "", 30);
+    let rfs = rf.to_str().unwrap();
+    let endpoint = format!("tls/127.0.0.1:{port}");
+    let mut head = Host::start(
+        &root,
+        "head",
+        &["train", rfs, "--listen", &endpoint, "--sample-s", "0.5"],
+    );
+    head.wait_listening(&root);
+    let tls = head.run_dir.join("tls");
+    assert!(!head.run_dir.join("bridge-credentials").exists(), "no password over TLS");
+    let mode = |p: &Path| {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::metadata(p).unwrap().permissions().mode() & 0o777
+    };
+    for f in ["ca.pem", "ca-key.pem", "cert.pem", "key.pem"] {
+        assert_eq!(mode(&tls.join(f)), 0o600, "{f}");
+    }
+
+    // The head issues the actor host its certificate.
+    let certs = root.join("certs");
+    let out = run_bin(
+        "launch",
+        &[
+            "certs",
+            head.run_dir.to_str().unwrap(),
+            "--host",
+            "remote-1",
+            "--out",
+            certs.to_str().unwrap(),
+        ],
+    )
+    .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(mode(&certs.join("key.pem")), 0o600);
+    assert!(!certs.join("ca-key.pem").exists(), "the authority's key stays on the head");
+
+    // Files that cannot work are refused before anything starts (exit code 78): a password
+    // for a tls/ endpoint, and the head's own (server) certificate as a host's.
+    let wrong = root.join("server-cert");
+    std::fs::create_dir_all(&wrong).unwrap();
+    for f in ["ca.pem", "cert.pem", "key.pem"] {
+        std::fs::copy(tls.join(f), wrong.join(f)).unwrap();
+    }
+    for (case, extra, says) in [
+        ("a password", ["--credentials", "/dev/null"], "--credentials is for a tcp/ endpoint"),
+        ("a server's certificate", ["--certs", wrong.to_str().unwrap()], "the other end of the link"),
+    ] {
+        let mut args = vec!["actors", rfs, "--connect", &endpoint, "--first-id", "100", "--count", "1"];
+        args.extend(extra);
+        let mut refused = Host::start(&root, "refused", &args);
+        let status = refused.wait_exit();
+        let out = refused.output();
+        assert_eq!(status.code(), Some(78), "{case}: {out}");
+        assert!(out.contains(says), "{case}: {out}");
+        assert!(refused.events().is_empty(), "{case}: nothing started: {out}");
+    }
+
+    let mut remote = Host::start(
+        &root,
+        "remote",
+        &[
+            "actors",
+            rfs,
+            "--connect",
+            &endpoint,
+            "--certs",
+            certs.to_str().unwrap(),
+            "--first-id",
+            "100",
+            "--count",
+            "1",
+        ],
+    );
+    assert!(head.wait_exit().success(), "{}", head.output());
+    assert!(
+        remote.wait_exit().success(),
+        "{}\n{}",
+        remote.output(),
+        remote.log("bridge")
+    );
+    assert_eq!(remote_actor_ids(&head), vec![100], "{}", head.output());
+    assert!(
+        remote
+            .events()
+            .iter()
+            .any(|e| e["event"] == "stopped" && e["reason"] == "finished"),
+        "{}",
+        remote.output()
+    );
+    assert!(head.accounting()["received"].as_u64().unwrap() > 0);
+    // No key was ever printed.
+    let key = std::fs::read_to_string(certs.join("key.pem")).unwrap();
+    let body: String = key.lines().filter(|l| !l.starts_with("-----")).collect();
+    for text in [head.output(), remote.output(), head.log("bridge"), remote.log("bridge")] {
+        assert!(!text.contains("PRIVATE KEY") && !text.contains(&body[..32]), "{text}");
+    }
     head.assert_clean();
     remote.assert_clean();
     let _ = std::fs::remove_dir_all(&root);

@@ -687,7 +687,13 @@ pub fn local_completer(
     };
     let path = rf.resolve(run_file_path, &rf.completion.weights);
     let (nets, _) = sscnav_common::completion::CompletionNets::load(&cfg, &path)
-        .map_err(|e| anyhow::anyhow!("completion weights (run file completion.weights): {e}"))?;
+        .map_err(|e| {
+            // A file that does not load now never will: a configuration error (not restarted).
+            sscnav_common::exit::ConfigError(format!(
+                "completion weights {} (run file completion.weights): {e}",
+                path.display()
+            ))
+        })?;
     Ok(Some(Box::new(nets)))
 }
 

@@ -166,7 +166,9 @@ pub fn actor_world(
             .unwrap_or_default(),
     )
     .load(&env_cfg.camera)
-    .context("loading the run's segmentation")?;
+    .map_err(|e| {
+        sscnav_common::exit::ConfigError(format!("loading the run's segmentation: {e:#}"))
+    })?;
     env_cfg.render_rgb = semantics.needs_rgb();
     Ok((env_cfg, semantics))
 }

@@ -326,10 +326,14 @@ pub struct CompletionSection {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HostsSection {
-    /// The head host's endpoint, `tcp/HOST:PORT`: where `launch train` listens and where
-    /// `launch actors` connects (each can override it on its command line).
+    /// The head host's endpoint, `tls/HOST:PORT` (mutual TLS) or `tcp/HOST:PORT` (clear
+    /// text, a trusted network): where `launch train` listens and where `launch actors`
+    /// connects (each can override it on its command line).
     pub head: String,
-    /// Zenoh link compression on the bridge (applies when both ends enable it).
+    /// Zenoh link compression on the bridge (applies when both ends enable it); optional,
+    /// default `false` (it pays only on a link slower than the bridge's CPU, see
+    /// docs/multihost.md).
+    #[serde(default)]
     pub compression: bool,
 }
 
@@ -349,16 +353,23 @@ pub struct ValidationSection {
     pub max_steps: u32,
 }
 
-/// Why `endpoint` is not `tcp/HOST:PORT` (`None` when it is).
+/// Why `endpoint` is neither `tls/HOST:PORT` nor `tcp/HOST:PORT` (`None` when it is one).
 pub fn endpoint_problem(endpoint: &str) -> Option<String> {
-    let Some(addr) = endpoint.strip_prefix("tcp/") else {
-        return Some("expected tcp/HOST:PORT (only the TCP transport is built in)".into());
+    let Some((transport, addr)) = endpoint
+        .strip_prefix("tcp/")
+        .map(|a| ("tcp", a))
+        .or_else(|| endpoint.strip_prefix("tls/").map(|a| ("tls", a)))
+    else {
+        return Some(
+            "expected tls/HOST:PORT or tcp/HOST:PORT (only the TLS and TCP transports are built in)"
+                .into(),
+        );
     };
     let Some((host, port)) = addr.rsplit_once(':') else {
-        return Some("expected tcp/HOST:PORT, found no port".into());
+        return Some(format!("expected {transport}/HOST:PORT, found no port"));
     };
     if host.is_empty() {
-        return Some("expected tcp/HOST:PORT, found no host".into());
+        return Some(format!("expected {transport}/HOST:PORT, found no host"));
     }
     if port.parse::<u16>().is_err() {
         return Some(format!("port {port:?} is not 0..65535"));
@@ -509,12 +520,14 @@ impl RunFile {
             }
         }
         let a = &self.actors;
-        if (a.count == 0 && self.hosts.is_none()) || a.count > crate::ipc::services::MAX_ACTORS {
+        // 0: every actor on other hosts; `launch train` refuses it unless it listens for them
+        // (`--listen` or `[hosts]`), which a run file alone cannot tell.
+        if a.count > crate::ipc::services::MAX_ACTORS {
             return bad(
                 "actors.count",
                 a.count.to_string(),
                 &format!(
-                    "1..={} (0 only with a [hosts] section: every actor on other hosts)",
+                    "0..={} (0: every actor on other hosts)",
                     crate::ipc::services::MAX_ACTORS
                 ),
             );

@@ -86,7 +86,7 @@ fn an_unknown_key_is_named() {
 #[test]
 fn impossible_values_are_refused_naming_the_key() {
     for (from, to, key) in [
-        ("count = 2", "count = 0", "actors.count"),
+        ("count = 2", "count = 17", "actors.count"),
         ("gamma = 0.99", "gamma = 1.5", "learner.gamma"),
         (
             "train = \"0..200\"",
@@ -173,10 +173,28 @@ fn a_hosts_section_names_the_head_and_lets_the_head_run_no_actor() {
         })
     );
     assert_eq!(RunFile::parse(&rf.to_toml(), p()).unwrap(), rf);
-    // Every actor on other hosts: allowed only with [hosts].
+    // Every actor on other hosts: the run file allows it with or without [hosts] (with the
+    // endpoint on the command line, `launch train --listen` checks that it listens).
     RunFile::parse(&hosts.replace("count = 2", "count = 0"), p()).unwrap();
+    RunFile::parse(&EXAMPLE.replace("count = 2", "count = 0"), p()).unwrap();
+    // `compression` is optional, off by default (docs/multihost.md).
+    let plain = format!("{EXAMPLE}\n[hosts]\nhead = \"tcp/10.0.0.5:7447\"\n");
+    let rf = RunFile::parse(&plain, p()).unwrap();
+    assert_eq!(
+        rf.hosts,
+        Some(HostsSection {
+            head: "tcp/10.0.0.5:7447".into(),
+            compression: false
+        })
+    );
+    assert_eq!(RunFile::parse(&rf.to_toml(), p()).unwrap(), rf);
+    // `head` is not optional.
+    let err = RunFile::parse(&format!("{EXAMPLE}\n[hosts]\ncompression = true\n"), p())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("head"), "{err}");
     for (bad, says) in [
-        ("udp/10.0.0.5:7447", "only the TCP transport"),
+        ("udp/10.0.0.5:7447", "only the TLS and TCP transports"),
         ("tcp/10.0.0.5", "no port"),
         ("tcp/10.0.0.5:70000", "not 0..65535"),
     ] {

@@ -12,11 +12,13 @@
 //! | head → actor hosts | the latest weights, on request (a late joiner) | `sscnav/<run>/weights/latest` (queryable) |
 //! | head → actor hosts | the learner's heartbeats (the actor hosts end with it) | `sscnav/<run>/heartbeats/to-actors` |
 //!
-//! The head's bridge is a Zenoh router listening on one TCP endpoint; an actor host's bridge
-//! is a Zenoh client connecting to it. Both authenticate with Zenoh's user / password
-//! ([`credentials`]): the head checks every connection against the run's credentials file,
-//! so a process without them can neither inject transitions nor read weights. Multicast and
-//! gossip scouting are off: a bridge talks to exactly the endpoint it is given.
+//! The head's bridge is a Zenoh router listening on one endpoint; an actor host's bridge is a
+//! Zenoh client connecting to it. Over `tls/` both present certificates of the run's own
+//! authority ([`tls`], mutual TLS): the traffic is encrypted, and a process without a
+//! certificate of the run can neither inject transitions nor read weights. Over `tcp/`
+//! (a trusted network) they authenticate with Zenoh's user / password ([`credentials`]) in
+//! clear text. Multicast and gossip scouting are off: a bridge talks to exactly the endpoint
+//! it is given.
 //!
 //! Loss is accounted as on one host: the actor host's bridge publishes with Zenoh's
 //! congestion control `Drop` (a slow link drops, an actor never blocks), and the learner
@@ -27,6 +29,7 @@
 pub mod credentials;
 mod head;
 mod remote;
+pub mod tls;
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -61,6 +64,53 @@ pub enum Side {
     Actors,
 }
 
+/// How the bridges of a run authenticate each other: the transport of the endpoint decides.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Auth {
+    /// `tcp/`: the run's user / password file (clear text on the wire).
+    Password(PathBuf),
+    /// `tls/`: a directory of certificates ([`tls::HostFiles`]): the head's `<run dir>/tls/`,
+    /// or what `launch certs` issued an actor host.
+    Certificates(PathBuf),
+}
+
+impl Auth {
+    /// The authentication an endpoint's transport uses, from the files given for it (a
+    /// [`ConfigError`](sscnav_common::exit::ConfigError) naming the missing option otherwise).
+    pub fn for_endpoint(
+        endpoint: &str,
+        credentials: Option<&std::path::Path>,
+        certs: Option<&std::path::Path>,
+    ) -> anyhow::Result<Auth> {
+        let refuse = |m: String| -> anyhow::Result<Auth> {
+            Err(sscnav_common::exit::ConfigError(m).into())
+        };
+        match (tls::is_tls(endpoint), credentials, certs) {
+            (false, Some(c), None) => Ok(Auth::Password(c.to_path_buf())),
+            (true, None, Some(d)) => Ok(Auth::Certificates(d.to_path_buf())),
+            (false, _, Some(_)) => refuse(format!(
+                "--certs is for a tls/ endpoint; {endpoint} is tcp/ (user / password: --credentials FILE)"
+            )),
+            (false, None, None) => refuse(format!(
+                "{endpoint} needs the run's credentials: --credentials FILE (the head's <run dir>/bridge-credentials)"
+            )),
+            (true, Some(_), _) => refuse(format!(
+                "--credentials is for a tcp/ endpoint; {endpoint} is tls/ (certificates: --certs DIR, from `launch certs`)"
+            )),
+            (true, None, None) => refuse(format!(
+                "{endpoint} needs this host's certificates: --certs DIR (made on the head by `launch certs RUN_DIR --host NAME --out DIR`)"
+            )),
+        }
+    }
+
+    /// What the bridge's error messages name: the credentials file or the directory.
+    pub fn path(&self) -> &std::path::Path {
+        match self {
+            Auth::Password(p) | Auth::Certificates(p) => p,
+        }
+    }
+}
+
 /// What a bridge needs to run.
 #[derive(Debug, Clone)]
 pub struct BridgeConfig {
@@ -71,10 +121,10 @@ pub struct BridgeConfig {
     /// This host's iceoryx2 prefix.
     pub prefix: RunPrefix,
     /// The head's endpoint: where the head listens, where actor hosts connect
-    /// (`tcp/HOST:PORT`).
+    /// (`tcp/HOST:PORT` or `tls/HOST:PORT`).
     pub endpoint: String,
-    /// The run's credentials file (`user:password`).
-    pub credentials: PathBuf,
+    /// How the two ends know each other.
+    pub auth: Auth,
     /// Zenoh's link compression (both ends must enable it for it to apply).
     pub compression: bool,
     /// Heartbeat id of this bridge (the actor host's first actor id; 0 on the head).
@@ -89,10 +139,11 @@ pub fn key(run: &str, channel: Channel, sub: Option<&str>) -> String {
     }
 }
 
-/// Check an endpoint given on the command line or in a run file: `tcp/HOST:PORT`.
+/// Check an endpoint given on the command line or in a run file: `tcp/HOST:PORT` or
+/// `tls/HOST:PORT`.
 pub fn check_endpoint(endpoint: &str) -> anyhow::Result<()> {
     match sscnav_common::runfile::endpoint_problem(endpoint) {
-        Some(p) => anyhow::bail!("endpoint {endpoint:?}: {p}"),
+        Some(p) => Err(sscnav_common::exit::ConfigError(format!("endpoint {endpoint:?}: {p}")).into()),
         None => Ok(()),
     }
 }
@@ -118,27 +169,59 @@ fn base_config(mode: &str, compression: bool) -> anyhow::Result<zenoh::Config> {
 }
 
 /// The head's configuration: a router listening on `endpoint`, accepting only connections
-/// whose user / password are in `credentials`.
+/// with the run's user / password (`tcp/`) or with a client certificate of the run's
+/// authority (`tls/`, mutual TLS).
 pub fn head_config(cfg: &BridgeConfig) -> anyhow::Result<zenoh::Config> {
     check_endpoint(&cfg.endpoint)?;
-    credentials::read(&cfg.credentials)?;
     let mut c = base_config("router", cfg.compression)?;
-    let dict = cfg.credentials.display().to_string();
-    for (k, v) in [
-        ("listen/endpoints", format!("[{:?}]", cfg.endpoint)),
-        ("transport/auth/usrpwd/dictionary_file", format!("{dict:?}")),
-    ] {
+    let mut entries = vec![("listen/endpoints", format!("[{:?}]", cfg.endpoint))];
+    match &cfg.auth {
+        Auth::Password(file) => {
+            credentials::read(file)?;
+            entries.push((
+                "transport/auth/usrpwd/dictionary_file",
+                format!("{:?}", file.display().to_string()),
+            ));
+        }
+        Auth::Certificates(dir) => {
+            let f = tls::HostFiles::in_dir(dir);
+            entries.extend(tls_entries(&f, "listen"));
+        }
+    }
+    for (k, v) in entries {
         c.insert_json5(k, &v)
             .map_err(|e| anyhow::anyhow!("zenoh configuration {k} = {v}: {e}"))?;
     }
     Ok(c)
 }
 
+/// Zenoh's TLS settings for one end (`side`: `listen` on the head, `connect` on an actor
+/// host): the run's authority, this host's certificate and key, mutual authentication.
+fn tls_entries(f: &tls::HostFiles, side: &str) -> Vec<(&'static str, String)> {
+    let path = |p: &std::path::Path| format!("{:?}", p.display().to_string());
+    let (cert, key) = match side {
+        "listen" => (
+            "transport/link/tls/listen_certificate",
+            "transport/link/tls/listen_private_key",
+        ),
+        _ => (
+            "transport/link/tls/connect_certificate",
+            "transport/link/tls/connect_private_key",
+        ),
+    };
+    vec![
+        ("transport/link/tls/root_ca_certificate", path(&f.ca)),
+        (cert, path(&f.cert)),
+        (key, path(&f.key)),
+        ("transport/link/tls/enable_mtls", "true".into()),
+    ]
+}
+
 /// An actor host's configuration: a client of the router at `endpoint`, presenting the
-/// user / password of `credentials`, giving up after [`CONNECT_TIMEOUT`].
+/// user / password of its credentials file (`tcp/`) or its certificate (`tls/`), giving up
+/// after [`CONNECT_TIMEOUT`].
 pub fn client_config(cfg: &BridgeConfig) -> anyhow::Result<zenoh::Config> {
     check_endpoint(&cfg.endpoint)?;
-    let (user, password) = credentials::read(&cfg.credentials)?;
     let mut c = base_config("client", cfg.compression)?;
     for (k, v) in [
         ("connect/endpoints", format!("[{:?}]", cfg.endpoint)),
@@ -147,16 +230,32 @@ pub fn client_config(cfg: &BridgeConfig) -> anyhow::Result<zenoh::Config> {
             CONNECT_TIMEOUT.as_millis().to_string(),
         ),
         ("connect/exit_on_failure", "true".into()),
-        ("transport/auth/usrpwd/user", format!("{user:?}")),
-        ("transport/auth/usrpwd/password", format!("{password:?}")),
     ] {
-        c.insert_json5(k, &v).map_err(|e| {
-            // Never echo the password.
-            anyhow::anyhow!(
-                "zenoh configuration {k}: {}",
-                e.to_string().replace(&password, "…")
-            )
-        })?;
+        c.insert_json5(k, &v)
+            .map_err(|e| anyhow::anyhow!("zenoh configuration {k} = {v}: {e}"))?;
+    }
+    match &cfg.auth {
+        Auth::Password(file) => {
+            let (user, password) = credentials::read(file)?;
+            for (k, v) in [
+                ("transport/auth/usrpwd/user", format!("{user:?}")),
+                ("transport/auth/usrpwd/password", format!("{password:?}")),
+            ] {
+                c.insert_json5(k, &v).map_err(|e| {
+                    // Never echo the password.
+                    anyhow::anyhow!(
+                        "zenoh configuration {k}: {}",
+                        e.to_string().replace(&password, "…")
+                    )
+                })?;
+            }
+        }
+        Auth::Certificates(dir) => {
+            for (k, v) in tls_entries(&tls::HostFiles::in_dir(dir), "connect") {
+                c.insert_json5(k, &v)
+                    .map_err(|e| anyhow::anyhow!("zenoh configuration {k} = {v}: {e}"))?;
+            }
+        }
     }
     Ok(c)
 }
@@ -164,6 +263,26 @@ pub fn client_config(cfg: &BridgeConfig) -> anyhow::Result<zenoh::Config> {
 /// Run a bridge until a termination request (SIGINT / SIGTERM), its supervisor's death, or
 /// (actor side) the loss of the head.
 pub fn run(cfg: &BridgeConfig) -> anyhow::Result<()> {
+    // What the bridge was given: wrong now, wrong at every restart (exit code 78, which its
+    // launch reports once instead of restarting it).
+    let given = match (&cfg.auth, cfg.side) {
+        (Auth::Password(file), _) => credentials::read(file).map(drop),
+        (Auth::Certificates(dir), Side::Actors) => tls::HostFiles::in_dir(dir).check_client(),
+        (Auth::Certificates(dir), Side::Head) => {
+            let f = tls::HostFiles::in_dir(dir);
+            [&f.ca, &f.cert, &f.key]
+                .into_iter()
+                .find(|p| !p.is_file())
+                .map_or(Ok(()), |p| anyhow::bail!("{}: no such file", p.display()))
+        }
+    };
+    check_endpoint(&cfg.endpoint)
+        .and_then(|()| match (tls::is_tls(&cfg.endpoint), &cfg.auth) {
+            (true, Auth::Certificates(_)) | (false, Auth::Password(_)) => Ok(()),
+            _ => anyhow::bail!("{}: the endpoint's transport and the files given for it differ", cfg.endpoint),
+        })
+        .and_then(|()| given)
+        .map_err(|e| sscnav_common::exit::ConfigError(format!("bridge: {e:#}")))?;
     match cfg.side {
         Side::Head => run_head(cfg),
         Side::Actors => run_remote(cfg),
@@ -305,10 +424,12 @@ mod tests {
     fn endpoints_other_than_tcp_host_port_are_refused_by_name() {
         check_endpoint("tcp/127.0.0.1:7447").unwrap();
         check_endpoint("tcp/head.example:0").unwrap();
+        check_endpoint("tls/10.0.0.5:7447").unwrap();
         for (bad, says) in [
-            ("udp/127.0.0.1:7447", "only the TCP transport"),
+            ("udp/127.0.0.1:7447", "only the TLS and TCP transports"),
             ("tcp/127.0.0.1", "no port"),
             ("tcp/:7447", "no host"),
+            ("tls/10.0.0.5", "expected tls/HOST:PORT, found no port"),
             ("tcp/127.0.0.1:99999", "not 0..65535"),
         ] {
             let e = format!("{:#}", check_endpoint(bad).unwrap_err());

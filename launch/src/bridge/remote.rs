@@ -22,7 +22,7 @@ use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 
 use super::{
-    Beat, BridgeConfig, CONNECT_TIMEOUT, Counts, LINK_LOST_AFTER, client_config, forward_fixed,
+    Auth, Beat, BridgeConfig, CONNECT_TIMEOUT, Counts, LINK_LOST_AFTER, client_config, forward_fixed,
     key, should_stop, zenoh_publisher, zenoh_subscriber,
 };
 
@@ -62,13 +62,34 @@ fn publish_weights(p: &WeightsPublisher, bytes: &[u8]) -> anyhow::Result<bool> {
 pub fn run_remote(cfg: &BridgeConfig) -> anyhow::Result<()> {
     let zcfg = client_config(cfg)?;
     let t0 = Instant::now();
-    let session = zenoh::open(zcfg).wait().map_err(|e| {
-        anyhow::anyhow!(
+    let session = zenoh::open(zcfg).wait().map_err(|e| match &cfg.auth {
+        Auth::Password(file) => anyhow::anyhow!(
             "bridge: could not connect to the head at {} within {:.0} s (is `launch train --listen` running there, and are the credentials in {} the run's?): {e}",
             cfg.endpoint,
             CONNECT_TIMEOUT.as_secs_f64(),
-            cfg.credentials.display()
-        )
+            file.display()
+        ),
+        Auth::Certificates(dir) => {
+            // Zenoh only logs why a TLS link failed: one handshake of our own names it. A
+            // refused certificate is refused at every retry: a configuration error.
+            let files = super::tls::HostFiles::in_dir(dir);
+            let d = super::tls::diagnose(&cfg.endpoint, &files);
+            let message = format!(
+                "bridge: could not connect to the head at {} within {:.0} s with the certificates in {}: {} ({e})",
+                cfg.endpoint,
+                CONNECT_TIMEOUT.as_secs_f64(),
+                dir.display(),
+                d.as_ref().map_or(
+                    "the TLS handshake succeeds now (was the head starting?)",
+                    |d| d.reason.as_str()
+                )
+            );
+            if d.is_some_and(|d| d.certificate_refused) {
+                sscnav_common::exit::ConfigError(message).into()
+            } else {
+                anyhow::anyhow!(message)
+            }
+        }
     })?;
     tracing::info!(
         "bridge (actor host) connected to {} in {:.0} ms for run {} (prefix {})",

@@ -1,8 +1,9 @@
-//! `launch actors RUNFILE --connect tcp/HOST:PORT --credentials FILE --first-id K`: the
-//! actor-host role of a run across hosts. Starts a bridge connected to the head (`launch
-//! train --listen` there) and `--count` actors, each with this host's iceoryx2 prefix;
-//! supervises them as `launch train` does (restarts, back-off, clean-up); ends when the head's
-//! learner finishes its budget, or on Ctrl-C.
+//! `launch actors RUNFILE --connect tls/HOST:PORT --certs DIR --first-id K` (or `tcp/…` with
+//! `--credentials FILE`): the actor-host role of a run across hosts. Starts a bridge
+//! connected to the head (`launch train --listen` there) and `--count` actors, each with this
+//! host's iceoryx2 prefix; supervises them as `launch train` does (restarts, back-off,
+//! clean-up; a configuration error ends it at once); ends when the head's learner finishes
+//! its budget, or on Ctrl-C.
 //!
 //! Completions never cross hosts: one answer is the 41-channel softmax of a map (41 × 64² ×
 //! 4 bytes = 672 KB at the default preset, 2.7 MB at the paper's), ~18× the transition it
@@ -15,12 +16,15 @@ use std::time::Duration;
 
 use anyhow::Context;
 use serde_json::json;
+use sscnav_common::exit::ConfigError;
 use sscnav_common::ipc::RunPrefix;
 use sscnav_common::ipc::services::MAX_ACTORS;
 use sscnav_common::runfile::RunFile;
 
 use crate::child::binary;
-use crate::cli::train::{ActorCompletion, BridgeSpec, actor_spec, bridge_spec, server_spec};
+use crate::cli::train::{
+    ActorCompletion, ActorPlace, BridgeSpec, actor_spec, bridge_spec, server_spec,
+};
 use crate::events::EventLog;
 use crate::ipc_watch::IpcWatch;
 use crate::rundir::{
@@ -33,17 +37,23 @@ use crate::supervisor::{Outcome, Policy, Supervisor};
 pub struct Args {
     /// The run file (the head's: the same houses, camera, variant and budget).
     pub run_file: PathBuf,
-    /// The head's endpoint, `tcp/HOST:PORT` (default: the run file's `hosts.head`).
+    /// The head's endpoint, `tls/HOST:PORT` or `tcp/HOST:PORT` (default: the run file's
+    /// `hosts.head`).
     #[arg(long)]
     pub connect: Option<String>,
-    /// The run's credentials file, copied from the head's `<run dir>/bridge-credentials`.
+    /// `tcp/`: the run's credentials file, copied from the head's
+    /// `<run dir>/bridge-credentials`.
     #[arg(long)]
-    pub credentials: PathBuf,
+    pub credentials: Option<PathBuf>,
+    /// `tls/`: this host's certificates, issued on the head by `launch certs RUN_DIR --host
+    /// NAME --out DIR` and copied here.
+    #[arg(long)]
+    pub certs: Option<PathBuf>,
     /// Actors on this host (default: the run file's `actors.count`).
     #[arg(long)]
     pub count: Option<usize>,
     /// Id of this host's first actor; ids must not repeat across the run's hosts (the head's
-    /// actors are 0..actors.count).
+    /// actors are 0..actors.count, so this is at least actors.count).
     #[arg(long)]
     pub first_id: u32,
     /// Run directory on this host (default: runs/<run.name>-actors-<first id>).
@@ -80,16 +90,63 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .or_else(|| rf.hosts.as_ref().map(|h| h.head.clone()))
         .with_context(|| {
             format!(
-                "no head to connect to: pass --connect tcp/HOST:PORT or give {} a [hosts] section with head",
+                "no head to connect to: pass --connect tls/HOST:PORT (or tcp/) or give {} a [hosts] section with head",
                 args.run_file.display()
             )
         })?;
     crate::bridge::check_endpoint(&endpoint).context("--connect (or the run file's hosts.head)")?;
-    let credentials = absolute(&args.credentials)?;
-    crate::bridge::credentials::read(&credentials)?;
+    let absolute_opt = |p: &Option<PathBuf>| p.as_deref().map(absolute).transpose();
+    let auth = crate::bridge::Auth::for_endpoint(
+        &endpoint,
+        absolute_opt(&args.credentials)?.as_deref(),
+        absolute_opt(&args.certs)?.as_deref(),
+    )?;
+    match &auth {
+        crate::bridge::Auth::Password(file) => {
+            crate::bridge::credentials::read(file)
+                .map_err(|e| ConfigError(format!("--credentials: {e:#}")))?;
+            tracing::warn!(
+                "{endpoint}: the bridge's traffic (transitions, weights) crosses in clear text, with a user / password only: use tls/ on any network you do not trust"
+            );
+        }
+        crate::bridge::Auth::Certificates(dir) => {
+            crate::bridge::tls::HostFiles::in_dir(dir)
+                .check_client()
+                .map_err(|e| ConfigError(format!("--certs: {e:#}")))?;
+        }
+    }
     let count = args.count.unwrap_or(rf.actors.count);
     if count == 0 || count > MAX_ACTORS {
-        anyhow::bail!("--count {count}: expected 1..={MAX_ACTORS} actors on one host");
+        let given = match args.count {
+            Some(_) => String::new(),
+            None => format!(" (the default, {}'s actors.count)", args.run_file.display()),
+        };
+        return Err(ConfigError(format!(
+            "--count {count}{given}: expected 1..={MAX_ACTORS} actors on one host"
+        ))
+        .into());
+    }
+    // The head's actors are 0..actors.count: an id among them would be a second actor with
+    // the same id (the learner would see one actor's sequence numbers jump back and forth).
+    if let Some(problem) = actor::cli::run::id_problem(args.first_id, true, rf.actors.count) {
+        return Err(ConfigError(format!(
+            "--first-id {}: {problem} ({})",
+            args.first_id,
+            args.run_file.display()
+        ))
+        .into());
+    }
+    if u32::try_from(count - 1)
+        .ok()
+        .and_then(|c| args.first_id.checked_add(c))
+        .is_none()
+    {
+        return Err(ConfigError(format!(
+            "--first-id {} --count {count}: the last id would pass {}",
+            args.first_id,
+            u32::MAX
+        ))
+        .into());
     }
     if !rf.completion.weights.is_file() {
         anyhow::bail!(
@@ -118,7 +175,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         run: &rf.run.name,
         prefix: &prefix,
         endpoint: &endpoint,
-        credentials: &credentials,
+        auth: &auth,
         compression: rf.hosts.as_ref().is_some_and(|h| h.compression),
         id: args.first_id,
         dir: &dir,
@@ -133,6 +190,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             &prefix,
             id,
             args.actor_completion,
+            ActorPlace::ActorHost,
         )?);
     }
 

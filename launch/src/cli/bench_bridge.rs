@@ -3,8 +3,8 @@
 //! bench run --save-states`) as transitions into one iceoryx2 prefix, as an actor does, and
 //! a thread of it receives them from another prefix, as the learner does; between the two
 //! prefixes run the two real bridges (`launch bridge`, head and actor side) over Zenoh on
-//! 127.0.0.1. Rows: the same-host path (one prefix, no bridge), the bridge, the bridge with
-//! Zenoh's link compression. Per row: latency p50 / p99 of paced messages (200/s), then
+//! 127.0.0.1. Rows: the same-host path (one prefix, no bridge), the bridge over TCP, the
+//! bridge with Zenoh's link compression, the bridge over mutual TLS (the cost of encryption). Per row: latency p50 / p99 of paced messages (200/s), then
 //! messages/s and MB/s flat out with the loss, and the loopback bytes per message (what
 //! compression buys on the wire), beside the LZ4 ratio of the states themselves.
 
@@ -140,7 +140,7 @@ fn spawn_bridge(
     run: &str,
     prefix: &RunPrefix,
     endpoint: &str,
-    cred: &std::path::Path,
+    auth: &crate::bridge::Auth,
     compression: bool,
     log: &std::path::Path,
 ) -> anyhow::Result<Child> {
@@ -154,8 +154,12 @@ fn spawn_bridge(
         "--prefix",
         prefix.as_str(),
     ])
-    .args(["--endpoint", endpoint, "--credentials"])
-    .arg(cred)
+    .args(["--endpoint", endpoint])
+    .arg(match auth {
+        crate::bridge::Auth::Password(_) => "--credentials",
+        crate::bridge::Auth::Certificates(_) => "--certs",
+    })
+    .arg(auth.path())
     .env("RAYON_NUM_THREADS", "1")
     .env("ZENOH_RUNTIME", crate::bridge::ZENOH_RUNTIME)
     .stdin(Stdio::null())
@@ -359,19 +363,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &args,
     ));
     let _ = remove_run_files(&same);
-    for (path, compression) in [
-        ("bridge (Zenoh, TCP 127.0.0.1)", false),
-        ("bridge + compression", true),
+    // TLS: the run's authority, the head's certificate for 127.0.0.1, one actor host's.
+    let tls_head = tmp.join("tls-head");
+    crate::bridge::tls::prepare_head(&tls_head, run, &["127.0.0.1".into()])?;
+    let tls_actors = tmp.join("tls-actors");
+    crate::bridge::tls::issue_host(&tls_head, "bench", 1, &tls_actors)?;
+    let password = crate::bridge::Auth::Password(cred.clone());
+    let (head_certs, actor_certs) = (
+        crate::bridge::Auth::Certificates(tls_head),
+        crate::bridge::Auth::Certificates(tls_actors),
+    );
+    for (path, transport, compression, (head_auth, actors_auth)) in [
+        ("bridge (Zenoh, TCP 127.0.0.1)", "tcp", false, (&password, &password)),
+        ("bridge + compression", "tcp", true, (&password, &password)),
+        ("bridge (Zenoh, mutual TLS 127.0.0.1)", "tls", false, (&head_certs, &actor_certs)),
     ] {
         let head = RunPrefix::unique("bbhead");
         let actors = RunPrefix::unique("bbactors");
-        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let endpoint = format!("{transport}/127.0.0.1:{port}");
         let bridges = Bridges(vec![spawn_bridge(
             "head",
             run,
             &head,
             &endpoint,
-            &cred,
+            head_auth,
             compression,
             &tmp.join("head.log"),
         )?]);
@@ -382,7 +397,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             run,
             &actors,
             &endpoint,
-            &cred,
+            actors_auth,
             compression,
             &tmp.join("actors.log"),
         )?);

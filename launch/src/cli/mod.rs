@@ -5,6 +5,7 @@ pub mod bench;
 pub mod bench_bridge;
 pub mod bench_probe;
 pub mod bridge;
+pub mod certs;
 pub mod eval;
 pub mod export_run;
 pub mod report;
@@ -41,6 +42,9 @@ pub enum Command {
     /// The actor-host part of a run across hosts: a bridge to the head (`launch train
     /// --listen`) and this host's actors.
     Actors(actors::Args),
+    /// Issue an actor host its TLS certificate of a run's own authority (for `launch actors
+    /// --connect tls/… --certs DIR`).
+    Certs(certs::Args),
     /// Greedy evaluation of a run's Q-network on held-out episodes (Table I format).
     Eval(eval::Args),
     /// Evaluate a run's learner snapshots on its validation episodes (the validation curve
@@ -60,7 +64,7 @@ pub enum Command {
     Bench(bench::Args),
     /// Benchmark the bridge between hosts: latency p50 / p99 and messages/s, MB/s of
     /// transitions through two real bridges over Zenoh on 127.0.0.1, beside the same-host
-    /// path, with and without link compression (markdown table).
+    /// path, with and without link compression, and over mutual TLS (markdown table).
     BenchBridge(bench_bridge::Args),
     /// The echo side of the bench's transport probe (spawned by `launch bench`).
     #[command(hide = true)]
@@ -78,6 +82,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Train(a) => train::run(a),
         Command::Actors(a) => actors::run(a),
+        Command::Certs(a) => certs::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Status(a) => status::run(a),
         Command::Report(a) => report::run(a),

@@ -12,6 +12,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use serde_json::json;
+use sscnav_common::exit::ConfigError;
 use sscnav_common::ipc::RunPrefix;
 use sscnav_common::runfile::RunFile;
 
@@ -70,12 +71,19 @@ pub struct Args {
     /// (the completion server); passed to every actor as `--completion`.
     #[arg(long, value_enum, default_value_t = ActorCompletion::Served)]
     pub actor_completion: ActorCompletion,
-    /// Accept actors of other hosts (`launch actors`) on this Zenoh endpoint,
-    /// `tcp/HOST:PORT` (default: the run file's `hosts.head`, if it has a `[hosts]`
-    /// section). Starts a bridge and makes the run's credentials
-    /// (`<run dir>/bridge-credentials`) that every actor host needs.
+    /// Accept actors of other hosts (`launch actors`) on this Zenoh endpoint (default: the
+    /// run file's `hosts.head`, if it has a `[hosts]` section). Starts a bridge. `tls/HOST:PORT`:
+    /// mutual TLS with the run's own certificate authority (`<run dir>/tls/`; each actor host
+    /// gets its certificate from `launch certs`). `tcp/HOST:PORT`: clear text with the run's
+    /// user / password (`<run dir>/bridge-credentials`), for a trusted network only.
     #[arg(long)]
     pub listen: Option<String>,
+    /// With a `tls/` endpoint: another name (DNS name or IP address) the head's certificate
+    /// carries, as actor hosts connect to it (needed when the head listens on 0.0.0.0;
+    /// repeatable). The endpoint's host, this machine's host name, localhost and 127.0.0.1
+    /// are always carried.
+    #[arg(long = "tls-name")]
+    pub tls_names: Vec<String>,
 }
 
 /// Where actors get completions (`actor run --completion`).
@@ -137,7 +145,18 @@ pub fn server_spec(
     })
 }
 
+/// Where an actor runs: on the head (ids 0..actors.count) or on an actor host (`launch
+/// actors`: ids from actors.count on).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActorPlace {
+    /// One of the head's `actors.count` actors.
+    Head,
+    /// An actor of an actor host (`actor run --actor-host`).
+    ActorHost,
+}
+
 /// Actor `id` of a run: `actor run` with the run's config copy, directory and prefix.
+#[allow(clippy::too_many_arguments)]
 pub fn actor_spec(
     rf: &RunFile,
     program: &Path,
@@ -146,11 +165,9 @@ pub fn actor_spec(
     prefix: &RunPrefix,
     id: usize,
     completion: ActorCompletion,
+    place: ActorPlace,
 ) -> anyhow::Result<ProcSpec> {
-    Ok(ProcSpec {
-        role: Role::Actor(id),
-        program: program.to_path_buf(),
-        args: [
+    let mut args: Vec<String> = [
             "run",
             "--run-file",
             &config.display().to_string(),
@@ -164,9 +181,16 @@ pub fn actor_spec(
             completion.as_str(),
             "--threads",
             &rf.actors.threads.to_string(),
-        ]
-        .map(String::from)
-        .to_vec(),
+    ]
+    .map(String::from)
+    .to_vec();
+    if place == ActorPlace::ActorHost {
+        args.push("--actor-host".into());
+    }
+    Ok(ProcSpec {
+        role: Role::Actor(id),
+        program: program.to_path_buf(),
+        args,
         env: vec![(
             "RAYON_NUM_THREADS".to_string(),
             rf.actors.threads.to_string(),
@@ -211,7 +235,16 @@ pub fn child_specs(
         },
     ];
     for k in 0..rf.actors.count {
-        specs.push(actor_spec(rf, &actor, config, dir, prefix, k, completion)?);
+        specs.push(actor_spec(
+            rf,
+            &actor,
+            config,
+            dir,
+            prefix,
+            k,
+            completion,
+            ActorPlace::Head,
+        )?);
     }
     Ok(specs)
 }
@@ -227,8 +260,8 @@ pub struct BridgeSpec<'a> {
     pub prefix: &'a RunPrefix,
     /// The head's endpoint.
     pub endpoint: &'a str,
-    /// The credentials file (absolute).
-    pub credentials: &'a Path,
+    /// The credentials file or the directory of certificates (absolute).
+    pub auth: &'a crate::bridge::Auth,
     /// Zenoh link compression.
     pub compression: bool,
     /// Heartbeat id.
@@ -253,8 +286,11 @@ pub fn bridge_spec(b: &BridgeSpec<'_>) -> anyhow::Result<ProcSpec> {
         b.prefix.as_str(),
         "--endpoint",
         b.endpoint,
-        "--credentials",
-        &b.credentials.display().to_string(),
+        match b.auth {
+            crate::bridge::Auth::Password(_) => "--credentials",
+            crate::bridge::Auth::Certificates(_) => "--certs",
+        },
+        &b.auth.path().display().to_string(),
         "--id",
         &b.id.to_string(),
         "--threads",
@@ -385,26 +421,59 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .listen
         .clone()
         .or_else(|| rf.hosts.as_ref().map(|h| h.head.clone()));
+    if rf.actors.count == 0 && listen.is_none() {
+        return Err(ConfigError(format!(
+            "{}: actors.count = 0: expected 1..={} for a run on one host (0 only when every actor runs on other hosts: pass --listen tls/HOST:PORT (or tcp/) or give the run file a [hosts] section)",
+            args.run_file.display(),
+            sscnav_common::ipc::services::MAX_ACTORS
+        ))
+        .into());
+    }
     if let Some(endpoint) = &listen {
         crate::bridge::check_endpoint(endpoint)
             .with_context(|| "--listen (or the run file's hosts.head)".to_string())?;
-        let credentials = absolute(&dir.credentials())?;
-        crate::bridge::credentials::make_if_missing(&credentials, &rf.run.name)?;
+        let auth = if crate::bridge::tls::is_tls(endpoint) {
+            let tls = absolute(&dir.tls())?;
+            let names = crate::bridge::tls::head_names(endpoint, &args.tls_names);
+            crate::bridge::tls::prepare_head(&tls, &rf.run.name, &names)?;
+            tracing::info!(
+                "accepting actor hosts on {endpoint} (mutual TLS; the head's certificate names {}): issue each its certificates with `launch certs {} --host NAME --out DIR`, copy DIR to it and run `launch actors {} --connect {endpoint} --certs DIR --first-id K`",
+                names.join(", "),
+                dir.root().display(),
+                args.run_file.display()
+            );
+            crate::bridge::Auth::Certificates(tls)
+        } else {
+            if !args.tls_names.is_empty() {
+                return Err(ConfigError(format!(
+                    "--tls-name is for a tls/ endpoint; {endpoint} is tcp/"
+                ))
+                .into());
+            }
+            let credentials = absolute(&dir.credentials())?;
+            crate::bridge::credentials::make_if_missing(&credentials, &rf.run.name)?;
+            tracing::warn!(
+                "{endpoint}: the bridge's traffic (transitions, weights) crosses in clear text, with a user / password only: use tls/ on any network you do not trust"
+            );
+            tracing::info!(
+                "accepting actor hosts on {endpoint}: copy {} to each and run `launch actors {} --connect {endpoint} --credentials FILE --first-id K`",
+                credentials.display(),
+                args.run_file.display()
+            );
+            crate::bridge::Auth::Password(credentials)
+        };
         specs.push(bridge_spec(&BridgeSpec {
             side: crate::bridge::Side::Head,
             run: &rf.run.name,
             prefix: &prefix,
             endpoint,
-            credentials: &credentials,
+            auth: &auth,
             compression: rf.hosts.as_ref().is_some_and(|h| h.compression),
             id: 0,
             dir: &dir,
         })?);
-        tracing::info!(
-            "accepting actor hosts on {endpoint}: copy {} to each and run `launch actors {} --connect {endpoint} --credentials FILE --first-id K`",
-            credentials.display(),
-            args.run_file.display()
-        );
+    } else if !args.tls_names.is_empty() {
+        return Err(ConfigError("--tls-name without a tls/ endpoint to listen on".into()).into());
     }
 
     if let Some(v) = &rf.validation {

@@ -1,8 +1,10 @@
 //! Supervision of a run's children: start the completion server and wait until its service
 //! exists, then the learner and the actors; restart whatever crashes (with back-off and a
 //! limit on restarts per minute); end the run when the learner exits 0 (its budget is
-//! done) or when launch is asked to stop; shut everything down (SIGTERM, then SIGKILL after
-//! a grace period); clean up dead nodes and the run's shared-memory files.
+//! done), when launch is asked to stop, or when a child refuses its configuration (exit
+//! code [`sscnav_common::exit::CONFIG_ERROR`]: never restarted, its message reported once);
+//! shut everything down (SIGTERM, then SIGKILL after a grace period); clean up dead nodes
+//! and the run's shared-memory files.
 //!
 //! Every decision is an event in `launch.jsonl` ([`crate::events`]).
 
@@ -337,11 +339,15 @@ impl Supervisor {
                 let exit = Exit::from_status(status);
                 self.record_exit(i, exit, false);
                 self.slots[i].state = State::Stopped;
-                anyhow::bail!(
+                let message = format!(
                     "{name} {exit} before serving; last lines of {}:\n{}",
                     self.slots[i].spec.log.display(),
                     log_tail(&self.slots[i].spec.log, 15)
                 );
+                if exit.is_config_error() {
+                    return Err(sscnav_common::exit::ConfigError(message).into());
+                }
+                anyhow::bail!(message);
             }
             if start.elapsed() > self.policy.ready_timeout {
                 anyhow::bail!(
@@ -442,6 +448,24 @@ impl Supervisor {
             return Ok(Some(Outcome::Finished));
         }
         self.record_exit(i, exit, false);
+        if exit.is_config_error() {
+            // The child refused what it was given (run file, arguments, files): every
+            // restart would refuse it again, so the run stops here, saying why once.
+            self.slots[i].state = State::Stopped;
+            let slot = &self.slots[i];
+            self.events.write(
+                "refused",
+                json!({ "process": role.name(), "pid": pid, "code": sscnav_common::exit::CONFIG_ERROR }),
+            );
+            return Err(sscnav_common::exit::ConfigError(format!(
+                "{} refused its configuration (exit code {}: a restart would fail the same way, so it is not restarted); last lines of {}:\n{}",
+                role.name(),
+                sscnav_common::exit::CONFIG_ERROR,
+                slot.spec.log.display(),
+                log_tail(&slot.spec.log, 15)
+            ))
+            .into());
+        }
         // A crashed process leaves its node and ports behind: remove them before anyone
         // (its restarted copy included) blocks on them.
         let (cleaned, failed) = self.ipc().cleanup_dead_nodes();

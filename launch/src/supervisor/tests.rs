@@ -1,5 +1,6 @@
 //! The supervisor with stand-in children (`/bin/sh` scripts): restarts, the end of a run,
-//! the restart limit, SIGKILL after the grace period, and clean-up of the run's files.
+//! the restart limit, a configuration error (never restarted), SIGKILL after the grace
+//! period, and clean-up of the run's files.
 
 use super::*;
 use crate::events::read_events;
@@ -132,6 +133,39 @@ fn a_process_crashing_too_often_fails_the_run_naming_it_and_stops_the_others() {
         .filter(|e| e["event"] == "stopped")
         .collect();
     assert_eq!(stopped[0]["reason"], "error");
+}
+
+#[test]
+fn a_child_refusing_its_configuration_ends_the_run_at_once_with_its_message() {
+    let f = Fixture::new("config");
+    let specs = vec![
+        sh(Role::Learner, &f.dir, "sleep 30"),
+        sh(
+            Role::Actor(0),
+            &f.dir,
+            "echo 'Error: run.toml: --actor-id 9 is nobody' >&2; exit 78",
+        ),
+    ];
+    // A limit the crash loop would take many restarts to reach.
+    let policy = Policy {
+        max_restarts_per_minute: 50,
+        ..fast_policy()
+    };
+    let err = f.run(specs, policy).unwrap_err();
+    assert!(sscnav_common::exit::is_config_error(&*err), "{err:#}");
+    assert_eq!(sscnav_common::exit::code_for(&*err), 78);
+    let text = format!("{err:#}");
+    assert!(
+        text.contains("actor-0 refused its configuration")
+            && text.contains("--actor-id 9 is nobody")
+            && text.contains("not restarted"),
+        "{text}"
+    );
+    assert_eq!(text.matches("--actor-id 9 is nobody").count(), 1, "{text}");
+    assert_eq!(f.events("spawn", "actor-0").len(), 1, "never restarted");
+    assert!(f.events("restart", "actor-0").is_empty());
+    assert_eq!(f.events("refused", "actor-0").len(), 1);
+    assert_eq!(f.events("exit", "learner")[0]["signal_name"], "SIGTERM");
 }
 
 #[test]
