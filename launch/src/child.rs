@@ -226,6 +226,23 @@ pub fn log_tail(path: &Path, n: usize) -> String {
     }
 }
 
+/// The error a child printed last in its latest spawn's log (the line `Error: …` of a
+/// binary's `main`, `error: …` of launch's own), without its `Error: ` prefix: what a
+/// message about its exit quotes however long a backtrace follows it.
+pub fn last_error_line(path: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let lines: Vec<&str> = text.lines().collect();
+    let from = lines
+        .iter()
+        .rposition(|l| l.starts_with("==== launch: spawn"))
+        .unwrap_or(0);
+    lines[from..].iter().rev().find_map(|l| {
+        l.strip_prefix("Error: ")
+            .or_else(|| l.strip_prefix("error: "))
+            .map(str::to_string)
+    })
+}
+
 /// Where the child binaries are: `dir` if given, else the directory of this executable
 /// (cargo puts every workspace binary of a profile there).
 pub fn binary(dir: Option<&Path>, name: &str) -> anyhow::Result<PathBuf> {
@@ -282,6 +299,14 @@ mod tests {
         assert_eq!(log.matches("err\n").count(), 2, "{log}");
         assert!(log.contains("spawn 1 of actor-1"), "{log}");
         assert_eq!(log_tail(&spec.log, 2), "out\nerr");
+        // The last error line of the latest spawn, however long a backtrace after it.
+        let mut text = std::fs::read_to_string(&spec.log).unwrap();
+        text.push_str("Error: run.toml: actors.count = 99\n\nStack backtrace:\n   0: main\n");
+        std::fs::write(&spec.log, &text).unwrap();
+        assert_eq!(
+            last_error_line(&spec.log).as_deref(),
+            Some("run.toml: actors.count = 99")
+        );
         // A spawn that logged nothing says so instead of an empty tail.
         std::fs::write(
             &spec.log,

@@ -601,6 +601,8 @@ fn a_run_file_with_an_unknown_key_or_an_impossible_value_is_refused_naming_the_k
         let out = run.train_once();
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "{to}: accepted");
+        // A configuration error: exit code 78 (sscnav_common::exit), never restarted.
+        assert_eq!(out.status.code(), Some(78), "{to}: {err}");
         assert!(err.contains(key) && err.contains("run.toml"), "{to}: {err}");
         assert!(!run.run_dir.exists(), "{to}: a run directory was created");
     }

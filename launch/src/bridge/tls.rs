@@ -333,7 +333,7 @@ fn reason(e: &str) -> String {
         "none was presented"
     } else if has(&["NotValidForName", "not valid for name"]) {
         "it does not carry the name connected to (the head's `launch train --tls-name NAME`)"
-    } else if has(&["InvalidPurpose", "UnsupportedCertificate"]) {
+    } else if has(&["InvalidPurpose", "UnsupportedCertificate", "extended key usage"]) {
         "a certificate for the other end of the link"
     } else if has(&["DecryptError", "BadSignature"]) {
         "its signature does not verify"
@@ -410,7 +410,8 @@ fn handshake(endpoint: &str, files: &HostFiles, present: bool) -> Result<(), (St
     // read shows the head's alert (a timeout: the head accepted and waits for Zenoh's first
     // message).
     let mut byte = [0u8; 1];
-    let e = match tls.flush().and_then(|()| tls.read(&mut byte)) {
+    let outcome = tls.flush().and_then(|()| tls.read(&mut byte));
+    let e = match outcome {
         Ok(0) => "the head closed the connection after the TLS handshake".to_string(),
         Ok(_) => return Ok(()),
         Err(e)
@@ -419,7 +420,10 @@ fn handshake(endpoint: &str, files: &HostFiles, present: bool) -> Result<(), (St
                 std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
             ) =>
         {
-            return Ok(());
+            if !conn.is_handshaking() {
+                return Ok(());
+            }
+            "no TLS answer within 2 s: the peer does not speak TLS there (a tcp/ head?)".to_string()
         }
         Err(e) => e.to_string(),
     };

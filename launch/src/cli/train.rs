@@ -341,6 +341,18 @@ fn demonstrations_exist(run_file: &Path, dir: &Path) -> anyhow::Result<()> {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let rf = RunFile::load(&args.run_file)?;
     let rf = resolved_run_file(&rf, &args.run_file)?;
+    let listen = args
+        .listen
+        .clone()
+        .or_else(|| rf.hosts.as_ref().map(|h| h.head.clone()));
+    if rf.actors.count == 0 && listen.is_none() {
+        return Err(ConfigError(format!(
+            "{}: actors.count = 0: expected 1..={} for a run on one host (0 only when every actor runs on other hosts: pass --listen tls/HOST:PORT (or tcp/) or give the run file a [hosts] section)",
+            args.run_file.display(),
+            sscnav_common::ipc::services::MAX_ACTORS
+        ))
+        .into());
+    }
     if !rf.completion.weights.is_file() {
         anyhow::bail!(
             "{}: completion.weights = {}: no such file (train the completion networks first, or point the key at a checkpoint)",
@@ -417,18 +429,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.bin_dir.as_deref(),
         args.actor_completion,
     )?;
-    let listen = args
-        .listen
-        .clone()
-        .or_else(|| rf.hosts.as_ref().map(|h| h.head.clone()));
-    if rf.actors.count == 0 && listen.is_none() {
-        return Err(ConfigError(format!(
-            "{}: actors.count = 0: expected 1..={} for a run on one host (0 only when every actor runs on other hosts: pass --listen tls/HOST:PORT (or tcp/) or give the run file a [hosts] section)",
-            args.run_file.display(),
-            sscnav_common::ipc::services::MAX_ACTORS
-        ))
-        .into());
-    }
     if let Some(endpoint) = &listen {
         crate::bridge::check_endpoint(endpoint)
             .with_context(|| "--listen (or the run file's hosts.head)".to_string())?;

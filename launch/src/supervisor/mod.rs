@@ -21,7 +21,7 @@ use serde_json::json;
 use sscnav_common::ipc::RunPrefix;
 use sscnav_common::ipc::heartbeat::ProcessKind;
 
-use crate::child::{Exit, ProcSpec, Role, log_tail, send_signal};
+use crate::child::{Exit, ProcSpec, Role, last_error_line, log_tail, send_signal};
 use crate::events::EventLog;
 use crate::heartbeats::HeartbeatBook;
 use crate::ipc_watch::IpcWatch;
@@ -458,8 +458,9 @@ impl Supervisor {
                 json!({ "process": role.name(), "pid": pid, "code": sscnav_common::exit::CONFIG_ERROR }),
             );
             return Err(sscnav_common::exit::ConfigError(format!(
-                "{} refused its configuration (exit code {}: a restart would fail the same way, so it is not restarted); last lines of {}:\n{}",
+                "{} refused its configuration: {} (exit code {}: a restart would fail the same way, so it is not restarted); last lines of {}:\n{}",
                 role.name(),
+                last_error_line(&slot.spec.log).unwrap_or_else(|| "see its log".into()),
                 sscnav_common::exit::CONFIG_ERROR,
                 slot.spec.log.display(),
                 log_tail(&slot.spec.log, 15)

@@ -143,7 +143,7 @@ fn a_child_refusing_its_configuration_ends_the_run_at_once_with_its_message() {
         sh(
             Role::Actor(0),
             &f.dir,
-            "echo 'Error: run.toml: --actor-id 9 is nobody' >&2; exit 78",
+            "id=9; echo \"Error: run.toml: --actor-id $id is nobody\" >&2; exit 78",
         ),
     ];
     // A limit the crash loop would take many restarts to reach.
@@ -161,7 +161,10 @@ fn a_child_refusing_its_configuration_ends_the_run_at_once_with_its_message() {
             && text.contains("not restarted"),
         "{text}"
     );
-    assert_eq!(text.matches("--actor-id 9 is nobody").count(), 1, "{text}");
+    assert!(
+        text.starts_with("actor-0 refused its configuration: run.toml: --actor-id 9 is nobody"),
+        "{text}"
+    );
     assert_eq!(f.events("spawn", "actor-0").len(), 1, "never restarted");
     assert!(f.events("restart", "actor-0").is_empty());
     assert_eq!(f.events("refused", "actor-0").len(), 1);
