@@ -73,8 +73,8 @@ mod tests {
             }),
         };
         assert!(is_config_error(&wrapped));
-        let runfile = crate::runfile::RunFile::parse("[run]\n", std::path::Path::new("r.toml"))
-            .unwrap_err();
+        let runfile =
+            crate::runfile::RunFile::parse("[run]\n", std::path::Path::new("r.toml")).unwrap_err();
         assert!(is_config_error(&runfile), "{runfile}");
         let io = std::io::Error::other("connection refused");
         assert!(!is_config_error(&io));

@@ -579,7 +579,11 @@ fn the_endpoint_on_the_command_line_needs_no_hosts_section_and_configuration_err
             && out.contains("not-a-checkpoint.safetensors"),
         "{out}"
     );
-    assert_eq!(broken.spawns_of("actor-200").len(), 1, "never restarted: {out}");
+    assert_eq!(
+        broken.spawns_of("actor-200").len(),
+        1,
+        "never restarted: {out}"
+    );
     assert!(
         !broken.events().iter().any(|e| e["event"] == "restart"),
         "{out}"
@@ -650,7 +654,10 @@ fn over_tls_an_actor_host_with_its_run_s_certificate_trains_the_learner() {
     );
     head.wait_listening(&root);
     let tls = head.run_dir.join("tls");
-    assert!(!head.run_dir.join("bridge-credentials").exists(), "no password over TLS");
+    assert!(
+        !head.run_dir.join("bridge-credentials").exists(),
+        "no password over TLS"
+    );
     let mode = |p: &Path| {
         use std::os::unix::fs::PermissionsExt;
         std::fs::metadata(p).unwrap().permissions().mode() & 0o777
@@ -673,9 +680,16 @@ fn over_tls_an_actor_host_with_its_run_s_certificate_trains_the_learner() {
         ],
     )
     .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert_eq!(mode(&certs.join("key.pem")), 0o600);
-    assert!(!certs.join("ca-key.pem").exists(), "the authority's key stays on the head");
+    assert!(
+        !certs.join("ca-key.pem").exists(),
+        "the authority's key stays on the head"
+    );
 
     // Files that cannot work are refused before anything starts (exit code 78): a password
     // for a tls/ endpoint, and the head's own (server) certificate as a host's.
@@ -685,17 +699,37 @@ fn over_tls_an_actor_host_with_its_run_s_certificate_trains_the_learner() {
         std::fs::copy(tls.join(f), wrong.join(f)).unwrap();
     }
     for (case, extra, says) in [
-        ("a password", ["--credentials", "/dev/null"], "--credentials is for a tcp/ endpoint"),
-        ("a server's certificate", ["--certs", wrong.to_str().unwrap()], "the other end of the link"),
+        (
+            "a password",
+            ["--credentials", "/dev/null"],
+            "--credentials is for a tcp/ endpoint",
+        ),
+        (
+            "a server's certificate",
+            ["--certs", wrong.to_str().unwrap()],
+            "the other end of the link",
+        ),
     ] {
-        let mut args = vec!["actors", rfs, "--connect", &endpoint, "--first-id", "100", "--count", "1"];
+        let mut args = vec![
+            "actors",
+            rfs,
+            "--connect",
+            &endpoint,
+            "--first-id",
+            "100",
+            "--count",
+            "1",
+        ];
         args.extend(extra);
         let mut refused = Host::start(&root, "refused", &args);
         let status = refused.wait_exit();
         let out = refused.output();
         assert_eq!(status.code(), Some(78), "{case}: {out}");
         assert!(out.contains(says), "{case}: {out}");
-        assert!(refused.events().is_empty(), "{case}: nothing started: {out}");
+        assert!(
+            refused.events().is_empty(),
+            "{case}: nothing started: {out}"
+        );
     }
 
     let mut remote = Host::start(
@@ -734,8 +768,16 @@ fn over_tls_an_actor_host_with_its_run_s_certificate_trains_the_learner() {
     // No key was ever printed.
     let key = std::fs::read_to_string(certs.join("key.pem")).unwrap();
     let body: String = key.lines().filter(|l| !l.starts_with("-----")).collect();
-    for text in [head.output(), remote.output(), head.log("bridge"), remote.log("bridge")] {
-        assert!(!text.contains("PRIVATE KEY") && !text.contains(&body[..32]), "{text}");
+    for text in [
+        head.output(),
+        remote.output(),
+        head.log("bridge"),
+        remote.log("bridge"),
+    ] {
+        assert!(
+            !text.contains("PRIVATE KEY") && !text.contains(&body[..32]),
+            "{text}"
+        );
     }
     head.assert_clean();
     remote.assert_clean();

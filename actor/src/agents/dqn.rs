@@ -686,14 +686,13 @@ pub fn local_completer(
         backend: sscnav_common::nets::ConvBackend::Fast,
     };
     let path = rf.resolve(run_file_path, &rf.completion.weights);
-    let (nets, _) = sscnav_common::completion::CompletionNets::load(&cfg, &path)
-        .map_err(|e| {
-            // A file that does not load now never will: a configuration error (not restarted).
-            sscnav_common::exit::ConfigError(format!(
-                "completion weights {} (run file completion.weights): {e}",
-                path.display()
-            ))
-        })?;
+    let (nets, _) = sscnav_common::completion::CompletionNets::load(&cfg, &path).map_err(|e| {
+        // A file that does not load now never will: a configuration error (not restarted).
+        sscnav_common::exit::ConfigError(format!(
+            "completion weights {} (run file completion.weights): {e}",
+            path.display()
+        ))
+    })?;
     Ok(Some(Box::new(nets)))
 }
 

@@ -82,9 +82,8 @@ impl Auth {
         credentials: Option<&std::path::Path>,
         certs: Option<&std::path::Path>,
     ) -> anyhow::Result<Auth> {
-        let refuse = |m: String| -> anyhow::Result<Auth> {
-            Err(sscnav_common::exit::ConfigError(m).into())
-        };
+        let refuse =
+            |m: String| -> anyhow::Result<Auth> { Err(sscnav_common::exit::ConfigError(m).into()) };
         match (tls::is_tls(endpoint), credentials, certs) {
             (false, Some(c), None) => Ok(Auth::Password(c.to_path_buf())),
             (true, None, Some(d)) => Ok(Auth::Certificates(d.to_path_buf())),
@@ -143,7 +142,9 @@ pub fn key(run: &str, channel: Channel, sub: Option<&str>) -> String {
 /// `tls/HOST:PORT`.
 pub fn check_endpoint(endpoint: &str) -> anyhow::Result<()> {
     match sscnav_common::runfile::endpoint_problem(endpoint) {
-        Some(p) => Err(sscnav_common::exit::ConfigError(format!("endpoint {endpoint:?}: {p}")).into()),
+        Some(p) => {
+            Err(sscnav_common::exit::ConfigError(format!("endpoint {endpoint:?}: {p}")).into())
+        }
         None => Ok(()),
     }
 }
@@ -279,7 +280,10 @@ pub fn run(cfg: &BridgeConfig) -> anyhow::Result<()> {
     check_endpoint(&cfg.endpoint)
         .and_then(|()| match (tls::is_tls(&cfg.endpoint), &cfg.auth) {
             (true, Auth::Certificates(_)) | (false, Auth::Password(_)) => Ok(()),
-            _ => anyhow::bail!("{}: the endpoint's transport and the files given for it differ", cfg.endpoint),
+            _ => anyhow::bail!(
+                "{}: the endpoint's transport and the files given for it differ",
+                cfg.endpoint
+            ),
         })
         .and_then(|()| given)
         .map_err(|e| sscnav_common::exit::ConfigError(format!("bridge: {e:#}")))?;

@@ -22,8 +22,8 @@ use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 
 use super::{
-    Auth, Beat, BridgeConfig, CONNECT_TIMEOUT, Counts, LINK_LOST_AFTER, client_config, forward_fixed,
-    key, should_stop, zenoh_publisher, zenoh_subscriber,
+    Auth, Beat, BridgeConfig, CONNECT_TIMEOUT, Counts, LINK_LOST_AFTER, client_config,
+    forward_fixed, key, should_stop, zenoh_publisher, zenoh_subscriber,
 };
 
 type WeightsPublisher = iceoryx2::port::publisher::Publisher<ipc::Service, [u8], WeightsHeader>;

@@ -127,7 +127,9 @@ pub fn head_names(endpoint: &str, extra: &[String]) -> Vec<String> {
         }
     };
     if let Some(h) = endpoint_host(endpoint)
-        && !h.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_unspecified())
+        && !h
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|ip| ip.is_unspecified())
     {
         add(h);
     }
@@ -201,14 +203,12 @@ fn load_issuer(dir: &Path) -> anyhow::Result<Issuer<'static, KeyPair>> {
         ))
         .into());
     }
-    let read = |p: &Path| {
-        std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))
-    };
+    let read =
+        |p: &Path| std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()));
     let key = KeyPair::from_pem(&read(&ca_key)?)
         .map_err(|e| ConfigError(format!("{}: not a private key: {e}", ca_key.display())))?;
-    Issuer::from_ca_cert_pem(&read(&ca_cert)?, key).map_err(|e| {
-        ConfigError(format!("{}: not a certificate: {e}", ca_cert.display())).into()
-    })
+    Issuer::from_ca_cert_pem(&read(&ca_cert)?, key)
+        .map_err(|e| ConfigError(format!("{}: not a certificate: {e}", ca_cert.display())).into())
 }
 
 /// Sign a certificate for `cn` (with `names` as subject alternative names), a server's
@@ -234,7 +234,9 @@ fn issue(
     }];
     p.use_authority_key_identifier_extension = true;
     (p.not_before, p.not_after) = (not_before, not_after);
-    let cert = p.signed_by(&key, issuer).context("signing a host certificate")?;
+    let cert = p
+        .signed_by(&key, issuer)
+        .context("signing a host certificate")?;
     write_private(&files.key, &key.serialize_pem())?;
     write_private(&files.cert, &cert.pem())?;
     Ok(())
@@ -249,7 +251,10 @@ fn name(cn: &str) -> DistinguishedName {
 /// From an hour ago (clocks of hosts differ a little) to `days` from now.
 fn validity(days: i64) -> (time::OffsetDateTime, time::OffsetDateTime) {
     let now = time::OffsetDateTime::now_utc();
-    (now - time::Duration::hours(1), now + time::Duration::days(days))
+    (
+        now - time::Duration::hours(1),
+        now + time::Duration::days(days),
+    )
 }
 
 fn random_tag() -> anyhow::Result<String> {
@@ -313,7 +318,10 @@ fn root_store(
     let mut roots = rustls::RootCertStore::empty();
     for c in ca {
         roots.add(c.clone()).map_err(|e| {
-            ConfigError(format!("{}: not a certificate authority: {e}", path.display()))
+            ConfigError(format!(
+                "{}: not a certificate authority: {e}",
+                path.display()
+            ))
         })?;
     }
     Ok(roots)
@@ -333,13 +341,26 @@ fn reason(e: &str) -> String {
         "none was presented"
     } else if has(&["NotValidForName", "not valid for name"]) {
         "it does not carry the name connected to (the head's `launch train --tls-name NAME`)"
-    } else if has(&["InvalidPurpose", "UnsupportedCertificate", "extended key usage"]) {
+    } else if has(&[
+        "InvalidPurpose",
+        "UnsupportedCertificate",
+        "extended key usage",
+    ]) {
         "a certificate for the other end of the link"
     } else if has(&["DecryptError", "BadSignature"]) {
         "its signature does not verify"
-    } else if has(&["InvalidContentType", "CorruptMessage", "peer is incompatible"]) {
+    } else if has(&[
+        "InvalidContentType",
+        "CorruptMessage",
+        "peer is incompatible",
+    ]) {
         "the peer does not speak TLS there (a tcp/ head?)"
-    } else if has(&["unexpected end of file", "UnexpectedEof", "reset by peer", "close_notify"]) {
+    } else if has(&[
+        "unexpected end of file",
+        "UnexpectedEof",
+        "reset by peer",
+        "close_notify",
+    ]) {
         "the peer closed the connection during the TLS handshake (a tcp/ head?)"
     } else {
         return e.to_string();
@@ -377,17 +398,16 @@ fn diagnose_as(endpoint: &str, files: &HostFiles, present: bool) -> Option<Diagn
 /// One TLS handshake with the head: `Err((why, a certificate was refused))`.
 fn handshake(endpoint: &str, files: &HostFiles, present: bool) -> Result<(), (String, bool)> {
     let plain = |e: String| (e, false);
-    let (Some(host), Some((_, addr))) = (endpoint_host(endpoint), endpoint.split_once('/'))
-    else {
+    let (Some(host), Some((_, addr))) = (endpoint_host(endpoint), endpoint.split_once('/')) else {
         return Err(plain(format!("{endpoint:?} is not TRANSPORT/HOST:PORT")));
     };
     let roots = read_certs(&files.ca)
         .and_then(|ca| root_store(&ca, &files.ca))
         .map_err(|e| plain(format!("{e:#}")))?;
     let builder = rustls::ClientConfig::builder_with_provider(ring_provider())
-    .with_protocol_versions(&[&rustls::version::TLS13])
-    .map_err(|e| plain(e.to_string()))?
-    .with_root_certificates(roots);
+        .with_protocol_versions(&[&rustls::version::TLS13])
+        .map_err(|e| plain(e.to_string()))?
+        .with_root_certificates(roots);
     let config = if present {
         let certs = read_certs(&files.cert).map_err(|e| plain(format!("{e:#}")))?;
         let key = read_key(&files.key).map_err(|e| plain(format!("{e:#}")))?;
@@ -397,8 +417,8 @@ fn handshake(endpoint: &str, files: &HostFiles, present: bool) -> Result<(), (St
     } else {
         builder.with_no_client_auth()
     };
-    let server = ServerName::try_from(host.to_string())
-        .map_err(|e| plain(format!("host {host:?}: {e}")))?;
+    let server =
+        ServerName::try_from(host.to_string()).map_err(|e| plain(format!("host {host:?}: {e}")))?;
     let mut conn = rustls::ClientConnection::new(Arc::new(config), server)
         .map_err(|e| plain(e.to_string()))?;
     let mut sock =

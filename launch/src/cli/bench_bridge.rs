@@ -374,9 +374,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         crate::bridge::Auth::Certificates(tls_actors),
     );
     for (path, transport, compression, (head_auth, actors_auth)) in [
-        ("bridge (Zenoh, TCP 127.0.0.1)", "tcp", false, (&password, &password)),
+        (
+            "bridge (Zenoh, TCP 127.0.0.1)",
+            "tcp",
+            false,
+            (&password, &password),
+        ),
         ("bridge + compression", "tcp", true, (&password, &password)),
-        ("bridge (Zenoh, mutual TLS 127.0.0.1)", "tls", false, (&head_certs, &actor_certs)),
+        (
+            "bridge (Zenoh, mutual TLS 127.0.0.1)",
+            "tls",
+            false,
+            (&head_certs, &actor_certs),
+        ),
     ] {
         let head = RunPrefix::unique("bbhead");
         let actors = RunPrefix::unique("bbactors");

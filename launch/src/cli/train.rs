@@ -168,19 +168,19 @@ pub fn actor_spec(
     place: ActorPlace,
 ) -> anyhow::Result<ProcSpec> {
     let mut args: Vec<String> = [
-            "run",
-            "--run-file",
-            &config.display().to_string(),
-            "--run-dir",
-            &absolute(dir.root())?.display().to_string(),
-            "--prefix",
-            prefix.as_str(),
-            "--actor-id",
-            &id.to_string(),
-            "--completion",
-            completion.as_str(),
-            "--threads",
-            &rf.actors.threads.to_string(),
+        "run",
+        "--run-file",
+        &config.display().to_string(),
+        "--run-dir",
+        &absolute(dir.root())?.display().to_string(),
+        "--prefix",
+        prefix.as_str(),
+        "--actor-id",
+        &id.to_string(),
+        "--completion",
+        completion.as_str(),
+        "--threads",
+        &rf.actors.threads.to_string(),
     ]
     .map(String::from)
     .to_vec();

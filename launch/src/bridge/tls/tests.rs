@@ -33,7 +33,10 @@ fn expired(run_tls: &Path, out: &Path) -> HostFiles {
     let files = HostFiles::in_dir(out);
     std::fs::copy(run_tls.join(CA_FILE), &files.ca).unwrap();
     let now = time::OffsetDateTime::now_utc();
-    let when = (now - time::Duration::days(30), now - time::Duration::days(1));
+    let when = (
+        now - time::Duration::days(30),
+        now - time::Duration::days(1),
+    );
     issue(&issuer, "old", &[], false, when, &files).unwrap();
     files
 }
@@ -59,7 +62,10 @@ fn a_run_authority_issues_private_certificates_and_checks_them() {
     for f in [&host.ca, &host.cert, &host.key] {
         assert_eq!(mode(f), 0o600, "{}", f.display());
     }
-    assert!(!root.join("host").join(CA_KEY_FILE).exists(), "the authority's key stays");
+    assert!(
+        !root.join("host").join(CA_KEY_FILE).exists(),
+        "the authority's key stays"
+    );
     host.check_client().unwrap();
 
     // Another run's certificate, an expired one, the head's (a server's), a broken key.
@@ -75,16 +81,28 @@ fn a_run_authority_issues_private_certificates_and_checks_them() {
     assert!(e.contains("other end"), "{e}");
     std::fs::write(&host.key, "-----BEGIN PRIVATE KEY-----\nnot a key\n").unwrap();
     let e = format!("{:#}", host.check_client().unwrap_err());
-    assert!(e.contains("key.pem") && e.contains("not a PEM private key"), "{e}");
+    assert!(
+        e.contains("key.pem") && e.contains("not a PEM private key"),
+        "{e}"
+    );
     assert!(sscnav_common::exit::is_config_error(
         &*host.check_client().unwrap_err()
     ));
     drop(other);
 
     // No authority, no host name.
-    let e = format!("{:#}", issue_host(&root.join("none"), "h", 30, &root.join("o")).unwrap_err());
-    assert!(e.contains("no run authority") && e.contains("--listen tls/"), "{e}");
-    let e = format!("{:#}", issue_host(&run_tls, " ", 30, &root.join("o")).unwrap_err());
+    let e = format!(
+        "{:#}",
+        issue_host(&root.join("none"), "h", 30, &root.join("o")).unwrap_err()
+    );
+    assert!(
+        e.contains("no run authority") && e.contains("--listen tls/"),
+        "{e}"
+    );
+    let e = format!(
+        "{:#}",
+        issue_host(&run_tls, " ", 30, &root.join("o")).unwrap_err()
+    );
     assert!(e.contains("--host"), "{e}");
     std::fs::remove_dir_all(&root).unwrap();
 }
@@ -95,7 +113,10 @@ fn head_names_skip_an_unspecified_address_and_keep_the_extra_names() {
     assert_eq!(n[0], "10.0.0.5");
     assert!(n.contains(&"localhost".to_string()) && n.contains(&"127.0.0.1".to_string()));
     let n = head_names("tls/0.0.0.0:7447", &["head.lab".into()]);
-    assert!(!n.contains(&"0.0.0.0".to_string()) && n[0] == "head.lab", "{n:?}");
+    assert!(
+        !n.contains(&"0.0.0.0".to_string()) && n[0] == "head.lab",
+        "{n:?}"
+    );
     assert_eq!(endpoint_host("tls/[::1]:7447"), Some("::1"));
 }
 
@@ -154,10 +175,26 @@ fn a_tls_head_admits_only_its_run_s_hosts_and_the_refusals_name_their_reason() {
     let old = expired(&run_tls, &root.join("old"));
     let key = std::fs::read_to_string(&host.key).unwrap();
     let cases = [
-        ("another run's certificates", diagnose(&endpoint, &foreign), "this host refused the head's certificate: not of the run's authority"),
-        ("a certificate of another run", diagnose(&endpoint, &mixed), "the head refused this host's certificate: not of the run's authority"),
-        ("an expired certificate", diagnose(&endpoint, &old), "the head refused this host's certificate: expired"),
-        ("no certificate", diagnose_as(&endpoint, &host, false), "the head refused this host's certificate"),
+        (
+            "another run's certificates",
+            diagnose(&endpoint, &foreign),
+            "this host refused the head's certificate: not of the run's authority",
+        ),
+        (
+            "a certificate of another run",
+            diagnose(&endpoint, &mixed),
+            "the head refused this host's certificate: not of the run's authority",
+        ),
+        (
+            "an expired certificate",
+            diagnose(&endpoint, &old),
+            "the head refused this host's certificate: expired",
+        ),
+        (
+            "no certificate",
+            diagnose_as(&endpoint, &host, false),
+            "the head refused this host's certificate",
+        ),
     ];
     for (case, d, says) in cases {
         let d = d.unwrap_or_else(|| panic!("{case}: admitted"));
@@ -208,7 +245,11 @@ fn a_tls_head_admits_only_its_run_s_hosts_and_the_refusals_name_their_reason() {
     .unwrap();
     let d = diagnose(&format!("tls/127.0.0.1:{tcp_port}"), &host).expect("refused");
     assert!(!d.certificate_refused, "{}", d.reason);
-    assert!(d.reason.contains("the TLS handshake failed"), "{}", d.reason);
+    assert!(
+        d.reason.contains("the TLS handshake failed"),
+        "{}",
+        d.reason
+    );
     tcp_head.close().wait().unwrap();
     head.close().wait().unwrap();
     // Nothing listens any more: the reason is the connection.
