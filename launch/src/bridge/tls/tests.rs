@@ -217,7 +217,7 @@ fn a_tls_head_admits_only_its_run_s_hosts_and_the_refusals_name_their_reason() {
     assert!(zopen(&root.join("foreign")).is_err(), "another run's host");
     assert!(zopen(&root.join("mixed")).is_err(), "a foreign certificate");
 
-    // A plain-TCP client against the TLS head: no session.
+    // A plain-TCP client against the TLS head: refused.
     let cred = root.join("credentials");
     crate::bridge::credentials::make_if_missing(&cred, "tlsrun").unwrap();
     let plain = zenoh::open(
