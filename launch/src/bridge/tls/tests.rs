@@ -132,6 +132,14 @@ fn bridge_config(side: Side, endpoint: &str, auth: Auth) -> BridgeConfig {
     }
 }
 
+/// A client configuration that gives up after 1 s instead of the bridge's 5 (a refused
+/// client would otherwise wait out the whole connect timeout).
+fn quick(c: anyhow::Result<zenoh::Config>) -> zenoh::Config {
+    let mut c = c.unwrap();
+    c.insert_json5("connect/timeout_ms", "1000").unwrap();
+    c
+}
+
 #[test]
 fn a_tls_head_admits_only_its_run_s_hosts_and_the_refusals_name_their_reason() {
     let root = temp("zenoh");
@@ -204,14 +212,11 @@ fn a_tls_head_admits_only_its_run_s_hosts_and_the_refusals_name_their_reason() {
     }
     // Zenoh itself refuses them too.
     let zopen = |dir: &Path| {
-        zenoh::open(
-            client_config(&bridge_config(
-                Side::Actors,
-                &endpoint,
-                Auth::Certificates(dir.to_path_buf()),
-            ))
-            .unwrap(),
-        )
+        zenoh::open(quick(client_config(&bridge_config(
+            Side::Actors,
+            &endpoint,
+            Auth::Certificates(dir.to_path_buf()),
+        ))))
         .wait()
     };
     assert!(zopen(&root.join("foreign")).is_err(), "another run's host");
@@ -220,14 +225,11 @@ fn a_tls_head_admits_only_its_run_s_hosts_and_the_refusals_name_their_reason() {
     // A plain-TCP client against the TLS head: refused.
     let cred = root.join("credentials");
     crate::bridge::credentials::make_if_missing(&cred, "tlsrun").unwrap();
-    let plain = zenoh::open(
-        client_config(&bridge_config(
-            Side::Actors,
-            &format!("tcp/127.0.0.1:{port}"),
-            Auth::Password(cred.clone()),
-        ))
-        .unwrap(),
-    )
+    let plain = zenoh::open(quick(client_config(&bridge_config(
+        Side::Actors,
+        &format!("tcp/127.0.0.1:{port}"),
+        Auth::Password(cred.clone()),
+    ))))
     .wait();
     assert!(plain.is_err(), "a tcp/ client joined a tls/ head");
 
