@@ -739,7 +739,10 @@ fn a_failed_served_evaluation_leaves_no_shared_memory_file() {
     )
     .unwrap();
     let e = stderr(&o);
-    assert!(!o.status.success() && e.contains("completion server"), "{e}");
+    assert!(
+        !o.status.success() && e.contains("completion server"),
+        "{e}"
+    );
     let p = sscnav_common::ipc::RunPrefix::new(&prefix).unwrap();
     let left = sscnav_common::ipc::node::run_files(&p).unwrap();
     assert!(left.is_empty(), "files of prefix {prefix} left: {left:?}");

@@ -10,14 +10,26 @@ use std::process::Command;
 fn piped_logs_hold_no_ansi_escape_codes() {
     let dir = temp_dir("logs-no-ansi").unwrap();
     let out = Command::new(bin_path("actor").unwrap())
-        .args(["view", "--house-seed", "20001", "--width", "32", "--height", "24"])
+        .args([
+            "view",
+            "--house-seed",
+            "20001",
+            "--width",
+            "32",
+            "--height",
+            "24",
+        ])
         .args(["--out", dir.to_str().unwrap()])
         .env("RAYON_NUM_THREADS", "1")
         .env("RUST_LOG", "info")
         .env_remove("NO_COLOR")
         .output()
         .expect("spawn actor");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(
         log.contains("INFO") && log.contains("wrote"),

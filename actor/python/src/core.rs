@@ -396,7 +396,10 @@ impl Core {
             .category()
             .map_err(|e| CoreError::Value(e.to_string()))?;
         let id = episode.house_id().ok_or_else(|| {
-            CoreError::Value(format!("scene id '{}' is not a generated house", episode.scene_id))
+            CoreError::Value(format!(
+                "scene id '{}' is not a generated house",
+                episode.scene_id
+            ))
         })?;
         let w = &self.world;
         let at = match self.houses.iter().position(|h| h.id == id) {
@@ -571,7 +574,11 @@ impl Core {
         i.collisions = r.info.collisions;
         i.path_length = r.info.path_length;
         if r.done {
-            i.stop_reason = Some(if stopped { reason } else { StopReason::StepLimit });
+            i.stop_reason = Some(if stopped {
+                reason
+            } else {
+                StopReason::StepLimit
+            });
         }
         let info = i.clone();
         run.obs = r.observation;
@@ -730,7 +737,11 @@ impl Batch {
     /// One [`Slot`] per environment.
     pub fn slots(&mut self) -> Vec<Slot<'_>> {
         let n = self.n.max(1);
-        let (px3, px, cells2) = (self.rgb.len() / n, self.depth.len() / n, self.egomap.len() / n);
+        let (px3, px, cells2) = (
+            self.rgb.len() / n,
+            self.depth.len() / n,
+            self.egomap.len() / n,
+        );
         let mut rgb = self.rgb.chunks_mut(px3.max(1));
         let mut depth = self.depth.chunks_mut(px.max(1));
         let mut semantic = self.semantic.chunks_mut(px.max(1));

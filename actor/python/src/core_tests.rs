@@ -67,11 +67,19 @@ fn gps_and_compass_are_relative_to_the_start() {
     let s = c.step(0).unwrap();
     let b = obs(&c);
     if s.info.collisions == 0 {
-        assert!((b.gps[0] - 0.25).abs() < 1e-3 && b.gps[1].abs() < 1e-3, "{:?}", b.gps);
+        assert!(
+            (b.gps[0] - 0.25).abs() < 1e-3 && b.gps[1].abs() < 1e-3,
+            "{:?}",
+            b.gps
+        );
     }
     c.step(2).unwrap(); // turn right 90°
     let b = obs(&c);
-    assert!((b.compass[0] + std::f32::consts::FRAC_PI_2).abs() < 1e-3, "{}", b.compass[0]);
+    assert!(
+        (b.compass[0] + std::f32::consts::FRAC_PI_2).abs() < 1e-3,
+        "{}",
+        b.compass[0]
+    );
 }
 
 /// Stop ends the episode as terminated with an SPL and the agent as the reason; the step
@@ -111,14 +119,26 @@ fn bad_calls_and_settings_are_refused_by_name() {
     let e = c.reset(None, Some(1_000_000)).unwrap_err().to_string();
     assert!(e.contains("index 1000000 out of range"), "{e}");
     c.close();
-    assert!(c.reset(None, None).unwrap_err().to_string().contains("closed"));
+    assert!(
+        c.reset(None, None)
+            .unwrap_err()
+            .to_string()
+            .contains("closed")
+    );
     let e = World::new(settings(Episodes::File("no/such/file.json".into()))).unwrap_err();
     assert!(matches!(e, CoreError::File(_)) && e.to_string().contains("no/such/file.json"));
-    let e = parse_categories(&["bed".into(), "unicorn".into()]).unwrap_err().to_string();
+    let e = parse_categories(&["bed".into(), "unicorn".into()])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("'unicorn'") && e.contains("toilet"), "{e}");
     let mut s = settings(Episodes::File(TEST_FILE.into()));
     s.width = 0;
-    assert!(World::new(s).unwrap_err().to_string().contains("camera 0x24"));
+    assert!(
+        World::new(s)
+            .unwrap_err()
+            .to_string()
+            .contains("camera 0x24")
+    );
 }
 
 /// A category filter keeps only that category's episodes; a split samples episodes of it.
@@ -150,11 +170,20 @@ fn spatial_actions_walk_toward_a_map_pixel() {
     let step = c.step(ahead).unwrap();
     let b = obs(&c);
     if step.info.collisions == 0 {
-        assert!((b.gps[0] - 0.25).abs() < 0.01 && b.gps[1].abs() < 0.02, "{:?}", b.gps);
+        assert!(
+            (b.gps[0] - 0.25).abs() < 0.01 && b.gps[1].abs() < 0.02,
+            "{:?}",
+            b.gps
+        );
     }
     let e = c.step(64 * 64 + 1).unwrap_err().to_string();
     assert!(e.contains("0..4097") && e.contains("4096: stop"), "{e}");
     assert!(c.step(64 * 64).unwrap().terminated);
     assert_eq!(ActionSet::parse("spatial").unwrap().len(), 4097);
-    assert!(ActionSet::parse("teleport").unwrap_err().to_string().contains("'teleport'"));
+    assert!(
+        ActionSet::parse("teleport")
+            .unwrap_err()
+            .to_string()
+            .contains("'teleport'")
+    );
 }

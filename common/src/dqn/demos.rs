@@ -200,7 +200,11 @@ pub fn check_manifest(dir: &Path, rf: &crate::runfile::RunFile) -> Result<(), De
         ("max_steps", rf.actors.max_episode_steps.into(), None),
         ("houses", rf.houses.train.clone().into(), None),
         ("house_size", rf.houses.size.to_string().into(), None),
-        ("segmentation", format!("{:?}", rf.run.segmentation).into(), None),
+        (
+            "segmentation",
+            format!("{:?}", rf.run.segmentation).into(),
+            None,
+        ),
     ];
     for (key, want, absent) in expected {
         let found = match (m.get(key), absent) {
@@ -231,11 +235,13 @@ mod tests {
     #[test]
     fn a_manifest_of_another_setting_is_refused_naming_the_field() {
         let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
-        let fr = crate::runfile::RunFile::load(&configs.join("frontier-waypoint/sscnav-dqfd-s1.toml"))
-            .unwrap();
+        let fr =
+            crate::runfile::RunFile::load(&configs.join("frontier-waypoint/sscnav-dqfd-s1.toml"))
+                .unwrap();
         let free =
             crate::runfile::RunFile::load(&configs.join("waypoint/sscnav-dqfd-s1.toml")).unwrap();
-        let dir = std::env::temp_dir().join(format!("sscnav-demos-manifest-{}", std::process::id()));
+        let dir =
+            std::env::temp_dir().join(format!("sscnav-demos-manifest-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let manifest = serde_json::json!({
             "format": "sscnav-demos-v1", "variant": "SSCNav", "cells": 64, "gamma": 0.99,
@@ -248,14 +254,20 @@ mod tests {
             std::fs::write(dir.join("manifest.json"), m.to_string()).unwrap();
         };
         let refusal = |rf: &crate::runfile::RunFile| {
-            check_manifest(&dir, rf).err().map(|e| e.to_string()).unwrap_or_default()
+            check_manifest(&dir, rf)
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default()
         };
         write(&manifest);
         check_manifest(&dir, &fr).unwrap();
         // Another run seed is fine (seeds of one row may share demonstrations); another K,
         // γ or executor is not.
         let e = refusal(&free);
-        assert!(e.contains("waypoint_steps is 20") && e.contains("10"), "{e}");
+        assert!(
+            e.contains("waypoint_steps is 20") && e.contains("10"),
+            "{e}"
+        );
         let mut m = manifest.clone();
         m["gamma"] = 0.9.into();
         write(&m);
@@ -265,7 +277,10 @@ mod tests {
         m.as_object_mut().unwrap().remove("waypoint_goal");
         write(&m);
         let e = refusal(&fr);
-        assert!(e.contains("waypoint_goal is \"free\"") && e.contains("\"frontier\""), "{e}");
+        assert!(
+            e.contains("waypoint_goal is \"free\"") && e.contains("\"frontier\""),
+            "{e}"
+        );
         std::fs::remove_file(dir.join("manifest.json")).unwrap();
         assert!(refusal(&fr).contains("manifest.json"), "{}", refusal(&fr));
         std::fs::remove_dir_all(&dir).unwrap();

@@ -2,7 +2,9 @@
 
 use std::path::Path;
 
-use super::{ActionMode, DEFAULT_WAYPOINT_STEPS, WaypointGoal, DemonstrationsSection, RunFile, RunFileError};
+use super::{
+    ActionMode, DEFAULT_WAYPOINT_STEPS, DemonstrationsSection, RunFile, RunFileError, WaypointGoal,
+};
 
 impl RunFile {
     /// `actors.waypoint_steps` when the run walks waypoints, `None` for one-step actions.

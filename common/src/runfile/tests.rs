@@ -428,7 +428,10 @@ fn waypoint_actions_and_demonstrations_are_checked_and_round_trip() {
     assert_eq!(rf.actors.waypoint_goal, WaypointGoal::Free);
     assert!(!rf.to_toml().contains("waypoint_goal"));
     let fr = RunFile::parse(
-        &both.replace("waypoint_steps = 8", "waypoint_steps = 8\nwaypoint_goal = \"frontier\""),
+        &both.replace(
+            "waypoint_steps = 8",
+            "waypoint_steps = 8\nwaypoint_goal = \"frontier\"",
+        ),
         p(),
     )
     .unwrap();
@@ -450,7 +453,10 @@ fn waypoint_actions_and_demonstrations_are_checked_and_round_trip() {
             "actors.waypoint_goal",
         ),
         (
-            wp.replace("waypoint_steps = 8", "waypoint_steps = 8\nwaypoint_goal = \"nearest\""),
+            wp.replace(
+                "waypoint_steps = 8",
+                "waypoint_steps = 8\nwaypoint_goal = \"nearest\"",
+            ),
             "waypoint_goal",
         ),
         (

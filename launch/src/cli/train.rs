@@ -393,9 +393,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(d) = &rf.demonstrations {
         demonstrations_exist(&args.run_file, &d.dir)?;
-        sscnav_common::dqn::demos::check_manifest(&d.dir, &rf).map_err(|e| {
-            anyhow::anyhow!("{}: demonstrations.dir: {e}", args.run_file.display())
-        })?;
+        sscnav_common::dqn::demos::check_manifest(&d.dir, &rf)
+            .map_err(|e| anyhow::anyhow!("{}: demonstrations.dir: {e}", args.run_file.display()))?;
     }
     let dir = RunDir::for_run(&rf, args.run_dir.as_deref());
     dir.create()?;

@@ -200,7 +200,9 @@ impl CoreVecEnv {
         actions: &str,
     ) -> PyResult<Self> {
         if n == 0 {
-            return Err(PyValueError::new_err("n (the number of environments) must be at least 1"));
+            return Err(PyValueError::new_err(
+                "n (the number of environments) must be at least 1",
+            ));
         }
         let cpus = std::thread::available_parallelism().map_or(1, |c| c.get());
         let threads = threads.unwrap_or(n.min(cpus));

@@ -122,7 +122,14 @@ impl PyAgent {
         let mut b = Batch::sized(1, w, h, cells);
         let start = self.start.unwrap_or(percept.obs.pose);
         if let Some(slot) = b.slots().pop() {
-            fill_slot(slot, percept.obs, percept.labels, &start, self.goal, &self.egomap);
+            fill_slot(
+                slot,
+                percept.obs,
+                percept.labels,
+                &start,
+                self.goal,
+                &self.egomap,
+            );
         }
         Python::attach(|py| {
             let d = obs_dict(py, b, w, h, cells, false)?;
@@ -189,14 +196,11 @@ impl Agent for PyAgent {
             }
             m.map_into(&percept.obs.pose, &mut self.egomap);
         }
-        match self
-            .call(percept)
-            .and_then(|a| {
-                self.actions
-                    .decode(a, &percept.obs.pose)
-                    .map_err(super::to_py)
-            })
-        {
+        match self.call(percept).and_then(|a| {
+            self.actions
+                .decode(a, &percept.obs.pose)
+                .map_err(super::to_py)
+        }) {
             Ok(a) => a,
             Err(e) => self.fail(e),
         }
@@ -249,7 +253,9 @@ pub fn evaluate<'py>(
         )));
     }
     if jobs == 0 || max_steps == 0 || limit == Some(0) {
-        return Err(PyValueError::new_err("jobs, max_steps and limit must be at least 1"));
+        return Err(PyValueError::new_err(
+            "jobs, max_steps and limit must be at least 1",
+        ));
     }
     let spec = semantics_spec(semantics, segmentation_weights)?;
     let builtin = builtin(policy);

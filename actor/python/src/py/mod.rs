@@ -30,10 +30,7 @@ pub(crate) fn to_py(e: CoreError) -> PyErr {
 
 /// The semantics a `semantics=` argument names (`"ground-truth"` / `"gt"`, `"estimated"`
 /// with its network's weights).
-pub(crate) fn semantics_spec(
-    semantics: &str,
-    weights: Option<PathBuf>,
-) -> PyResult<SemanticsSpec> {
+pub(crate) fn semantics_spec(semantics: &str, weights: Option<PathBuf>) -> PyResult<SemanticsSpec> {
     match (semantics, weights) {
         ("ground-truth" | "gt", None) => Ok(SemanticsSpec::gt()),
         ("ground-truth" | "gt", Some(_)) => Err(PyValueError::new_err(
@@ -206,7 +203,10 @@ fn _sscnav(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("NUM_ACTIONS", crate::core::NUM_ACTIONS)?;
     m.add("STOP", crate::core::STOP)?;
     m.add("TARGETS", crate::core::target_names())?;
-    let channels: Vec<usize> = sscnav_common::labels::TARGETS.iter().map(|c| c.channel()).collect();
+    let channels: Vec<usize> = sscnav_common::labels::TARGETS
+        .iter()
+        .map(|c| c.channel())
+        .collect();
     m.add("TARGET_CHANNELS", channels)?;
     Ok(())
 }
